@@ -1,0 +1,29 @@
+"""wbqp: prioritized kinematic control of redundant dual-arm/hand manipulation systems.
+
+Importing :mod:`wbqp` is cheap: heavy modules (Pinocchio, ProxSuite, PyBullet, Meshcat)
+load only when the names that need them are first used.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from .errors import WbqpError
+
+__version__ = "0.1.0"
+
+_LAZY = {
+    "Robot": "wbqp.model.robot",
+}
+
+__all__ = ["WbqpError", "__version__", *_LAZY]
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'wbqp' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value

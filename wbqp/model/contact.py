@@ -1,0 +1,266 @@
+"""One fingertip-object contact: the extended finger's closure map and its differential (eqs. 4-10).
+
+Contact variables ``eta = (xi, theta) = (u, v, theta1, theta2, theta3)``: surface coordinates
+of the contact point and the XYZ Euler angles of the contact frame in the fingertip frame
+(a passive ball-and-socket pair). ``dl`` is the pad compression, ``l`` its rest length.
+
+Closure map (MATH.md 1), the object pose seen through the extended finger::
+
+    R_o = R_F R_cf(theta) R_co(xi)^T
+    o_o = o_F - R_o (c(xi) + (l - dl) n(xi))
+
+Differential (eq. 9, with MATH.md's corrections)::
+
+    J_F qdot + J_eta etadot + J_dl dldot = G_i^T v_o
+    G_i^T = [[I, -S(o_F - o_o)], [0, I]]
+    J_eta = [-(J_xi + J'_xi), J_theta]
+    J_xi = [R_o c_xi; R_o Omega(xi)],  J'_xi = [(l - dl) R_o dn/dxi; 0]
+    J_theta = [0; R_F H(theta)],       J_dl = [R_o n; 0]
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .._validate import FloatArray, as_matrix, as_scalar, as_vector
+from ..errors import InvalidInput
+from .rotations import euler_xyz, euler_xyz_from_matrix, euler_xyz_rate_matrix, rot_x, skew
+from .surfaces import Surface
+
+ETA_NAMES = ("u", "v", "theta1", "theta2", "theta3")
+
+
+class ContactType(Enum):
+    """Which contact variables vary (eq. 10 text): the others stay at their initial values.
+
+    - ``SLIDING``: point contact sliding on the surface; ``xi`` and ``theta`` free.
+    - ``FIXED``: point contact that does not slide; only ``theta`` free.
+    - ``PLANAR_SLIDING``: the in-plane variables of a sliding contact on an extruded surface:
+      arc length ``u`` and the in-plane rotation ``theta2``.
+    - ``PLANAR_FIXED``: a fixed contact in the plane: only ``theta2``.
+    """
+
+    SLIDING = "sliding"
+    FIXED = "fixed"
+    PLANAR_SLIDING = "planar_sliding"
+    PLANAR_FIXED = "planar_fixed"
+
+    @property
+    def free(self) -> tuple[int, ...]:
+        """Indices into ``eta = (u, v, theta1, theta2, theta3)`` of the free variables."""
+        return _FREE[self]
+
+    @property
+    def planar(self) -> bool:
+        """Whether the contact lives in the x-y plane (theta1 = pi/2, theta3 = 0 fixed)."""
+        return self in (ContactType.PLANAR_SLIDING, ContactType.PLANAR_FIXED)
+
+    @property
+    def sliding(self) -> bool:
+        """Whether the contact point may move on the surface."""
+        return self in (ContactType.SLIDING, ContactType.PLANAR_SLIDING)
+
+
+_FREE = {
+    ContactType.SLIDING: (0, 1, 2, 3, 4),
+    ContactType.FIXED: (2, 3, 4),
+    ContactType.PLANAR_SLIDING: (0, 3),
+    ContactType.PLANAR_FIXED: (3,),
+}
+
+
+@dataclass(frozen=True)
+class ContactKinematics:
+    """Everything eqs. 4-10 give for one contact at one configuration (world frame).
+
+    Attributes:
+        rotation_object: ``R_o`` through this extended finger (3, 3).
+        position_object: ``o_o`` through this extended finger (3,).
+        contact_point: ``o_c = o_o + R_o c(xi)``, on the surface (3,).
+        contact_normal: ``R_o n(xi)``, outward (3,).
+        point_object_frame: ``c(xi)`` (3,).
+        normal_object_frame: ``n(xi)`` (3,).
+        c_xi: ``dc/dxi`` in the object frame (3, 2).
+        dn_xi: ``dn/dxi`` in the object frame (3, 2).
+        grasp_transpose: ``G_i^T`` (6, 6).
+        eta_jacobian: ``J_eta`` over all five contact variables (6, 5).
+        compression_jacobian: ``J_dl`` (6,).
+    """
+
+    rotation_object: FloatArray
+    position_object: FloatArray
+    contact_point: FloatArray
+    contact_normal: FloatArray
+    point_object_frame: FloatArray
+    normal_object_frame: FloatArray
+    c_xi: FloatArray
+    dn_xi: FloatArray
+    grasp_transpose: FloatArray
+    eta_jacobian: FloatArray
+    compression_jacobian: FloatArray
+
+
+@dataclass(frozen=True)
+class Contact:
+    """A fingertip in contact with (or about to touch) an object surface.
+
+    Args:
+        tip: Name of the fingertip frame (the rigid tip point, centre of the pad).
+        surface: The object's surface chart.
+        contact_type: Which contact variables vary.
+        rest_length: Pad rest length ``l`` (m).
+        stiffness: Pad stiffness ``k`` (N/m): ``dl = f_n / k`` at steady state (eq. 10).
+        damping: Pad damping (N s/m).
+    """
+
+    tip: str
+    surface: Surface
+    contact_type: ContactType = ContactType.SLIDING
+    rest_length: float = 0.005
+    stiffness: float = 5e4
+    damping: float = 5.0
+
+    def __post_init__(self) -> None:
+        as_scalar("rest_length", self.rest_length, positive=True)
+        as_scalar("stiffness", self.stiffness, positive=True)
+        as_scalar("damping", self.damping, nonnegative=True)
+        if not isinstance(self.contact_type, ContactType):
+            raise InvalidInput(
+                f"contact_type must be a ContactType, got {self.contact_type!r} "
+                f"(known: {', '.join(t.value for t in ContactType)})"
+            )
+
+    @property
+    def free(self) -> tuple[int, ...]:
+        """Indices of the free entries of ``eta``."""
+        return self.contact_type.free
+
+    def with_type(self, contact_type: ContactType) -> Contact:
+        """The same contact with another contact type."""
+        return Contact(self.tip, self.surface, contact_type, self.rest_length,
+                       self.stiffness, self.damping)
+
+    def compression(self, normal_force: float) -> float:
+        """Pad compression ``dl = f_n / k`` (m) for a normal force (N) (eq. 10 text)."""
+        return float(normal_force) / self.stiffness
+
+    # -- the closure map and its differential ---------------------------------------------------
+
+    def object_pose(
+        self, fingertip_rotation: FloatArray, fingertip_position: FloatArray,
+        eta: ArrayLike, compression: float,
+    ) -> tuple[FloatArray, FloatArray]:
+        """Object pose ``(R_o, o_o)`` through the extended finger (the closure map)."""
+        eta = as_vector("eta", eta, 5)
+        sp = self.surface.evaluate(eta[:2])
+        R_o = fingertip_rotation @ euler_xyz(eta[2:]) @ sp.gauss_frame.T
+        lever = sp.point + (self.rest_length - compression) * sp.normal
+        return R_o, fingertip_position - R_o @ lever
+
+    def kinematics(
+        self, fingertip_rotation: ArrayLike, fingertip_position: ArrayLike,
+        eta: ArrayLike, compression: float,
+    ) -> ContactKinematics:
+        """Closure map and its differential (eqs. 4-10) at one configuration.
+
+        Args:
+            fingertip_rotation: ``R_F`` (3, 3), world frame.
+            fingertip_position: ``o_F`` (3,), world frame.
+            eta: All five contact variables (u, v, theta1, theta2, theta3).
+            compression: Pad compression ``dl`` (m).
+        """
+        R_F = as_matrix("fingertip_rotation", fingertip_rotation, (3, 3))
+        o_F = as_vector("fingertip_position", fingertip_position, 3)
+        eta = as_vector("eta", eta, 5)
+        dl = as_scalar("compression", compression)
+        sp = self.surface.evaluate(eta[:2])
+        theta = eta[2:]
+        R_o = R_F @ euler_xyz(theta) @ sp.gauss_frame.T
+        arm = self.rest_length - dl
+        o_o = o_F - R_o @ (sp.point + arm * sp.normal)
+
+        G_T = np.eye(6)
+        G_T[:3, 3:] = -skew(o_F - o_o)
+        J_xi = np.vstack([R_o @ (sp.c_xi + arm * sp.normal_derivative),
+                          R_o @ sp.frame_angular_jacobian])
+        J_theta = np.vstack([np.zeros((3, 3)), R_F @ euler_xyz_rate_matrix(theta)])
+        normal = R_o @ sp.normal
+        return ContactKinematics(
+            rotation_object=R_o,
+            position_object=o_o,
+            contact_point=o_o + R_o @ sp.point,
+            contact_normal=normal,
+            point_object_frame=sp.point,
+            normal_object_frame=sp.normal,
+            c_xi=sp.c_xi,
+            dn_xi=sp.normal_derivative,
+            grasp_transpose=G_T,
+            eta_jacobian=np.hstack([-J_xi, J_theta]),
+            compression_jacobian=np.concatenate([normal, np.zeros(3)]),
+        )
+
+    # -- initialisation from the geometry -------------------------------------------------------
+
+    def initialize(
+        self, fingertip_rotation: ArrayLike, fingertip_position: ArrayLike,
+        object_rotation: ArrayLike, object_position: ArrayLike,
+        eta_guess: ArrayLike | None = None, tolerance: float = 1e-13, max_iterations: int = 50,
+    ) -> FloatArray:
+        """Contact variables ``eta`` of a fingertip pose against an object pose.
+
+        ``xi`` is the foot of the perpendicular from the fingertip to the surface (Newton on
+        ``(o_F - o_o - R_o c) . c_u = 0`` and ``. c_v = 0`` from the surface's projection or
+        ``eta_guess``); ``theta`` solves ``R_cf(theta) = R_F^T R_o R_co(xi)``. For planar contact
+        types ``theta1 = pi/2`` and ``theta3 = 0``, and ``theta2`` is unrestricted in range.
+        Of the two Euler solutions, the one nearest ``eta_guess`` is taken.
+
+        Raises:
+            ChartDomainError: if the foot point leaves the chart domain.
+        """
+        R_F = as_matrix("fingertip_rotation", fingertip_rotation, (3, 3))
+        o_F = as_vector("fingertip_position", fingertip_position, 3)
+        R_o = as_matrix("object_rotation", object_rotation, (3, 3))
+        o_o = as_vector("object_position", object_position, 3)
+        guess = None if eta_guess is None else as_vector("eta_guess", eta_guess, 5)
+        local = R_o.T @ (o_F - o_o)
+        xi = self.surface.project(local) if guess is None else self.surface.wrap(guess[:2])
+        xi = self._foot_point(local, xi, tolerance, max_iterations)
+        R_cf = R_F.T @ R_o @ self.surface.evaluate(xi).gauss_frame
+        if self.contact_type.planar:
+            M = rot_x(-math.pi / 2) @ R_cf
+            theta2 = math.atan2(M[0, 2], M[0, 0])
+            if guess is not None:
+                theta2 = guess[3] + (theta2 - guess[3] + math.pi) % (2 * math.pi) - math.pi
+            theta = np.array([math.pi / 2, theta2, 0.0])
+        else:
+            theta = euler_xyz_from_matrix(R_cf, None if guess is None else guess[2:])
+        return np.concatenate([xi, theta])
+
+    def _foot_point(self, local: FloatArray, xi: FloatArray, tolerance: float,
+                    max_iterations: int) -> FloatArray:
+        for _ in range(max_iterations):
+            d = self.surface.chart_derivatives(xi)
+            gap = local - d.c
+            residual = np.array([d.c_u @ gap, d.c_v @ gap])
+            jac = np.array([
+                [d.c_uu @ gap - d.c_u @ d.c_u, d.c_uv @ gap - d.c_u @ d.c_v],
+                [d.c_uv @ gap - d.c_v @ d.c_u, d.c_vv @ gap - d.c_v @ d.c_v],
+            ])
+            step = np.linalg.lstsq(jac, -residual, rcond=None)[0]
+            xi = self._clamped(xi + step)
+            if np.linalg.norm(step) < tolerance:
+                break
+        return xi
+
+    def _clamped(self, xi: FloatArray) -> FloatArray:
+        """Wrap periodic axes; a non-periodic axis is held at its end (a face edge)."""
+        values = xi.copy()
+        for k, axis in enumerate(self.surface.axes):
+            if not axis.periodic:
+                values[k] = min(max(values[k], axis.lower), axis.upper)
+        return self.surface.wrap(values)

@@ -1,0 +1,313 @@
+"""The set of contacts of a grasp: stacked kinematics (eq. 11), classification, residuals.
+
+The extended configuration is ``q~ = [q; eta_free]``: the active joints followed by the free
+contact variables of the active contacts, contact after contact, in ``eta`` order. With the
+pad compressions held at ``dl_d`` (eq. 10), the stacked differential kinematics is
+``J~ q~dot = G^T v~_o`` (eq. 11), ``J~ = [J  J_eta]``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .._validate import FloatArray
+from ..errors import InvalidInput, UnknownFrame
+from .contact import ETA_NAMES, Contact, ContactKinematics, ContactType
+from .rotations import log3, skew
+from .state import SystemState
+
+if TYPE_CHECKING:
+    from .robot import Robot
+
+PLANAR_TWIST_ROWS = (0, 1, 5)
+"""Rows of a world twist ``[v; omega]`` that a planar task keeps: x, y and yaw."""
+
+SPATIAL_TWIST_ROWS = (0, 1, 2, 3, 4, 5)
+
+
+@dataclass(frozen=True)
+class GraspKinematics:
+    """Kinematics of every active contact at one state (cached per :class:`SystemState`).
+
+    Attributes:
+        contacts: ``ContactKinematics`` of each active contact, in grasp order.
+        fingertip_jacobians: ``J_F_i`` (6, nv) of each active contact's fingertip.
+        jacobian: ``J~`` (6 n_active, n) over ``q~`` (eq. 11).
+        grasp_transpose: ``G^T`` (6 n_active, 6), the ``G_i^T`` stacked.
+    """
+
+    contacts: tuple[ContactKinematics, ...]
+    fingertip_jacobians: tuple[FloatArray, ...]
+    jacobian: FloatArray
+    grasp_transpose: FloatArray
+
+
+@dataclass(frozen=True)
+class GraspClass:
+    """Kinematic classification of a grasp (section II-C).
+
+    Attributes:
+        redundant: ``null([J_F_i  J_eta_i]) != {0}`` for some finger i.
+        indeterminate: the intersection over i of ``null([-J_eta_i  G_i^T])`` is non-trivial
+            (object and passive motions possible with the active joints locked).
+        finger_redundancy: ``dim null([J_F_i  J_eta_i])`` per active finger.
+        indeterminacy: dimension of that intersection.
+    """
+
+    redundant: bool
+    indeterminate: bool
+    finger_redundancy: tuple[int, ...]
+    indeterminacy: int
+
+    @property
+    def label(self) -> str:
+        """``"redundant, determinate"`` and the like."""
+        return (f"{'redundant' if self.redundant else 'non-redundant'}, "
+                f"{'indeterminate' if self.indeterminate else 'determinate'}")
+
+
+class Grasp:
+    """The contacts of a robot with one object, with which of them are active.
+
+    Args:
+        robot: The robot whose fingertips touch the object.
+        contacts: Every contact that may become active in the task, in a fixed order.
+        active: Which contacts are active (default: all).
+        twist_rows: Rows of the 6-D twists kept by tasks: :data:`PLANAR_TWIST_ROWS` for the
+            planar case, all six otherwise.
+
+    Raises:
+        UnknownFrame: if a contact names a frame that is not a fingertip of the robot.
+    """
+
+    def __init__(
+        self, robot: Robot, contacts: Sequence[Contact], active: Sequence[bool] | None = None,
+        twist_rows: Sequence[int] = SPATIAL_TWIST_ROWS,
+    ):
+        self.robot = robot
+        self.contacts = tuple(contacts)
+        for contact in self.contacts:
+            if contact.tip not in robot.fingertips:
+                raise UnknownFrame(contact.tip, robot.fingertips)
+        flags = [True] * len(self.contacts) if active is None else [bool(a) for a in active]
+        if len(flags) != len(self.contacts):
+            raise InvalidInput(
+                f"active must have one flag per contact ({len(self.contacts)}), got {len(flags)}"
+            )
+        self.active = tuple(flags)
+        self.twist_rows = tuple(int(r) for r in twist_rows)
+        self.active_indices = tuple(i for i, a in enumerate(self.active) if a)
+        offsets, layout, start = {}, [], robot.nv
+        for i in self.active_indices:
+            offsets[i] = start
+            for k in self.contacts[i].free:
+                layout.append((i, k))
+            start += len(self.contacts[i].free)
+        self.eta_offsets: dict[int, int] = offsets
+        self.eta_layout: tuple[tuple[int, int], ...] = tuple(layout)
+        self.n_eta = len(layout)
+        self.n = robot.nv + self.n_eta
+
+    # -- configuration changes ----------------------------------------------------------------
+
+    @property
+    def tips(self) -> tuple[str, ...]:
+        """Fingertip frame of each contact."""
+        return tuple(c.tip for c in self.contacts)
+
+    def index(self, tip: str) -> int:
+        """Index of the contact of fingertip ``tip``."""
+        if tip not in self.tips:
+            raise UnknownFrame(tip, self.tips)
+        return self.tips.index(tip)
+
+    def with_active(self, tip: str, active: bool) -> Grasp:
+        """A grasp with contact ``tip`` switched on or off."""
+        flags = list(self.active)
+        flags[self.index(tip)] = active
+        return Grasp(self.robot, self.contacts, flags, self.twist_rows)
+
+    def with_type(self, tip: str, contact_type: ContactType) -> Grasp:
+        """A grasp with the contact of ``tip`` given another contact type."""
+        contacts = list(self.contacts)
+        i = self.index(tip)
+        contacts[i] = contacts[i].with_type(contact_type)
+        return Grasp(self.robot, contacts, self.active, self.twist_rows)
+
+    def variable_names(self) -> list[str]:
+        """Names of the entries of ``q~``: joint names, then ``tip_1.u``-style names."""
+        names = list(self.robot.joint_names)
+        names += [f"{self.contacts[i].tip}.{ETA_NAMES[k]}" for i, k in self.eta_layout]
+        return names
+
+    # -- q~ <-> state -----------------------------------------------------------------------
+
+    def pack(self, state: SystemState) -> FloatArray:
+        """``q~ = [q; eta_free]`` of a state."""
+        free = [state.eta[i, k] for i, k in self.eta_layout]
+        return np.concatenate([state.q, np.asarray(free, dtype=float)])
+
+    def unpack(self, state: SystemState, q_ext: FloatArray) -> SystemState:
+        """A state with ``q`` and the free contact variables taken from ``q~``."""
+        eta = state.eta.copy()
+        nv = self.robot.nv
+        for j, (i, k) in enumerate(self.eta_layout):
+            eta[i, k] = q_ext[nv + j]
+        for i in self.active_indices:
+            eta[i, :2] = self.contacts[i].surface.wrap(eta[i, :2])
+        return state.replace(q=np.array(q_ext[:nv]), eta=eta)
+
+    def check_state(self, state: SystemState) -> None:
+        """Shapes and finiteness of a state against this grasp and robot.
+
+        Raises:
+            InvalidInput: naming the offending entry.
+        """
+        if state.q.shape != (self.robot.nq,):
+            raise InvalidInput(f"q must have shape ({self.robot.nq},), got {state.q.shape}")
+        n = len(self.contacts)
+        if state.eta.shape != (n, 5) or state.compression.shape != (n,):
+            raise InvalidInput(
+                f"eta must have shape ({n}, 5) and compression ({n},), got "
+                f"{state.eta.shape} and {state.compression.shape}"
+            )
+        for i in self.active_indices:
+            if not np.all(np.isfinite(state.eta[i])):
+                raise InvalidInput(
+                    f"eta of active contact {self.contacts[i].tip} is not finite: "
+                    f"{state.eta[i].tolist()}"
+                )
+
+    # -- kinematics ---------------------------------------------------------------------------
+
+    def evaluate(self, state: SystemState) -> GraspKinematics:
+        """Contact kinematics, ``J~`` and ``G^T`` of every active contact (cached in ``state``)."""
+        cached = state.cache.get("grasp")
+        if cached is not None and cached[0] is self:
+            return cached[1]  # type: ignore[no-any-return]
+        self.check_state(state)
+        robot = self.robot
+        robot.update(state.q)
+        kinematics, jacobians = [], []
+        J = np.zeros((6 * len(self.active_indices), self.n))
+        G_T = np.zeros((6 * len(self.active_indices), 6))
+        for row, i in enumerate(self.active_indices):
+            contact = self.contacts[i]
+            R_F, o_F = robot.frame_pose(contact.tip)
+            ck = contact.kinematics(R_F, o_F, state.eta[i], state.compression[i])
+            J_F = robot.frame_jacobian(contact.tip)
+            block = slice(6 * row, 6 * row + 6)
+            J[block, : robot.nv] = J_F
+            start = self.eta_offsets[i]
+            J[block, start : start + len(contact.free)] = ck.eta_jacobian[:, list(contact.free)]
+            G_T[block] = ck.grasp_transpose
+            kinematics.append(ck)
+            jacobians.append(J_F)
+        result = GraspKinematics(tuple(kinematics), tuple(jacobians), J, G_T)
+        state.cache["grasp"] = (self, result)
+        return result
+
+    def object_pose_errors(self, state: SystemState) -> FloatArray:
+        """Pose error ``e~_o`` (6 n_active,) between the desired pose and each chain's (eq. 12).
+
+        Per active contact: ``[o_d - o_o_i; log(R_d R_o_i^T)]``, the orientation error as the
+        rotation vector in the world frame.
+        """
+        gk = self.evaluate(state)
+        errors = []
+        for ck in gk.contacts:
+            errors.append(state.object_position - ck.position_object)
+            errors.append(log3(state.object_rotation @ ck.rotation_object.T))
+        return np.concatenate(errors) if errors else np.zeros(0)
+
+    def rows(self) -> FloatArray:
+        """Indices of the rows of ``J~`` (and of the stacked errors) that tasks keep."""
+        return np.array([6 * r + k for r in range(len(self.active_indices))
+                         for k in self.twist_rows], dtype=int)
+
+    # -- classification (section II-C) ----------------------------------------------------------
+
+    def classify(self, state: SystemState, tolerance: float = 1e-9) -> GraspClass:
+        """Redundant / indeterminate classification of the active grasp.
+
+        Both tests use the kept twist rows; ranks count singular values above ``tolerance``
+        times the largest one. ``J_F_i`` is restricted to the joints of finger i's chain.
+        """
+        gk = self.evaluate(state)
+        rows = list(self.twist_rows)
+        redundancy = []
+        blocks = []
+        for r, i in enumerate(self.active_indices):
+            contact = self.contacts[i]
+            chain = self.robot.chain_indices(contact.tip)
+            J_eta = gk.contacts[r].eta_jacobian[np.ix_(rows, list(contact.free))]
+            finger = np.hstack([gk.fingertip_jacobians[r][np.ix_(rows, chain)], J_eta])
+            redundancy.append(finger.shape[1] - _rank(finger, tolerance))
+            blocks.append((J_eta, gk.contacts[r].grasp_transpose[np.ix_(rows, rows)]))
+        n_eta = sum(b[0].shape[1] for b in blocks)
+        n_obj = len(rows)
+        stacked = np.zeros((len(rows) * len(blocks), n_eta + n_obj))
+        col = 0
+        for r, (J_eta, G_T) in enumerate(blocks):
+            block = slice(len(rows) * r, len(rows) * (r + 1))
+            stacked[block, col : col + J_eta.shape[1]] = -J_eta
+            stacked[block, n_eta:] = G_T
+            col += J_eta.shape[1]
+        indeterminacy = stacked.shape[1] - _rank(stacked, tolerance) if blocks else 0
+        return GraspClass(
+            redundant=any(d > 0 for d in redundancy),
+            indeterminate=indeterminacy > 0,
+            finger_redundancy=tuple(redundancy),
+            indeterminacy=indeterminacy,
+        )
+
+    # -- frictionless-equilibrium residuals (eqs. 22-23) -------------------------------------
+
+    def residual_vectors(
+        self, state: SystemState, moment_scale: float = 1.0
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """``f = sum_i n_i``, ``m = sum_i c_i x n_i / L`` and their Jacobians over ``q~``.
+
+        Object frame, active contacts only (eqs. 22-23). ``moment_scale`` is the characteristic
+        length ``L`` (m) that makes ``m`` dimensionless like ``f`` (1 gives the paper's ``m``).
+        The Jacobians (3, n) are non-zero only in the free ``xi`` columns:
+        ``df/dxi_i = dn_i/dxi``, ``dm/dxi_i = (S(c_i) dn_i/dxi - S(n_i) dc_i/dxi) / L``.
+        """
+        gk = self.evaluate(state)
+        f, m = np.zeros(3), np.zeros(3)
+        J_f, J_m = np.zeros((3, self.n)), np.zeros((3, self.n))
+        for r, i in enumerate(self.active_indices):
+            ck = gk.contacts[r]
+            c, n = ck.point_object_frame, ck.normal_object_frame
+            f += n
+            m += np.cross(c, n) / moment_scale
+            start = self.eta_offsets[i]
+            for j, k in enumerate(self.contacts[i].free):
+                if k < 2:
+                    J_f[:, start + j] = ck.dn_xi[:, k]
+                    J_m[:, start + j] = (skew(c) @ ck.dn_xi[:, k]
+                                         - skew(n) @ ck.c_xi[:, k]) / moment_scale
+        return f, J_f, m, J_m
+
+    def residuals(self, state: SystemState, moment_scale: float = 1.0) -> tuple[float, float]:
+        """``(eps_f, eps_m) = (|f|^2 / 2, |m|^2 / 2)`` (eqs. 22-23)."""
+        f, _, m, _ = self.residual_vectors(state, moment_scale)
+        return 0.5 * float(f @ f), 0.5 * float(m @ m)
+
+    def residual_gradients(
+        self, state: SystemState, moment_scale: float = 1.0
+    ) -> tuple[FloatArray, FloatArray]:
+        """Gradients over ``q~`` of ``eps_f`` and ``eps_m``: ``J_f^T f`` and ``J_m^T m``."""
+        f, J_f, m, J_m = self.residual_vectors(state, moment_scale)
+        return J_f.T @ f, J_m.T @ m
+
+
+def _rank(matrix: FloatArray, tolerance: float) -> int:
+    if matrix.size == 0:
+        return 0
+    s = np.linalg.svd(matrix, compute_uv=False)
+    return int(np.sum(s > tolerance * max(float(s[0]), 1.0)))

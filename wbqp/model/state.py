@@ -1,0 +1,80 @@
+"""The configuration of the whole system at one control tick."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .._validate import FloatArray, as_matrix, as_vector
+from ..errors import InvalidInput
+
+
+@dataclass
+class SystemState:
+    """Joint positions, contact variables, pad compressions and the desired object motion.
+
+    Stage 1 works on its own references, so in the controller this holds ``q_d``, ``eta_d``
+    and ``dl_d = f_d / k``. One state per control tick (and per Runge-Kutta stage): derived
+    kinematic quantities are cached in :attr:`cache` and are never recomputed for it.
+
+    Attributes:
+        q: Active joint positions (nq,), URDF joint order (rad).
+        eta: Contact variables of every contact of the grasp (N, 5): u, v, theta1-3.
+            Entries of inactive contacts are ignored (they may be NaN); the grasp checks
+            that those of active contacts are finite.
+        compression: Pad compressions ``dl`` (N,) (m).
+        object_rotation: Desired object orientation ``R_d`` (3, 3), world frame.
+        object_position: Desired object position ``o_d`` (3,) (m).
+        object_velocity: Desired object twist ``[v; omega]`` (6,) (m/s, rad/s).
+        time: Time of the tick (s).
+    """
+
+    q: FloatArray
+    eta: FloatArray
+    compression: FloatArray
+    object_rotation: FloatArray = field(default_factory=lambda: np.eye(3))
+    object_position: FloatArray = field(default_factory=lambda: np.zeros(3))
+    object_velocity: FloatArray = field(default_factory=lambda: np.zeros(6))
+    time: float = 0.0
+    cache: dict[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    @classmethod
+    def create(
+        cls, q: ArrayLike, eta: ArrayLike, compression: ArrayLike,
+        object_rotation: ArrayLike | None = None, object_position: ArrayLike | None = None,
+        object_velocity: ArrayLike | None = None, time: float = 0.0,
+    ) -> SystemState:
+        """Build a state from array-likes, validating shapes and finiteness.
+
+        Raises:
+            InvalidInput: naming the offending argument.
+        """
+        eta_array = np.asarray(eta, dtype=float)
+        if eta_array.ndim != 2 or eta_array.shape[1] != 5:
+            raise InvalidInput(f"eta must have shape (N, 5), got {eta_array.shape}")
+        n = eta_array.shape[0]
+        return cls(
+            q=as_vector("q", q),
+            eta=eta_array.copy(),
+            compression=as_vector("compression", compression, n),
+            object_rotation=np.eye(3) if object_rotation is None
+            else as_matrix("object_rotation", object_rotation, (3, 3)),
+            object_position=np.zeros(3) if object_position is None
+            else as_vector("object_position", object_position, 3),
+            object_velocity=np.zeros(6) if object_velocity is None
+            else as_vector("object_velocity", object_velocity, 6),
+            time=float(time),
+        )
+
+    def replace(self, **changes: Any) -> SystemState:
+        """A copy with some fields replaced and an empty cache."""
+        values = {
+            "q": self.q, "eta": self.eta, "compression": self.compression,
+            "object_rotation": self.object_rotation, "object_position": self.object_position,
+            "object_velocity": self.object_velocity, "time": self.time,
+        }
+        values.update(changes)
+        return SystemState(**values)

@@ -1,0 +1,425 @@
+"""Object surfaces as orthogonal coordinate charts ``c(xi)`` (paper section II-B, MATH.md 1).
+
+A chart maps surface coordinates ``xi = (u, v)`` to a point of the surface, in the object
+frame. Every chart here is orthogonal (``c_u . c_v = 0``) and right-handed: the outward
+normal is ``n = c_u x c_v / |c_u x c_v|``. From the chart derivatives up to second order the
+base class computes the Gauss frame ``R_co = [c_u/|c_u|, c_v/|c_v|, n]``, its derivative, the
+metric ``M = diag(|c_u|, |c_v|)``, the curvature ``K = [x y]^T dn/dxi M^-1`` and the torsion
+``T = y^T dx/dxi M^-1``. Concrete surfaces only provide the chart and its derivatives, plus a
+projection of a point onto chart coordinates (to initialise contact variables).
+"""
+
+from __future__ import annotations
+
+import math
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .._validate import FloatArray, as_scalar, as_vector
+from ..errors import ChartDomainError
+
+
+@dataclass(frozen=True)
+class ChartAxis:
+    """Domain of one chart coordinate.
+
+    Attributes:
+        name: Coordinate name, for messages (``"u"``, ``"v"``).
+        lower: Smallest value (for a periodic axis, the start of one period).
+        upper: Largest value (for a periodic axis, ``lower + period``).
+        periodic: Whether the coordinate wraps around (a closed curve, a longitude).
+    """
+
+    name: str
+    lower: float
+    upper: float
+    periodic: bool = False
+
+    @property
+    def period(self) -> float:
+        """Length of the axis (the period when periodic)."""
+        return self.upper - self.lower
+
+
+@dataclass(frozen=True)
+class ChartDerivatives:
+    """A chart and its partial derivatives up to second order at one point (object frame)."""
+
+    c: FloatArray
+    c_u: FloatArray
+    c_v: FloatArray
+    c_uu: FloatArray
+    c_uv: FloatArray
+    c_vv: FloatArray
+
+
+@dataclass(frozen=True)
+class SurfacePoint:
+    """Differential geometry of a surface at chart coordinates ``xi`` (object frame).
+
+    Attributes:
+        xi: Chart coordinates (2,), wrapped into the domain.
+        point: ``c(xi)`` (3,).
+        c_xi: ``dc/dxi`` (3, 2), columns ``c_u``, ``c_v``.
+        normal: Outward unit normal ``n`` (3,).
+        normal_derivative: ``dn/dxi`` (3, 2).
+        gauss_frame: ``R_co = [x, y, n]`` (3, 3), ``x = c_u/|c_u|``, ``y = c_v/|c_v|``.
+        gauss_frame_derivative: ``dR_co/dxi`` (2, 3, 3), one matrix per coordinate.
+        metric: ``M = diag(|c_u|, |c_v|)`` (2, 2).
+        curvature: ``K = [x y]^T dn/dxi M^-1`` (2, 2), symmetric.
+        torsion: ``T = y^T dx/dxi M^-1`` (1, 2).
+    """
+
+    xi: FloatArray
+    point: FloatArray
+    c_xi: FloatArray
+    normal: FloatArray
+    normal_derivative: FloatArray
+    gauss_frame: FloatArray
+    gauss_frame_derivative: FloatArray
+    metric: FloatArray
+    curvature: FloatArray
+    torsion: FloatArray
+
+    @property
+    def frame_angular_jacobian(self) -> FloatArray:
+        """``Omega`` (3, 2): angular velocity of ``R_co`` in the object frame per unit ``xidot``.
+
+        Computed as ``vee(dR_co/dxi_k R_co^T)``; equal to MATH.md's
+        ``R_co [[[0, -1], [1, 0]] K M; T M]`` (checked in the tests).
+        """
+        R = self.gauss_frame
+        columns = []
+        for k in range(2):
+            W = self.gauss_frame_derivative[k] @ R.T
+            columns.append([W[2, 1], W[0, 2], W[1, 0]])
+        return np.array(columns).T
+
+
+def _tangent_derivative(unit: FloatArray, length: float, second: FloatArray) -> FloatArray:
+    """Derivative of ``w/|w|`` given ``w/|w|``, ``|w|`` and the derivative of ``w``."""
+    return (second - unit * float(unit @ second)) / length
+
+
+class Surface(ABC):
+    """An object surface described by one orthogonal, right-handed chart ``c(xi)``."""
+
+    axes: tuple[ChartAxis, ChartAxis]
+
+    @abstractmethod
+    def chart_derivatives(self, xi: FloatArray) -> ChartDerivatives:
+        """Chart and derivatives at ``xi`` (already wrapped and inside the domain)."""
+
+    @abstractmethod
+    def project(self, point: ArrayLike) -> FloatArray:
+        """Chart coordinates of the surface point nearest to ``point`` (object frame)."""
+
+    # -- domain -----------------------------------------------------------------------------
+
+    def wrap(self, xi: ArrayLike) -> FloatArray:
+        """Wrap periodic coordinates into their period and check the others are in range.
+
+        Raises:
+            ChartDomainError: if a non-periodic coordinate is outside its interval.
+        """
+        values = as_vector("xi", xi, 2).copy()
+        for k, axis in enumerate(self.axes):
+            if axis.periodic:
+                values[k] = axis.lower + math.fmod(values[k] - axis.lower, axis.period)
+                if values[k] < axis.lower:
+                    values[k] += axis.period
+            elif not axis.lower - 1e-12 <= values[k] <= axis.upper + 1e-12:
+                raise ChartDomainError(
+                    f"{type(self).__name__}: {axis.name} = {float(values[k])!r} is outside the chart "
+                    f"domain [{axis.lower}, {axis.upper}]"
+                )
+        return values
+
+    def difference(self, xi_a: ArrayLike, xi_b: ArrayLike) -> FloatArray:
+        """``xi_a - xi_b``, taking the shortest way around periodic coordinates."""
+        delta = as_vector("xi_a", xi_a, 2) - as_vector("xi_b", xi_b, 2)
+        for k, axis in enumerate(self.axes):
+            if axis.periodic:
+                delta[k] = (delta[k] + axis.period / 2) % axis.period - axis.period / 2
+        return delta
+
+    def margins(self, xi: ArrayLike) -> FloatArray:
+        """Distances of ``xi`` to the lower and upper ends of each non-periodic axis (2, 2).
+
+        Periodic axes have infinite margins.
+        """
+        values = as_vector("xi", xi, 2)
+        out = np.full((2, 2), np.inf)
+        for k, axis in enumerate(self.axes):
+            if not axis.periodic:
+                out[k] = (values[k] - axis.lower, axis.upper - values[k])
+        return out
+
+    # -- geometry ---------------------------------------------------------------------------
+
+    def evaluate(self, xi: ArrayLike) -> SurfacePoint:
+        """Differential geometry at ``xi`` (point, normal, Gauss frame, curvature...)."""
+        xi = self.wrap(xi)
+        d = self.chart_derivatives(xi)
+        len_u, len_v = float(np.linalg.norm(d.c_u)), float(np.linalg.norm(d.c_v))
+        if len_u < 1e-12 or len_v < 1e-12:
+            raise ChartDomainError(
+                f"{type(self).__name__}: the chart is singular at xi = {xi.tolist()}"
+            )
+        x, y = d.c_u / len_u, d.c_v / len_v
+        m = np.cross(d.c_u, d.c_v)
+        len_m = float(np.linalg.norm(m))
+        n = m / len_m
+        dm = (np.cross(d.c_uu, d.c_v) + np.cross(d.c_u, d.c_uv),
+              np.cross(d.c_uv, d.c_v) + np.cross(d.c_u, d.c_vv))
+        dn = np.column_stack([_tangent_derivative(n, len_m, dm_k) for dm_k in dm])
+        dx = (_tangent_derivative(x, len_u, d.c_uu), _tangent_derivative(x, len_u, d.c_uv))
+        dy = (_tangent_derivative(y, len_v, d.c_uv), _tangent_derivative(y, len_v, d.c_vv))
+        dR = np.array([np.column_stack([dx[k], dy[k], dn[:, k]]) for k in range(2)])
+        M_inv = np.diag([1.0 / len_u, 1.0 / len_v])
+        xy = np.column_stack([x, y])
+        curvature = xy.T @ dn @ M_inv
+        torsion = (y @ np.column_stack(dx) @ M_inv).reshape(1, 2)
+        return SurfacePoint(
+            xi=xi,
+            point=d.c,
+            c_xi=np.column_stack([d.c_u, d.c_v]),
+            normal=n,
+            normal_derivative=dn,
+            gauss_frame=np.column_stack([x, y, n]),
+            gauss_frame_derivative=dR,
+            metric=np.diag([len_u, len_v]),
+            curvature=curvature,
+            torsion=torsion,
+        )
+
+    def point(self, xi: ArrayLike) -> FloatArray:
+        """``c(xi)`` in the object frame (3,)."""
+        return self.chart_derivatives(self.wrap(xi)).c
+
+    def normal(self, xi: ArrayLike) -> FloatArray:
+        """Outward unit normal at ``xi`` (3,)."""
+        return self.evaluate(xi).normal
+
+
+def _zeros3() -> FloatArray:
+    return np.zeros(3)
+
+
+@dataclass(frozen=True)
+class _Segment:
+    """One piece of a rounded rectangle's boundary: a straight flat or a circular arc."""
+
+    start_u: float
+    length: float
+    origin: tuple[float, float]  # start point (flat) or centre (arc)
+    direction: tuple[float, float]  # unit direction (flat) or (start angle, radius) (arc)
+    is_arc: bool
+
+
+class RoundedRectangle(Surface):
+    """A rounded rectangle in the object x-y plane, extruded along the object z axis.
+
+    The boundary curve is C1 (curvature 0 on the flats, ``1/radius`` on the arcs). Chart:
+    ``u`` is the arc length counter-clockwise from ``(half_x + radius, 0)`` (periodic, period
+    the perimeter), ``v`` the height along z in ``[-height/2, height/2]``. The Gauss frame is
+    ``R_co = [t, e_z, n]`` with ``t`` the unit tangent and ``n = t x e_z`` the outward normal.
+
+    Args:
+        flat_half_x: Half-length of the flats parallel to x (m), ``a``.
+        flat_half_y: Half-length of the flats parallel to y (m), ``b``.
+        radius: Corner radius (m), ``r``. Outer half-sizes are ``a + r`` and ``b + r``.
+        height: Extrusion height along z (m).
+    """
+
+    def __init__(self, flat_half_x: float, flat_half_y: float, radius: float, height: float):
+        a = as_scalar("flat_half_x", flat_half_x, nonnegative=True)
+        b = as_scalar("flat_half_y", flat_half_y, nonnegative=True)
+        r = as_scalar("radius", radius, positive=True)
+        h = as_scalar("height", height, positive=True)
+        self.flat_half_x, self.flat_half_y, self.radius, self.height = a, b, r, h
+        quarter = math.pi * r / 2
+        pieces = [  # (length, origin, direction-or-(angle, r), is_arc), counter-clockwise
+            (b, (a + r, 0.0), (0.0, 1.0), False),
+            (quarter, (a, b), (0.0, r), True),
+            (2 * a, (a, b + r), (-1.0, 0.0), False),
+            (quarter, (-a, b), (math.pi / 2, r), True),
+            (2 * b, (-a - r, b), (0.0, -1.0), False),
+            (quarter, (-a, -b), (math.pi, r), True),
+            (2 * a, (-a, -b - r), (1.0, 0.0), False),
+            (quarter, (a, -b), (3 * math.pi / 2, r), True),
+            (b, (a + r, -b), (0.0, 1.0), False),
+        ]
+        segments, u = [], 0.0
+        for length, origin, direction, is_arc in pieces:
+            segments.append(_Segment(u, length, origin, direction, is_arc))
+            u += length
+        self._segments = tuple(s for s in segments if s.length > 0.0)
+        self._starts = np.array([s.start_u for s in self._segments])
+        self.perimeter = u
+        self.axes = (
+            ChartAxis("u", 0.0, self.perimeter, periodic=True),
+            ChartAxis("v", -h / 2, h / 2),
+        )
+
+    def curve(self, u: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Boundary point, unit tangent and tangent derivative ``dt/du`` at arc length ``u`` (2-D)."""
+        index = int(np.searchsorted(self._starts, u, side="right")) - 1
+        seg = self._segments[max(index, 0)]
+        s = u - seg.start_u
+        if not seg.is_arc:
+            direction = np.array(seg.direction)
+            return np.array(seg.origin) + s * direction, direction, np.zeros(2)
+        angle0, r = seg.direction
+        angle = angle0 + s / r
+        radial = np.array([math.cos(angle), math.sin(angle)])
+        tangent = np.array([-radial[1], radial[0]])
+        return np.array(seg.origin) + r * radial, tangent, -radial / r
+
+    def chart_derivatives(self, xi: FloatArray) -> ChartDerivatives:
+        """Chart ``c(u, v) = (p(u), v)`` and its derivatives."""
+        p, t, dt = self.curve(float(xi[0]))
+        return ChartDerivatives(
+            c=np.array([p[0], p[1], xi[1]]),
+            c_u=np.array([t[0], t[1], 0.0]),
+            c_v=np.array([0.0, 0.0, 1.0]),
+            c_uu=np.array([dt[0], dt[1], 0.0]),
+            c_uv=_zeros3(),
+            c_vv=_zeros3(),
+        )
+
+    def project(self, point: ArrayLike) -> FloatArray:
+        """Arc length and height of the boundary point nearest to ``point``."""
+        p = as_vector("point", point, 3)
+        a, b, r = self.flat_half_x, self.flat_half_y, self.radius
+        core = np.clip(p[:2], [-a, -b], [a, b])
+        offset = p[:2] - core
+        dist = float(np.linalg.norm(offset))
+        if dist > 1e-12:
+            boundary = core + r * offset / dist
+        else:  # inside the core rectangle: the nearest flat
+            gaps = [a - p[0], p[0] + a, b - p[1], p[1] + b]  # to x=+a, x=-a, y=+b, y=-b
+            side = int(np.argmin(gaps))
+            boundary = p[:2].copy()
+            boundary[side // 2] = (1 if side % 2 == 0 else -1) * ([a, b][side // 2] + r)
+        v = float(np.clip(p[2], -self.height / 2, self.height / 2))
+        return np.array([self._arc_length(boundary), v])
+
+    def _arc_length(self, boundary: FloatArray) -> float:
+        best, best_u = np.inf, 0.0
+        for seg in self._segments:
+            if seg.is_arc:
+                angle0, r = seg.direction
+                rel = boundary - np.array(seg.origin)
+                angle = (math.atan2(rel[1], rel[0]) - angle0) % (2 * math.pi)
+                s = min(r * angle, seg.length) if angle < math.pi else 0.0
+            else:
+                s = float(np.clip((boundary - np.array(seg.origin)) @ np.array(seg.direction),
+                                  0.0, seg.length))
+            gap = float(np.linalg.norm(self.curve(seg.start_u + s)[0] - boundary))
+            if gap < best:
+                best, best_u = gap, seg.start_u + s
+        return best_u % self.perimeter
+
+    def signed_distance_2d(self, point: ArrayLike) -> float:
+        """Signed distance of an in-plane point to the boundary curve (negative inside)."""
+        p = as_vector("point", point)[:2]
+        a, b, r = self.flat_half_x, self.flat_half_y, self.radius
+        q = np.abs(p) - np.array([a, b])
+        outside = float(np.linalg.norm(np.maximum(q, 0.0)))
+        return outside + min(max(q[0], q[1]), 0.0) - r
+
+
+class Sphere(Surface):
+    """A sphere of radius ``r`` centred at the object origin.
+
+    Chart: longitude ``u`` (periodic, ``[-pi, pi)``) and latitude ``v`` in ``(-pi/2, pi/2)``;
+    ``c = r (cos v cos u, cos v sin u, sin v)``. Singular at the poles.
+    """
+
+    def __init__(self, radius: float):
+        self.radius = as_scalar("radius", radius, positive=True)
+        self.axes = (
+            ChartAxis("u", -math.pi, math.pi, periodic=True),
+            ChartAxis("v", -math.pi / 2, math.pi / 2),
+        )
+
+    def _semi_axes(self) -> tuple[float, float]:
+        return self.radius, self.radius
+
+    def chart_derivatives(self, xi: FloatArray) -> ChartDerivatives:
+        """Spheroidal chart ``(a cos v cos u, a cos v sin u, c sin v)``."""
+        a, c = self._semi_axes()
+        cu, su, cv, sv = math.cos(xi[0]), math.sin(xi[0]), math.cos(xi[1]), math.sin(xi[1])
+        return ChartDerivatives(
+            c=np.array([a * cv * cu, a * cv * su, c * sv]),
+            c_u=np.array([-a * cv * su, a * cv * cu, 0.0]),
+            c_v=np.array([-a * sv * cu, -a * sv * su, c * cv]),
+            c_uu=np.array([-a * cv * cu, -a * cv * su, 0.0]),
+            c_uv=np.array([a * sv * su, -a * sv * cu, 0.0]),
+            c_vv=np.array([-a * cv * cu, -a * cv * su, -c * sv]),
+        )
+
+    def project(self, point: ArrayLike) -> FloatArray:
+        """Longitude and latitude of the radial projection of ``point``."""
+        p = as_vector("point", point, 3)
+        a, c = self._semi_axes()
+        if np.linalg.norm(p) < 1e-12:
+            raise ChartDomainError("cannot project the centre of the surface onto it")
+        return np.array([math.atan2(p[1], p[0]), math.atan2(p[2] / c, math.hypot(p[0], p[1]) / a)])
+
+
+class Spheroid(Sphere):
+    """An ellipsoid of revolution about the object z axis: semi-axes ``a, a, c``.
+
+    The latitude chart is orthogonal (``c_u . c_v = 0``), see :class:`Sphere`. The projection
+    uses the parametric latitude of the scaled point: it is the nearest point only on a sphere,
+    close enough to start a Newton iteration (:meth:`Contact.initialize`).
+    """
+
+    def __init__(self, equatorial_radius: float, polar_radius: float):
+        super().__init__(equatorial_radius)
+        self.polar_radius = as_scalar("polar_radius", polar_radius, positive=True)
+
+    def _semi_axes(self) -> tuple[float, float]:
+        return self.radius, self.polar_radius
+
+
+class Cylinder(Surface):
+    """The lateral surface of a cylinder of radius ``r`` along the object z axis.
+
+    Chart: angle ``u`` (periodic) and height ``v`` in ``[-height/2, height/2]``;
+    ``c = (r cos u, r sin u, v)``; principal curvatures ``1/r`` and 0.
+    """
+
+    def __init__(self, radius: float, height: float):
+        self.radius = as_scalar("radius", radius, positive=True)
+        self.height = as_scalar("height", height, positive=True)
+        self.axes = (
+            ChartAxis("u", -math.pi, math.pi, periodic=True),
+            ChartAxis("v", -self.height / 2, self.height / 2),
+        )
+
+    def chart_derivatives(self, xi: FloatArray) -> ChartDerivatives:
+        """Cylindrical chart and its derivatives."""
+        r = self.radius
+        cu, su = math.cos(xi[0]), math.sin(xi[0])
+        return ChartDerivatives(
+            c=np.array([r * cu, r * su, xi[1]]),
+            c_u=np.array([-r * su, r * cu, 0.0]),
+            c_v=np.array([0.0, 0.0, 1.0]),
+            c_uu=np.array([-r * cu, -r * su, 0.0]),
+            c_uv=_zeros3(),
+            c_vv=_zeros3(),
+        )
+
+    def project(self, point: ArrayLike) -> FloatArray:
+        """Angle and (clamped) height of ``point``."""
+        p = as_vector("point", point, 3)
+        if math.hypot(p[0], p[1]) < 1e-12:
+            raise ChartDomainError("cannot project a point on the cylinder axis onto it")
+        half = self.height / 2
+        return np.array([math.atan2(p[1], p[0]), float(np.clip(p[2], -half, half))])
