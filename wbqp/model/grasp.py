@@ -182,6 +182,26 @@ class Grasp:
                     f"{state.eta[i].tolist()}"
                 )
 
+    def initial_eta(
+        self, q: FloatArray, object_rotation: FloatArray, object_position: FloatArray,
+        previous: FloatArray | None = None,
+    ) -> FloatArray:
+        """Contact variables (N, 5) of every contact from the geometry (MATH.md 1).
+
+        Each contact's ``eta`` is found from its fingertip pose at ``q`` against the object
+        pose (:meth:`Contact.initialize`), starting from ``previous`` where given (so that a
+        re-initialisation stays on the same Euler branch and chart sheet).
+        """
+        self.robot.update(q)
+        eta = np.full((len(self.contacts), 5), np.nan)
+        for i, contact in enumerate(self.contacts):
+            R_F, o_F = self.robot.frame_pose(contact.tip)
+            guess = None
+            if previous is not None and np.all(np.isfinite(previous[i])):
+                guess = previous[i]
+            eta[i] = contact.initialize(R_F, o_F, object_rotation, object_position, guess)
+        return eta
+
     # -- kinematics ---------------------------------------------------------------------------
 
     def evaluate(self, state: SystemState) -> GraspKinematics:
