@@ -1,0 +1,48 @@
+"""Move a fingertip to a target point (the approach phase)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .._validate import as_vector
+from ..model.grasp import Grasp
+from ..model.state import SystemState
+from .base import FloatArray, Task
+
+
+class FingertipPositionTask(Task):
+    """``J_p q~dot = K (p_target - p_tip)`` on the kept rows (world frame).
+
+    Args:
+        tip: Fingertip frame name.
+        target: Target position (3,) (m), world frame; change it with :meth:`set_target`.
+        gain: ``K`` (1/s).
+        rows: Kept coordinates (``(0, 1)`` in the plane).
+        name: Name in the stack (default ``fingertip_<tip>``).
+    """
+
+    def __init__(self, tip: str, target: ArrayLike, gain: float = 10.0,
+                 rows: Sequence[int] = (0, 1, 2), name: str | None = None):
+        super().__init__(name or f"fingertip_{tip}", gain)
+        self.tip = tip
+        self.rows = list(rows)
+        self.target = as_vector("target", target, 3)
+
+    def set_target(self, target: ArrayLike) -> None:
+        """Set a new target position (3,) (m)."""
+        self.target = as_vector("target", target, 3)
+
+    def compute_error(self, grasp: Grasp, state: SystemState) -> FloatArray:
+        """``p_target - p_tip`` (kept rows)."""
+        grasp.robot.update(state.q)
+        return (self.target - grasp.robot.frame_position(self.tip))[self.rows]
+
+    def compute_jacobian(self, grasp: Grasp, state: SystemState) -> FloatArray:
+        """Positional frame Jacobian of the tip over ``q~`` (kept rows)."""
+        grasp.robot.update(state.q)
+        J = np.zeros((len(self.rows), grasp.n))
+        J[:, : grasp.robot.nv] = grasp.robot.frame_jacobian(self.tip)[self.rows]
+        return J

@@ -1,0 +1,63 @@
+"""Keep a finger's manipulability above a threshold (eqs. 24-25)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from .._validate import as_scalar
+from ..model.grasp import Grasp
+from ..model.state import SystemState
+from .base import FloatArray, Task, TaskRows
+
+
+class ManipulabilityTask(Task):
+    """``w_i = sqrt(det(J_i J_i^T)) >= w_bar`` for finger ``tip`` (eq. 24).
+
+    As a QP inequality: ``grad w . qdot >= K (w_bar - w)``, so ``w`` returns above ``w_bar``
+    at rate ``K`` and may not fall below it. For the projection law the task is active while
+    ``w < w_bar`` with error ``w_bar - w`` (the paper's ``sigma_w = (w_bar - w)^2 / 2`` of
+    eq. 25 has the same zero set).
+
+    Args:
+        tip: Fingertip frame of the finger.
+        threshold_m2: ``w_bar`` in m^2 for the 2-row planar Jacobian (m^3 for three rows).
+        gain: ``K`` (1/s).
+        rows: Rows of the positional Jacobian (``(0, 1)`` for the planar case).
+        name: Name in the stack (default ``manipulability_<tip>``).
+    """
+
+    inequality = True
+
+    def __init__(self, tip: str, threshold_m2: float, gain: float = 5.0,
+                 rows: Sequence[int] = (0, 1), name: str | None = None):
+        super().__init__(name or f"manipulability_{tip}", gain)
+        self.tip = tip
+        self.threshold = as_scalar("threshold_m2", threshold_m2, nonnegative=True)
+        self.rows = tuple(rows)
+
+    def value(self, grasp: Grasp, state: SystemState) -> float:
+        """``w_i`` at the state (m^2 for two rows)."""
+        grasp.robot.update(state.q)
+        return grasp.robot.manipulability(self.tip, self.rows)
+
+    def compute_error(self, grasp: Grasp, state: SystemState) -> FloatArray:
+        """``[w_bar - w]``: positive when the finger is below the threshold."""
+        return np.array([self.threshold - self.value(grasp, state)])
+
+    def compute_jacobian(self, grasp: Grasp, state: SystemState) -> FloatArray:
+        """``grad w`` over ``q~`` (1, n); zero on the contact variables."""
+        grasp.robot.update(state.q)
+        J = np.zeros((1, grasp.n))
+        J[0, : grasp.robot.nv] = grasp.robot.manipulability_gradient(self.tip, self.rows)
+        return J
+
+    def compute_rows(self, grasp: Grasp, state: SystemState) -> TaskRows:
+        """``grad w . q~dot >= K (w_bar - w)``."""
+        lower = self.gain * self.compute_error(grasp, state)
+        return TaskRows(self.compute_jacobian(grasp, state), lower, np.full(1, np.inf))
+
+    def is_active(self, grasp: Grasp, state: SystemState) -> bool:
+        """Whether ``w < w_bar``."""
+        return bool(self.compute_error(grasp, state)[0] > 0.0)
