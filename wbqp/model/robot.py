@@ -1,0 +1,720 @@
+"""The robot: Pinocchio model and data, named fingertip and palm frames, finger chains.
+
+A :class:`Robot` wraps one fixed-base Pinocchio model (possibly a tree: several arms, each
+branching into fingers at a palm) and one ``data`` it reuses for every query. Kinematic
+queries work on the configuration of the last :meth:`Robot.update` (initially the neutral
+configuration); each query also accepts ``q=`` as a shortcut for ``update(q)`` followed by
+the query. :meth:`Robot.update` is cheap when called again with an unchanged ``q``.
+
+Conventions: Jacobians are ``LOCAL_WORLD_ALIGNED`` (the velocity of the frame origin and the
+angular velocity, both in world coordinates), rows ``[linear (0:3); angular (3:6)]``, columns
+in velocity (``v``) order. For the 1-DOF joints of wbqp's robots, ``q`` and ``v`` indices
+coincide. Lengths in m, angles in rad.
+
+The extended finger ``i`` of the paper is the chain of all joints supporting fingertip frame
+``i`` (arm and finger joints); its positional Jacobian ``J_i`` and manipulability
+``w_i = sqrt(det(J_i J_i^T))`` are those of eq. 24.
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.resources
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike
+
+from .._validate import FloatArray, as_vector
+from ..errors import (
+    InvalidInput,
+    ModelFileError,
+    UnknownFrame,
+    UnknownJoint,
+    UnknownRobot,
+)
+
+__all__ = ["BUNDLED_ROBOTS", "BundledRobot", "Robot"]
+
+IntArray = np.ndarray[Any, np.dtype[np.intp]]
+
+_TWIST_ROWS = 6
+
+
+@dataclass(frozen=True)
+class BundledRobot:
+    """A robot description shipped in ``wbqp.robots``.
+
+    Attributes:
+        relative_path: Path of the URDF inside the ``robots/`` directory.
+        fingertips: Default fingertip frame names.
+        palms: Default palm frame names.
+    """
+
+    relative_path: str
+    fingertips: tuple[str, ...]
+    palms: tuple[str, ...]
+
+
+BUNDLED_ROBOTS: dict[str, BundledRobot] = {
+    "planar_bimanual": BundledRobot(
+        "planar_bimanual/planar_bimanual.urdf",
+        ("tip_1", "tip_2", "tip_3", "tip_4"),
+        ("palm_A", "palm_B"),
+    ),
+}
+
+
+@dataclass(frozen=True)
+class _RowPlan:
+    """Precomputed index arrays for one (frame, rows) Jacobian restriction."""
+
+    chain: IntArray  # v indices of the chain, ascending
+    rows: IntArray  # selected rows of the 6-row twist Jacobian
+    lin_rows: IntArray  # positions (in `rows`) of linear rows, and their axes 0..2
+    lin_axes: IntArray
+    ang_rows: IntArray  # positions of angular rows, and their axes 0..2
+    ang_axes: IntArray
+    lower: IntArray  # (n, n): min(j, k) over chain positions
+    upper: IntArray  # (n, n): max(j, k)
+    strictly_below: FloatArray  # (n, n): 1 where k < j (column j, derivative k)
+    multi_dof_joint: str | None  # a joint of the chain with nv != 1, if any
+    partial_sums: FloatArray  # (3n, 2n) 0/1 blocks [[j<k, 0], [0, j>=k], [0, j>k]]
+    lin_axes_tuple: tuple[int, ...]
+    ang_axes_tuple: tuple[int, ...]
+
+
+class Robot:
+    """A fixed-base robot with named fingertip and palm frames.
+
+    Attributes:
+        model: The Pinocchio model (read-only by convention).
+        data: The Pinocchio data every query reuses (holds the last :meth:`update`).
+        collision_model: Collision geometry, if loaded.
+        urdf_path: The description file the model came from, if any.
+        name: A label for messages and summaries.
+        nq: Dimension of the configuration vector.
+        nv: Dimension of the velocity vector.
+        joint_names: Names of the moving joints, in configuration order.
+        lower_limits: Lower position limits, shape (nq,) [rad or m].
+        upper_limits: Upper position limits, shape (nq,) [rad or m].
+        velocity_limits: Velocity limits, shape (nv,) [rad/s or m/s].
+        fingertips: Fingertip frame names.
+        palms: Palm frame names.
+    """
+
+    def __init__(
+        self,
+        model: pin.Model,
+        fingertips: Sequence[str],
+        palms: Sequence[str] = (),
+        collision_model: pin.GeometryModel | None = None,
+        urdf_path: Path | None = None,
+        name: str = "robot",
+    ):
+        """Wrap a Pinocchio model.
+
+        Args:
+            model: A fixed-base Pinocchio model.
+            fingertips: Names of the fingertip frames (the rigid fingertip points).
+            palms: Names of the palm frames (the branch points of the grippers).
+            collision_model: Collision geometry matching ``model``, if any.
+            urdf_path: The file the model was built from, if any.
+            name: A label for messages and summaries.
+
+        Raises:
+            UnknownFrame: if a fingertip or palm frame is not in the model.
+        """
+        self.model = model
+        self.data = model.createData()
+        self.collision_model = collision_model
+        self.urdf_path = urdf_path
+        self.name = name
+        self.nq: int = int(model.nq)
+        self.nv: int = int(model.nv)
+        self.joint_names: list[str] = [str(n) for n in list(model.names)[1:]]
+        self.lower_limits: FloatArray = np.array(model.lowerPositionLimit, dtype=float)
+        self.upper_limits: FloatArray = np.array(model.upperPositionLimit, dtype=float)
+        self.velocity_limits: FloatArray = np.array(model.velocityLimit, dtype=float)
+
+        self._frame_ids: dict[str, int] = {}
+        for index, frame in enumerate(model.frames):
+            self._frame_ids.setdefault(str(frame.name), index)  # first match, as getFrameId
+        self._joint_ids: dict[str, int] = {n: j for j, n in enumerate(self.joint_names, start=1)}
+
+        self.fingertips: tuple[str, ...] = tuple(str(t) for t in fingertips)
+        self.palms: tuple[str, ...] = tuple(str(p) for p in palms)
+        for frame_name in (*self.fingertips, *self.palms):
+            self.frame_id(frame_name)
+
+        self._chains: dict[str, IntArray] = {}
+        self._plans: dict[tuple[str, tuple[int, ...]], _RowPlan] = {}
+        self._q: FloatArray = np.empty(self.nq)
+        self._q_valid = False
+        self.update(self.neutral())
+
+    # ----------------------------------------------------------------------------- loading
+
+    @classmethod
+    def from_urdf(
+        cls,
+        path: str | Path,
+        fingertips: Sequence[str],
+        palms: Sequence[str] = (),
+        *,
+        package_dirs: Sequence[str | Path] = (),
+        load_collision: bool = True,
+        name: str | None = None,
+    ) -> Robot:
+        """Build a robot from a URDF file.
+
+        Args:
+            path: The URDF file.
+            fingertips: Fingertip frame names.
+            palms: Palm frame names.
+            package_dirs: Directories that resolve ``package://`` mesh URIs.
+            load_collision: Also build the collision geometry (needs the meshes, if any).
+            name: Label; defaults to the file's stem.
+
+        Raises:
+            ModelFileError: if the file is missing or cannot be parsed (the message names it).
+            UnknownFrame: if a fingertip or palm frame is not in the model.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise ModelFileError(f"robot description not found: {path}")
+        try:
+            model = pin.buildModelFromUrdf(str(path))
+        except (ValueError, RuntimeError) as exc:
+            raise ModelFileError(f"cannot parse robot description {path}: {exc}") from exc
+        collision_model = None
+        if load_collision:
+            try:
+                collision_model = pin.buildGeomFromUrdf(
+                    model,
+                    str(path),
+                    pin.GeometryType.COLLISION,
+                    package_dirs=[str(d) for d in package_dirs],
+                )
+            except (ValueError, RuntimeError) as exc:
+                raise ModelFileError(f"cannot load collision geometry of {path}: {exc}") from exc
+        return cls(
+            model,
+            fingertips,
+            palms,
+            collision_model=collision_model,
+            urdf_path=path,
+            name=name if name is not None else path.stem,
+        )
+
+    @classmethod
+    def load(
+        cls,
+        name: str,
+        *,
+        fingertips: Sequence[str] | None = None,
+        palms: Sequence[str] | None = None,
+    ) -> Robot:
+        """Load a bundled robot by name, or else an example-robot-data robot.
+
+        Bundled robots (:data:`BUNDLED_ROBOTS`) come with default fingertip and palm frames
+        (``planar_bimanual``: ``tip_1``..``tip_4``, ``palm_A``, ``palm_B``); passing
+        ``fingertips``/``palms`` overrides them. For an ``example_robot_data`` robot the
+        fingertips must be given.
+
+        Args:
+            name: Robot name.
+            fingertips: Fingertip frame names (required for example-robot-data robots).
+            palms: Palm frame names.
+
+        Raises:
+            UnknownRobot: if the name is neither bundled nor loadable by example-robot-data
+                (the message lists the bundled names).
+            InvalidInput: if an example-robot-data robot is asked for without fingertips.
+            ModelFileError: if a bundled file is missing or unparsable.
+        """
+        bundled = BUNDLED_ROBOTS.get(name)
+        if bundled is not None:
+            return cls.from_urdf(
+                _bundled_path(bundled.relative_path),
+                bundled.fingertips if fingertips is None else fingertips,
+                bundled.palms if palms is None else palms,
+                name=name,
+            )
+        try:
+            erd = importlib.import_module("example_robot_data")
+        except ImportError:
+            raise UnknownRobot(name, BUNDLED_ROBOTS) from None
+        try:
+            wrapper = erd.load(name)
+        except Exception as exc:  # example_robot_data raises various types for unknown names
+            raise UnknownRobot(name, BUNDLED_ROBOTS) from exc
+        if fingertips is None:
+            raise InvalidInput(f"fingertips must be given for example-robot-data robot {name!r}")
+        urdf = getattr(wrapper, "urdf", None)
+        return cls(
+            wrapper.model,
+            fingertips,
+            () if palms is None else palms,
+            collision_model=getattr(wrapper, "collision_model", None),
+            urdf_path=Path(urdf) if isinstance(urdf, str) and Path(urdf).is_file() else None,
+            name=name,
+        )
+
+    # ------------------------------------------------------------------------------- names
+
+    def frame_id(self, name: str) -> int:
+        """Index of a frame in ``model.frames``.
+
+        Raises:
+            UnknownFrame: if there is no such frame (lists the known frames).
+        """
+        try:
+            return self._frame_ids[name]
+        except (KeyError, TypeError):
+            raise UnknownFrame(name, self._frame_ids) from None
+
+    def joint_index(self, name: str) -> int:
+        """Index of a 1-DOF joint's coordinate in ``v`` (equal to its index in ``q`` here).
+
+        Raises:
+            UnknownJoint: if there is no such moving joint (lists the known joints).
+        """
+        try:
+            joint_id = self._joint_ids[name]
+        except (KeyError, TypeError):
+            raise UnknownJoint(name, self.joint_names) from None
+        return int(self.model.joints[joint_id].idx_v)
+
+    def chain_indices(self, tip: str) -> IntArray:
+        """Velocity indices of all joints supporting a frame (arm and finger), ascending.
+
+        This is the extended finger of the paper: ``J_i`` of eq. 24 is the frame's
+        positional Jacobian restricted to these columns. Do not modify the returned array.
+
+        Raises:
+            UnknownFrame: if there is no such frame.
+        """
+        chain = self._chains.get(tip)
+        if chain is None:
+            joint_id = int(self.model.frames[self.frame_id(tip)].parentJoint)
+            columns: list[int] = []
+            for support in list(self.model.supports[joint_id])[1:]:
+                joint = self.model.joints[support]
+                columns.extend(range(int(joint.idx_v), int(joint.idx_v) + int(joint.nv)))
+            chain = np.array(sorted(columns), dtype=np.intp)
+            chain.setflags(write=False)
+            self._chains[tip] = chain
+        return chain
+
+    def palm_of(self, tip: str) -> str | None:
+        """The palm frame on a fingertip's chain, or None if no palm is on it.
+
+        A palm is on the chain when its supporting joints are a prefix of the tip's. If
+        several palms qualify, the one with the longest chain (closest to the tip) is returned.
+
+        Raises:
+            UnknownFrame: if there is no such frame.
+        """
+        tip_chain = self.chain_indices(tip)
+        best: str | None = None
+        best_length = -1
+        for palm in self.palms:
+            palm_chain = self.chain_indices(palm)
+            n = palm_chain.size
+            if (
+                n <= tip_chain.size
+                and np.array_equal(tip_chain[:n], palm_chain)
+                and n > best_length
+            ):
+                best, best_length = palm, n
+        return best
+
+    # -------------------------------------------------------------------------- kinematics
+
+    def neutral(self) -> FloatArray:
+        """The neutral configuration (zeros for revolute joints), shape (nq,)."""
+        return np.array(pin.neutral(self.model), dtype=float)
+
+    def update(self, q: ArrayLike) -> None:
+        """Compute the kinematics every query reads: placements, frames, joint Jacobians.
+
+        Runs ``computeJointJacobians`` (which includes the forward kinematics) and
+        ``updateFramePlacements`` on the shared ``data``. Does nothing when ``q`` equals the
+        configuration of the previous call (a copy is kept). If you run Pinocchio
+        algorithms on :attr:`data` yourself, call :meth:`invalidate` afterwards.
+
+        Args:
+            q: Configuration, shape (nq,).
+
+        Raises:
+            InvalidInput: if ``q`` has the wrong shape or a non-finite entry.
+        """
+        q = as_vector("q", q, self.nq)
+        if self._q_valid and np.array_equal(q, self._q):
+            return
+        pin.computeJointJacobians(self.model, self.data, q)
+        pin.updateFramePlacements(self.model, self.data)
+        np.copyto(self._q, q)
+        self._q_valid = True
+
+    def invalidate(self) -> None:
+        """Forget the cached configuration: the next :meth:`update` recomputes everything."""
+        self._q_valid = False
+
+    @property
+    def q(self) -> FloatArray:
+        """A copy of the configuration of the last :meth:`update`, shape (nq,)."""
+        return self._q.copy()
+
+    def frame_pose(self, name: str, q: ArrayLike | None = None) -> tuple[FloatArray, FloatArray]:
+        """World pose of a frame at the last update (or at ``q``, if given).
+
+        Returns:
+            ``(R, p)``: rotation (3, 3) and position (3,) in the world frame, both copies.
+
+        Raises:
+            UnknownFrame: if there is no such frame.
+        """
+        placement = self._placement(name, q)
+        return np.array(placement.rotation), np.array(placement.translation)
+
+    def frame_position(self, name: str, q: ArrayLike | None = None) -> FloatArray:
+        """World position (3,) of a frame origin at the last update (or at ``q``) [m]."""
+        return np.array(self._placement(name, q).translation)
+
+    def frame_jacobian(self, name: str, q: ArrayLike | None = None) -> FloatArray:
+        """Frame Jacobian at the last update (or at ``q``), ``LOCAL_WORLD_ALIGNED``.
+
+        Returns:
+            ``J`` of shape (6, nv) with ``[v; omega] = J qdot``: the velocity of the frame
+            origin and the angular velocity, both in world coordinates.
+        """
+        if q is not None:
+            self.update(q)
+        frame_id = self.frame_id(name)
+        return np.asarray(
+            pin.getFrameJacobian(self.model, self.data, frame_id, pin.LOCAL_WORLD_ALIGNED)
+        )
+
+    def finger_position_jacobian(
+        self, tip: str, rows: Sequence[int] = (0, 1, 2), q: ArrayLike | None = None
+    ) -> FloatArray:
+        """Jacobian ``J_i`` of extended finger ``i`` (eq. 24): selected rows, chain columns.
+
+        Args:
+            tip: Fingertip (or any) frame name.
+            rows: Rows of the 6-row ``LOCAL_WORLD_ALIGNED`` frame Jacobian to keep (0-2
+                linear x, y, z; 3-5 angular). ``(0, 1)`` is the planar positional Jacobian.
+            q: Optional configuration to update to first.
+
+        Returns:
+            Array of shape (len(rows), len(chain_indices(tip))).
+        """
+        if q is not None:
+            self.update(q)
+        plan = self._plan(tip, rows)
+        J = self.frame_jacobian(tip)
+        return J[plan.rows[:, None], plan.chain[None, :]]
+
+    def manipulability(
+        self, tip: str, rows: Sequence[int] = (0, 1, 2), q: ArrayLike | None = None
+    ) -> float:
+        """Manipulability ``w_i = sqrt(det(J_i J_i^T))`` of extended finger ``i`` (eq. 24).
+
+        Units: the product of the singular values of ``J_i`` (m^len(rows) for linear rows of
+        a revolute chain). Round-off that makes ``det`` slightly negative gives 0.
+        """
+        J = self.finger_position_jacobian(tip, rows, q)
+        return float(np.sqrt(max(_det_and_inverse(J @ J.T, invert=False)[0], 0.0)))
+
+    def manipulability_gradient(
+        self,
+        tip: str,
+        rows: Sequence[int] = (0, 1, 2),
+        q: ArrayLike | None = None,
+        *,
+        min_manipulability: float = 1e-12,
+    ) -> FloatArray:
+        """Exact gradient ``dw_i/dq`` of the manipulability of eq. 24, shape (nv,).
+
+        With ``A = J J^T`` and ``J = J_i``,
+        ``dw/dq_k = w tr(A^-1 (dJ/dq_k) J^T) = w sum_{r,j} (dJ/dq_k)[r, j] (A^-1 J)[r, j]``.
+        ``dJ/dq_k`` is exact: for chain positions ``j, k`` with world joint twists
+        ``(v_j, omega_j)`` and frame origin ``p``, the point Jacobian column
+        ``Jp_j = v_j + omega_j x p`` has ``d Jp_j / d q_k = omega_min(j,k) x Jp_max(j,k)``
+        (symmetric in j, k) and the angular column ``omega_j`` has
+        ``d omega_j / d q_k = omega_k x omega_j`` for ``k < j`` and 0 otherwise. This holds
+        for chains of 1-DOF joints (revolute, prismatic). Entries off the chain are zero.
+
+        The contraction is done in O(n) rather than through the (m, n, n) tensor: with
+        ``P = A^-1 J`` lifted to 3-vectors ``E_j`` (linear rows) and ``F_j`` (angular rows),
+        ``dw/dq_k = w [Jp_k . sum_{j<k} E_j x omega_j + omega_k . (sum_{j>=k} Jp_j x E_j
+        + sum_{j>k} omega_j x F_j)]`` (chain positions are ordered root to tip).
+
+        The gradient of ``w`` does not exist where ``w = 0`` (``w`` behaves like ``|s|``
+        there); below ``min_manipulability`` this method raises instead of returning
+        unbounded values.
+
+        Args:
+            tip: Fingertip (or any) frame name.
+            rows: Rows of the 6-row frame Jacobian, as in :meth:`finger_position_jacobian`.
+            q: Optional configuration to update to first.
+            min_manipulability: Smallest ``w`` for which the gradient is returned.
+
+        Raises:
+            InvalidInput: if ``w < min_manipulability`` (singular configuration) or the chain
+                contains a joint with more than one degree of freedom.
+        """
+        if q is not None:
+            self.update(q)
+        plan = self._plan(tip, rows)
+        if plan.multi_dof_joint is not None:
+            raise InvalidInput(
+                f"the exact Jacobian derivative needs 1-DOF joints; {plan.multi_dof_joint!r} "
+                f"on the chain of {tip!r} is not"
+            )
+        chain_columns = self.frame_jacobian(tip)[:, plan.chain]  # (6, n): [Jp; omega]
+        J = chain_columns[plan.rows]
+        det, A_inv = _det_and_inverse(J @ J.T, invert=True)
+        w = float(np.sqrt(max(det, 0.0)))
+        if not w >= min_manipulability or A_inv is None:
+            raise InvalidInput(
+                f"configuration is singular for frame {tip!r} rows {tuple(plan.rows.tolist())}: "
+                f"w = {w:.3e} < min_manipulability = {min_manipulability:.1e}; "
+                "the gradient of w does not exist there"
+            )
+        n = plan.chain.size
+        lifted = np.zeros((_TWIST_ROWS, n))  # [E; F]: A^-1 J placed on its rows
+        lifted[plan.rows] = A_inv @ J
+        point, angular = chain_columns[:3], chain_columns[3:]
+        # one batched cross product [E x omega | Jp x E | omega x F], (3, 3n), then the three
+        # partial sums over j as one product with the 0/1 matrix plan.partial_sums (3n, 2n):
+        # [sum_{j<k} E_j x omega_j | sum_{j>=k} Jp_j x E_j + sum_{j>k} omega_j x F_j]
+        products = _cross3(
+            np.concatenate((lifted[:3], point, angular), axis=1),
+            np.concatenate((angular, lifted[:3], lifted[3:]), axis=1),
+        )
+        sums = products @ plan.partial_sums
+        terms = (np.concatenate((point, angular), axis=1) * sums).sum(axis=0)
+        gradient = np.zeros(self.nv)
+        gradient[plan.chain] = w * (terms[:n] + terms[n:])
+        return gradient
+
+    def jacobian_derivative(
+        self, tip: str, rows: Sequence[int] = (0, 1, 2), q: ArrayLike | None = None
+    ) -> FloatArray:
+        """Exact derivative of ``J_i`` (eq. 24) with respect to the chain's coordinates.
+
+        Returns:
+            ``dJ`` of shape (len(rows), n, n), ``dJ[:, :, k] = dJ_i/dq_chain[k]`` (see
+            :meth:`manipulability_gradient` for the formula; 1-DOF joints only).
+        """
+        if q is not None:
+            self.update(q)
+        return self._jacobian_derivative(tip, self._plan(tip, rows))[0]
+
+    # ----------------------------------------------------------------------------- summary
+
+    def summary(self) -> str:
+        """A human-readable description: joints with limits, fingertips with chains, palms."""
+        lines = [f"Robot {self.name!r}: nq = {self.nq}, nv = {self.nv}"]
+        if self.urdf_path is not None:
+            lines.append(f"  file: {self.urdf_path}")
+        lines.append("  joints (q order): name [lower, upper] rad, |v| max rad/s")
+        for joint_id, joint_name in enumerate(self.joint_names, start=1):
+            joint = self.model.joints[joint_id]
+            iq, iv = int(joint.idx_q), int(joint.idx_v)
+            lo = self.lower_limits[iq : iq + joint.nq]
+            up = self.upper_limits[iq : iq + joint.nq]
+            vel = self.velocity_limits[iv : iv + joint.nv]
+            lines.append(
+                f"    {iq:3d} {joint_name:<16s} [{_fmt(lo)}, {_fmt(up)}], {_fmt(vel)}"
+                f"  ({joint.shortname()})"
+            )
+        lines.append("  fingertips: frame -> chain (joint names), palm")
+        for tip in self.fingertips:
+            chain_names = ", ".join(self._joint_name_of_v(int(i)) for i in self.chain_indices(tip))
+            lines.append(f"    {tip}: [{chain_names}], palm: {self.palm_of(tip)}")
+        lines.append(f"  palms: {', '.join(self.palms) if self.palms else 'none'}")
+        return "\n".join(lines)
+
+    def __repr__(self) -> str:
+        return (
+            f"Robot(name={self.name!r}, nq={self.nq}, fingertips={self.fingertips}, "
+            f"palms={self.palms})"
+        )
+
+    # ---------------------------------------------------------------------------- internal
+
+    def _placement(self, name: str, q: ArrayLike | None) -> pin.SE3:
+        if q is not None:
+            self.update(q)
+        return self.data.oMf[self.frame_id(name)]
+
+    def _joint_name_of_v(self, index: int) -> str:
+        for jid in range(1, self.model.njoints):
+            joint = self.model.joints[jid]
+            if int(joint.idx_v) <= index < int(joint.idx_v) + int(joint.nv):
+                return str(self.model.names[jid])
+        return f"v[{index}]"
+
+    def _plan(self, tip: str, rows: Sequence[int]) -> _RowPlan:
+        key = (tip, tuple(int(r) for r in rows))
+        plan = self._plans.get(key)
+        if plan is not None:
+            return plan
+        row_array = np.array(key[1], dtype=np.intp)
+        if (
+            row_array.ndim != 1
+            or row_array.size == 0
+            or np.any(row_array < 0)
+            or np.any(row_array >= _TWIST_ROWS)
+            or np.unique(row_array).size != row_array.size
+        ):
+            raise InvalidInput(f"rows must be distinct indices in 0..5, got {key[1]}")
+        chain = self.chain_indices(tip)
+        n = chain.size
+        positions = np.arange(n)
+        is_linear = row_array < 3
+        plan = _RowPlan(
+            chain=chain,
+            rows=row_array,
+            lin_rows=np.flatnonzero(is_linear),
+            lin_axes=row_array[is_linear],
+            ang_rows=np.flatnonzero(~is_linear),
+            ang_axes=row_array[~is_linear] - 3,
+            lower=np.minimum.outer(positions, positions),
+            upper=np.maximum.outer(positions, positions),
+            strictly_below=np.tril(np.ones((n, n)), -1),
+            multi_dof_joint=next(iter(self._multi_dof_joints(tip)), None),
+            partial_sums=_partial_sum_matrix(n),
+            lin_axes_tuple=tuple(int(a) for a in row_array[is_linear]),
+            ang_axes_tuple=tuple(int(a) - 3 for a in row_array[~is_linear]),
+        )
+        self._plans[key] = plan
+        return plan
+
+    def _chain_columns(self, tip: str, plan: _RowPlan) -> tuple[FloatArray, FloatArray]:
+        """Point and angular Jacobian columns of the chain, ``(Jp (3, n), omega (3, n))``."""
+        if plan.multi_dof_joint is not None:
+            raise InvalidInput(
+                f"the exact Jacobian derivative needs 1-DOF joints; {plan.multi_dof_joint!r} "
+                f"on the chain of {tip!r} is not"
+            )
+        twists = self.data.J[:, plan.chain]  # world-frame joint twists (6, n), Pinocchio WORLD
+        angular = twists[3:]  # (3, n); twists[:3] is the velocity of the point at the origin
+        origin = self.data.oMf[self.frame_id(tip)].translation
+        point = twists[:3] + _cross3(angular, np.asarray(origin)[:, None])  # v_j + w_j x p
+        return point, angular
+
+    def _jacobian_derivative(self, tip: str, plan: _RowPlan) -> tuple[FloatArray, FloatArray]:
+        """Return ``(dJ (m, n, n), J (m, n))`` for the plan's rows and chain columns."""
+        point, angular = self._chain_columns(tip, plan)
+        m, n = plan.rows.size, plan.chain.size
+        dJ = np.empty((m, n, n))
+        J = np.empty((m, n))
+        if plan.lin_rows.size:
+            # dJp_j/dq_k = w_min(j,k) x Jp_max(j,k), laid out [axis, j, k]
+            dJ[plan.lin_rows] = _cross_axes(
+                angular[:, plan.lower], point[:, plan.upper], plan.lin_axes_tuple
+            )
+            J[plan.lin_rows] = point[plan.lin_axes]
+        if plan.ang_rows.size:
+            # dw_j/dq_k = w_k x w_j for k < j, else 0
+            d_angular = _cross_axes(angular[:, None, :], angular[:, :, None], plan.ang_axes_tuple)
+            d_angular *= plan.strictly_below
+            dJ[plan.ang_rows] = d_angular
+            J[plan.ang_rows] = angular[plan.ang_axes]
+        return dJ, J
+
+    def _multi_dof_joints(self, tip: str) -> Iterable[str]:
+        joint_id = int(self.model.frames[self.frame_id(tip)].parentJoint)
+        for support in list(self.model.supports[joint_id])[1:]:
+            if int(self.model.joints[support].nv) != 1:
+                yield str(self.model.names[support])
+
+
+def _bundled_path(relative_path: str) -> Path:
+    """Locate a bundled description: installed package ``wbqp.robots``, else the source tree."""
+    try:
+        resource = importlib.resources.files("wbqp.robots").joinpath(relative_path)
+        candidate = Path(str(resource))
+        if candidate.is_file():
+            return candidate
+    except (ModuleNotFoundError, TypeError):
+        pass
+    return Path(__file__).resolve().parents[2] / "robots" / relative_path
+
+
+def _cross_axes(a: FloatArray, b: FloatArray, axes: tuple[int, ...]) -> FloatArray:
+    """Selected components of the cross product of 3-vectors stored along axis 0.
+
+    ``a`` and ``b`` have shapes ``(3, ...)`` that broadcast; returns ``(len(axes), ...)``.
+    (``np.cross`` costs ~10x more on these small arrays.)
+    """
+    shape = np.broadcast_shapes(a.shape[1:], b.shape[1:])
+    out = np.empty((len(axes), *shape))
+    for index, axis in enumerate(axes):
+        u, v = (axis + 1) % 3, (axis + 2) % 3
+        np.multiply(a[u], b[v], out=out[index])
+        out[index] -= a[v] * b[u]
+    return out
+
+
+def _cross3(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Cross products of 3-vectors stored as columns: (3, n) x (3, n or 1) -> (3, n)."""
+    a2, b2 = np.concatenate((a, a)), np.concatenate((b, b))  # rows x y z x y z
+    return a2[1:4] * b2[2:5] - a2[2:5] * b2[1:4]
+
+
+def _partial_sum_matrix(n: int) -> FloatArray:
+    """The (3n, 2n) 0/1 matrix of the partial sums in :meth:`Robot.manipulability_gradient`.
+
+    ``[a | b | c] @ M = [sum_{j<k} a_j | sum_{j>=k} b_j + sum_{j>k} c_j]`` for column blocks
+    of width n (j is the row, k the column of each block).
+    """
+    j, k = np.indices((n, n))
+    matrix = np.zeros((3 * n, 2 * n))
+    matrix[:n, :n] = j < k
+    matrix[n : 2 * n, n:] = j >= k
+    matrix[2 * n :, n:] = j > k
+    return matrix
+
+
+def _det_and_inverse(A: FloatArray, *, invert: bool) -> tuple[float, FloatArray | None]:
+    """Determinant and (if asked and det != 0) inverse of a small square matrix.
+
+    Closed forms for sizes 1-3 (the 2 x 2 and 3 x 3 Gram matrices of eq. 24), LAPACK beyond.
+    """
+    m = A.shape[0]
+    if m == 1:
+        det = float(A[0, 0])
+        inverse = np.array([[1.0 / det]]) if invert and det != 0.0 else None
+        return det, inverse
+    if m == 2:
+        (a, b), (c, d) = A.tolist()
+        det = a * d - b * c
+        inverse = np.array([[d, -b], [-c, a]]) / det if invert and det != 0.0 else None
+        return det, inverse
+    if m == 3:
+        (a, b, c), (d, e, f), (g, h, i) = A.tolist()
+        adjugate = np.array(
+            [
+                [e * i - f * h, c * h - b * i, b * f - c * e],
+                [f * g - d * i, a * i - c * g, c * d - a * f],
+                [d * h - e * g, b * g - a * h, a * e - b * d],
+            ]
+        )
+        det = a * (e * i - f * h) + b * (f * g - d * i) + c * (d * h - e * g)
+        return det, (adjugate / det if invert and det != 0.0 else None)
+    det = float(np.linalg.det(A))
+    return det, (np.asarray(np.linalg.inv(A), dtype=np.float64) if invert and det != 0.0 else None)
+
+
+def _fmt(values: FloatArray) -> str:
+    return " ".join(f"{v:+.3f}" for v in values)
