@@ -1,1 +1,22 @@
-"""wbqp.constraints."""
+"""wbqp.constraints: hard velocity rows for the hierarchy and costs for the projection law.
+
+Each constraint gives rows ``lower <= C q~dot <= upper`` (:meth:`Constraint.compute_rows`)
+and a cost ``C(q~) >= 0`` with its exact gradient over ``q~`` (eqs. 15, 21, 27-29).
+"""
+
+from .base import Constraint
+from .contact_domain import ContactDomain
+from .finger_distance import FingerDistance, PairDistance
+from .joint_limits import JointLimits
+from .object_clearance import LinkClearance, ObjectClearance, object_shape
+
+__all__ = [
+    "Constraint",
+    "ContactDomain",
+    "FingerDistance",
+    "JointLimits",
+    "LinkClearance",
+    "ObjectClearance",
+    "PairDistance",
+    "object_shape",
+]

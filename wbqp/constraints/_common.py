@@ -1,0 +1,245 @@
+"""Helpers shared by the constraints: barrier costs, damper gains, collision geometry.
+
+Nothing here is public API. The distance helpers wrap coal (``import coal``) and Pinocchio
+geometry objects so that every constraint queries distances and witness-point Jacobians the
+same way.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from .._validate import FloatArray, as_scalar
+from ..errors import InvalidInput, UnknownFrame
+from ..model.robot import Robot
+
+
+def check_gain(name: str, gain: float) -> float:
+    """A velocity-damper gain in ``(0, 1]`` (fraction of the gap closed per control period)."""
+    value = as_scalar(name, gain, positive=True)
+    if value > 1.0:
+        raise InvalidInput(f"{name} must be in (0, 1], got {value}")
+    return value
+
+
+def check_dt(dt: float) -> float:
+    """A control period ``dt > 0`` (s)."""
+    return as_scalar("dt", dt, positive=True)
+
+
+def inverse_distance_cost(
+    d: FloatArray, safety: float | FloatArray, k: float, floor: float
+) -> tuple[FloatArray, FloatArray]:
+    """Cost ``c = k (d_s - d) / d^2`` for ``d <= d_s``, else 0, and ``dc/dd`` (eqs. 28-29).
+
+    Below ``floor`` (m) the cost continues along its tangent at ``floor`` (finite, C1, still
+    increasing as ``d`` decreases), so that contact or penetration (``d <= 0``) gives a large
+    finite cost instead of a pole. ``dc/dd = k (d - 2 d_s) / d^3`` on ``[floor, d_s]``.
+
+    Args:
+        d: Distances (m), any shape.
+        safety: ``d_s`` (m), > ``floor``; a scalar or one per distance.
+        k: Gain of the cost (m).
+        floor: Distance below which the cost is linearly extended (m), > 0.
+
+    Returns:
+        ``(c, dc/dd)`` with the shape of ``d``.
+    """
+    d = np.asarray(d, dtype=float)
+    inside = d <= safety
+    clamped = np.maximum(d, floor)
+    value = k * (safety - clamped) / clamped**2
+    slope = k * (clamped - 2.0 * safety) / clamped**3
+    value = value + slope * (d - clamped)  # linear extension below the floor (zero above it)
+    return np.where(inside, value, 0.0), np.where(inside, slope, 0.0)
+
+
+def exponential_band_cost(
+    excess: FloatArray, k: float, delta: float
+) -> tuple[FloatArray, FloatArray]:
+    """``c = k (exp(delta e^2) - 1)`` of a signed excess ``e`` beyond a band, and ``dc/de``.
+
+    ``e`` is zero inside the band; the cost and its derivative vanish there (C1 at the limit,
+    unlike the printed eq. 27 ``k exp(..) - 1`` that jumps to ``k - 1``).
+    """
+    excess = np.asarray(excess, dtype=float)
+    growth = np.exp(delta * excess**2)
+    return k * (growth - 1.0), 2.0 * k * delta * excess * growth
+
+
+def band_excess(x: FloatArray, lower: FloatArray, upper: FloatArray) -> FloatArray:
+    """Excess of ``x`` beyond ``[lower, upper]`` (``x - upper`` above, ``x - lower`` below)."""
+    return np.where(x > upper, x - upper, np.where(x < lower, x - lower, 0.0))
+
+
+# ---------------------------------------------------------------------- collision geometry
+
+
+@dataclass(frozen=True)
+class LinkGeometry:
+    """One collision geometry of the robot with what its witness-point Jacobian needs.
+
+    Attributes:
+        name: Geometry object name (``A_finger1_link_1_0``).
+        link: Name of the parent frame (the URDF link, ``A_finger1_link_1``).
+        index: Index in the collision model.
+        joint: Parent joint id.
+        shape: The coal shape used in distance queries.
+        placement: Placement of the shape in the parent joint frame.
+        finger: The fingertip whose finger carries the geometry (None: not a finger link).
+    """
+
+    name: str
+    link: str
+    index: int
+    joint: int
+    shape: Any
+    placement: pin.SE3
+    finger: str | None
+
+
+def finger_joints(robot: Robot, tip: str) -> set[int]:
+    """Velocity indices of the finger's own joints: the tip's chain minus its palm's chain."""
+    chain = {int(i) for i in robot.chain_indices(tip)}
+    palm = robot.palm_of(tip)
+    if palm is not None:
+        chain -= {int(i) for i in robot.chain_indices(palm)}
+    return chain
+
+
+def robot_geometries(robot: Robot, capsules: bool = False) -> list[LinkGeometry]:
+    """Every collision geometry of the robot, tagged with its finger (if any).
+
+    Args:
+        robot: A robot with a collision model.
+        capsules: Replace each cylinder by the capsule of the same radius and length (smooth
+            everywhere, so its distance has a unique witness on the rounded ends).
+
+    Raises:
+        InvalidInput: if the robot has no collision model.
+    """
+    model = robot.collision_model
+    if model is None:
+        raise InvalidInput(f"robot {robot.name!r} has no collision model")
+    fingers = {tip: finger_joints(robot, tip) for tip in robot.fingertips}
+    out = []
+    for index, geometry in enumerate(model.geometryObjects):
+        joint = int(geometry.parentJoint)
+        link = str(robot.model.frames[int(geometry.parentFrame)].name)
+        shape = geometry.geometry
+        if capsules and isinstance(shape, coal.Cylinder):
+            shape = coal.Capsule(float(shape.radius), 2.0 * float(shape.halfLength))
+        finger = None
+        if joint > 0:
+            v = int(robot.model.joints[joint].idx_v)
+            finger = next((tip for tip, joints in fingers.items() if v in joints), None)
+        out.append(
+            LinkGeometry(
+                str(geometry.name), link, index, joint, shape, geometry.placement.copy(), finger
+            )
+        )
+    return out
+
+
+def finger_link_geometries(robot: Robot, capsules: bool = False) -> list[LinkGeometry]:
+    """The geometries on fingers' own joints, pads (geometry on a fingertip frame) excluded."""
+    return [
+        g
+        for g in robot_geometries(robot, capsules)
+        if g.finger is not None and g.link not in robot.fingertips
+    ]
+
+
+def select_geometries(robot: Robot, names: list[str] | tuple[str, ...]) -> list[LinkGeometry]:
+    """Geometries named by geometry-object name or by link (frame) name.
+
+    Raises:
+        UnknownFrame: naming the first name that matches neither (lists the known names).
+    """
+    every = robot_geometries(robot)
+    chosen: list[LinkGeometry] = []
+    for name in names:
+        matches = [g for g in every if name in (g.name, g.link)]
+        if not matches:
+            raise UnknownFrame(name, sorted({g.link for g in every} | {g.name for g in every}))
+        chosen.extend(g for g in matches if g not in chosen)
+    return chosen
+
+
+def geometry_transform(robot: Robot, geometry: LinkGeometry) -> tuple[coal.Transform3s, pin.SE3]:
+    """World placement of a geometry at the last update (as ``updateGeometryPlacements``)."""
+    placement = robot.data.oMi[geometry.joint] * geometry.placement
+    return coal.Transform3s(placement.rotation, placement.translation), placement
+
+
+def point_jacobian(robot: Robot, geometry: LinkGeometry, point: FloatArray) -> FloatArray:
+    """Positional Jacobian (3, nv) of a point rigidly attached to the geometry's parent joint.
+
+    ``J_p(w) = J_v - S(w - o_j) J_omega`` from the joint's ``LOCAL_WORLD_ALIGNED`` Jacobian
+    at its origin ``o_j``.
+    """
+    J = pin.getJointJacobian(robot.model, robot.data, geometry.joint, pin.LOCAL_WORLD_ALIGNED)
+    r = point - robot.data.oMi[geometry.joint].translation
+    return np.asarray(J[:3] - skew3(r) @ J[3:], dtype=float)
+
+
+def directional_point_gradient(
+    robot: Robot, geometry: LinkGeometry, point: FloatArray, direction: FloatArray
+) -> FloatArray:
+    """``direction^T J_p(w)`` (nv,) without forming ``J_p``: ``n^T J_v + (r x n)^T J_omega``."""
+    J = pin.getJointJacobian(robot.model, robot.data, geometry.joint, pin.LOCAL_WORLD_ALIGNED)
+    r = point - robot.data.oMi[geometry.joint].translation
+    return np.asarray(direction @ J[:3] + cross3(r, direction) @ J[3:], dtype=float)
+
+
+def cross3(a: FloatArray, b: FloatArray) -> FloatArray:
+    """Cross product of two 3-vectors (``np.cross`` costs ~10x more on these)."""
+    return np.array(
+        [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+    )
+
+
+def skew3(a: FloatArray) -> FloatArray:
+    """Skew matrix ``S(a)`` with ``S(a) b = a x b``."""
+    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+
+
+class DistanceQuery:
+    """A reusable coal signed-distance query (request and result allocated once)."""
+
+    def __init__(self) -> None:
+        self.request = coal.DistanceRequest()
+        self.request.enable_signed_distance = True
+        self.result = coal.DistanceResult()
+
+    def __call__(
+        self,
+        shape_1: Any,
+        transform_1: coal.Transform3s,
+        shape_2: Any,
+        transform_2: coal.Transform3s,
+    ) -> tuple[float, FloatArray, FloatArray, FloatArray]:
+        """Signed distance, witness points on shapes 1 and 2, and unit normal from 1 to 2.
+
+        ``d`` grows at rate ``n . (v_2 - v_1)`` when the witness points move with velocities
+        ``v_1``, ``v_2`` (also when the shapes overlap and ``d < 0``).
+        """
+        self.result.clear()
+        d = coal.distance(shape_1, transform_1, shape_2, transform_2, self.request, self.result)
+        p1 = np.array(self.result.getNearestPoint1(), dtype=float)
+        p2 = np.array(self.result.getNearestPoint2(), dtype=float)
+        normal = np.array(self.result.normal, dtype=float)
+        length = float(np.linalg.norm(normal))
+        if not math.isfinite(length) or length < 1e-12:
+            gap = p2 - p1
+            length = float(np.linalg.norm(gap))
+            normal = gap / length if length > 1e-12 else np.array([1.0, 0.0, 0.0])
+        else:
+            normal = normal / length
+        return float(d), p1, p2, normal

@@ -1,0 +1,290 @@
+"""Finger-finger distances: velocity-damper rows and the cost of eqs. 28-29."""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable, Sequence
+from functools import partial
+
+import numpy as np
+
+from .._validate import FloatArray, as_scalar
+from ..errors import InvalidInput, UnknownFrame
+from ..model.grasp import Grasp
+from ..model.robot import Robot
+from ..model.state import SystemState
+from ..tasks.base import TaskRows
+from ._common import (
+    DistanceQuery,
+    LinkGeometry,
+    check_dt,
+    check_gain,
+    directional_point_gradient,
+    finger_link_geometries,
+    geometry_transform,
+    inverse_distance_cost,
+)
+from .base import Constraint
+
+
+class PairDistance:
+    """Distance of one pair at one state; its gradient is computed on first access.
+
+    Attributes:
+        label: ``"tip_1/tip_3"`` or ``"A_finger1_link_2_0/B_finger2_link_2_0"``.
+        distance: ``d`` (m), signed for link capsules (negative when they overlap).
+        safety: Safety distance of the pair (m).
+        normal: Unit vector ``n`` along which ``d`` grows (world).
+    """
+
+    __slots__ = ("_gradient", "_make_gradient", "distance", "label", "normal", "safety")
+
+    def __init__(
+        self,
+        label: str,
+        distance: float,
+        safety: float,
+        normal: FloatArray,
+        make_gradient: Callable[[bool], FloatArray],
+    ):
+        self.label = label
+        self.distance = distance
+        self.safety = safety
+        self.normal = normal
+        self._make_gradient = make_gradient
+        self._gradient: FloatArray | None = None
+
+    @property
+    def gradient(self) -> FloatArray:
+        """``dd/dq~`` (n,) ``= n^T (J_p(a) - J_p(b))`` on the joint columns, 0 on ``eta``."""
+        return self.evaluate_gradient()
+
+    def evaluate_gradient(self, update: bool = True) -> FloatArray:
+        """The gradient, computed once (``update=False``: the robot is at the pair's state)."""
+        if self._gradient is None:
+            self._gradient = self._make_gradient(update)
+        return self._gradient
+
+    def __repr__(self) -> str:
+        return f"PairDistance({self.label!r}, distance={self.distance:.6g})"
+
+
+class FingerDistance(Constraint):
+    """Keep fingertips (and optionally finger links) of different fingers apart.
+
+    For a pair of fingertips ``a``, ``b`` (pad centres, ``Robot.frame_position``),
+    ``d = |p_a - p_b|`` and ``n = (p_a - p_b) / d``; ``dd/dq = n^T (J_p(a) - J_p(b))``.
+
+    Hard rows (velocity damper), one per pair with ``d < d_s + influence_margin``:
+    ``n^T (J_p(a) - J_p(b)) qdot >= -gain (d - d_s) / dt``: the pair may approach the safety
+    distance by at most the fraction ``gain`` of the remaining gap per control period, and
+    is pushed apart (positive lower bound) once inside it. ``eta`` columns are zero.
+
+    Cost (eqs. 28-29): ``c = k (d_s - d) / d^2`` for ``d <= d_s``, else 0, summed over pairs;
+    continuous at ``d_s`` (where ``c = 0``). Below ``cost_floor`` it continues along its
+    tangent (finite, C1) instead of the pole at ``d = 0``. Gradient:
+    ``dc/dd = k (d - 2 d_s) / d^3`` times ``dd/dq~``.
+
+    With ``use_link_capsules``, every pair of finger links (pads excluded) on different
+    fingers also gets a row and a cost of the same form with ``link_safety_distance``:
+    ``d`` is coal's signed distance between the links' capsules (the URDF cylinders with
+    hemispherical ends), ``n`` its normal and the rows use the point Jacobians of the witness
+    points. Pairs of links hinged at the same joint (the two proximal links of one palm,
+    which always touch) are skipped. The gradient is exact for the witness-point model
+    (``dd = n^T (v_w1 - v_w2)``, exact where the witness points are unique).
+
+    Args:
+        pairs: Fingertip frame pairs; default: every pair of ``robot.fingertips``.
+        safety_distance: ``d_s`` (m) of the fingertip pairs, > 0 (CASE_STUDY: 0.05).
+        k: Cost gain (m), eqs. 28-29.
+        gain: Damper gain in (0, 1].
+        weight: ``gamma_c`` in ``C_Sigma`` (eq. 15).
+        use_link_capsules: Also constrain finger-link capsules of different fingers.
+        name: Name in the stack.
+        influence_margin: A pair gets a row when ``d < d_s + influence_margin`` (m), >= 0.
+        link_safety_distance: Safety distance of link capsules (m), > 0.
+        cost_floor: Distance below which the cost is linearly extended (m), in (0, d_s).
+
+    Raises:
+        InvalidInput: on a non-positive distance or gain, a pair of a frame with itself.
+        UnknownFrame: (at the first use) on a pair naming a frame that is not a fingertip.
+    """
+
+    def __init__(
+        self,
+        pairs: Sequence[tuple[str, str]] | None = None,
+        safety_distance: float = 0.05,
+        k: float = 1.0,
+        gain: float = 0.2,
+        weight: float = 1.0,
+        use_link_capsules: bool = False,
+        name: str = "finger_distance",
+        influence_margin: float = 0.02,
+        link_safety_distance: float = 0.005,
+        cost_floor: float = 1e-3,
+    ):
+        super().__init__(name, weight)
+        self.pairs = None if pairs is None else tuple((str(a), str(b)) for a, b in pairs)
+        for a, b in self.pairs or ():
+            if a == b:
+                raise InvalidInput(f"{name}: pair ({a!r}, {b!r}) names one frame twice")
+        self.safety_distance = as_scalar(f"{name}.safety_distance", safety_distance, positive=True)
+        self.k = as_scalar(f"{name}.k", k, nonnegative=True)
+        self.gain = check_gain(f"{name}.gain", gain)
+        self.use_link_capsules = bool(use_link_capsules)
+        self.influence_margin = as_scalar(
+            f"{name}.influence_margin", influence_margin, nonnegative=True
+        )
+        self.link_safety_distance = as_scalar(
+            f"{name}.link_safety_distance", link_safety_distance, positive=True
+        )
+        self.cost_floor = as_scalar(f"{name}.cost_floor", cost_floor, positive=True)
+        if self.cost_floor >= min(self.safety_distance, self.link_safety_distance):
+            raise InvalidInput(
+                f"{name}.cost_floor must be below the safety distances, got {self.cost_floor}"
+            )
+        self._query = DistanceQuery()
+        self._plan_for: int | None = None
+        self._tip_pairs: tuple[tuple[str, str], ...] = ()
+        self._link_pairs: tuple[tuple[LinkGeometry, LinkGeometry], ...] = ()
+
+    # -------------------------------------------------------------------------------- plan
+
+    def _plan(self, robot: Robot) -> None:
+        if self._plan_for == id(robot):
+            return
+        if self.pairs is None:
+            tip_pairs = tuple(itertools.combinations(robot.fingertips, 2))
+        else:
+            for a, b in self.pairs:
+                for tip in (a, b):
+                    if tip not in robot.fingertips:
+                        raise UnknownFrame(tip, robot.fingertips)
+            tip_pairs = self.pairs
+        link_pairs: list[tuple[LinkGeometry, LinkGeometry]] = []
+        if self.use_link_capsules:
+            links = finger_link_geometries(robot, capsules=True)
+            parents = robot.model.parents
+            for g1, g2 in itertools.combinations(links, 2):
+                if g1.finger == g2.finger:
+                    continue
+                if int(parents[g1.joint]) == int(parents[g2.joint]):
+                    continue  # both hinged at the same body: they touch at the hinge
+                link_pairs.append((g1, g2))
+        self._tip_pairs, self._link_pairs = tip_pairs, tuple(link_pairs)
+        self._plan_for = id(robot)
+
+    def distances(self, grasp: Grasp, state: SystemState) -> tuple[PairDistance, ...]:
+        """Distances and their gradients over ``q~`` of every pair (cached in ``state``)."""
+        key = f"constraint:{id(self)}"
+        cached = state.cache.get(key)
+        if cached is not None and cached[0] is grasp:
+            return cached[1]
+        robot = grasp.robot
+        self._plan(robot)
+        robot.update(state.q)
+        q, n_ext = state.q, grasp.n
+        out = []
+        positions = {tip: robot.frame_position(tip) for pair in self._tip_pairs for tip in pair}
+        for a, b in self._tip_pairs:
+            gap = positions[a] - positions[b]
+            d = float(np.linalg.norm(gap))
+            n = gap / d if d > 1e-12 else np.array([1.0, 0.0, 0.0])
+            out.append(
+                PairDistance(
+                    f"{a}/{b}",
+                    d,
+                    self.safety_distance,
+                    n,
+                    partial(_tip_gradient, robot, q, n_ext, a, b, n),
+                )
+            )
+        if self._link_pairs:
+            transforms = {}
+            for pair in self._link_pairs:
+                for g in pair:
+                    if g.index not in transforms:
+                        transforms[g.index] = geometry_transform(robot, g)[0]
+            for g1, g2 in self._link_pairs:
+                d, w1, w2, n = self._query(
+                    g1.shape, transforms[g1.index], g2.shape, transforms[g2.index]
+                )
+                out.append(
+                    PairDistance(
+                        f"{g2.name}/{g1.name}",
+                        d,
+                        self.link_safety_distance,
+                        n,
+                        partial(_link_gradient, robot, q, n_ext, g1, w1, g2, w2, n),
+                    )
+                )
+        for p in out:  # rows and cost need these now, while the robot is at state.q
+            if p.distance < p.safety + self.influence_margin:
+                p.evaluate_gradient(update=False)
+        result = tuple(out)
+        state.cache[key] = (grasp, result)
+        return result
+
+    # ----------------------------------------------------------------------------- contract
+
+    def compute_rows(self, grasp: Grasp, state: SystemState, dt: float) -> TaskRows:
+        """``dd/dq~ . q~dot >= -gain (d - d_s)/dt`` for every pair closer than the influence."""
+        dt = check_dt(dt)
+        close = [
+            p for p in self.distances(grasp, state) if p.distance < p.safety + self.influence_margin
+        ]
+        A = np.array([p.gradient for p in close]).reshape(len(close), grasp.n)
+        lower = np.array([-self.gain * (p.distance - p.safety) / dt for p in close])
+        return TaskRows(A, lower.reshape(len(close)), np.full(len(close), np.inf))
+
+    def cost(self, grasp: Grasp, state: SystemState) -> float:
+        """``sum k (d_s - d)/d^2`` over pairs with ``d <= d_s`` (eqs. 28-29)."""
+        return float(self._costs(grasp, state)[1].sum())
+
+    def cost_gradient(self, grasp: Grasp, state: SystemState) -> FloatArray:
+        """Exact gradient over ``q~`` (n,): ``sum dc/dd * dd/dq~``."""
+        pairs, _, slope = self._costs(grasp, state)
+        gradient = np.zeros(grasp.n)
+        for p, s in zip(pairs, slope):
+            if s != 0.0:
+                gradient += float(s) * p.gradient
+        return gradient
+
+    def _costs(
+        self, grasp: Grasp, state: SystemState
+    ) -> tuple[tuple[PairDistance, ...], FloatArray, FloatArray]:
+        pairs = self.distances(grasp, state)
+        d = np.array([p.distance for p in pairs])
+        safety = np.array([p.safety for p in pairs])
+        value, slope = inverse_distance_cost(d, safety, self.k, self.cost_floor)
+        return pairs, value, slope
+
+
+def _tip_gradient(
+    robot: Robot, q: FloatArray, n_ext: int, a: str, b: str, n: FloatArray, update: bool
+) -> FloatArray:
+    if update:
+        robot.update(q)
+    gradient = np.zeros(n_ext)
+    gradient[: robot.nv] = n @ (robot.frame_jacobian(a)[:3] - robot.frame_jacobian(b)[:3])
+    return gradient
+
+
+def _link_gradient(
+    robot: Robot,
+    q: FloatArray,
+    n_ext: int,
+    g1: LinkGeometry,
+    w1: FloatArray,
+    g2: LinkGeometry,
+    w2: FloatArray,
+    n: FloatArray,
+    update: bool,
+) -> FloatArray:
+    if update:
+        robot.update(q)
+    gradient = np.zeros(n_ext)
+    gradient[: robot.nv] = directional_point_gradient(
+        robot, g2, w2, n
+    ) - directional_point_gradient(robot, g1, w1, n)
+    return gradient

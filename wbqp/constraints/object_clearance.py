@@ -1,0 +1,276 @@
+"""Finger links (pads excluded) never penetrate the object: coal distances and witness points."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from functools import partial
+from typing import Any
+
+import coal
+import numpy as np
+
+from .._validate import FloatArray, as_scalar
+from ..errors import InvalidInput
+from ..model.grasp import PLANAR_TWIST_ROWS, Grasp
+from ..model.robot import Robot
+from ..model.state import SystemState
+from ..model.surfaces import Cylinder, RoundedRectangle, Sphere, Spheroid, Surface
+from ..tasks.base import TaskRows
+from ._common import (
+    DistanceQuery,
+    LinkGeometry,
+    check_dt,
+    check_gain,
+    directional_point_gradient,
+    finger_link_geometries,
+    geometry_transform,
+    inverse_distance_cost,
+    select_geometries,
+)
+from .base import Constraint
+
+PLANAR_EXTRUSION = 1.0
+"""Half-height (m) of the core box of an extruded surface's coal shape in the planar case."""
+
+
+def object_shape(surface: Surface, planar: bool = False) -> Any:
+    """A coal shape of an object surface, in the object frame.
+
+    - :class:`RoundedRectangle` (``a``, ``b``, ``r``, height ``h``): ``coal.Box(2a, 2b, hz)``
+      with swept-sphere radius ``r``, the Minkowski sum of the core box and a ball of radius
+      ``r``. Every cross-section ``|z| <= hz/2`` is exactly the rounded rectangle (the
+      distances equal ``RoundedRectangle.signed_distance_2d`` there). ``planar=False``:
+      ``hz = max(h - 2r, 0)``, so the shape spans ``|z| <= h/2`` (its top and bottom edges
+      are rounded with radius ``r``, the true prism's are sharp). ``planar=True``: ``hz`` is
+      ``2 PLANAR_EXTRUSION``: an (effectively) infinite prism, so that the signed distance to
+      shapes in the plane ``z = 0`` is the exact in-plane one, also when they penetrate
+      deeper than ``h/2`` (a 3-D penetration depth would escape along z).
+    - :class:`Sphere`: ``coal.Sphere``; :class:`Spheroid`: ``coal.Ellipsoid``;
+      :class:`Cylinder`: ``coal.Cylinder`` (all exact).
+
+    Raises:
+        InvalidInput: for another surface type (pass ``object_shape=`` to
+            :class:`ObjectClearance` instead).
+    """
+    if isinstance(surface, RoundedRectangle):
+        a, b, r, h = surface.flat_half_x, surface.flat_half_y, surface.radius, surface.height
+        hz = 2.0 * PLANAR_EXTRUSION if planar else max(h - 2.0 * r, 0.0)
+        box = coal.Box(2.0 * a, 2.0 * b, hz)
+        box.setSweptSphereRadius(r)
+        return box
+    if isinstance(surface, Spheroid):
+        return coal.Ellipsoid(surface.radius, surface.radius, surface.polar_radius)
+    if isinstance(surface, Sphere):
+        return coal.Sphere(surface.radius)
+    if isinstance(surface, Cylinder):
+        return coal.Cylinder(surface.radius, surface.height)
+    raise InvalidInput(f"no coal shape for surface {type(surface).__name__}; pass object_shape=")
+
+
+class LinkClearance:
+    """Clearance of one link at one state; its gradient is computed on first access.
+
+    Attributes:
+        link: Geometry object name.
+        distance: Signed distance link-object (m), negative when penetrating.
+        witness: Witness point on the link (world, m).
+        normal: Unit normal from the object to the link (world).
+    """
+
+    __slots__ = ("_gradient", "_make_gradient", "distance", "link", "normal", "witness")
+
+    def __init__(
+        self,
+        link: str,
+        distance: float,
+        witness: FloatArray,
+        normal: FloatArray,
+        make_gradient: Callable[[bool], FloatArray],
+    ):
+        self.link = link
+        self.distance = distance
+        self.witness = witness
+        self.normal = normal
+        self._make_gradient = make_gradient
+        self._gradient: FloatArray | None = None
+
+    @property
+    def gradient(self) -> FloatArray:
+        """``dd/dq~`` (n,) ``= n^T J_p(w)`` on the joint columns, 0 on ``eta``."""
+        return self.evaluate_gradient()
+
+    def evaluate_gradient(self, update: bool = True) -> FloatArray:
+        """The gradient, computed once (``update=False``: the robot is at the link's state)."""
+        if self._gradient is None:
+            self._gradient = self._make_gradient(update)
+        return self._gradient
+
+    def __repr__(self) -> str:
+        return f"LinkClearance({self.link!r}, distance={self.distance:.6g})"
+
+
+class ObjectClearance(Constraint):
+    """Finger links stay at least ``min_distance`` from the object at its desired pose.
+
+    ``d`` is coal's signed distance between a link's collision shape (at the robot's
+    placement, ``oMi * geometry.placement`` as ``pin.updateGeometryPlacements`` computes it)
+    and the object's shape (:func:`object_shape`) at ``state.object_rotation/position``;
+    ``n`` is the unit normal from the object to the link, ``w`` the witness point on the link.
+    The object pose is a reference, independent of ``q~``, so
+    ``dd/dq~ = n^T J_p(w)`` on the joint columns (the link frame's Jacobian shifted to ``w``);
+    exact where the witness point is unique.
+
+    Hard rows, one per link with ``d < min_distance + influence``:
+    ``n^T J_p(w) qdot >= -gain (d - min_distance) / dt``.
+
+    Cost (the form of eqs. 28-29 with ``d_s = min_distance + influence``):
+    ``c = k (d_s - d) / d^2`` for ``d <= d_s``, else 0; continuous at ``d_s``; below
+    ``cost_floor`` (and so for penetration) continued along its tangent (finite, C1).
+
+    Args:
+        min_distance: ``d_min`` (m), >= 0.
+        influence: Distance beyond ``d_min`` where rows and cost start (m), > 0.
+        gain: Damper gain in (0, 1].
+        links: Geometry-object or link names; default: every finger link of the robot's
+            collision model except the pads (geometry on fingertip frames).
+        weight: ``gamma_c`` in ``C_Sigma`` (eq. 15).
+        k: Cost gain (m).
+        name: Name in the stack.
+        object_shape: A coal shape of the object (object frame); default: from the grasp's
+            surface (:func:`object_shape`, planar when the grasp keeps planar twist rows).
+        cost_floor: Distance below which the cost is linearly extended (m), > 0.
+
+    Raises:
+        InvalidInput: on a negative distance or non-positive influence.
+        UnknownFrame: (at first use) on a link name that is not in the collision model.
+    """
+
+    def __init__(
+        self,
+        min_distance: float = 0.0,
+        influence: float = 0.01,
+        gain: float = 0.2,
+        links: Sequence[str] | None = None,
+        weight: float = 1.0,
+        k: float = 1e-3,
+        name: str = "object_clearance",
+        object_shape: Any = None,
+        cost_floor: float = 1e-4,
+    ):
+        super().__init__(name, weight)
+        self.min_distance = as_scalar(f"{name}.min_distance", min_distance, nonnegative=True)
+        self.influence = as_scalar(f"{name}.influence", influence, positive=True)
+        self.gain = check_gain(f"{name}.gain", gain)
+        self.links = None if links is None else tuple(str(n) for n in links)
+        self.k = as_scalar(f"{name}.k", k, nonnegative=True)
+        self.cost_floor = as_scalar(f"{name}.cost_floor", cost_floor, positive=True)
+        if self.cost_floor >= self.min_distance + self.influence:
+            raise InvalidInput(
+                f"{name}.cost_floor must be below min_distance + influence, got {self.cost_floor}"
+            )
+        self._user_shape = object_shape
+        self._query = DistanceQuery()
+        self._geometries: tuple[int, tuple[LinkGeometry, ...]] | None = None
+        self._shapes: dict[tuple[int, bool], Any] = {}
+
+    @property
+    def safety_distance(self) -> float:
+        """``d_s = min_distance + influence`` (m) of the cost."""
+        return self.min_distance + self.influence
+
+    def geometries(self, robot: Robot) -> tuple[LinkGeometry, ...]:
+        """The link geometries checked against the object (resolved once per robot)."""
+        if self._geometries is None or self._geometries[0] != id(robot):
+            chosen = (
+                finger_link_geometries(robot)
+                if self.links is None
+                else select_geometries(robot, self.links)
+            )
+            self._geometries = (id(robot), tuple(chosen))
+        return self._geometries[1]
+
+    def shape(self, grasp: Grasp) -> Any:
+        """The object's coal shape (object frame)."""
+        if self._user_shape is not None:
+            return self._user_shape
+        if not grasp.contacts:
+            raise InvalidInput(f"{self.name}: the grasp has no contact, so no object surface")
+        surface = grasp.contacts[0].surface
+        planar = tuple(grasp.twist_rows) == PLANAR_TWIST_ROWS
+        key = (id(surface), planar)
+        shape = self._shapes.get(key)
+        if shape is None:
+            shape = object_shape(surface, planar)
+            self._shapes[key] = shape
+        return shape
+
+    def clearances(self, grasp: Grasp, state: SystemState) -> tuple[LinkClearance, ...]:
+        """Distance, gradient and witness of every link (cached in ``state``)."""
+        key = f"constraint:{id(self)}"
+        cached = state.cache.get(key)
+        if cached is not None and cached[0] is grasp:
+            return cached[1]
+        robot = grasp.robot
+        robot.update(state.q)
+        shape = self.shape(grasp)
+        placement = coal.Transform3s(state.object_rotation, state.object_position)
+        out = []
+        for g in self.geometries(robot):
+            transform, _ = geometry_transform(robot, g)
+            d, _, witness, normal = self._query(shape, placement, g.shape, transform)
+            out.append(
+                LinkClearance(
+                    g.name,
+                    d,
+                    witness,
+                    normal,
+                    partial(_clearance_gradient, robot, state.q, grasp.n, g, witness, normal),
+                )
+            )
+        for c in out:  # rows and cost need these now, while the robot is at state.q
+            if c.distance < self.safety_distance:
+                c.evaluate_gradient(update=False)
+        result = tuple(out)
+        state.cache[key] = (grasp, result)
+        return result
+
+    def compute_rows(self, grasp: Grasp, state: SystemState, dt: float) -> TaskRows:
+        """``n^T J_p(w) q~dot >= -gain (d - d_min)/dt`` for links closer than the influence."""
+        dt = check_dt(dt)
+        close = [c for c in self.clearances(grasp, state) if c.distance < self.safety_distance]
+        A = np.array([c.gradient for c in close]).reshape(len(close), grasp.n)
+        lower = np.array([-self.gain * (c.distance - self.min_distance) / dt for c in close])
+        return TaskRows(A, lower.reshape(len(close)), np.full(len(close), np.inf))
+
+    def cost(self, grasp: Grasp, state: SystemState) -> float:
+        """``sum k (d_s - d)/d^2`` over links with ``d <= d_s`` (eqs. 28-29 form)."""
+        d = np.array([c.distance for c in self.clearances(grasp, state)])
+        value, _ = inverse_distance_cost(d, self.safety_distance, self.k, self.cost_floor)
+        return float(value.sum())
+
+    def cost_gradient(self, grasp: Grasp, state: SystemState) -> FloatArray:
+        """Gradient (n,), exact for the witness-point model: ``sum c'(d) n^T J_p(w)``."""
+        clearances = self.clearances(grasp, state)
+        d = np.array([c.distance for c in clearances])
+        _, slope = inverse_distance_cost(d, self.safety_distance, self.k, self.cost_floor)
+        gradient = np.zeros(grasp.n)
+        for s, c in zip(slope, clearances):
+            if s != 0.0:
+                gradient += float(s) * c.gradient
+        return gradient
+
+
+def _clearance_gradient(
+    robot: Robot,
+    q: FloatArray,
+    n_ext: int,
+    geometry: LinkGeometry,
+    witness: FloatArray,
+    normal: FloatArray,
+    update: bool,
+) -> FloatArray:
+    if update:
+        robot.update(q)
+    gradient = np.zeros(n_ext)
+    gradient[: robot.nv] = directional_point_gradient(robot, geometry, witness, normal)
+    return gradient

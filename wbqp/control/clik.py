@@ -1,0 +1,358 @@
+"""Stage 1: closed-loop inverse kinematics with redundancy resolution (eqs. 12, 14, 21).
+
+The controller keeps its own references ``q~_d = [q_d; eta_d]`` and ``dl_d = f_d / k``.
+Each tick it builds the task stack at the reference state, resolves the redundancy with
+either the strict QP hierarchy (``solver="hqp"``) or the paper's augmented projection with
+task sequencing (``solver="projection"``), and integrates ``q~_d`` over one period (explicit
+Euler, one solve per tick as a real-time controller runs; or RK4, whose stages re-evaluate
+the stack, as the paper simulates).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .._validate import FloatArray, as_scalar, as_vector
+from ..errors import InvalidInput, SolverFailure, UnknownSolver, WbqpError
+from ..hierarchy import AugmentedProjection, HierarchySolver, SupervisedTask, TaskSequencer
+from ..model.grasp import Grasp
+from ..model.state import SystemState
+from ..tasks.base import Task
+from .stack import TaskStack
+
+SOLVERS = ("hqp", "projection")
+INTEGRATORS = ("euler", "rk4")
+FAILURE_POLICIES = ("raise", "hold")
+
+
+@dataclass(frozen=True)
+class Diagnostics:
+    """What happened inside one tick of stage 1.
+
+    Attributes:
+        solver: ``"hqp"`` or ``"projection"``.
+        backend: QP backend of the hierarchy (``"-"`` for the projection law).
+        status: The solver's status (``"solved"``, ``"solved_after_retry"``,
+            ``"solved_by_fallback"``, ``"projection"``) or ``"held: <reason>"`` when a failure
+            was caught and the references held still.
+        level_names: One name per priority level.
+        level_violations: Violation norm of each level at the command (first RK stage).
+        level_met: Whether each level was met (hqp) or its ``rho > 0.5`` (projection).
+        task_activity: Per task, in stack order: ``rho`` (projection) or met 1/0 (hqp).
+        constraint_violation: Largest violation of a hard constraint row by the command.
+        solve_time: Wall time of the redundancy resolution in the tick (s), all stages.
+        events: Solver retries/fallbacks and sequencer insertions/removals.
+    """
+
+    solver: str
+    backend: str
+    status: str
+    level_names: tuple[str, ...]
+    level_violations: FloatArray
+    level_met: np.ndarray
+    task_activity: dict[str, float]
+    constraint_violation: float
+    solve_time: float
+    events: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Command:
+    """Stage 1's output for one tick: references for stage 2.
+
+    Attributes:
+        time: Time at the end of the tick (s).
+        q: Joint position references ``q_d`` (nq,) (rad).
+        qdot: Joint velocity references ``qdot_d`` (nv,) (rad/s).
+        eta: Contact variable references (N, 5) (NaN for inactive contacts).
+        eta_rate: Rates of the free contact variables, in ``q~`` order.
+        forces: Desired normal forces ``f_d`` (N,) (N); 0 for inactive contacts.
+        state: The reference state after the tick.
+        diagnostics: See :class:`Diagnostics`.
+    """
+
+    time: float
+    q: FloatArray
+    qdot: FloatArray
+    eta: FloatArray
+    eta_rate: FloatArray
+    forces: FloatArray
+    state: SystemState
+    diagnostics: Diagnostics = field(repr=False)
+
+
+class Controller:
+    """Stage-1 controller: ``step()`` returns the references of the next tick.
+
+    Args:
+        grasp: The grasp (robot, contacts, which are active).
+        stack: The task stack; its first priority level is the main task.
+        solver: ``"hqp"`` (strict QP hierarchy, hard constraints) or ``"projection"`` (the
+            paper's augmented projection with task sequencing).
+        backend: QP backend of the hierarchy (see :func:`wbqp.hierarchy.available_backends`).
+        dt: Control period ``T`` (s).
+        integrator: ``"euler"`` (one solve per tick) or ``"rk4"``.
+        on_failure: ``"raise"`` a :class:`~wbqp.errors.SolverFailure`, or ``"hold"`` the
+            references still for the tick and report it in the diagnostics.
+        solver_options: Keyword arguments of :class:`~wbqp.hierarchy.HierarchySolver`.
+        sequencer_options: ``C_bar``, ``C_low``, ``mu``, ``k_grad``, ``variant`` of the
+            projection law and its supervisor (eqs. 16-21).
+
+    Raises:
+        UnknownSolver: for a solver name other than ``"hqp"``/``"projection"``.
+        InvalidInput: for an unknown integrator or failure policy.
+    """
+
+    def __init__(
+        self, grasp: Grasp, stack: TaskStack, solver: str = "hqp", backend: str = "proxqp",
+        dt: float = 0.002, integrator: str = "euler", on_failure: str = "raise",
+        solver_options: dict[str, Any] | None = None,
+        sequencer_options: dict[str, Any] | None = None,
+    ):
+        if solver not in SOLVERS:
+            raise UnknownSolver(solver, SOLVERS)
+        if integrator not in INTEGRATORS:
+            raise InvalidInput(f"unknown integrator {integrator!r} (known: euler, rk4)")
+        if on_failure not in FAILURE_POLICIES:
+            raise InvalidInput(f"unknown on_failure {on_failure!r} (known: raise, hold)")
+        self.grasp = grasp
+        self.stack = stack
+        self.solver = solver
+        self.backend = backend if solver == "hqp" else "-"
+        self.dt = as_scalar("dt", dt, positive=True)
+        self.stack.dt = self.dt
+        self.integrator = integrator
+        self.on_failure = on_failure
+        self._hqp = HierarchySolver(backend, **(solver_options or {})) if solver == "hqp" else None
+        options = dict(sequencer_options or {})
+        self._projection = AugmentedProjection(variant=options.pop("variant", "successive"))
+        self._sequencer_options = {"C_bar": 1.0, "C_low": 0.5, "mu": 10.0, "k_grad": 1.0}
+        self._sequencer_options.update(options)
+        self._sequencer: TaskSequencer | None = None
+        self._sequencer_revision = -1
+        self._base: SystemState | None = None
+        self._memo: tuple[bytes, SystemState] | None = None
+        self._forces = np.zeros(len(grasp.contacts))
+        self._state: SystemState | None = None
+
+    # -- references ------------------------------------------------------------------------------
+
+    @property
+    def state(self) -> SystemState:
+        """The current reference state ``(q_d, eta_d, dl_d, object reference)``."""
+        if self._state is None:
+            raise InvalidInput("the controller has no state yet: call reset() first")
+        return self._state
+
+    def reset(
+        self, q: ArrayLike, object_rotation: ArrayLike | None = None,
+        object_position: ArrayLike | None = None, eta: ArrayLike | None = None,
+        forces: ArrayLike | None = None, time: float = 0.0,
+    ) -> SystemState:
+        """Start from joint positions ``q``; ``eta`` from the geometry unless given.
+
+        Returns:
+            The initial reference state.
+        """
+        n = len(self.grasp.contacts)
+        if forces is not None:
+            self._forces = as_vector("forces", forces, n)
+        R = np.eye(3) if object_rotation is None else np.asarray(object_rotation, dtype=float)
+        p = np.zeros(3) if object_position is None else np.asarray(object_position, dtype=float)
+        q_arr = as_vector("q", q, self.grasp.robot.nq)
+        eta_arr = (self.grasp.initial_eta(q_arr, R, p) if eta is None
+                   else np.asarray(eta, dtype=float))
+        self._state = SystemState.create(q_arr, eta_arr, self._compressions(), R, p, time=time)
+        self._sequencer = None
+        if self._hqp is not None:
+            self._hqp.reset()
+        return self._state
+
+    def set_desired_forces(self, forces: ArrayLike) -> None:
+        """Desired normal forces ``f_d`` (N,) (N); the pads' references ``dl_d = f_d / k``."""
+        self._forces = as_vector("forces", forces, len(self.grasp.contacts))
+        self._state = self.state.replace(compression=self._compressions())
+
+    def set_object_reference(self, rotation: ArrayLike, position: ArrayLike,
+                             velocity: ArrayLike | None = None) -> None:
+        """Desired object pose (and twist) tracked by the main task."""
+        self._state = self.state.replace(
+            object_rotation=np.asarray(rotation, dtype=float),
+            object_position=as_vector("position", position, 3),
+            object_velocity=np.zeros(6) if velocity is None else as_vector("velocity", velocity, 6),
+        )
+
+    def set_grasp(self, grasp: Grasp) -> None:
+        """Change the active contacts or their types.
+
+        A contact that stays active keeps its ``eta`` (a type change only freezes or frees
+        entries), so the object pose error through it does not jump; a contact that becomes
+        active gets ``eta`` from the current reference geometry (:meth:`Grasp.initial_eta`).
+        """
+        if grasp.robot is not self.grasp.robot or len(grasp.contacts) != len(self.grasp.contacts):
+            raise InvalidInput("set_grasp needs a grasp of the same robot and contacts")
+        s = self.state
+        fresh = grasp.initial_eta(s.q, s.object_rotation, s.object_position, previous=s.eta)
+        kept = np.array([was and now for was, now in zip(self.grasp.active, grasp.active)])
+        eta = np.where(kept[:, None], s.eta, fresh)
+        self.grasp = grasp
+        self._state = s.replace(eta=eta)
+        self._sequencer = None  # its task sizes follow the grasp
+
+    def _compressions(self) -> FloatArray:
+        return np.array([f / c.stiffness for f, c in zip(self._forces, self.grasp.contacts)])
+
+    # -- one tick -----------------------------------------------------------------------------
+
+    def step(self, t: float | None = None) -> Command:
+        """Resolve the redundancy at the reference state and integrate one period.
+
+        Args:
+            t: Time of the tick (default: the state's time).
+
+        Returns:
+            The :class:`Command` for the end of the tick.
+
+        Raises:
+            SolverFailure: when the solver fails and ``on_failure="raise"``.
+        """
+        state = self.state
+        if t is not None:
+            state = state.replace(time=float(t))
+        grasp, dt = self.grasp, self.dt
+        x0 = grasp.pack(state)
+        started = time.perf_counter()
+        try:
+            rate, diagnostics = self._rate(state, first=True)
+            if self.integrator == "rk4":
+                k2, _ = self._rate(self._shift(state, x0, 0.5 * dt * rate), first=False)
+                k3, _ = self._rate(self._shift(state, x0, 0.5 * dt * k2), first=False)
+                k4, _ = self._rate(self._shift(state, x0, dt * k3), first=False)
+                rate = (rate + 2.0 * k2 + 2.0 * k3 + k4) / 6.0
+        except WbqpError as exc:
+            if self.on_failure == "raise":
+                raise
+            rate = np.zeros(grasp.n)
+            diagnostics = self._held(f"held: {exc}")
+        if not np.all(np.isfinite(rate)):  # defensive: never integrate a non-finite rate
+            if self.on_failure == "raise":
+                raise SolverFailure(f"{self.solver} produced a non-finite rate at t = {state.time}")
+            rate = np.zeros(grasp.n)
+            diagnostics = self._held("held: non-finite rate")
+        elapsed = time.perf_counter() - started
+        diagnostics = _with_time(diagnostics, elapsed)
+        new_state = grasp.unpack(state, x0 + dt * rate).replace(time=state.time + dt)
+        self._state = new_state
+        nv = grasp.robot.nv
+        eta = new_state.eta.copy()
+        eta[[i for i in range(len(grasp.contacts)) if not grasp.active[i]]] = np.nan
+        forces = np.where(grasp.active, self._forces, 0.0)
+        return Command(new_state.time, new_state.q.copy(), rate[:nv].copy(), eta,
+                       rate[nv:].copy(), forces, new_state, diagnostics)
+
+    def _shift(self, state: SystemState, x0: FloatArray, delta: FloatArray) -> SystemState:
+        return self.grasp.unpack(state, x0 + delta)
+
+    def _rate(self, state: SystemState, first: bool) -> tuple[FloatArray, Diagnostics]:
+        if self._hqp is not None:
+            return self._hqp_rate(state)
+        return self._projection_rate(state, first)
+
+    def _hqp_rate(self, state: SystemState) -> tuple[FloatArray, Diagnostics]:
+        assert self._hqp is not None
+        levels, hard = self.stack.build_levels(self.grasp, state)
+        solution = self._hqp.solve(levels, hard)
+        activity = {}
+        for level, met in zip(levels, solution.met):
+            for name in level.name.split("+"):
+                activity[name] = float(met)
+        return solution.x, Diagnostics(
+            "hqp", self.backend, solution.status, tuple(lv.name for lv in levels),
+            solution.violations, solution.met, activity, solution.constraint_violation,
+            solution.solve_time, solution.events,
+        )
+
+    # -- the paper's law with its supervisor ---------------------------------------------------
+
+    def _projection_rate(self, state: SystemState, first: bool) -> tuple[FloatArray, Diagnostics]:
+        self._base = state
+        if self._sequencer is None or self._sequencer_revision != self.stack.revision:
+            self._sequencer = self._make_sequencer()
+            self._sequencer_revision = self.stack.revision
+        sequencer = self._sequencer
+        x_ext = self.grasp.pack(state)
+        if first:
+            result = sequencer.step(x_ext, state.time)
+            rate, rho, events = result.x, result.rho, tuple(
+                f"t={e.time:.3f}s {e.action} {e.task} (cost {e.cost:.3g})" for e in result.events)
+        else:
+            rho = {t.name: sequencer.rho(t.name, state.time) for t in sequencer.tasks}
+            inputs = self.stack.projection_inputs(self.grasp, state, rho)
+            k_grad = float(self._sequencer_options["k_grad"])
+            rate = self._projection.compute(inputs.J, inputs.rhs, inputs.tasks, inputs.gradient,
+                                            k_grad).x
+            events = ()
+        J, rhs = self.stack.main_rows(self.grasp, state)
+        main_violation = float(np.linalg.norm(J @ rate - rhs))
+        groups = self.stack.active_groups()
+        names = tuple("+".join(t.name for t in g) for g in groups)
+        violations = np.array([main_violation] + [0.0] * (len(names) - 1))
+        met = np.array([main_violation <= 1e-6] + [rho.get(name, 1.0) > 0.5 for name in names[1:]])
+        activity = {t.name: float(rho.get(name, 1.0)) for name, g in zip(names, groups) for t in g}
+        return rate, Diagnostics("projection", "-", "projection", names, violations, met,
+                                 activity, 0.0, 0.0, events)
+
+    def _base_state(self) -> SystemState:
+        assert self._base is not None
+        return self._base
+
+    def _state_of(self, x_ext: FloatArray) -> SystemState:
+        assert self._base is not None
+        key = x_ext.tobytes() + id(self._base).to_bytes(8, "little")
+        if self._memo is not None and self._memo[0] == key:
+            return self._memo[1]
+        s = self.grasp.unpack(self._base, np.asarray(x_ext, dtype=float))
+        self._memo = (key, s)
+        return s
+
+    def _make_sequencer(self) -> TaskSequencer:
+        grasp, stack = self.grasp, self.stack
+        groups = stack.active_groups()
+
+        def main_rows(x: FloatArray) -> tuple[FloatArray, FloatArray]:
+            return stack.main_rows(grasp, self._state_of(x))
+
+        def supervised(group: tuple[Task, ...]) -> SupervisedTask:
+            name = "+".join(t.name for t in group)
+            gains = stack.group_task(grasp, self._base_state(), group)[2]
+            return SupervisedTask(
+                name,
+                lambda x: stack.group_task(grasp, self._state_of(x), group)[0],
+                lambda x: stack.group_task(grasp, self._state_of(x), group)[1],
+                gains,
+            )
+
+        options = self._sequencer_options
+        return TaskSequencer(
+            lambda x: main_rows(x)[0], lambda x: main_rows(x)[1],
+            [supervised(g) for g in groups[1:]],
+            lambda x: stack.total_cost(grasp, self._state_of(x)),
+            lambda x: stack.total_cost_gradient(grasp, self._state_of(x)),
+            dt=self.dt, C_bar=float(options["C_bar"]), C_low=float(options["C_low"]),
+            mu=float(options["mu"]), k_grad=float(options["k_grad"]), projection=self._projection,
+        )
+
+    def _held(self, status: str) -> Diagnostics:
+        names = self.stack.level_names
+        return Diagnostics(self.solver, self.backend, status, names, np.full(len(names), np.nan),
+                           np.zeros(len(names), dtype=bool), {}, float("nan"), 0.0, (status,))
+
+
+def _with_time(d: Diagnostics, elapsed: float) -> Diagnostics:
+    return Diagnostics(d.solver, d.backend, d.status, d.level_names, d.level_violations,
+                       d.level_met, d.task_activity, d.constraint_violation, elapsed, d.events)

@@ -1,0 +1,197 @@
+"""TaskStack: ordered tasks and constraints, built into solver inputs for one state.
+
+The stack separates building from solving (as pink's ``build_ih``/``solve_ik``): for a
+state it builds either the :class:`~wbqp.hierarchy.Level` list of the QP hierarchy (one level
+per priority, hard rows from every constraint) or the inputs of the paper's augmented
+projection (main task, secondary tasks, gradient of the total constraint cost, eq. 15).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from .._validate import FloatArray, as_scalar
+from ..constraints.base import Constraint
+from ..errors import InvalidInput, UnknownTask
+from ..hierarchy import Level, SecondaryTask
+from ..model.grasp import Grasp
+from ..model.state import SystemState
+from ..tasks.base import Task, TaskRows
+
+
+@dataclass(frozen=True)
+class ProjectionInputs:
+    """What the augmented-projection law needs at one state (eqs. 14, 21).
+
+    Attributes:
+        J: Main-task Jacobian ``J~`` (kept rows).
+        rhs: Main-task right-hand side ``G^T (v~_od + K_o e~_o)``.
+        tasks: Secondary tasks in priority order (zero rows where an inequality task is idle).
+        gradient: Gradient of ``C_Sigma`` over ``q~`` (eq. 15).
+        cost: ``C_Sigma`` itself.
+    """
+
+    J: FloatArray
+    rhs: FloatArray
+    tasks: tuple[SecondaryTask, ...]
+    gradient: FloatArray
+    cost: float
+
+
+class TaskStack:
+    """Tasks in decreasing priority (the first is the main task) and hard constraints.
+
+    Args:
+        tasks: Tasks in decreasing priority. An entry may be a sequence of tasks sharing
+            one priority level (their rows are stacked).
+        constraints: Constraints enforced at every level (hierarchy) or through their cost
+            (projection).
+        dt: Control period (s), the horizon of the constraints' velocity dampers.
+
+    Raises:
+        InvalidInput: on duplicate names or an empty stack.
+    """
+
+    def __init__(self, tasks: Sequence[Task | Sequence[Task]],
+                 constraints: Sequence[Constraint] = (), dt: float = 0.002):
+        groups: list[tuple[Task, ...]] = []
+        for entry in tasks:
+            groups.append((entry,) if isinstance(entry, Task) else tuple(entry))
+        if not groups:
+            raise InvalidInput("a task stack needs at least one task (the main task)")
+        self.groups = tuple(groups)
+        self.constraints = tuple(constraints)
+        names = [t.name for g in self.groups for t in g] + [c.name for c in self.constraints]
+        duplicates = sorted({n for n in names if names.count(n) > 1})
+        if duplicates:
+            raise InvalidInput(f"task and constraint names must be unique, repeated: {duplicates}")
+        self.dt = as_scalar("dt", dt, positive=True)
+        self._enabled = {n: True for n in names}
+        self.revision = 0
+        """Incremented whenever a task or constraint is switched: solvers rebuild on change."""
+
+    # -- names and switches -------------------------------------------------------------------
+
+    @property
+    def tasks(self) -> tuple[Task, ...]:
+        """Every task, in priority order."""
+        return tuple(t for g in self.groups for t in g)
+
+    @property
+    def level_names(self) -> tuple[str, ...]:
+        """One name per priority level (tasks of a group joined by ``+``)."""
+        return tuple("+".join(t.name for t in g) for g in self.groups)
+
+    def task(self, name: str) -> Task:
+        """The task called ``name``."""
+        for t in self.tasks:
+            if t.name == name:
+                return t
+        raise UnknownTask(name, [t.name for t in self.tasks])
+
+    def enable(self, name: str, enabled: bool = True) -> None:
+        """Switch a task or constraint on (or off with ``enabled=False``)."""
+        if name not in self._enabled:
+            raise UnknownTask(name, self._enabled)
+        if self._enabled[name] != bool(enabled):
+            self._enabled[name] = bool(enabled)
+            self.revision += 1
+
+    def disable(self, name: str) -> None:
+        """Switch a task or constraint off."""
+        self.enable(name, False)
+
+    def is_enabled(self, name: str) -> bool:
+        """Whether a task or constraint is switched on."""
+        if name not in self._enabled:
+            raise UnknownTask(name, self._enabled)
+        return self._enabled[name]
+
+    def active_groups(self) -> list[tuple[Task, ...]]:
+        """The enabled tasks, grouped by priority level (empty groups dropped)."""
+        groups = []
+        for g in self.groups:
+            kept = tuple(t for t in g if self._enabled[t.name])
+            if kept:
+                groups.append(kept)
+        return groups
+
+    def _active_constraints(self) -> list[Constraint]:
+        return [c for c in self.constraints if self._enabled[c.name]]
+
+    # -- building -------------------------------------------------------------------------------
+
+    def build_levels(self, grasp: Grasp, state: SystemState) -> tuple[list[Level], list[Level]]:
+        """The hierarchy's levels (one per enabled priority group) and hard constraint rows."""
+        levels = []
+        for group in self.active_groups():
+            rows = [t.compute_rows(grasp, state) for t in group]
+            levels.append(_level(rows, "+".join(t.name for t in group), grasp.n))
+        hard = [_level([c.compute_rows(grasp, state, self.dt)], c.name, grasp.n)
+                for c in self._active_constraints()]
+        return levels, [h for h in hard if h.m > 0]
+
+    def total_cost(self, grasp: Grasp, state: SystemState) -> float:
+        """``C_Sigma = sum_c gamma_c C_c`` over the enabled constraints (eq. 15)."""
+        return float(sum(c.weight * c.cost(grasp, state) for c in self._active_constraints()))
+
+    def total_cost_gradient(self, grasp: Grasp, state: SystemState) -> FloatArray:
+        """Gradient of ``C_Sigma`` over ``q~`` (n,)."""
+        gradient = np.zeros(grasp.n)
+        for c in self._active_constraints():
+            gradient += c.weight * c.cost_gradient(grasp, state)
+        return gradient
+
+    def main_rows(self, grasp: Grasp, state: SystemState) -> tuple[FloatArray, FloatArray]:
+        """``(J, rhs)`` of the main (first) priority level: ``J q~dot = rhs``."""
+        rows = [t.compute_rows(grasp, state) for t in self.active_groups()[0]]
+        return np.vstack([r.A for r in rows]), np.concatenate([r.lower for r in rows])
+
+    def projection_inputs(self, grasp: Grasp, state: SystemState,
+                          rho: dict[str, float] | None = None) -> ProjectionInputs:
+        """Inputs of the augmented projection (eqs. 14, 21) at a state.
+
+        The first group is the main task.
+        Every further priority group becomes one secondary task (its tasks' rows stacked,
+        see :meth:`group_task`) with ``rho_h`` from ``rho`` by group name (default 1).
+        """
+        groups = self.active_groups()
+        J, rhs = self.main_rows(grasp, state)
+        secondary = []
+        for group in groups[1:]:
+            J_h, e_h, K_h = self.group_task(grasp, state, group)
+            name = "+".join(t.name for t in group)
+            weight = 1.0 if rho is None else rho.get(name, 1.0)
+            secondary.append(SecondaryTask(J_h, e_h, K_h, weight, name))
+        return ProjectionInputs(J, rhs, tuple(secondary),
+                                self.total_cost_gradient(grasp, state),
+                                self.total_cost(grasp, state))
+
+    @staticmethod
+    def group_task(grasp: Grasp, state: SystemState,
+                   group: Sequence[Task]) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(J_h, e_h, K_h)`` of one priority group for the projection law (eq. 14).
+
+        The group's rows are stacked, ``K_h`` is the per-row gain; an inequality task that is
+        idle (:meth:`Task.is_active` false) contributes zero rows.
+        """
+        jacobians, errors, gains = [], [], []
+        for t in group:
+            J_t = t.compute_jacobian(grasp, state)
+            e_t = t.compute_error(grasp, state)
+            if t.inequality and not t.is_active(grasp, state):
+                J_t, e_t = np.zeros_like(J_t), np.zeros_like(e_t)
+            jacobians.append(J_t)
+            errors.append(e_t)
+            gains.append(np.full(e_t.shape[0], t.gain))
+        return np.vstack(jacobians), np.concatenate(errors), np.concatenate(gains)
+
+
+def _level(rows: Sequence[TaskRows], name: str, n: int) -> Level:
+    if not rows:
+        return Level(np.zeros((0, n)), np.zeros(0), np.zeros(0), name=name)
+    return Level(np.vstack([r.A for r in rows]), np.concatenate([r.lower for r in rows]),
+                 np.concatenate([r.upper for r in rows]), name=name)
