@@ -32,6 +32,11 @@ def finite_difference(fun, grasp, state, h=1e-6):
     for j in range(grasp.n):
         step = np.zeros(grasp.n)
         step[j] = h
-        columns.append((np.atleast_1d(fun(grasp.unpack(state, x0 + step)))
-                        - np.atleast_1d(fun(grasp.unpack(state, x0 - step)))) / (2 * h))
+        columns.append(
+            (
+                np.atleast_1d(fun(grasp.unpack(state, x0 + step)))
+                - np.atleast_1d(fun(grasp.unpack(state, x0 - step)))
+            )
+            / (2 * h)
+        )
     return np.column_stack(columns)

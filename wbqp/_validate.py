@@ -1,4 +1,4 @@
-"""Input checks shared by the whole package: shapes and finiteness, with messages that name the value."""
+"""Input checks shared by the package: shapes and finiteness, messages naming the value."""
 
 from __future__ import annotations
 

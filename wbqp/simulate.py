@@ -30,8 +30,12 @@ Hook = Callable[[float, Controller], None]
 
 
 def simulate(
-    scenario: Any, controller: Controller, plant: Plant, duration: float,
-    on_tick: Hook | None = None, progress: bool | None = None,
+    scenario: Any,
+    controller: Controller,
+    plant: Plant,
+    duration: float,
+    on_tick: Hook | None = None,
+    progress: bool | None = None,
 ) -> Record:
     """Run the closed loop for ``duration`` seconds and record every tick.
 
@@ -48,9 +52,15 @@ def simulate(
         The :class:`Record` of the run.
     """
     duration = as_scalar("duration", duration, positive=True)
-    ticks = int(round(duration / controller.dt))
-    record = Record({"solver": controller.solver, "backend": controller.backend,
-                     "plant": plant.name, "dt": controller.dt})
+    ticks = round(duration / controller.dt)
+    record = Record(
+        {
+            "solver": controller.solver,
+            "backend": controller.backend,
+            "plant": plant.name,
+            "dt": controller.dt,
+        }
+    )
     show = sys.stderr.isatty() if progress is None else progress
     iterator: Any = range(ticks)
     if show:
@@ -71,9 +81,15 @@ def simulate(
         for r, i in enumerate(grasp.active_indices):
             pose_error[i] = (np.linalg.norm(errors[r, :3]), np.linalg.norm(errors[r, 3:]))
         record.append(
-            t=command.time, q=measured.q, q_ref=command.q, qdot_ref=command.qdot,
-            eta=command.eta, force=measured.forces, force_ref=command.forces,
-            contact_active=np.array(grasp.active), pose_error=pose_error,
+            t=command.time,
+            q=measured.q,
+            q_ref=command.q,
+            qdot_ref=command.qdot,
+            eta=command.eta,
+            force=measured.forces,
+            force_ref=command.forces,
+            contact_active=np.array(grasp.active),
+            pose_error=pose_error,
             tick_time=command.diagnostics.solve_time,
             level_met=np.array(command.diagnostics.level_met, dtype=float),
         )

@@ -4,8 +4,8 @@ import pytest
 from tests.helpers import make_state
 from wbqp.control import Controller, TaskStack
 from wbqp.errors import InvalidInput, SolverFailure, UnknownSolver
-from wbqp.model.contact import ContactType
 from wbqp.model.case_study import case_grasp, case_start_configuration
+from wbqp.model.contact import ContactType
 from wbqp.plants import KinematicPlant
 from wbqp.simulate import simulate
 from wbqp.tasks import (
@@ -44,8 +44,9 @@ def test_main_task_holds_the_object_still(planar_robot, solver, integrator, boun
     rng = np.random.default_rng(1)
     q0 = case_start_configuration()
     secondary = [
-        FingertipPositionTask("tip_3", [0.07 + rng.uniform(-0.01, 0.01), 0.05, 0], 2.0,
-                              rows=(0, 1)),
+        FingertipPositionTask(
+            "tip_3", [0.07 + rng.uniform(-0.01, 0.01), 0.05, 0], 2.0, rows=(0, 1)
+        ),
         PostureTask(q0 + rng.normal(scale=0.1, size=14), gain=1.0),
     ]
     stack = TaskStack([ObjectPoseTask(50.0), *secondary])
@@ -80,8 +81,13 @@ def two_contact_start(robot):
 
 def residual_history(robot, solver, form, seconds=1.0):
     grasp, q0 = two_contact_start(robot)
-    stack = TaskStack([ObjectPoseTask(50.0), ForceResidualTask(10.0, form=form),
-                       MomentResidualTask(20.0, form=form, moment_scale=0.05)])
+    stack = TaskStack(
+        [
+            ObjectPoseTask(50.0),
+            ForceResidualTask(10.0, form=form),
+            MomentResidualTask(20.0, form=form, moment_scale=0.05),
+        ]
+    )
     ctrl = Controller(grasp, stack, solver=solver)
     ctrl.reset(q0, forces=[0.0, 0.0, 2.0, 0.05])
     history = []
@@ -162,7 +168,7 @@ def test_solver_failure_raises_or_holds(planar_robot):
 def test_bad_controller_input(planar_robot):
     grasp = case_grasp(planar_robot)
     stack = TaskStack([ObjectPoseTask()])
-    with pytest.raises(UnknownSolver, match="'qp'.*known: hqp, projection"):
+    with pytest.raises(UnknownSolver, match=r"'qp'.*known: hqp, projection"):
         Controller(grasp, stack, solver="qp")
     with pytest.raises(InvalidInput, match="integrator"):
         Controller(grasp, stack, integrator="rk45")
@@ -178,11 +184,19 @@ def test_bad_controller_input(planar_robot):
 def test_stack_builds_levels_and_projection_inputs(planar_robot):
     grasp = case_grasp(planar_robot, holding=("tip_1", "tip_2"), sliding=("tip_3", "tip_4"))
     state = make_state(grasp, case_start_configuration())
-    stack = TaskStack([ObjectPoseTask(), [ForceResidualTask(), MomentResidualTask()],
-                       PostureTask(case_start_configuration())])
+    stack = TaskStack(
+        [
+            ObjectPoseTask(),
+            [ForceResidualTask(), MomentResidualTask()],
+            PostureTask(case_start_configuration()),
+        ]
+    )
     levels, hard = stack.build_levels(grasp, state)
-    assert [lv.name for lv in levels] == ["object_pose", "force_residual+moment_residual",
-                                          "posture"]
+    assert [lv.name for lv in levels] == [
+        "object_pose",
+        "force_residual+moment_residual",
+        "posture",
+    ]
     assert [lv.m for lv in levels] == [12, 3, 14]
     assert hard == []
     stack.disable("posture")
@@ -190,3 +204,39 @@ def test_stack_builds_levels_and_projection_inputs(planar_robot):
     inputs = stack.projection_inputs(grasp, state)
     assert [t.name for t in inputs.tasks] == ["force_residual+moment_residual"]
     assert inputs.J.shape == (12, grasp.n)
+
+
+def test_hard_constraints_hold_on_every_tick(planar_robot):
+    """Tasks push joints past a +-100 deg band and tip 3 onto tip 1: the QP never lets them."""
+    from itertools import combinations
+
+    from wbqp.constraints import FingerDistance, JointLimits
+
+    grasp = case_grasp(planar_robot, holding=("tip_1", "tip_2"))
+    q0 = case_start_configuration()
+    band = np.radians(100.0)
+    push = np.where(q0 > 0, band + 0.5, -band - 0.5)  # every joint beyond the band
+    planar_robot.update(q0)
+    stack = TaskStack(
+        [
+            ObjectPoseTask(50.0),
+            FingertipPositionTask("tip_3", planar_robot.frame_position("tip_1"), 5.0, rows=(0, 1)),
+            PostureTask(push, gain=2.0),
+        ],
+        [JointLimits.band(planar_robot, degrees=100.0), FingerDistance(safety_distance=0.05)],
+    )
+    ctrl = Controller(grasp, stack)
+    ctrl.reset(q0, forces=FORCES)
+    closest, margin = np.inf, np.inf
+    for _ in range(2000):
+        command = ctrl.step()
+        q = command.q
+        assert np.all(np.abs(q) <= band + 1e-9), np.abs(q).max() - band
+        planar_robot.update(q)
+        tips = [planar_robot.frame_position(t) for t in planar_robot.fingertips]
+        d = min(np.linalg.norm(a - b) for a, b in combinations(tips, 2))
+        assert d >= 0.05 - 1e-6
+        assert command.diagnostics.constraint_violation <= 1e-7
+        closest, margin = min(closest, d), min(margin, band - np.abs(q).max())
+    assert closest < 0.05 + 1e-3  # the fingertip task did push tip 3 to the safety distance
+    assert margin < 1e-3  # and the posture task pushed joints to the band

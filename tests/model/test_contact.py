@@ -6,7 +6,13 @@ from scipy.spatial.transform import Rotation
 
 from wbqp.errors import InvalidInput
 from wbqp.model.contact import Contact, ContactType
-from wbqp.model.rotations import euler_xyz, euler_xyz_from_matrix, euler_xyz_rate_matrix, log3, rot_z
+from wbqp.model.rotations import (
+    euler_xyz,
+    euler_xyz_from_matrix,
+    euler_xyz_rate_matrix,
+    log3,
+    rot_z,
+)
 from wbqp.model.surfaces import Cylinder, RoundedRectangle, Sphere, Spheroid
 
 SURFACES = {
@@ -50,10 +56,12 @@ def test_eta_jacobian_matches_finite_differences(case):
     contact, eta, R_F, o_F, dl = case
     ck = contact.kinematics(R_F, o_F, eta, dl)
     for j in range(5):
+
         def moved(s, j=j):
             e = eta.copy()
             e[j] += s
             return contact.object_pose(R_F, o_F, e, dl)
+
         twist = pose_derivative(moved)
         predicted = np.linalg.solve(ck.grasp_transpose, ck.eta_jacobian[:, j])
         np.testing.assert_allclose(twist, predicted, atol=1e-7 * max(1, np.abs(predicted).max()))
@@ -87,15 +95,18 @@ def test_printed_blocks_of_eq_9(case):
     sp = contact.surface.evaluate(eta[:2])
     R_o = ck.rotation_object
     J_xi = np.vstack([R_o @ sp.c_xi, R_o @ sp.frame_angular_jacobian])
-    J_xi_prime = np.vstack([(contact.rest_length - dl) * R_o @ sp.normal_derivative,
-                            np.zeros((3, 2))])
+    J_xi_prime = np.vstack(
+        [(contact.rest_length - dl) * R_o @ sp.normal_derivative, np.zeros((3, 2))]
+    )
     J_theta = np.vstack([np.zeros((3, 3)), R_F @ euler_xyz_rate_matrix(eta[2:])])
-    np.testing.assert_allclose(ck.eta_jacobian, np.hstack([-(J_xi + J_xi_prime), J_theta]),
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        ck.eta_jacobian, np.hstack([-(J_xi + J_xi_prime), J_theta]), atol=1e-12
+    )
     lever = o_F - ck.position_object  # G_i^T = [[I, -S(o_F - o_o)], [0, I]]
     expected = np.eye(6)
-    expected[:3, 3:] = -np.array([[0, -lever[2], lever[1]], [lever[2], 0, -lever[0]],
-                                  [-lever[1], lever[0], 0]])
+    expected[:3, 3:] = -np.array(
+        [[0, -lever[2], lever[1]], [lever[2], 0, -lever[0]], [-lever[1], lever[0], 0]]
+    )
     np.testing.assert_allclose(ck.grasp_transpose, expected, atol=1e-15)
 
 
@@ -111,10 +122,12 @@ def test_closure_map_consistency(case):
     np.testing.assert_allclose(p, o_o, atol=1e-10)
     assert np.linalg.norm(log3(R @ R_o.T)) < 1e-10
     ck = contact.kinematics(R_F, o_F, found, dl)
-    assert np.linalg.norm(o_F - ck.contact_point) == pytest.approx(contact.rest_length - dl,
-                                                                   abs=1e-12)
-    np.testing.assert_allclose((o_F - ck.contact_point) / (contact.rest_length - dl),
-                               ck.contact_normal, atol=1e-9)
+    assert np.linalg.norm(o_F - ck.contact_point) == pytest.approx(
+        contact.rest_length - dl, abs=1e-12
+    )
+    np.testing.assert_allclose(
+        (o_F - ck.contact_point) / (contact.rest_length - dl), ck.contact_normal, atol=1e-9
+    )
     local = R_o.T @ (ck.contact_point - o_o)
     np.testing.assert_allclose(local, contact.surface.point(found[:2]), atol=1e-12)
 
@@ -147,8 +160,9 @@ def test_euler_rate_matrix_and_determinant():
         np.testing.assert_allclose(log3(R1 @ R2.T) / (2 * H), Hm[:, j], atol=1e-8)
 
 
-@pytest.mark.parametrize("theta", [(0.3, -0.7, 1.1), (2.0, 1.2, -2.5), (0.4, math.pi / 2, 0.2),
-                                   (0.4, -math.pi / 2, 0.2)])
+@pytest.mark.parametrize(
+    "theta", [(0.3, -0.7, 1.1), (2.0, 1.2, -2.5), (0.4, math.pi / 2, 0.2), (0.4, -math.pi / 2, 0.2)]
+)
 def test_euler_extraction_round_trip(theta):
     R = euler_xyz(np.array(theta))
     np.testing.assert_allclose(euler_xyz(euler_xyz_from_matrix(R, np.array(theta))), R, atol=1e-9)

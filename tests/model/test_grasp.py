@@ -52,8 +52,9 @@ def test_extended_jacobian_matches_finite_differences(four_contacts):
             for r, ((R1, p1), (R2, p2)) in enumerate(zip(plus, minus)):
                 twist = np.concatenate([(p1 - p2) / (2 * H), log3(R1 @ R2.T) / (2 * H)])
                 block = slice(6 * r, 6 * r + 6)
-                np.testing.assert_allclose(gk.grasp_transpose[block] @ twist,
-                                           gk.jacobian[block, j], atol=1e-7)
+                np.testing.assert_allclose(
+                    gk.grasp_transpose[block] @ twist, gk.jacobian[block, j], atol=1e-7
+                )
 
 
 def geometric_state(grasp, q, R_o, p_o):
@@ -144,7 +145,7 @@ def test_antipodal_pair_has_zero_residuals(planar_robot):
 
 def test_bad_grasp_input(planar_robot):
     surface = Sphere(0.1)
-    with pytest.raises(UnknownFrame, match="tip_9.*known: tip_1, tip_2, tip_3, tip_4"):
+    with pytest.raises(UnknownFrame, match=r"tip_9.*known: tip_1, tip_2, tip_3, tip_4"):
         Grasp(planar_robot, [Contact("tip_9", surface)])
     grasp = Grasp(planar_robot, [Contact("tip_1", surface, ContactType.FIXED)])
     with pytest.raises(InvalidInput, match="one flag per contact"):

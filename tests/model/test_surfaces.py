@@ -38,11 +38,15 @@ def test_derivatives_match_finite_differences(name, xi):
     sp = surface.evaluate(xi)
     for k in range(2):
         np.testing.assert_allclose(central(surface.point, xi, k), sp.c_xi[:, k], atol=1e-8)
-        np.testing.assert_allclose(central(surface.normal, xi, k), sp.normal_derivative[:, k],
-                                   atol=1e-6 * max(1.0, np.abs(sp.normal_derivative).max()))
+        np.testing.assert_allclose(
+            central(surface.normal, xi, k),
+            sp.normal_derivative[:, k],
+            atol=1e-6 * max(1.0, np.abs(sp.normal_derivative).max()),
+        )
         dR = central(lambda x: surface.evaluate(x).gauss_frame, xi, k)
-        np.testing.assert_allclose(dR, sp.gauss_frame_derivative[k],
-                                   atol=1e-6 * max(1.0, np.abs(dR).max()))
+        np.testing.assert_allclose(
+            dR, sp.gauss_frame_derivative[k], atol=1e-6 * max(1.0, np.abs(dR).max())
+        )
 
 
 @pytest.mark.parametrize(("name", "xi"), CASES)
@@ -77,8 +81,11 @@ def test_rounded_rectangle_perimeter_and_normals():
     assert CASE_OBJECT.perimeter == pytest.approx(0.4057, abs=1e-4)
     assert CASE_OBJECT.perimeter == pytest.approx(4 * 0.05 + 4 * 0.02 + 2 * math.pi * 0.02)
     # flats: right (u=0), top, left, bottom; arcs: curvature 1/r = 50
-    expectations = [(0.0, (0.07, 0.0), (1, 0)), (0.02 + math.pi * 0.01 + 0.05, (0.0, 0.04), (0, 1)),
-                    (CASE_OBJECT.perimeter / 2, (-0.07, 0.0), (-1, 0))]
+    expectations = [
+        (0.0, (0.07, 0.0), (1, 0)),
+        (0.02 + math.pi * 0.01 + 0.05, (0.0, 0.04), (0, 1)),
+        (CASE_OBJECT.perimeter / 2, (-0.07, 0.0), (-1, 0)),
+    ]
     for u, point, normal in expectations:
         sp = CASE_OBJECT.evaluate([u, 0.0])
         np.testing.assert_allclose(sp.point[:2], point, atol=1e-12)

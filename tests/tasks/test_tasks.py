@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+from tests.helpers import exchange_start, finite_difference, random_states
 from wbqp.errors import InvalidInput
 from wbqp.model.rotations import log3
 from wbqp.tasks import (
@@ -12,8 +13,6 @@ from wbqp.tasks import (
     PalmDistanceTask,
     PostureTask,
 )
-
-from tests.helpers import exchange_start, finite_difference, random_states
 
 
 @pytest.fixture(scope="module")
@@ -65,14 +64,23 @@ def test_object_pose_task_jacobian(exchange):
             step[j] = h
             plus = grasp.evaluate(grasp.unpack(state, x0 + step)).contacts
             minus = grasp.evaluate(grasp.unpack(state, x0 - step)).contacts
-            twist = np.concatenate([
-                np.concatenate([(a.position_object - b.position_object) / (2 * h),
-                                log3(a.rotation_object @ b.rotation_object.T) / (2 * h)])
-                for a, b in zip(plus, minus)])
-            mapped = np.concatenate([gk.grasp_transpose[6 * r:6 * r + 6] @ twist[6 * r:6 * r + 6]
-                                     for r in range(4)])
-            np.testing.assert_allclose(task.compute_jacobian(grasp, state)[:, j], mapped[rows],
-                                       atol=1e-7)
+            twist = np.concatenate(
+                [
+                    np.concatenate(
+                        [
+                            (a.position_object - b.position_object) / (2 * h),
+                            log3(a.rotation_object @ b.rotation_object.T) / (2 * h),
+                        ]
+                    )
+                    for a, b in zip(plus, minus)
+                ]
+            )
+            mapped = np.concatenate(
+                [gk.grasp_transpose[6 * r : 6 * r + 6] @ twist[6 * r : 6 * r + 6] for r in range(4)]
+            )
+            np.testing.assert_allclose(
+                task.compute_jacobian(grasp, state)[:, j], mapped[rows], atol=1e-7
+            )
 
 
 def test_object_pose_rows_are_eq_12(exchange):
@@ -81,8 +89,9 @@ def test_object_pose_rows_are_eq_12(exchange):
     rows = task.compute_rows(grasp, state)
     gk = grasp.evaluate(state)
     e = grasp.object_pose_errors(state)
-    expected = np.concatenate([gk.grasp_transpose[6 * r:6 * r + 6] @ (7.0 * e[6 * r:6 * r + 6])
-                               for r in range(4)])[grasp.rows()]
+    expected = np.concatenate(
+        [gk.grasp_transpose[6 * r : 6 * r + 6] @ (7.0 * e[6 * r : 6 * r + 6]) for r in range(4)]
+    )[grasp.rows()]
     np.testing.assert_allclose(rows.lower, expected, atol=1e-15)
     assert rows.is_equality
     assert rows.A.shape == (12, grasp.n)

@@ -109,8 +109,14 @@ class Controller:
     """
 
     def __init__(
-        self, grasp: Grasp, stack: TaskStack, solver: str = "hqp", backend: str = "proxqp",
-        dt: float = 0.002, integrator: str = "euler", on_failure: str = "raise",
+        self,
+        grasp: Grasp,
+        stack: TaskStack,
+        solver: str = "hqp",
+        backend: str = "proxqp",
+        dt: float = 0.002,
+        integrator: str = "euler",
+        on_failure: str = "raise",
         solver_options: dict[str, Any] | None = None,
         sequencer_options: dict[str, Any] | None = None,
     ):
@@ -150,9 +156,13 @@ class Controller:
         return self._state
 
     def reset(
-        self, q: ArrayLike, object_rotation: ArrayLike | None = None,
-        object_position: ArrayLike | None = None, eta: ArrayLike | None = None,
-        forces: ArrayLike | None = None, time: float = 0.0,
+        self,
+        q: ArrayLike,
+        object_rotation: ArrayLike | None = None,
+        object_position: ArrayLike | None = None,
+        eta: ArrayLike | None = None,
+        forces: ArrayLike | None = None,
+        time: float = 0.0,
     ) -> SystemState:
         """Start from joint positions ``q``; ``eta`` from the geometry unless given.
 
@@ -165,8 +175,9 @@ class Controller:
         R = np.eye(3) if object_rotation is None else np.asarray(object_rotation, dtype=float)
         p = np.zeros(3) if object_position is None else np.asarray(object_position, dtype=float)
         q_arr = as_vector("q", q, self.grasp.robot.nq)
-        eta_arr = (self.grasp.initial_eta(q_arr, R, p) if eta is None
-                   else np.asarray(eta, dtype=float))
+        eta_arr = (
+            self.grasp.initial_eta(q_arr, R, p) if eta is None else np.asarray(eta, dtype=float)
+        )
         self._state = SystemState.create(q_arr, eta_arr, self._compressions(), R, p, time=time)
         self._sequencer = None
         if self._hqp is not None:
@@ -178,8 +189,9 @@ class Controller:
         self._forces = as_vector("forces", forces, len(self.grasp.contacts))
         self._state = self.state.replace(compression=self._compressions())
 
-    def set_object_reference(self, rotation: ArrayLike, position: ArrayLike,
-                             velocity: ArrayLike | None = None) -> None:
+    def set_object_reference(
+        self, rotation: ArrayLike, position: ArrayLike, velocity: ArrayLike | None = None
+    ) -> None:
         """Desired object pose (and twist) tracked by the main task."""
         self._state = self.state.replace(
             object_rotation=np.asarray(rotation, dtype=float),
@@ -252,8 +264,16 @@ class Controller:
         eta = new_state.eta.copy()
         eta[[i for i in range(len(grasp.contacts)) if not grasp.active[i]]] = np.nan
         forces = np.where(grasp.active, self._forces, 0.0)
-        return Command(new_state.time, new_state.q.copy(), rate[:nv].copy(), eta,
-                       rate[nv:].copy(), forces, new_state, diagnostics)
+        return Command(
+            new_state.time,
+            new_state.q.copy(),
+            rate[:nv].copy(),
+            eta,
+            rate[nv:].copy(),
+            forces,
+            new_state,
+            diagnostics,
+        )
 
     def _shift(self, state: SystemState, x0: FloatArray, delta: FloatArray) -> SystemState:
         return self.grasp.unpack(state, x0 + delta)
@@ -272,9 +292,16 @@ class Controller:
             for name in level.name.split("+"):
                 activity[name] = float(met)
         return solution.x, Diagnostics(
-            "hqp", self.backend, solution.status, tuple(lv.name for lv in levels),
-            solution.violations, solution.met, activity, solution.constraint_violation,
-            solution.solve_time, solution.events,
+            "hqp",
+            self.backend,
+            solution.status,
+            tuple(lv.name for lv in levels),
+            solution.violations,
+            solution.met,
+            activity,
+            solution.constraint_violation,
+            solution.solve_time,
+            solution.events,
         )
 
     # -- the paper's law with its supervisor ---------------------------------------------------
@@ -288,14 +315,21 @@ class Controller:
         x_ext = self.grasp.pack(state)
         if first:
             result = sequencer.step(x_ext, state.time)
-            rate, rho, events = result.x, result.rho, tuple(
-                f"t={e.time:.3f}s {e.action} {e.task} (cost {e.cost:.3g})" for e in result.events)
+            rate, rho, events = (
+                result.x,
+                result.rho,
+                tuple(
+                    f"t={e.time:.3f}s {e.action} {e.task} (cost {e.cost:.3g})"
+                    for e in result.events
+                ),
+            )
         else:
             rho = {t.name: sequencer.rho(t.name, state.time) for t in sequencer.tasks}
             inputs = self.stack.projection_inputs(self.grasp, state, rho)
             k_grad = float(self._sequencer_options["k_grad"])
-            rate = self._projection.compute(inputs.J, inputs.rhs, inputs.tasks, inputs.gradient,
-                                            k_grad).x
+            rate = self._projection.compute(
+                inputs.J, inputs.rhs, inputs.tasks, inputs.gradient, k_grad
+            ).x
             events = ()
         J, rhs = self.stack.main_rows(self.grasp, state)
         main_violation = float(np.linalg.norm(J @ rate - rhs))
@@ -304,8 +338,9 @@ class Controller:
         violations = np.array([main_violation] + [0.0] * (len(names) - 1))
         met = np.array([main_violation <= 1e-6] + [rho.get(name, 1.0) > 0.5 for name in names[1:]])
         activity = {t.name: float(rho.get(name, 1.0)) for name, g in zip(names, groups) for t in g}
-        return rate, Diagnostics("projection", "-", "projection", names, violations, met,
-                                 activity, 0.0, 0.0, events)
+        return rate, Diagnostics(
+            "projection", "-", "projection", names, violations, met, activity, 0.0, 0.0, events
+        )
 
     def _base_state(self) -> SystemState:
         assert self._base is not None
@@ -339,20 +374,45 @@ class Controller:
 
         options = self._sequencer_options
         return TaskSequencer(
-            lambda x: main_rows(x)[0], lambda x: main_rows(x)[1],
+            lambda x: main_rows(x)[0],
+            lambda x: main_rows(x)[1],
             [supervised(g) for g in groups[1:]],
             lambda x: stack.total_cost(grasp, self._state_of(x)),
             lambda x: stack.total_cost_gradient(grasp, self._state_of(x)),
-            dt=self.dt, C_bar=float(options["C_bar"]), C_low=float(options["C_low"]),
-            mu=float(options["mu"]), k_grad=float(options["k_grad"]), projection=self._projection,
+            dt=self.dt,
+            C_bar=float(options["C_bar"]),
+            C_low=float(options["C_low"]),
+            mu=float(options["mu"]),
+            k_grad=float(options["k_grad"]),
+            projection=self._projection,
         )
 
     def _held(self, status: str) -> Diagnostics:
         names = self.stack.level_names
-        return Diagnostics(self.solver, self.backend, status, names, np.full(len(names), np.nan),
-                           np.zeros(len(names), dtype=bool), {}, float("nan"), 0.0, (status,))
+        return Diagnostics(
+            self.solver,
+            self.backend,
+            status,
+            names,
+            np.full(len(names), np.nan),
+            np.zeros(len(names), dtype=bool),
+            {},
+            float("nan"),
+            0.0,
+            (status,),
+        )
 
 
 def _with_time(d: Diagnostics, elapsed: float) -> Diagnostics:
-    return Diagnostics(d.solver, d.backend, d.status, d.level_names, d.level_violations,
-                       d.level_met, d.task_activity, d.constraint_violation, elapsed, d.events)
+    return Diagnostics(
+        d.solver,
+        d.backend,
+        d.status,
+        d.level_names,
+        d.level_violations,
+        d.level_met,
+        d.task_activity,
+        d.constraint_violation,
+        elapsed,
+        d.events,
+    )

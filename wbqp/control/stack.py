@@ -55,8 +55,12 @@ class TaskStack:
         InvalidInput: on duplicate names or an empty stack.
     """
 
-    def __init__(self, tasks: Sequence[Task | Sequence[Task]],
-                 constraints: Sequence[Constraint] = (), dt: float = 0.002):
+    def __init__(
+        self,
+        tasks: Sequence[Task | Sequence[Task]],
+        constraints: Sequence[Constraint] = (),
+        dt: float = 0.002,
+    ):
         groups: list[tuple[Task, ...]] = []
         for entry in tasks:
             groups.append((entry,) if isinstance(entry, Task) else tuple(entry))
@@ -130,8 +134,10 @@ class TaskStack:
         for group in self.active_groups():
             rows = [t.compute_rows(grasp, state) for t in group]
             levels.append(_level(rows, "+".join(t.name for t in group), grasp.n))
-        hard = [_level([c.compute_rows(grasp, state, self.dt)], c.name, grasp.n)
-                for c in self._active_constraints()]
+        hard = [
+            _level([c.compute_rows(grasp, state, self.dt)], c.name, grasp.n)
+            for c in self._active_constraints()
+        ]
         return levels, [h for h in hard if h.m > 0]
 
     def total_cost(self, grasp: Grasp, state: SystemState) -> float:
@@ -150,8 +156,9 @@ class TaskStack:
         rows = [t.compute_rows(grasp, state) for t in self.active_groups()[0]]
         return np.vstack([r.A for r in rows]), np.concatenate([r.lower for r in rows])
 
-    def projection_inputs(self, grasp: Grasp, state: SystemState,
-                          rho: dict[str, float] | None = None) -> ProjectionInputs:
+    def projection_inputs(
+        self, grasp: Grasp, state: SystemState, rho: dict[str, float] | None = None
+    ) -> ProjectionInputs:
         """Inputs of the augmented projection (eqs. 14, 21) at a state.
 
         The first group is the main task.
@@ -166,13 +173,18 @@ class TaskStack:
             name = "+".join(t.name for t in group)
             weight = 1.0 if rho is None else rho.get(name, 1.0)
             secondary.append(SecondaryTask(J_h, e_h, K_h, weight, name))
-        return ProjectionInputs(J, rhs, tuple(secondary),
-                                self.total_cost_gradient(grasp, state),
-                                self.total_cost(grasp, state))
+        return ProjectionInputs(
+            J,
+            rhs,
+            tuple(secondary),
+            self.total_cost_gradient(grasp, state),
+            self.total_cost(grasp, state),
+        )
 
     @staticmethod
-    def group_task(grasp: Grasp, state: SystemState,
-                   group: Sequence[Task]) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def group_task(
+        grasp: Grasp, state: SystemState, group: Sequence[Task]
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``(J_h, e_h, K_h)`` of one priority group for the projection law (eq. 14).
 
         The group's rows are stacked, ``K_h`` is the per-row gain; an inequality task that is
@@ -193,5 +205,9 @@ class TaskStack:
 def _level(rows: Sequence[TaskRows], name: str, n: int) -> Level:
     if not rows:
         return Level(np.zeros((0, n)), np.zeros(0), np.zeros(0), name=name)
-    return Level(np.vstack([r.A for r in rows]), np.concatenate([r.lower for r in rows]),
-                 np.concatenate([r.upper for r in rows]), name=name)
+    return Level(
+        np.vstack([r.A for r in rows]),
+        np.concatenate([r.lower for r in rows]),
+        np.concatenate([r.upper for r in rows]),
+        name=name,
+    )

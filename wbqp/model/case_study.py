@@ -30,8 +30,9 @@ def case_object() -> RoundedRectangle:
     return RoundedRectangle(flat_half_x=0.05, flat_half_y=0.02, radius=0.02, height=0.04)
 
 
-def case_grasp(robot: Robot, holding: tuple[str, ...] = ("tip_1", "tip_2"),
-               sliding: tuple[str, ...] = ()) -> Grasp:
+def case_grasp(
+    robot: Robot, holding: tuple[str, ...] = ("tip_1", "tip_2"), sliding: tuple[str, ...] = ()
+) -> Grasp:
     """The four planar contacts of the case study; ``holding`` fixed, ``sliding`` sliding.
 
     Contacts not named in either are inactive (planar sliding type, ready for the approach).

@@ -142,8 +142,9 @@ class Contact:
 
     def with_type(self, contact_type: ContactType) -> Contact:
         """The same contact with another contact type."""
-        return Contact(self.tip, self.surface, contact_type, self.rest_length,
-                       self.stiffness, self.damping)
+        return Contact(
+            self.tip, self.surface, contact_type, self.rest_length, self.stiffness, self.damping
+        )
 
     def compression(self, normal_force: float) -> float:
         """Pad compression ``dl = f_n / k`` (m) for a normal force (N) (eq. 10 text)."""
@@ -152,8 +153,11 @@ class Contact:
     # -- the closure map and its differential ---------------------------------------------------
 
     def object_pose(
-        self, fingertip_rotation: FloatArray, fingertip_position: FloatArray,
-        eta: ArrayLike, compression: float,
+        self,
+        fingertip_rotation: FloatArray,
+        fingertip_position: FloatArray,
+        eta: ArrayLike,
+        compression: float,
     ) -> tuple[FloatArray, FloatArray]:
         """Object pose ``(R_o, o_o)`` through the extended finger (the closure map)."""
         eta = as_vector("eta", eta, 5)
@@ -163,8 +167,11 @@ class Contact:
         return R_o, fingertip_position - R_o @ lever
 
     def kinematics(
-        self, fingertip_rotation: ArrayLike, fingertip_position: ArrayLike,
-        eta: ArrayLike, compression: float,
+        self,
+        fingertip_rotation: ArrayLike,
+        fingertip_position: ArrayLike,
+        eta: ArrayLike,
+        compression: float,
     ) -> ContactKinematics:
         """Closure map and its differential (eqs. 4-10) at one configuration.
 
@@ -186,8 +193,9 @@ class Contact:
 
         G_T = np.eye(6)
         G_T[:3, 3:] = -skew(o_F - o_o)
-        J_xi = np.vstack([R_o @ (sp.c_xi + arm * sp.normal_derivative),
-                          R_o @ sp.frame_angular_jacobian])
+        J_xi = np.vstack(
+            [R_o @ (sp.c_xi + arm * sp.normal_derivative), R_o @ sp.frame_angular_jacobian]
+        )
         J_theta = np.vstack([np.zeros((3, 3)), R_F @ euler_xyz_rate_matrix(theta)])
         normal = R_o @ sp.normal
         return ContactKinematics(
@@ -207,9 +215,14 @@ class Contact:
     # -- initialisation from the geometry -------------------------------------------------------
 
     def initialize(
-        self, fingertip_rotation: ArrayLike, fingertip_position: ArrayLike,
-        object_rotation: ArrayLike, object_position: ArrayLike,
-        eta_guess: ArrayLike | None = None, tolerance: float = 1e-13, max_iterations: int = 50,
+        self,
+        fingertip_rotation: ArrayLike,
+        fingertip_position: ArrayLike,
+        object_rotation: ArrayLike,
+        object_position: ArrayLike,
+        eta_guess: ArrayLike | None = None,
+        tolerance: float = 1e-13,
+        max_iterations: int = 50,
     ) -> FloatArray:
         """Contact variables ``eta`` of a fingertip pose against an object pose.
 
@@ -241,16 +254,19 @@ class Contact:
             theta = euler_xyz_from_matrix(R_cf, None if guess is None else guess[2:])
         return np.concatenate([xi, theta])
 
-    def _foot_point(self, local: FloatArray, xi: FloatArray, tolerance: float,
-                    max_iterations: int) -> FloatArray:
+    def _foot_point(
+        self, local: FloatArray, xi: FloatArray, tolerance: float, max_iterations: int
+    ) -> FloatArray:
         for _ in range(max_iterations):
             d = self.surface.chart_derivatives(xi)
             gap = local - d.c
             residual = np.array([d.c_u @ gap, d.c_v @ gap])
-            jac = np.array([
-                [d.c_uu @ gap - d.c_u @ d.c_u, d.c_uv @ gap - d.c_u @ d.c_v],
-                [d.c_uv @ gap - d.c_v @ d.c_u, d.c_vv @ gap - d.c_v @ d.c_v],
-            ])
+            jac = np.array(
+                [
+                    [d.c_uu @ gap - d.c_u @ d.c_u, d.c_uv @ gap - d.c_u @ d.c_v],
+                    [d.c_uv @ gap - d.c_v @ d.c_u, d.c_vv @ gap - d.c_v @ d.c_v],
+                ]
+            )
             step = np.linalg.lstsq(jac, -residual, rcond=None)[0]
             xi = self._clamped(xi + step)
             if np.linalg.norm(step) < tolerance:

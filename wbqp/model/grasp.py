@@ -66,8 +66,10 @@ class GraspClass:
     @property
     def label(self) -> str:
         """``"redundant, determinate"`` and the like."""
-        return (f"{'redundant' if self.redundant else 'non-redundant'}, "
-                f"{'indeterminate' if self.indeterminate else 'determinate'}")
+        return (
+            f"{'redundant' if self.redundant else 'non-redundant'}, "
+            f"{'indeterminate' if self.indeterminate else 'determinate'}"
+        )
 
 
 class Grasp:
@@ -85,7 +87,10 @@ class Grasp:
     """
 
     def __init__(
-        self, robot: Robot, contacts: Sequence[Contact], active: Sequence[bool] | None = None,
+        self,
+        robot: Robot,
+        contacts: Sequence[Contact],
+        active: Sequence[bool] | None = None,
         twist_rows: Sequence[int] = SPATIAL_TWIST_ROWS,
     ):
         self.robot = robot
@@ -183,7 +188,10 @@ class Grasp:
                 )
 
     def initial_eta(
-        self, q: FloatArray, object_rotation: FloatArray, object_position: FloatArray,
+        self,
+        q: FloatArray,
+        object_rotation: FloatArray,
+        object_position: FloatArray,
         previous: FloatArray | None = None,
     ) -> FloatArray:
         """Contact variables (N, 5) of every contact from the geometry (MATH.md 1).
@@ -208,7 +216,7 @@ class Grasp:
         """Contact kinematics, ``J~`` and ``G^T`` of every active contact (cached in ``state``)."""
         cached = state.cache.get("grasp")
         if cached is not None and cached[0] is self:
-            return cached[1]  # type: ignore[no-any-return]
+            return cached[1]
         self.check_state(state)
         robot = self.robot
         robot.update(state.q)
@@ -246,8 +254,9 @@ class Grasp:
 
     def rows(self) -> FloatArray:
         """Indices of the rows of ``J~`` (and of the stacked errors) that tasks keep."""
-        return np.array([6 * r + k for r in range(len(self.active_indices))
-                         for k in self.twist_rows], dtype=int)
+        return np.array(
+            [6 * r + k for r in range(len(self.active_indices)) for k in self.twist_rows], dtype=int
+        )
 
     # -- classification (section II-C) ----------------------------------------------------------
 
@@ -258,13 +267,13 @@ class Grasp:
         times the largest one. ``J_F_i`` is restricted to the joints of finger i's chain.
         """
         gk = self.evaluate(state)
-        rows = list(self.twist_rows)
+        rows = np.array(self.twist_rows)
         redundancy = []
         blocks = []
         for r, i in enumerate(self.active_indices):
             contact = self.contacts[i]
             chain = self.robot.chain_indices(contact.tip)
-            J_eta = gk.contacts[r].eta_jacobian[np.ix_(rows, list(contact.free))]
+            J_eta = gk.contacts[r].eta_jacobian[np.ix_(rows, np.array(contact.free))]
             finger = np.hstack([gk.fingertip_jacobians[r][np.ix_(rows, chain)], J_eta])
             redundancy.append(finger.shape[1] - _rank(finger, tolerance))
             blocks.append((J_eta, gk.contacts[r].grasp_transpose[np.ix_(rows, rows)]))
@@ -309,8 +318,9 @@ class Grasp:
             for j, k in enumerate(self.contacts[i].free):
                 if k < 2:
                     J_f[:, start + j] = ck.dn_xi[:, k]
-                    J_m[:, start + j] = (skew(c) @ ck.dn_xi[:, k]
-                                         - skew(n) @ ck.c_xi[:, k]) / moment_scale
+                    J_m[:, start + j] = (
+                        skew(c) @ ck.dn_xi[:, k] - skew(n) @ ck.c_xi[:, k]
+                    ) / moment_scale
         return f, J_f, m, J_m
 
     def residuals(self, state: SystemState, moment_scale: float = 1.0) -> tuple[float, float]:

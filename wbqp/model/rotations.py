@@ -62,8 +62,9 @@ def euler_xyz_from_matrix(R: FloatArray, near: FloatArray | None = None) -> Floa
         s = math.atan2(R[1, 0], R[1, 1])
         a = s - c if sin_b > 0 else c - s
         return np.array([a, b, c])
-    first = np.array([math.atan2(-R[1, 2], R[2, 2]), math.atan2(sin_b, cos_b),
-                      math.atan2(-R[0, 1], R[0, 0])])
+    first = np.array(
+        [math.atan2(-R[1, 2], R[2, 2]), math.atan2(sin_b, cos_b), math.atan2(-R[0, 1], R[0, 0])]
+    )
     if near is None:
         return first
     second = np.array([first[0] + math.pi, math.pi - first[1], first[2] + math.pi])

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -43,9 +44,14 @@ class SystemState:
 
     @classmethod
     def create(
-        cls, q: ArrayLike, eta: ArrayLike, compression: ArrayLike,
-        object_rotation: ArrayLike | None = None, object_position: ArrayLike | None = None,
-        object_velocity: ArrayLike | None = None, time: float = 0.0,
+        cls,
+        q: ArrayLike,
+        eta: ArrayLike,
+        compression: ArrayLike,
+        object_rotation: ArrayLike | None = None,
+        object_position: ArrayLike | None = None,
+        object_velocity: ArrayLike | None = None,
+        time: float = 0.0,
     ) -> SystemState:
         """Build a state from array-likes, validating shapes and finiteness.
 
@@ -60,21 +66,18 @@ class SystemState:
             q=as_vector("q", q),
             eta=eta_array.copy(),
             compression=as_vector("compression", compression, n),
-            object_rotation=np.eye(3) if object_rotation is None
+            object_rotation=np.eye(3)
+            if object_rotation is None
             else as_matrix("object_rotation", object_rotation, (3, 3)),
-            object_position=np.zeros(3) if object_position is None
+            object_position=np.zeros(3)
+            if object_position is None
             else as_vector("object_position", object_position, 3),
-            object_velocity=np.zeros(6) if object_velocity is None
+            object_velocity=np.zeros(6)
+            if object_velocity is None
             else as_vector("object_velocity", object_velocity, 6),
             time=float(time),
         )
 
     def replace(self, **changes: Any) -> SystemState:
         """A copy with some fields replaced and an empty cache."""
-        values = {
-            "q": self.q, "eta": self.eta, "compression": self.compression,
-            "object_rotation": self.object_rotation, "object_position": self.object_position,
-            "object_velocity": self.object_velocity, "time": self.time,
-        }
-        values.update(changes)
-        return SystemState(**values)
+        return dataclasses.replace(self, cache={}, **changes)

@@ -133,8 +133,8 @@ class Surface(ABC):
                     values[k] += axis.period
             elif not axis.lower - 1e-12 <= values[k] <= axis.upper + 1e-12:
                 raise ChartDomainError(
-                    f"{type(self).__name__}: {axis.name} = {float(values[k])!r} is outside the chart "
-                    f"domain [{axis.lower}, {axis.upper}]"
+                    f"{type(self).__name__}: {axis.name} = {float(values[k])!r} is outside "
+                    f"the chart domain [{axis.lower}, {axis.upper}]"
                 )
         return values
 
@@ -173,8 +173,10 @@ class Surface(ABC):
         m = np.cross(d.c_u, d.c_v)
         len_m = float(np.linalg.norm(m))
         n = m / len_m
-        dm = (np.cross(d.c_uu, d.c_v) + np.cross(d.c_u, d.c_uv),
-              np.cross(d.c_uv, d.c_v) + np.cross(d.c_u, d.c_vv))
+        dm = (
+            np.cross(d.c_uu, d.c_v) + np.cross(d.c_u, d.c_uv),
+            np.cross(d.c_uv, d.c_v) + np.cross(d.c_u, d.c_vv),
+        )
         dn = np.column_stack([_tangent_derivative(n, len_m, dm_k) for dm_k in dm])
         dx = (_tangent_derivative(x, len_u, d.c_uu), _tangent_derivative(x, len_u, d.c_uv))
         dy = (_tangent_derivative(y, len_v, d.c_uv), _tangent_derivative(y, len_v, d.c_vv))
@@ -266,7 +268,7 @@ class RoundedRectangle(Surface):
         )
 
     def curve(self, u: float) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Boundary point, unit tangent and tangent derivative ``dt/du`` at arc length ``u`` (2-D)."""
+        """Boundary point, unit tangent and ``dt/du`` at arc length ``u`` (2-D)."""
         index = int(np.searchsorted(self._starts, u, side="right")) - 1
         seg = self._segments[max(index, 0)]
         s = u - seg.start_u
@@ -317,8 +319,11 @@ class RoundedRectangle(Surface):
                 angle = (math.atan2(rel[1], rel[0]) - angle0) % (2 * math.pi)
                 s = min(r * angle, seg.length) if angle < math.pi else 0.0
             else:
-                s = float(np.clip((boundary - np.array(seg.origin)) @ np.array(seg.direction),
-                                  0.0, seg.length))
+                s = float(
+                    np.clip(
+                        (boundary - np.array(seg.origin)) @ np.array(seg.direction), 0.0, seg.length
+                    )
+                )
             gap = float(np.linalg.norm(self.curve(seg.start_u + s)[0] - boundary))
             if gap < best:
                 best, best_u = gap, seg.start_u + s

@@ -42,14 +42,14 @@ class KinematicPlant:
 
     name = "kinematic"
 
-    def __init__(self, q0: FloatArray, n_contacts: int,
-                 object_position: FloatArray | None = None):
+    def __init__(self, q0: FloatArray, n_contacts: int, object_position: FloatArray | None = None):
         self._q = as_vector("q0", q0).copy()
         self._qdot = np.zeros_like(self._q)
         self._forces = np.zeros(int(n_contacts))
         self._time = 0.0
-        self._object_position = np.zeros(3) if object_position is None else np.array(
-            object_position, dtype=float)
+        self._object_position = (
+            np.zeros(3) if object_position is None else np.array(object_position, dtype=float)
+        )
 
     def apply(self, command: Command) -> None:
         """Take the references of a command as the new joint state."""
@@ -60,5 +60,11 @@ class KinematicPlant:
 
     def measure(self) -> Measurement:
         """The current (ideal) measurement."""
-        return Measurement(self._time, self._q.copy(), self._qdot.copy(), self._forces.copy(),
-                           self._object_position.copy(), np.array([0.0, 0.0, 0.0, 1.0]))
+        return Measurement(
+            self._time,
+            self._q.copy(),
+            self._qdot.copy(),
+            self._forces.copy(),
+            self._object_position.copy(),
+            np.array([0.0, 0.0, 0.0, 1.0]),
+        )

@@ -24,8 +24,14 @@ class FingertipPositionTask(Task):
         name: Name in the stack (default ``fingertip_<tip>``).
     """
 
-    def __init__(self, tip: str, target: ArrayLike, gain: float = 10.0,
-                 rows: Sequence[int] = (0, 1, 2), name: str | None = None):
+    def __init__(
+        self,
+        tip: str,
+        target: ArrayLike,
+        gain: float = 10.0,
+        rows: Sequence[int] = (0, 1, 2),
+        name: str | None = None,
+    ):
         super().__init__(name or f"fingertip_{tip}", gain)
         self.tip = tip
         self.rows = list(rows)

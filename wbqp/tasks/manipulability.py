@@ -30,8 +30,14 @@ class ManipulabilityTask(Task):
 
     inequality = True
 
-    def __init__(self, tip: str, threshold_m2: float, gain: float = 5.0,
-                 rows: Sequence[int] = (0, 1), name: str | None = None):
+    def __init__(
+        self,
+        tip: str,
+        threshold_m2: float,
+        gain: float = 5.0,
+        rows: Sequence[int] = (0, 1),
+        name: str | None = None,
+    ):
         super().__init__(name or f"manipulability_{tip}", gain)
         self.tip = tip
         self.threshold = as_scalar("threshold_m2", threshold_m2, nonnegative=True)

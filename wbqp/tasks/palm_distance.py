@@ -30,8 +30,13 @@ class PalmDistanceTask(Task):
 
     inequality = True
 
-    def __init__(self, palm: str, semi_axes: Sequence[float] = (0.10, 0.07, np.inf),
-                 gain: float = 5.0, name: str | None = None):
+    def __init__(
+        self,
+        palm: str,
+        semi_axes: Sequence[float] = (0.10, 0.07, np.inf),
+        gain: float = 5.0,
+        name: str | None = None,
+    ):
         super().__init__(name or f"palm_distance_{palm}", gain)
         axes = np.asarray(semi_axes, dtype=float)
         if axes.shape != (3,) or np.any(~(axes > 0)):

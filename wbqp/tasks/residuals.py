@@ -34,7 +34,7 @@ class _ResidualTask(Task):
         return [r - offset for r in grasp.twist_rows if offset <= r < offset + 3]
 
     def _vector(self, grasp: Grasp, state: SystemState) -> tuple[FloatArray, FloatArray]:
-        key = ("residuals", self.moment_scale)
+        key = f"residuals@{self.moment_scale!r}"
         if key not in state.cache:
             state.cache[key] = grasp.residual_vectors(state, self.moment_scale)
         f, J_f, m, J_m = state.cache[key]
@@ -85,6 +85,11 @@ class MomentResidualTask(_ResidualTask):
 
     _moment = True
 
-    def __init__(self, gain: float = 20.0, form: str = "vector", moment_scale: float = 0.05,
-                 name: str = "moment_residual"):
+    def __init__(
+        self,
+        gain: float = 20.0,
+        form: str = "vector",
+        moment_scale: float = 0.05,
+        name: str = "moment_residual",
+    ):
         super().__init__(name, gain, form, moment_scale)

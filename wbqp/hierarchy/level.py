@@ -1,0 +1,137 @@
+"""One priority level of a hierarchy: rows ``lower <= A x <= upper``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..errors import InvalidLevel
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class Level:
+    """Linear rows ``lower <= A x <= upper`` that share one priority.
+
+    A row with ``lower[i] == upper[i]`` is an equality ``a_i x = b_i``; a row with one side
+    infinite (``-inf`` or ``+inf``) is one-sided. As a task, a level asks for the least
+    squared violation ``sum_i dist(a_i x, [lower_i, upper_i])^2``; as a hard constraint it
+    must hold exactly.
+
+    Args:
+        A: Row matrix, shape ``(m, n)``, finite. ``m = 0`` gives an empty level.
+        lower: Lower bounds, shape ``(m,)``; entries may be ``-inf`` (never NaN or ``+inf``).
+        upper: Upper bounds, shape ``(m,)``; entries may be ``+inf`` (never NaN or ``-inf``).
+        name: Optional label used in messages and reports.
+
+    Raises:
+        InvalidLevel: on a wrong shape, a non-finite entry of ``A``, a NaN bound, a bound
+            infinite on the wrong side, or ``lower > upper``; the message names the row.
+    """
+
+    A: FloatArray
+    lower: FloatArray
+    upper: FloatArray
+    name: str = ""
+    is_equality: NDArray[np.bool_] = field(init=False, repr=False)
+
+    def __init__(
+        self, A: ArrayLike, lower: ArrayLike, upper: ArrayLike, name: str = ""
+    ) -> None:
+        label = f"level {name!r}" if name else "level"
+        try:
+            A_arr = np.array(A, dtype=np.float64, ndmin=2, copy=True)
+            lo = np.array(lower, dtype=np.float64, ndmin=1, copy=True)
+            up = np.array(upper, dtype=np.float64, ndmin=1, copy=True)
+        except (TypeError, ValueError) as exc:
+            raise InvalidLevel(f"{label}: A, lower and upper must be numeric ({exc})") from exc
+        if A_arr.ndim != 2:
+            raise InvalidLevel(f"{label}: A must be 2-D, got shape {A_arr.shape}")
+        m = A_arr.shape[0]
+        if lo.ndim != 1 or up.ndim != 1 or lo.shape[0] != m or up.shape[0] != m:
+            raise InvalidLevel(
+                f"{label}: A has {m} rows but lower has shape {lo.shape} and upper {up.shape}"
+            )
+        bad = ~np.isfinite(A_arr)
+        if bad.any():
+            row, col = (int(i) for i in np.argwhere(bad)[0])
+            raise InvalidLevel(f"{label}: row {row}: A[{row}, {col}] = {A_arr[row, col]} is not finite")
+        for i in range(m):
+            if np.isnan(lo[i]) or np.isnan(up[i]):
+                raise InvalidLevel(f"{label}: row {i}: bound is NaN (lower={lo[i]}, upper={up[i]})")
+            if lo[i] == np.inf:
+                raise InvalidLevel(f"{label}: row {i}: lower bound is +inf")
+            if up[i] == -np.inf:
+                raise InvalidLevel(f"{label}: row {i}: upper bound is -inf")
+            if lo[i] > up[i]:
+                raise InvalidLevel(f"{label}: row {i}: lower {lo[i]} > upper {up[i]}")
+        for array in (A_arr, lo, up):
+            array.setflags(write=False)
+        eq = lo == up
+        eq.setflags(write=False)
+        object.__setattr__(self, "A", A_arr)
+        object.__setattr__(self, "lower", lo)
+        object.__setattr__(self, "upper", up)
+        object.__setattr__(self, "name", str(name))
+        object.__setattr__(self, "is_equality", eq)
+
+    # ----------------------------------------------------------------- constructors
+    @classmethod
+    def equality(cls, A: ArrayLike, b: ArrayLike, name: str = "") -> Level:
+        """Rows ``A x = b``."""
+        b_arr = np.array(b, dtype=np.float64, ndmin=1)
+        return cls(A, b_arr, b_arr, name=name)
+
+    @classmethod
+    def inequality(
+        cls,
+        A: ArrayLike,
+        lower: ArrayLike | None = None,
+        upper: ArrayLike | None = None,
+        name: str = "",
+    ) -> Level:
+        """Rows ``lower <= A x <= upper``; a missing side is unbounded."""
+        A_arr = np.array(A, dtype=np.float64, ndmin=2)
+        m = A_arr.shape[0]
+        lo = np.full(m, -np.inf) if lower is None else lower
+        up = np.full(m, np.inf) if upper is None else upper
+        return cls(A_arr, lo, up, name=name)
+
+    @classmethod
+    def box(cls, n: int, lower: ArrayLike, upper: ArrayLike, name: str = "box") -> Level:
+        """Bounds ``lower <= x <= upper`` on all ``n`` variables (scalars broadcast)."""
+        lo = np.broadcast_to(np.asarray(lower, dtype=np.float64), (n,))
+        up = np.broadcast_to(np.asarray(upper, dtype=np.float64), (n,))
+        return cls(np.eye(n), lo, up, name=name)
+
+    # ----------------------------------------------------------------- properties
+    @property
+    def n(self) -> int:
+        """Number of variables (columns of ``A``)."""
+        return int(self.A.shape[1])
+
+    @property
+    def m(self) -> int:
+        """Number of rows."""
+        return int(self.A.shape[0])
+
+    def __len__(self) -> int:
+        return self.m
+
+    def __repr__(self) -> str:
+        n_eq = int(self.is_equality.sum())
+        label = f"{self.name!r}, " if self.name else ""
+        return f"Level({label}{self.m} rows ({n_eq} equalities) x {self.n} variables)"
+
+    # ----------------------------------------------------------------- evaluation
+    def violation(self, x: ArrayLike) -> FloatArray:
+        """Per-row violation ``max(lower - a_i x, 0) + max(a_i x - upper, 0)`` (>= 0)."""
+        ax = self.A @ np.asarray(x, dtype=np.float64)
+        return np.maximum(self.lower - ax, 0.0) + np.maximum(ax - self.upper, 0.0)
+
+    def violation_norm(self, x: ArrayLike) -> float:
+        """Euclidean norm of :meth:`violation`; the level's cost is its square."""
+        return float(np.linalg.norm(self.violation(x))) if self.m else 0.0
