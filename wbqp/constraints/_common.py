@@ -8,6 +8,7 @@ same way.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -243,3 +244,33 @@ class DistanceQuery:
         else:
             normal = normal / length
         return float(d), p1, p2, normal
+
+
+class LazyDistance:
+    """A distance at one state whose gradient over ``q~`` is computed on first access.
+
+    Attributes:
+        distance: ``d`` (m), signed where the shapes may overlap (negative then).
+        normal: Unit vector along which ``d`` grows (world).
+    """
+
+    __slots__ = ("_gradient", "_make_gradient", "distance", "normal")
+
+    def __init__(
+        self, distance: float, normal: FloatArray, make_gradient: Callable[[bool], FloatArray]
+    ):
+        self.distance = distance
+        self.normal = normal
+        self._make_gradient = make_gradient
+        self._gradient: FloatArray | None = None
+
+    @property
+    def gradient(self) -> FloatArray:
+        """``dd/dq~`` (n,) on the joint columns, 0 on ``eta``."""
+        return self.evaluate_gradient()
+
+    def evaluate_gradient(self, update: bool = True) -> FloatArray:
+        """The gradient, computed once (``update=False``: the robot is at this state)."""
+        if self._gradient is None:
+            self._gradient = self._make_gradient(update)
+        return self._gradient

@@ -16,6 +16,7 @@ from ..model.state import SystemState
 from ..tasks.base import TaskRows
 from ._common import (
     DistanceQuery,
+    LazyDistance,
     LinkGeometry,
     check_dt,
     check_gain,
@@ -27,7 +28,7 @@ from ._common import (
 from .base import Constraint
 
 
-class PairDistance:
+class PairDistance(LazyDistance):
     """Distance of one pair at one state; its gradient is computed on first access.
 
     Attributes:
@@ -37,7 +38,7 @@ class PairDistance:
         normal: Unit vector ``n`` along which ``d`` grows (world).
     """
 
-    __slots__ = ("_gradient", "_make_gradient", "distance", "label", "normal", "safety")
+    __slots__ = ("label", "safety")
 
     def __init__(
         self,
@@ -47,23 +48,9 @@ class PairDistance:
         normal: FloatArray,
         make_gradient: Callable[[bool], FloatArray],
     ):
+        super().__init__(distance, normal, make_gradient)
         self.label = label
-        self.distance = distance
         self.safety = safety
-        self.normal = normal
-        self._make_gradient = make_gradient
-        self._gradient: FloatArray | None = None
-
-    @property
-    def gradient(self) -> FloatArray:
-        """``dd/dq~`` (n,) ``= n^T (J_p(a) - J_p(b))`` on the joint columns, 0 on ``eta``."""
-        return self.evaluate_gradient()
-
-    def evaluate_gradient(self, update: bool = True) -> FloatArray:
-        """The gradient, computed once (``update=False``: the robot is at the pair's state)."""
-        if self._gradient is None:
-            self._gradient = self._make_gradient(update)
-        return self._gradient
 
     def __repr__(self) -> str:
         return f"PairDistance({self.label!r}, distance={self.distance:.6g})"

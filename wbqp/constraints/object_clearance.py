@@ -18,6 +18,7 @@ from ..model.surfaces import Cylinder, RoundedRectangle, Sphere, Spheroid, Surfa
 from ..tasks.base import TaskRows
 from ._common import (
     DistanceQuery,
+    LazyDistance,
     LinkGeometry,
     check_dt,
     check_gain,
@@ -67,7 +68,7 @@ def object_shape(surface: Surface, planar: bool = False) -> Any:
     raise InvalidInput(f"no coal shape for surface {type(surface).__name__}; pass object_shape=")
 
 
-class LinkClearance:
+class LinkClearance(LazyDistance):
     """Clearance of one link at one state; its gradient is computed on first access.
 
     Attributes:
@@ -77,7 +78,7 @@ class LinkClearance:
         normal: Unit normal from the object to the link (world).
     """
 
-    __slots__ = ("_gradient", "_make_gradient", "distance", "link", "normal", "witness")
+    __slots__ = ("link", "witness")
 
     def __init__(
         self,
@@ -87,23 +88,9 @@ class LinkClearance:
         normal: FloatArray,
         make_gradient: Callable[[bool], FloatArray],
     ):
+        super().__init__(distance, normal, make_gradient)
         self.link = link
-        self.distance = distance
         self.witness = witness
-        self.normal = normal
-        self._make_gradient = make_gradient
-        self._gradient: FloatArray | None = None
-
-    @property
-    def gradient(self) -> FloatArray:
-        """``dd/dq~`` (n,) ``= n^T J_p(w)`` on the joint columns, 0 on ``eta``."""
-        return self.evaluate_gradient()
-
-    def evaluate_gradient(self, update: bool = True) -> FloatArray:
-        """The gradient, computed once (``update=False``: the robot is at the link's state)."""
-        if self._gradient is None:
-            self._gradient = self._make_gradient(update)
-        return self._gradient
 
     def __repr__(self) -> str:
         return f"LinkClearance({self.link!r}, distance={self.distance:.6g})"
