@@ -38,9 +38,7 @@ class Level:
     name: str = ""
     is_equality: NDArray[np.bool_] = field(init=False, repr=False)
 
-    def __init__(
-        self, A: ArrayLike, lower: ArrayLike, upper: ArrayLike, name: str = ""
-    ) -> None:
+    def __init__(self, A: ArrayLike, lower: ArrayLike, upper: ArrayLike, name: str = "") -> None:
         label = f"level {name!r}" if name else "level"
         try:
             A_arr = np.array(A, dtype=np.float64, ndmin=2, copy=True)
@@ -58,7 +56,9 @@ class Level:
         bad = ~np.isfinite(A_arr)
         if bad.any():
             row, col = (int(i) for i in np.argwhere(bad)[0])
-            raise InvalidLevel(f"{label}: row {row}: A[{row}, {col}] = {A_arr[row, col]} is not finite")
+            raise InvalidLevel(
+                f"{label}: row {row}: A[{row}, {col}] = {A_arr[row, col]} is not finite"
+            )
         for i in range(m):
             if np.isnan(lo[i]) or np.isnan(up[i]):
                 raise InvalidLevel(f"{label}: row {i}: bound is NaN (lower={lo[i]}, upper={up[i]})")

@@ -160,9 +160,7 @@ class HierarchyStream:
         return problem
 
 
-def hierarchy_stream(
-    n: int, steps: int, seed: int = 0, **options: float
-) -> list[HierarchyProblem]:
+def hierarchy_stream(n: int, steps: int, seed: int = 0, **options: float) -> list[HierarchyProblem]:
     """The first ``steps`` problems of a :class:`HierarchyStream` (``options`` passed on)."""
     stream = HierarchyStream(n, seed=seed, **options)  # type: ignore[arg-type]
     return [stream.problem(k) for k in range(steps)]

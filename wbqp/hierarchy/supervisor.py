@@ -229,7 +229,9 @@ class TaskSequencer:
         active = [task.name for task in self.tasks if self._gains[task.name].active]
         if predicted >= self.C_bar and active:
             scores = {
-                name: float(np.linalg.norm(self.projection.null_projector(jacobians[name]) @ -gradient))
+                name: float(
+                    np.linalg.norm(self.projection.null_projector(jacobians[name]) @ -gradient)
+                )
                 for name in active
             }
             removed_now = min(active, key=lambda name: scores[name])
