@@ -88,8 +88,13 @@ class QPBackend(Protocol):
         l: FloatArray,
         u: FloatArray,
         cold: bool,
+        feasible: bool = False,
     ) -> QPResult:
-        """Solve one level's QP; ``cold`` discards any warm-start state for ``slot``."""
+        """Solve one level's QP; ``cold`` discards any warm-start state for ``slot``.
+
+        ``feasible`` tells the backend that ``z = 0`` is known to be feasible, so that an
+        infeasibility verdict can only be spurious (ProxSuite then tightens its test).
+        """
         ...
 
     def reset(self) -> None:
@@ -156,7 +161,8 @@ class ProxQPBackend:
         eps_abs: Absolute tolerance. Inside a cascade it must be tight (~1e-10), or the
             next level inherits the round-off as infeasibility.
         eps_rel: Relative tolerance.
-        max_iter: Iteration limit per solve.
+        max_iter: Iteration limit per solve (a warm solve needs a handful; a solve that
+            hits the limit is retried cold, then handed to the fallback backend).
         **settings: Further ``qp.settings`` attributes (e.g. ``check_duality_gap=True``).
     """
 
@@ -166,7 +172,7 @@ class ProxQPBackend:
         self,
         eps_abs: float = 1e-10,
         eps_rel: float = 0.0,
-        max_iter: int = 10_000,
+        max_iter: int = 500,
         **settings: Any,
     ) -> None:
         import proxsuite
@@ -180,6 +186,11 @@ class ProxQPBackend:
             **settings,
         }
         self._qps: dict[int, tuple[Any, tuple[int, int]]] = {}
+        # ProxSuite's infeasibility test: its default, and a far stricter one used when
+        # z = 0 is known to be feasible (its PRIMAL_INFEASIBLE on degenerate problems is
+        # then always spurious, and costs a cold retry).
+        self._eps_primal_inf = float(self._settings.pop("eps_primal_inf", 1e-4))
+        self._eps_primal_inf_known = 1e-8
         self._solved = self._proxqp.QPSolverOutput.PROXQP_SOLVED
         self._infeasible = self._proxqp.QPSolverOutput.PROXQP_PRIMAL_INFEASIBLE
 
@@ -196,6 +207,7 @@ class ProxQPBackend:
         l: FloatArray,
         u: FloatArray,
         cold: bool,
+        feasible: bool = False,
     ) -> QPResult:
         """Solve with the slot's QP object (see the class docstring)."""
         key = (H.shape[0], C.shape[0])
@@ -205,6 +217,9 @@ class ProxQPBackend:
             for attr, value in self._settings.items():
                 setattr(qp.settings, attr, value)
             qp.settings.initial_guess = self._proxqp.InitialGuess.NO_INITIAL_GUESS
+            qp.settings.eps_primal_inf = (
+                self._eps_primal_inf_known if feasible else self._eps_primal_inf
+            )
             if key[1]:
                 qp.init(H, g, None, None, C, l, u)
             else:
@@ -214,6 +229,9 @@ class ProxQPBackend:
             self._qps[slot] = (qp, key)
         else:
             qp = entry[0]
+            qp.settings.eps_primal_inf = (
+                self._eps_primal_inf_known if feasible else self._eps_primal_inf
+            )
             if key[1]:
                 qp.update(H=H, g=g, C=C, l=l, u=u)
             else:
@@ -264,8 +282,9 @@ class QpsolversBackend:
         l: FloatArray,
         u: FloatArray,
         cold: bool,
+        feasible: bool = False,
     ) -> QPResult:
-        """Solve through qpsolvers (``slot`` and ``cold`` are ignored)."""
+        """Solve through qpsolvers (``slot``, ``cold`` and ``feasible`` are ignored)."""
         P = H + self._shift * np.eye(H.shape[0]) if self._shift else H
         up = np.isfinite(u)
         lo = np.isfinite(l)

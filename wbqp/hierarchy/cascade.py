@@ -53,6 +53,7 @@ from .solution import SOLVED, SOLVED_AFTER_RETRY, SOLVED_BY_FALLBACK, Solution
 FloatArray = NDArray[np.float64]
 LevelsArg = Sequence[Level]
 ConstraintsArg = Level | Sequence[Level] | None
+_QPArrays = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
 
 
 class HierarchySolver:
@@ -115,6 +116,7 @@ class HierarchySolver:
         self.check_tolerance = float(check_tolerance)
         self.warm_start = bool(warm_start)
         self._eye_cache: dict[int, FloatArray] = {}
+        self._buffer_cache: dict[int, tuple[tuple[int, ...], _QPArrays]] = {}
 
     # ------------------------------------------------------------------ public API
     def reset(self) -> None:
@@ -143,7 +145,7 @@ class HierarchySolver:
             self.reset()
         run = _Run(self, list(levels), _as_level_list(constraints))
         x = run.execute()
-        violations = np.array([lv.violation_norm(x) for lv in run.levels], dtype=np.float64)
+        violations = _violation_norms(run.levels, x)
         hard = max((float(c.violation(x).max(initial=0.0)) for c in run.constraints), default=0.0)
         if run.fallback_used:
             status = SOLVED_BY_FALLBACK
@@ -172,6 +174,26 @@ class HierarchySolver:
         )
 
     # ------------------------------------------------------------------ helpers
+    def _buffers(self, slot: int, r: int, m_slack: int, k: int) -> _QPArrays:
+        """Reusable ``H, g, C, l, u`` of a level's QP (allocated when its sizes change).
+
+        The constant blocks are written once: ``H[r:, r:] = I`` and ``C[k:, r:] = -I`` (the
+        slack rows), zeros in the off-diagonal blocks.
+        """
+        key = (slot, r, m_slack, k)
+        buffers = self._buffer_cache.get(slot)
+        if buffers is None or buffers[0] != key:
+            nz = r + m_slack
+            H = np.zeros((nz, nz))
+            C = np.zeros((k + m_slack, nz))
+            if m_slack:
+                H[r:, r:] = np.eye(m_slack)
+                C[k:, r:] = -np.eye(m_slack)
+            arrays = (H, np.zeros(nz), C, np.empty(k + m_slack), np.empty(k + m_slack))
+            buffers = (key, arrays)
+            self._buffer_cache[slot] = buffers
+        return buffers[1]
+
     def _eye(self, n: int) -> FloatArray:
         eye = self._eye_cache.get(n)
         if eye is None:
@@ -202,6 +224,25 @@ def solve(
     return HierarchySolver(backend, **settings).solve(levels, constraints)
 
 
+def _violation_norms(levels: Sequence[Level], x: FloatArray) -> FloatArray:
+    """``||v_k(x)||`` for every level with one stacked product (cheaper than per level)."""
+    if not levels:
+        return np.zeros(0)
+    sizes = [lv.m for lv in levels]
+    if len(levels) == 1:
+        return np.array([levels[0].violation_norm(x)])
+    ax = np.concatenate([lv.A for lv in levels]) @ x
+    lower = np.concatenate([lv.lower for lv in levels])
+    upper = np.concatenate([lv.upper for lv in levels])
+    v = np.maximum(np.maximum(lower - ax, ax - upper), 0.0)
+    squares = np.zeros(len(levels))
+    nonempty = [i for i, m in enumerate(sizes) if m]
+    if nonempty:
+        starts = np.cumsum([0, *sizes])[:-1]
+        squares[nonempty] = np.add.reduceat(v * v, starts[nonempty])
+    return np.sqrt(squares)
+
+
 def _as_level_list(constraints: ConstraintsArg) -> list[Level]:
     if constraints is None:
         return []
@@ -215,7 +256,7 @@ def _as_level_list(constraints: ConstraintsArg) -> list[Level]:
 
 
 class _Run:
-    """State of one cascade solve (kept apart so the solver object stays reentrant-simple)."""
+    """State of one cascade solve: the inequality rows in force, counters and notes."""
 
     def __init__(self, solver: HierarchySolver, levels: list[Level], constraints: list[Level]):
         for item in levels:
@@ -241,19 +282,18 @@ class _Run:
         self.fallback_used = False
         self.primary_used = False
         self.events: list[str] = []
+        # True once the current x is known to meet every inequality in force (up to the
+        # round-off allowance); from then on y = 0 is kept feasible in every QP.
         self.feasible_point_known = False
-        # Inequality rows in force (hard ones, then the fixed ones of solved levels).
-        capacity = sum(int((~c.is_equality).sum()) for c in constraints) + sum(
-            int((~lv.is_equality).sum()) for lv in levels
+        # Inequality rows in force (hard ones, then the fixed ones of solved levels), with
+        # their bounds widened by the round-off allowance (what the QPs and checks see).
+        capacity = sum(c.inequality_rows.size for c in constraints) + sum(
+            lv.inequality_rows.size for lv in levels
         )
         self.C = np.empty((capacity, n))
         self.l = np.empty(capacity)
         self.u = np.empty(capacity)
-        # The same bounds widened by the round-off allowance, as the QPs see them.
-        self.l_relaxed = np.empty(capacity)
-        self.u_relaxed = np.empty(capacity)
         self.k = 0
-        self.hard_rows = 0
 
     # ------------------------------------------------------------------ main loop
     def execute(self) -> FloatArray:
@@ -261,13 +301,15 @@ class _Run:
         n = self.n
         x0 = np.zeros(n)
         Z = solver._eye(n)
-        # Hard equalities: fixed once; hard inequalities: kept in every QP.
-        eq_blocks = [(c.A[c.is_equality], c.lower[c.is_equality]) for c in self.constraints]
+        # Hard equalities: eliminated once. Hard inequalities: kept in every QP.
+        eq_blocks = [(c.A[c.equality_rows], c.lower[c.equality_rows]) for c in self.constraints]
         eq_blocks = [(A, b) for A, b in eq_blocks if A.shape[0]]
         if eq_blocks:
             A_eq = np.concatenate([A for A, _ in eq_blocks])
             b_eq = np.concatenate([b for _, b in eq_blocks])
-            x0, Z = self._least_squares_fix(A_eq, b_eq, x0, Z)
+            y, Vt_null = self._lstsq(A_eq, b_eq)
+            x0 = y
+            Z = Vt_null.T
             residual = float(np.max(np.abs(A_eq @ x0 - b_eq)))
             if residual > 1e-7 * (1.0 + float(np.max(np.abs(b_eq)))):
                 raise InfeasibleConstraints(
@@ -275,100 +317,110 @@ class _Run:
                     f"{residual:.3g})"
                 )
         for c in self.constraints:
-            ineq = ~c.is_equality
-            if ineq.any():
-                self._push(c.A[ineq], c.lower[ineq], c.upper[ineq])
-        self.hard_rows = self.k
+            rows = c.inequality_rows
+            if rows.size == c.m:
+                self._push(c.A, c.lower, c.upper)
+            elif rows.size:
+                self._push(c.A[rows], c.lower[rows], c.upper[rows])
         self.feasible_point_known = self._meets_inequalities(x0)
 
         for index, level in enumerate(self.levels):
             if level.m == 0 or Z.shape[1] == 0:
                 continue
-            x0, Z = self._solve_level(index, level, x0, Z)
+            if level.inequality_rows.size:
+                x0, Z = self._inequality_level(index, level, x0, Z)
+            else:
+                x0, Z = self._equality_level(index, level.A, level.lower, x0, Z)
 
         if solver.regularization > 0.0 and Z.shape[1] > 0:
             x0 = self._regularize(len(self.levels), x0, Z)
-        if not np.all(np.isfinite(x0)):  # defensive: every accepted step is checked
+        if not np.isfinite(x0).all():  # defensive: every accepted step is checked
             raise SolverFailure("the cascade produced a non-finite x")
         return x0
 
-    # ------------------------------------------------------------------ one level
-    def _solve_level(
+    # ------------------------------------------------------------------ levels
+    def _equality_level(
+        self, index: int, A: FloatArray, b: FloatArray, x0: FloatArray, Z: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Equality rows only: least-squares step; the QP only if it breaks an inequality."""
+        M = A @ Z
+        rhs = b - A @ x0
+        U, s, Vt = np.linalg.svd(M, full_matrices=True)
+        rank = int(np.count_nonzero(s > self.solver.sv_tolerance))
+        y = Vt[:rank].T @ ((U[:, :rank].T @ rhs) / s[:rank])
+        x_new = x0 + Z @ y
+        if self._meets_inequalities(x_new):
+            self.feasible_point_known = True
+        else:
+            x_new = self._level_qp(index, M, rhs, None, None, None, x0, Z)
+        return x_new, Z @ Vt[rank:].T
+
+    def _inequality_level(
         self, index: int, level: Level, x0: FloatArray, Z: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
-        eq = level.is_equality
-        has_ineq = not bool(eq.all())
-        A_E = level.A[eq] if has_ineq else level.A
-        b_E = level.lower[eq] if has_ineq else level.lower
-        M = A_E @ Z
-        rhs = b_E - A_E @ x0
-        if has_ineq:
-            ineq = ~eq
-            A_I = level.A[ineq]
-            l_I = level.lower[ineq]
-            u_I = level.upper[ineq]
-            ax0 = A_I @ x0
-            # Already met at x0: nothing to optimise, only fix the rows.
-            tol = self.solver.fix_tolerance
-            if np.all(np.abs(rhs) <= tol) and np.all(ax0 >= l_I) and np.all(ax0 <= u_I):
-                x_new = x0
-            else:
-                x_new = self._level_qp(index, M, rhs, A_I, l_I - ax0, u_I - ax0, x0, Z)
-            Z_new = self._null_space_update(M, Z) if M.shape[0] else Z
-            ax = A_I @ x_new
-            slack = tol * (1.0 + np.abs(ax))
-            self._push(A_I, np.minimum(l_I, ax) - slack, np.maximum(u_I, ax) + slack)
-            return x_new, Z_new
-        # Equality-only level: least-squares step, then the QP if it breaks an inequality.
-        y, Vt_null = self._lstsq(M, rhs)
-        x_ls = x0 + Z @ y
-        if self._meets_inequalities(x_ls):
-            self.feasible_point_known = True
-            return x_ls, Z @ Vt_null.T
-        x_new = self._level_qp(index, M, rhs, None, None, None, x0, Z)
-        return x_new, Z @ Vt_null.T
+        """Rows with inequalities: slack QP unless already met at ``x0``; then fix the rows."""
+        eq_rows, in_rows = level.equality_rows, level.inequality_rows
+        mixed = eq_rows.size > 0
+        A_I = level.A[in_rows] if mixed else level.A
+        l_I = level.lower[in_rows] if mixed else level.lower
+        u_I = level.upper[in_rows] if mixed else level.upper
+        ax0 = A_I @ x0
+        M: FloatArray | None = None
+        rhs: FloatArray | None = None
+        met = bool((ax0 >= l_I).all() and (ax0 <= u_I).all())
+        if mixed:
+            A_E = level.A[eq_rows]
+            M = A_E @ Z
+            rhs = level.lower[eq_rows] - A_E @ x0
+            met = met and bool((np.abs(rhs) <= self.solver.fix_tolerance).all())
+        x_new = x0 if met else self._level_qp(index, M, rhs, A_I, l_I - ax0, u_I - ax0, x0, Z)
+        if M is not None:
+            _, s, Vt = np.linalg.svd(M, full_matrices=True)
+            Z = Z @ Vt[int(np.count_nonzero(s > self.solver.sv_tolerance)) :].T
+        ax = A_I @ x_new
+        self._push(A_I, np.minimum(l_I, ax), np.maximum(u_I, ax))
+        return x_new, Z
 
     def _level_qp(
         self,
         index: int,
-        M: FloatArray,
-        rhs: FloatArray,
+        M: FloatArray | None,
+        rhs: FloatArray | None,
         A_I: FloatArray | None,
         l_I: FloatArray | None,
         u_I: FloatArray | None,
         x0: FloatArray,
         Z: FloatArray,
     ) -> FloatArray:
-        """QP in ``(y, w)``: min |M y - rhs|^2 + |w|^2, inequalities in force, slack rows."""
+        """Solve level ``index``'s QP in ``z = (y, w)`` and return ``x0 + Z y``.
+
+        ``min 1/2 |M y - rhs|^2 + 1/2 |w|^2`` subject to the rows in force
+        (``l - C x0 <= C Z y <= u - C x0``) and the slack rows ``l_I <= A_I Z y - w <= u_I``.
+        """
         r = Z.shape[1]
         m_I = 0 if A_I is None else A_I.shape[0]
-        nz = r + m_I
-        H = np.zeros((nz, nz))
-        H[:r, :r] = M.T @ M
-        g = np.zeros(nz)
-        g[:r] = -(M.T @ rhs)
-        if m_I:
-            H[r:, r:] = self.solver._eye(m_I)
         k = self.k
-        C = np.zeros((k + m_I, nz))
-        l = np.empty(k + m_I)
-        u = np.empty(k + m_I)
+        H, g, C, l, u = self.solver._buffers(index, r, m_I, k)
+        if M is not None and rhs is not None:
+            np.matmul(M.T, M, out=H[:r, :r])
+            np.matmul(rhs, M, out=g[:r])
+            np.negative(g[:r], out=g[:r])
+        else:
+            H[:r, :r] = 0.0
+            g[:r] = 0.0
         if k:
             Ck = self.C[:k]
-            C[:k, :r] = Ck @ Z
+            np.matmul(Ck, Z, out=C[:k, :r])
             cx0 = Ck @ x0
-            np.subtract(self.l_relaxed[:k], cx0, out=l[:k])
-            np.subtract(self.u_relaxed[:k], cx0, out=u[:k])
+            np.subtract(self.l[:k], cx0, out=l[:k])
+            np.subtract(self.u[:k], cx0, out=u[:k])
             if self.feasible_point_known:  # keep y = 0 feasible: the QP cannot be infeasible
                 np.minimum(l[:k], 0.0, out=l[:k])
                 np.maximum(u[:k], 0.0, out=u[:k])
-        if m_I:
-            assert A_I is not None and l_I is not None and u_I is not None
-            C[k:, :r] = A_I @ Z
-            C[k:, r:] = -self.solver._eye(m_I)
+        if A_I is not None and l_I is not None and u_I is not None:
+            np.matmul(A_I, Z, out=C[k:, :r])
             l[k:] = l_I
             u[k:] = u_I
-        # Double the cost's 1/2 convention: the QP minimises 1/2 z^T H z + g^T z.
         z = self._solve_qp(index, H, g, C, l, u, x0)
         return x0 + Z @ z[:r]
 
@@ -380,15 +432,18 @@ class _Run:
             return x_min
         r = Z.shape[1]
         k = self.k
+        H, g, C, l, u = self.solver._buffers(slot, r, 0, k)
+        np.copyto(H, self.solver._eye(r))
+        np.copyto(g, Ztx0)
         Ck = self.C[:k]
+        np.matmul(Ck, Z, out=C)
         cx0 = Ck @ x0
-        H = self.solver._eye(r)
-        l = self.l_relaxed[:k] - cx0
-        u = self.u_relaxed[:k] - cx0
+        np.subtract(self.l[:k], cx0, out=l)
+        np.subtract(self.u[:k], cx0, out=u)
         if self.feasible_point_known:
             np.minimum(l, 0.0, out=l)
             np.maximum(u, 0.0, out=u)
-        z = self._solve_qp(slot, H, Ztx0, Ck @ Z, l, u, x0)
+        z = self._solve_qp(slot, H, g, C, l, u, x0)
         return x0 + Z @ z
 
     # ------------------------------------------------------------------ QP with retries
@@ -402,52 +457,52 @@ class _Run:
         u: FloatArray,
         x0: FloatArray,
     ) -> FloatArray:
+        """Primary backend warm, then cold, then the fallback; raise when all fail."""
         solver = self.solver
         self.qp_solves += 1
         attempts: list[tuple[str, QPResult]] = []
-        for backend, cold in ((solver._backend, False), (solver._backend, True)):
-            result = backend.solve(slot, H, g, C, l, u, cold)
+        feasible = self.feasible_point_known
+        for cold in (False, True):
+            result = solver._backend.solve(slot, H, g, C, l, u, cold, feasible)
             self.iterations += result.iterations
-            attempts.append((backend.name + (" cold" if cold else ""), result))
+            label = solver._backend.name + (" cold" if cold else "")
+            attempts.append((label, result))
             if self._accept(result, C, l, u):
                 self.primary_used = True
                 self.feasible_point_known = True
                 assert result.z is not None
                 return result.z
             self.retried = True
-            self.events.append(
-                f"slot {slot}: {backend.name}{' cold' if cold else ''} failed ({result.status})"
-            )
+            self.events.append(f"level {slot}: {label} failed ({result.status})")
         if solver._fallback is not None:
-            result = solver._fallback.solve(slot, H, g, C, l, u, True)
+            result = solver._fallback.solve(slot, H, g, C, l, u, True, feasible)
             self.iterations += result.iterations
             attempts.append((solver._fallback.name, result))
             if self._accept(result, C, l, u):
                 self.fallback_used = True
                 self.feasible_point_known = True
-                self.events.append(f"slot {slot}: solved by fallback {solver._fallback.name}")
+                self.events.append(f"level {slot}: solved by fallback {solver._fallback.name}")
                 assert result.z is not None
                 return result.z
         summary = "; ".join(f"{name}: {res.status}" for name, res in attempts)
         if not self.feasible_point_known and self._meets_inequalities(x0):
             self.feasible_point_known = True
-        if not self.feasible_point_known and all(res.infeasible for _, res in attempts):
+        if not self.feasible_point_known and any(res.infeasible for _, res in attempts):
             raise InfeasibleConstraints(
-                f"the hard constraints admit no solution (level {slot}: {summary})"
+                f"the hard constraints admit no solution (found at level {slot}: {summary})"
             )
         raise SolverFailure(f"QP of level {slot} could not be solved ({summary})")
 
     def _accept(self, result: QPResult, C: FloatArray, l: FloatArray, u: FloatArray) -> bool:
+        """A backend's ``z`` is used only if finite and within ``check_tolerance`` of ``[l, u]``."""
         z = result.z
-        if not result.ok or z is None or not np.all(np.isfinite(z)):
+        if not result.ok or z is None or not np.isfinite(z).all():
             return False
         if C.shape[0] == 0:
             return True
         cz = C @ z
-        tol = self.solver.check_tolerance
-        low = np.where(np.isfinite(l), l - cz - tol * (1.0 + np.abs(l)), -1.0)
-        high = np.where(np.isfinite(u), cz - u - tol * (1.0 + np.abs(u)), -1.0)
-        return bool(np.all(low <= 0.0) and np.all(high <= 0.0))
+        worst = max(float((l - cz).max()), float((cz - u).max()))
+        return worst <= self.solver.check_tolerance * (1.0 + float(np.abs(cz).max()))
 
     # ------------------------------------------------------------------ linear algebra
     def _lstsq(self, M: FloatArray, rhs: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -460,33 +515,22 @@ class _Run:
         y = Vt[:rank].T @ ((U[:, :rank].T @ rhs) / s[:rank])
         return y, Vt[rank:]
 
-    def _null_space_update(self, M: FloatArray, Z: FloatArray) -> FloatArray:
-        _, s, Vt = np.linalg.svd(M, full_matrices=True)
-        rank = int(np.count_nonzero(s > self.solver.sv_tolerance))
-        return Z @ Vt[rank:].T
-
-    def _least_squares_fix(
-        self, A: FloatArray, b: FloatArray, x0: FloatArray, Z: FloatArray
-    ) -> tuple[FloatArray, FloatArray]:
-        y, Vt_null = self._lstsq(A @ Z, b - A @ x0)
-        return x0 + Z @ y, Z @ Vt_null.T
-
     def _push(self, A: FloatArray, lower: FloatArray, upper: FloatArray) -> None:
+        """Add rows ``lower <= A x <= upper`` (widened by ``fix_tolerance``) to those in force."""
         keep = np.isfinite(lower) | np.isfinite(upper)
         if not keep.all():
             A, lower, upper = A[keep], lower[keep], upper[keep]
         m = A.shape[0]
-        self.C[self.k : self.k + m] = A
-        self.l[self.k : self.k + m] = lower
-        self.u[self.k : self.k + m] = upper
+        k = self.k
         tol = self.solver.fix_tolerance
-        self.l_relaxed[self.k : self.k + m] = lower - tol * (1.0 + np.abs(lower))
-        self.u_relaxed[self.k : self.k + m] = upper + tol * (1.0 + np.abs(upper))
-        self.k += m
+        self.C[k : k + m] = A
+        self.l[k : k + m] = lower - tol * (1.0 + np.abs(lower))
+        self.u[k : k + m] = upper + tol * (1.0 + np.abs(upper))
+        self.k = k + m
 
     def _meets_inequalities(self, x: FloatArray) -> bool:
         k = self.k
         if k == 0:
             return True
         cx = self.C[:k] @ x
-        return bool(np.all(cx >= self.l_relaxed[:k]) and np.all(cx <= self.u_relaxed[:k]))
+        return bool((cx >= self.l[:k]).all() and (cx <= self.u[:k]).all())

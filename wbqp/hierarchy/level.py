@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,6 +38,8 @@ class Level:
     upper: FloatArray
     name: str = ""
     is_equality: NDArray[np.bool_] = field(init=False, repr=False)
+    equality_rows: NDArray[np.intp] = field(init=False, repr=False)
+    inequality_rows: NDArray[np.intp] = field(init=False, repr=False)
 
     def __init__(self, A: ArrayLike, lower: ArrayLike, upper: ArrayLike, name: str = "") -> None:
         label = f"level {name!r}" if name else "level"
@@ -59,15 +62,18 @@ class Level:
             raise InvalidLevel(
                 f"{label}: row {row}: A[{row}, {col}] = {A_arr[row, col]} is not finite"
             )
-        for i in range(m):
+        problems = np.isnan(lo) | np.isnan(up) | (lo == np.inf) | (up == -np.inf) | (lo > up)
+        if problems.any():
+            i = int(np.argmax(problems))
             if np.isnan(lo[i]) or np.isnan(up[i]):
-                raise InvalidLevel(f"{label}: row {i}: bound is NaN (lower={lo[i]}, upper={up[i]})")
-            if lo[i] == np.inf:
-                raise InvalidLevel(f"{label}: row {i}: lower bound is +inf")
-            if up[i] == -np.inf:
-                raise InvalidLevel(f"{label}: row {i}: upper bound is -inf")
-            if lo[i] > up[i]:
-                raise InvalidLevel(f"{label}: row {i}: lower {lo[i]} > upper {up[i]}")
+                why = f"bound is NaN (lower={lo[i]}, upper={up[i]})"
+            elif lo[i] == np.inf:
+                why = "lower bound is +inf"
+            elif up[i] == -np.inf:
+                why = "upper bound is -inf"
+            else:
+                why = f"lower {lo[i]} > upper {up[i]}"
+            raise InvalidLevel(f"{label}: row {i}: {why}")
         for array in (A_arr, lo, up):
             array.setflags(write=False)
         eq = lo == up
@@ -77,6 +83,8 @@ class Level:
         object.__setattr__(self, "upper", up)
         object.__setattr__(self, "name", str(name))
         object.__setattr__(self, "is_equality", eq)
+        object.__setattr__(self, "equality_rows", np.flatnonzero(eq))
+        object.__setattr__(self, "inequality_rows", np.flatnonzero(~eq))
 
     # ----------------------------------------------------------------- constructors
     @classmethod
@@ -128,10 +136,13 @@ class Level:
 
     # ----------------------------------------------------------------- evaluation
     def violation(self, x: ArrayLike) -> FloatArray:
-        """Per-row violation ``max(lower - a_i x, 0) + max(a_i x - upper, 0)`` (>= 0)."""
+        """Per-row violation ``max(lower - a_i x, a_i x - upper, 0)`` (distance to the bounds)."""
         ax = self.A @ np.asarray(x, dtype=np.float64)
-        return np.maximum(self.lower - ax, 0.0) + np.maximum(ax - self.upper, 0.0)
+        return np.maximum(np.maximum(self.lower - ax, ax - self.upper), 0.0)
 
     def violation_norm(self, x: ArrayLike) -> float:
         """Euclidean norm of :meth:`violation`; the level's cost is its square."""
-        return float(np.linalg.norm(self.violation(x))) if self.m else 0.0
+        if not self.m:
+            return 0.0
+        v = self.violation(x)
+        return math.sqrt(float(v @ v))

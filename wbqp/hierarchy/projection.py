@@ -25,7 +25,8 @@ Jacobian is independent of the ones above it.
     x_h = x_{h-1} + \rho_h\, (J_h N_{h-1})^+ (K_h e_h - J_h x_{h-1}),
     \qquad N_h = N(J^A_{h+1}),
 
-and the gradient term ``- k_grad N_m grad C``. Its term ``h`` also lies in ``null(J^A_h)``
+and the gradient term ``- k_grad N_m grad C``. (Tasks with ``in_stack=False`` are skipped
+when the augmented Jacobians are built.) Its term ``h`` also lies in ``null(J^A_h)``
 (the range of ``(J_h N_{h-1})^+`` is inside the range of ``N_{h-1}``), and it compensates
 what the higher terms already do along ``J_h``, so a task is tracked exactly whenever it
 is compatible with the ones above it. Both variants coincide when the task Jacobians have
@@ -64,6 +65,9 @@ class SecondaryTask:
         K: Gain ``K_h``: a scalar, a vector (diagonal) or a ``(k_h, k_h)`` matrix.
         rho: Smooth activation gain ``rho_h`` in ``[0, 1]``.
         name: Label.
+        in_stack: Whether ``J_h`` joins the augmented Jacobians of the tasks below it (and
+            of the gradient term). A task being removed (fading out with its ``rho``) is
+            no longer in the stack: its term still acts, but it stops blocking the others.
     """
 
     J: ArrayLike
@@ -71,6 +75,7 @@ class SecondaryTask:
     K: float | ArrayLike = 1.0
     rho: float = 1.0
     name: str = ""
+    in_stack: bool = True
 
 
 @dataclass(frozen=True)
@@ -170,15 +175,16 @@ class AugmentedProjection:
         terms: list[FloatArray] = []
         augmented = J_arr
         N = self.null_projector(augmented)
-        for J_h, target, rho in parsed:
+        for (J_h, target, rho), task in zip(parsed, tasks):
             if self.variant == "paper":
                 term = rho * (N @ (self.pinv(J_h) @ target))
             else:
                 term = rho * (self.pinv(J_h @ N) @ (target - J_h @ x))
             terms.append(term)
             x = x + term
-            augmented = np.vstack([augmented, J_h])
-            N = self.null_projector(augmented)
+            if task.in_stack:
+                augmented = np.vstack([augmented, J_h])
+                N = self.null_projector(augmented)
         gradient_term = -k_grad * (N @ grad)
         x = x + gradient_term
         return ProjectionResult(

@@ -5,7 +5,8 @@ Every control tick ``k`` (period ``T = dt``, time ``t``):
 1. **Compute** the command ``x = qdot`` with the active stack through the augmented
    projection (eqs. 14, 21; :class:`~wbqp.hierarchy.AugmentedProjection`), each secondary
    term weighted by its gain ``rho_h``.
-2. **Remove.** Predict ``q^ = q(k) + T x`` (eq. 16). If ``C(q^) >= C_bar`` (eq. 17), the
+2. **Remove.** Predict ``q^ = q(k) + T x`` (eq. 16). If ``C(q^) >= C_bar`` (eq. 17) and
+   (``require_increase``, default) ``C(q^) > C(q(k))``, the
    active task with the smallest ``P_h = ||N(J_h) (-grad C(q(k)))||`` (eq. 18) is removed:
    its null space keeps the least of the cost's descent direction, so it is the task that
    most blocks the cost decrease.
@@ -16,8 +17,9 @@ Gains move smoothly and always start from their current value (so a task leaving
 still fading in does not jump): removal at ``tau'`` gives ``rho(t) = rho(tau')
 exp(-mu (t - tau'))``, insertion at ``tau`` gives ``rho(t) = 1 - (1 - rho(tau))
 exp(-mu (t - tau))``. Both satisfy ``|d rho / dt| <= mu``, hence ``|Delta rho| <= mu dt`` per
-tick. A removed task keeps contributing (with its decaying gain) until ``rho`` falls below
-``rho_floor``.
+tick. A removed task leaves the stack at once (it no longer enters the augmented Jacobians
+of the tasks below it, nor the gradient's projector) but its own term keeps acting with its
+decaying gain until ``rho`` falls below ``rho_floor``.
 
 Defaults (the paper gives no numbers): ``C_bar = 1.0`` and ``C_low = 0.5`` (hysteresis
 ``C_low < C_bar`` avoids chattering; both in the units of ``C``), ``mu = 10 1/s`` (a 0.1 s
@@ -135,6 +137,11 @@ class TaskSequencer:
         k_grad: Gain of the gradient term of eq. 21.
         projection: The law used in layer 1 (default: ``AugmentedProjection()``).
         rho_floor: A removed task stops contributing once its gain is below this.
+        require_increase: Remove only while the command still drives the cost up
+            (``C(q^) > C(q)``) as well as above ``C_bar``. Without it, eq. 17 keeps firing
+            while a removed task fades out (its gain decays over ``~1/mu``) and empties the
+            stack one task per tick; with it, a removal waits until the previous one has
+            turned the cost around.
 
     Raises:
         InvalidInput: on duplicate task names, non-positive ``dt``/``mu`` or ``C_low > C_bar``.
@@ -155,6 +162,7 @@ class TaskSequencer:
         k_grad: float = 1.0,
         projection: AugmentedProjection | None = None,
         rho_floor: float = 1e-4,
+        require_increase: bool = True,
     ) -> None:
         names = [task.name for task in tasks]
         if len(set(names)) != len(names):
@@ -167,6 +175,7 @@ class TaskSequencer:
         self.mu = as_scalar("mu", mu, positive=True)
         self.k_grad = as_scalar("k_grad", k_grad)
         self.rho_floor = as_scalar("rho_floor", rho_floor, nonnegative=True)
+        self.require_increase = bool(require_increase)
         self.main_jacobian = main_jacobian
         self.main_rhs = main_rhs
         self.tasks = tuple(tasks)
@@ -215,7 +224,10 @@ class TaskSequencer:
             e_h = np.asarray(task.error(q_arr), dtype=np.float64)
             jacobians[task.name], errors[task.name] = J_h, e_h
             if self._gains[task.name].active or rho[task.name] > self.rho_floor:
-                stack.append(SecondaryTask(J_h, e_h, task.gain, rho[task.name], task.name))
+                in_stack = self._gains[task.name].active
+                stack.append(
+                    SecondaryTask(J_h, e_h, task.gain, rho[task.name], task.name, in_stack)
+                )
         gradient = as_vector("cost_gradient(q)", self.cost_gradient(q_arr), q_arr.shape[0])
         result = self.projection.compute(
             self.main_jacobian(q_arr), self.main_rhs(q_arr), stack, gradient, self.k_grad
@@ -227,7 +239,8 @@ class TaskSequencer:
         predicted = float(self.cost(q_arr + self.dt * x))
         removed_now: str | None = None
         active = [task.name for task in self.tasks if self._gains[task.name].active]
-        if predicted >= self.C_bar and active:
+        rising = predicted > float(self.cost(q_arr)) if self.require_increase else True
+        if predicted >= self.C_bar and rising and active:
             scores = {
                 name: float(
                     np.linalg.norm(self.projection.null_projector(jacobians[name]) @ -gradient)
