@@ -1,6 +1,7 @@
 """Random strict hierarchies in a control-loop stream: HierarchySolver vs DAQP's native mode.
 
 Usage: PYTHONPATH=. python benchmarks/hierarchy_random.py [--quick] [--out DIR]
+       [--report benchmarks/hierarchy_random.md]
 
 For n = 22 and n = 90 (5 levels incl. a one-sided inequality level, a hard box) it solves
 a stream of slowly changing problems with HierarchySolver (ProxSuite warm and cold, and
@@ -13,7 +14,9 @@ each solver's worst per-level optimality gap |v_k - v_k^ref| / max(1, v_k^ref).
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import json
+import os
 import platform
 import time
 from pathlib import Path
@@ -83,6 +86,28 @@ class DaqpHierarchical:
         return np.asarray(x[:n]), elapsed, int(flag)
 
 
+def cpu_name() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def versions() -> str:
+    names = ["numpy", "scipy", "proxsuite", "daqp", "qpsolvers", "quadprog", "piqp", "osqp"]
+    names.append("clarabel")
+    found = [f"Python {platform.python_version()}"]
+    for name in names:
+        try:
+            found.append(f"{name} {importlib.metadata.version(name)}")
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    return ", ".join(found)
+
+
 def stats(times: list[float]) -> dict[str, float]:
     t = np.asarray(times) * 1e6
     return {
@@ -135,6 +160,7 @@ def run_case(n: int, steps: int, seed: int, warmup: int) -> dict:
     for label, backend, warm in configs:
         solver = HierarchySolver(backend, warm_start=warm)
         times, viol, statuses, qps, hard = [], [], {}, [], 0.0
+        closed: list[int] = []
         failures = 0
         for p in problems:
             start = time.perf_counter()
@@ -150,6 +176,7 @@ def run_case(n: int, steps: int, seed: int, warmup: int) -> dict:
             viol.append(list(sol.violations))
             statuses[sol.status] = statuses.get(sol.status, 0) + 1
             qps.append(sol.qp_solves)
+            closed.append(sol.closed_form_solves)
             hard = max(hard, sol.constraint_violation)
         results[label] = {
             **stats(times[warmup:]),
@@ -157,6 +184,7 @@ def run_case(n: int, steps: int, seed: int, warmup: int) -> dict:
             "statuses": statuses,
             "failures": failures,
             "mean_qp_solves": float(np.mean(qps)) if qps else 0.0,
+            "mean_closed_form": float(np.mean(closed)) if closed else 0.0,
             "worst_hard_violation": hard,
         }
     ref_median = results["daqp-native (residual vars, reference)"]["median_us"]
@@ -174,7 +202,14 @@ def run_case(n: int, steps: int, seed: int, warmup: int) -> dict:
 
 def markdown(report: dict) -> str:
     lines = ["# Random hierarchy benchmark", ""]
-    lines.append(f"Machine: {report['machine']}; {report['date']}.")
+    lines.append(f"Date: {report['date']}.")
+    lines.append(f"CPU: {report['cpu']}; machine: {report['machine']}.")
+    lines.append(f"Versions: {report['versions']}.")
+    lines.append(
+        "Times: time.perf_counter around each solve call; ratio = median / median of DAQP's "
+        "native hierarchical mode with explicit residual variables (the exact reference), "
+        "measured in the same run. Gap: |v_k - v_k^ref| / max(1, v_k^ref), worst tick."
+    )
     lines.append("")
     for case in report["cases"]:
         lines.append(f"## n = {case['n']} ({case['steps']} ticks, first {case['warmup']} dropped)")
@@ -183,14 +218,17 @@ def markdown(report: dict) -> str:
         lines.append(f"Levels: {described}; hard box.")
         lines.append("")
         lines.append(
-            "| solver | median us | p95 us | p99 us | ratio to DAQP | worst per-level gap |"
+            "| solver | median us | p95 us | p99 us | ratio to DAQP | worst per-level gap "
+            "| QPs/tick | closed-form levels/tick | worst hard violation |"
         )
-        lines.append("|---|---:|---:|---:|---:|---|")
+        lines.append("|---|---:|---:|---:|---:|---|---:|---:|---:|")
         for label, r in case["results"].items():
             gap = ", ".join(f"{g:.1e}" for g in r["worst_gap_per_level"])
             lines.append(
                 f"| {label} | {r['median_us']:.0f} | {r['p95_us']:.0f} | {r['p99_us']:.0f} "
-                f"| {r['ratio_to_daqp']:.2f} | {gap} |"
+                f"| {r['ratio_to_daqp']:.2f} | {gap} | {r.get('mean_qp_solves', 0.0):.2f} "
+                f"| {r.get('mean_closed_form', 0.0):.2f} "
+                f"| {r.get('worst_hard_violation', 0.0):.1e} |"
             )
         lines.append("")
     return "\n".join(lines) + "\n"
@@ -201,10 +239,15 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="short streams (smoke run)")
     parser.add_argument("--out", type=Path, default=Path("benchmarks/results"))
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--report", type=Path, default=None, help="also write the markdown summary here"
+    )
     args = parser.parse_args()
     plan = [(22, 60, 10), (90, 30, 5)] if args.quick else [(22, 400, 20), (90, 150, 10)]
     report = {
-        "machine": f"{platform.machine()}, Python {platform.python_version()}",
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores",
+        "cpu": cpu_name(),
+        "versions": versions(),
         "date": time.strftime("%Y-%m-%d %H:%M"),
         "cases": [run_case(n, steps, args.seed, warmup) for n, steps, warmup in plan],
     }
@@ -212,6 +255,8 @@ def main() -> None:
     (args.out / "hierarchy_random.json").write_text(json.dumps(report, indent=2))
     text = markdown(report)
     (args.out / "hierarchy_random.md").write_text(text)
+    if args.report is not None:
+        args.report.write_text(text)
     print(text)
 
 

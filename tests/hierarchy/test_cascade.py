@@ -274,22 +274,43 @@ def test_mismatched_sizes_and_bad_arguments_raise_invalid_input():
 
 
 # ---------------------------------------------------------------- warm start, retries
-def test_warm_started_solves_equal_cold_solves_on_a_stream():
+@pytest.mark.parametrize("active_set", [True, False])
+def test_warm_started_solves_equal_cold_solves_on_a_stream(active_set):
     stream = HierarchyStream(22, seed=3)
-    warm = HierarchySolver("proxqp")
+    warm = HierarchySolver("proxqp", active_set=active_set)
+    qp_solves = closed_form = 0
     for tick in range(40):
         problem = stream.problem(tick)
         sol_warm = warm.solve(problem.levels, problem.constraints)
-        sol_cold = HierarchySolver("proxqp").solve(problem.levels, problem.constraints)
+        sol_cold = HierarchySolver("proxqp", active_set=active_set, warm_start=False).solve(
+            problem.levels, problem.constraints
+        )
         np.testing.assert_allclose(sol_warm.x, sol_cold.x, atol=1e-6)
         np.testing.assert_allclose(sol_warm.violations, sol_cold.violations, atol=1e-6)
         assert sol_warm.constraint_violation <= 1e-7
-    assert sol_warm.qp_solves >= 1  # the stream really goes through the QPs
+        qp_solves += sol_warm.qp_solves
+        closed_form += sol_warm.closed_form_solves
+    if active_set:  # the warm active sets carry the stream: closed-form levels
+        assert closed_form >= 40
+    else:  # the stream really goes through the QPs
+        assert qp_solves >= 1 and closed_form == 0
+
+
+def test_active_set_path_matches_the_qp_path_on_a_stream():
+    stream = HierarchyStream(22, seed=5)
+    fast = HierarchySolver("proxqp")
+    plain = HierarchySolver("proxqp", active_set=False)
+    for tick in range(30):
+        problem = stream.problem(tick)
+        a = fast.solve(problem.levels, problem.constraints)
+        b = plain.solve(problem.levels, problem.constraints)
+        assert_lexicographic(a, b.violations)
+        assert a.constraint_violation <= 1e-7
 
 
 def test_qp_objects_are_reused_while_sizes_stay_and_rebuilt_when_they_change():
     stream = HierarchyStream(10, seed=1)
-    solver = HierarchySolver("proxqp")
+    solver = HierarchySolver("proxqp", active_set=False)  # every level goes through a QP
     problem = stream.problem(0)
     solver.solve(problem.levels, problem.constraints)
     qps = dict(solver._backend._qps)

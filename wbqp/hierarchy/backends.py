@@ -38,7 +38,7 @@ _QPSOLVERS_DEFAULTS: dict[str, dict[str, Any]] = {
     "osqp": {
         "eps_abs": 1e-10,
         "eps_rel": 1e-10,
-        "polish": True,
+        "polishing": True,
         "max_iter": 200_000,
         "verbose": False,
     },
@@ -54,6 +54,10 @@ _QPSOLVERS_DEFAULTS: dict[str, dict[str, Any]] = {
 # Hessians are only semidefinite); the others handle semidefinite H themselves.
 _QPSOLVERS_SHIFT: dict[str, float] = {"quadprog": 1e-11}
 
+# Solvers that take sparse (CSC) matrices: given dense ones, qpsolvers converts them on
+# every call and warns (SparseConversionWarning); the backend converts them itself.
+_SPARSE_SOLVERS: frozenset[str] = frozenset({"osqp", "clarabel"})
+
 
 @dataclass
 class QPResult:
@@ -65,6 +69,8 @@ class QPResult:
         infeasible: The backend reports the problem primal infeasible.
         iterations: Iterations the backend reports (0 when it does not say).
         status: The backend's own status text.
+        duals: Multipliers of the rows ``C`` when the backend gives them (any sign
+            convention; the cascade only uses their magnitude), else None.
     """
 
     z: FloatArray | None
@@ -72,6 +78,7 @@ class QPResult:
     infeasible: bool
     iterations: int
     status: str
+    duals: FloatArray | None = None
 
 
 class QPBackend(Protocol):
@@ -246,6 +253,7 @@ class ProxQPBackend:
             infeasible=status == self._infeasible,
             iterations=int(info.iter),
             status=str(status).rsplit(".", 1)[-1],
+            duals=qp.results.z.copy() if ok and key[1] else None,
         )
 
 
@@ -292,6 +300,11 @@ class QpsolversBackend:
         h = np.concatenate([u[up], -l[lo]]) if C.shape[0] else None
         if G is not None and G.shape[0] == 0:
             G = h = None
+        if self.name in _SPARSE_SOLVERS:
+            from scipy import sparse
+
+            P = sparse.csc_matrix(P)
+            G = sparse.csc_matrix(G) if G is not None else None
         problem = self._qpsolvers.Problem(P, g, G, h)
         try:
             result = self._qpsolvers.solve_problem(problem, solver=self.name, **self._settings)

@@ -46,8 +46,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InfeasibleConstraints, InvalidInput, SolverFailure, UnknownBackend
+from .active_set import EMPTY, ActiveSet, LevelData, detect, solve_from
 from .backends import QPBackend, QPResult, available_backends, default_fallback, make_backend
 from .level import Level
+from .linalg import RowSpace
 from .solution import SOLVED, SOLVED_AFTER_RETRY, SOLVED_BY_FALLBACK, Solution
 
 FloatArray = NDArray[np.float64]
@@ -95,6 +97,8 @@ class HierarchySolver:
         fix_tolerance: float = 1e-9,
         check_tolerance: float = 1e-7,
         warm_start: bool = True,
+        active_set: bool = True,
+        active_set_steps: int = 4,
         **settings: Any,
     ) -> None:
         if not isinstance(backend, str):
@@ -115,6 +119,9 @@ class HierarchySolver:
         self.fix_tolerance = float(fix_tolerance)
         self.check_tolerance = float(check_tolerance)
         self.warm_start = bool(warm_start)
+        self.active_set = bool(active_set)
+        self.active_set_steps = int(active_set_steps)
+        self._active_sets: dict[int, tuple[tuple[int, ...], ActiveSet]] = {}
         self._eye_cache: dict[int, FloatArray] = {}
         self._buffer_cache: dict[int, tuple[tuple[int, ...], _QPArrays]] = {}
 
@@ -122,6 +129,7 @@ class HierarchySolver:
     def reset(self) -> None:
         """Forget all warm-start state (the next solve is cold)."""
         self._backend.reset()
+        self._active_sets.clear()
         if self._fallback is not None:
             self._fallback.reset()
 
@@ -169,6 +177,7 @@ class HierarchySolver:
             retried=run.retried,
             fallback=run.fallback_used,
             qp_solves=run.qp_solves,
+            closed_form_solves=run.closed_form,
             level_names=tuple(lv.name for lv in run.levels),
             events=tuple(run.events),
         )
@@ -278,6 +287,7 @@ class _Run:
         self.n = n
         self.iterations = 0
         self.qp_solves = 0
+        self.closed_form = 0
         self.retried = False
         self.fallback_used = False
         self.primary_used = False
@@ -307,9 +317,7 @@ class _Run:
         if eq_blocks:
             A_eq = np.concatenate([A for A, _ in eq_blocks])
             b_eq = np.concatenate([b for _, b in eq_blocks])
-            y, Vt_null = self._lstsq(A_eq, b_eq)
-            x0 = y
-            Z = Vt_null.T
+            x0, Z = self._lstsq(A_eq, b_eq)
             residual = float(np.max(np.abs(A_eq @ x0 - b_eq)))
             if residual > 1e-7 * (1.0 + float(np.max(np.abs(b_eq)))):
                 raise InfeasibleConstraints(
@@ -342,23 +350,21 @@ class _Run:
     def _equality_level(
         self, index: int, A: FloatArray, b: FloatArray, x0: FloatArray, Z: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
-        """Equality rows only: least-squares step; the QP only if it breaks an inequality."""
+        """Equality rows only: least squares on the level's active set (QP if it fails)."""
         M = A @ Z
         rhs = b - A @ x0
-        U, s, Vt = np.linalg.svd(M, full_matrices=True)
-        rank = int(np.count_nonzero(s > self.solver.sv_tolerance))
-        y = Vt[:rank].T @ ((U[:, :rank].T @ rhs) / s[:rank])
-        x_new = x0 + Z @ y
-        if self._meets_inequalities(x_new):
-            self.feasible_point_known = True
+        space = RowSpace(M, self.solver.sv_tolerance)
+        if self.k == 0:
+            y = space.lstsq(rhs)
         else:
-            x_new = self._level_qp(index, M, rhs, None, None, None, x0, Z)
-        return x_new, Z @ Vt[rank:].T
+            y = self._level(index, M, rhs, space, None, None, None, x0, Z)
+        self.feasible_point_known = True
+        return x0 + Z @ y, Z @ space.null()
 
     def _inequality_level(
         self, index: int, level: Level, x0: FloatArray, Z: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
-        """Rows with inequalities: slack QP unless already met at ``x0``; then fix the rows."""
+        """Rows with inequalities: solved unless already met at ``x0``; then fix the rows."""
         eq_rows, in_rows = level.equality_rows, level.inequality_rows
         mixed = eq_rows.size > 0
         A_I = level.A[in_rows] if mixed else level.A
@@ -367,84 +373,102 @@ class _Run:
         ax0 = A_I @ x0
         M: FloatArray | None = None
         rhs: FloatArray | None = None
+        space: RowSpace | None = None
         met = bool((ax0 >= l_I).all() and (ax0 <= u_I).all())
         if mixed:
             A_E = level.A[eq_rows]
             M = A_E @ Z
             rhs = level.lower[eq_rows] - A_E @ x0
+            space = RowSpace(M, self.solver.sv_tolerance)
             met = met and bool((np.abs(rhs) <= self.solver.fix_tolerance).all())
-        x_new = x0 if met else self._level_qp(index, M, rhs, A_I, l_I - ax0, u_I - ax0, x0, Z)
-        if M is not None:
-            _, s, Vt = np.linalg.svd(M, full_matrices=True)
-            Z = Z @ Vt[int(np.count_nonzero(s > self.solver.sv_tolerance)) :].T
+        if met:
+            x_new = x0
+        else:
+            y = self._level(index, M, rhs, space, A_I, l_I - ax0, u_I - ax0, x0, Z)
+            x_new = x0 + Z @ y
+            self.feasible_point_known = True
+        if space is not None:
+            Z = Z @ space.null()
         ax = A_I @ x_new
         self._push(A_I, np.minimum(l_I, ax), np.maximum(u_I, ax))
         return x_new, Z
 
-    def _level_qp(
+    def _regularize(self, slot: int, x0: FloatArray, Z: FloatArray) -> FloatArray:
+        """Final step ``min |x0 + Z y|^2``, i.e. ``min |y + Z^T x0|^2`` (``Z`` orthonormal)."""
+        target = -(Z.T @ x0)
+        if self.k == 0:
+            return x0 + Z @ target
+        return x0 + Z @ self._level(slot, None, target, None, None, None, None, x0, Z)
+
+    def _level(
         self,
-        index: int,
+        slot: int,
         M: FloatArray | None,
         rhs: FloatArray | None,
+        space: RowSpace | None,
         A_I: FloatArray | None,
         l_I: FloatArray | None,
         u_I: FloatArray | None,
         x0: FloatArray,
         Z: FloatArray,
     ) -> FloatArray:
-        """Solve level ``index``'s QP in ``z = (y, w)`` and return ``x0 + Z y``.
+        """Solve level ``slot`` in ``y`` (``x = x0 + Z y``); see :mod:`.active_set`.
 
-        ``min 1/2 |M y - rhs|^2 + 1/2 |w|^2`` subject to the rows in force
-        (``l - C x0 <= C Z y <= u - C x0``) and the slack rows ``l_I <= A_I Z y - w <= u_I``.
+        ``min 1/2 |M y - rhs|^2 + 1/2 |w|^2`` (``M = None`` with ``rhs``: the identity, the
+        final step) subject to the rows in force (``l - C x0 <= C Z y <= u - C x0``) and the
+        slack rows ``l_I <= A_I Z y - w <= u_I``. First in closed form on the active set of
+        the previous tick (or the empty one), corrected a few times; then by the QP, whose
+        solution is refined in closed form on its own active set when the KKT check passes.
         """
+        solver = self.solver
         r = Z.shape[1]
         m_I = 0 if A_I is None else A_I.shape[0]
         k = self.k
-        H, g, C, l, u = self.solver._buffers(index, r, m_I, k)
-        if M is not None and rhs is not None:
-            np.matmul(M.T, M, out=H[:r, :r])
-            np.matmul(rhs, M, out=g[:r])
-            np.negative(g[:r], out=g[:r])
-        else:
-            H[:r, :r] = 0.0
-            g[:r] = 0.0
-        if k:
-            Ck = self.C[:k]
-            np.matmul(Ck, Z, out=C[:k, :r])
-            cx0 = Ck @ x0
-            np.subtract(self.l[:k], cx0, out=l[:k])
-            np.subtract(self.u[:k], cx0, out=u[:k])
-            if self.feasible_point_known:  # keep y = 0 feasible: the QP cannot be infeasible
-                np.minimum(l[:k], 0.0, out=l[:k])
-                np.maximum(u[:k], 0.0, out=u[:k])
+        H, g, C, l, u = solver._buffers(slot, r, m_I, k)
+        Ck = self.C[:k]
+        np.matmul(Ck, Z, out=C[:k, :r])
+        cx0 = Ck @ x0
+        np.subtract(self.l[:k], cx0, out=l[:k])
+        np.subtract(self.u[:k], cx0, out=u[:k])
+        if self.feasible_point_known:  # keep y = 0 feasible: the QP cannot be infeasible
+            np.minimum(l[:k], 0.0, out=l[:k])
+            np.maximum(u[:k], 0.0, out=u[:k])
+        identity = M is None and rhs is not None
+        data = LevelData(C[:k, :r], l[:k], u[:k], M, rhs, identity=identity, row_space=space)
         if A_I is not None and l_I is not None and u_I is not None:
             np.matmul(A_I, Z, out=C[k:, :r])
             l[k:] = l_I
             u[k:] = u_I
-        z = self._solve_qp(index, H, g, C, l, u, x0)
-        return x0 + Z @ z[:r]
-
-    def _regularize(self, slot: int, x0: FloatArray, Z: FloatArray) -> FloatArray:
-        """Final step ``min |x0 + Z y|^2`` (``Z`` orthonormal: ``y = -Z^T x0`` if allowed)."""
-        Ztx0 = Z.T @ x0
-        x_min = x0 - Z @ Ztx0
-        if self._meets_inequalities(x_min):
-            return x_min
-        r = Z.shape[1]
-        k = self.k
-        H, g, C, l, u = self.solver._buffers(slot, r, 0, k)
-        np.copyto(H, self.solver._eye(r))
-        np.copyto(g, Ztx0)
-        Ck = self.C[:k]
-        np.matmul(Ck, Z, out=C)
-        cx0 = Ck @ x0
-        np.subtract(self.l[:k], cx0, out=l)
-        np.subtract(self.u[:k], cx0, out=u)
-        if self.feasible_point_known:
-            np.minimum(l, 0.0, out=l)
-            np.maximum(u, 0.0, out=u)
-        z = self._solve_qp(slot, H, g, C, l, u, x0)
-        return x0 + Z @ z
+            data.set_level_rows(C[k:, :r], l[k:], u[k:])
+        signature = (r, k, 0 if M is None else M.shape[0], m_I)
+        steps = solver.active_set_steps
+        if solver.active_set:
+            guess = solver._active_sets.get(slot)
+            start = guess[1] if guess is not None and guess[0] == signature else EMPTY
+            found = solve_from(data, start, solver.sv_tolerance, steps)
+            if found is not None:
+                solver._active_sets[slot] = (signature, found[1])
+                self.closed_form += 1
+                return found[0]
+        if M is not None and rhs is not None:
+            np.matmul(M.T, M, out=H[:r, :r])
+            np.matmul(rhs, M, out=g[:r])
+            np.negative(g[:r], out=g[:r])
+        elif M is None and rhs is not None:  # identity cost
+            np.copyto(H, solver._eye(r))
+            np.negative(rhs, out=g[:r])
+        else:
+            H[:r, :r] = 0.0
+            g[:r] = 0.0
+        z, _ = self._solve_qp(slot, H, g, C, l, u, x0)
+        y = z[:r]
+        if solver.active_set:
+            guess_set = detect(data, y)
+            refined = solve_from(data, guess_set, solver.sv_tolerance, steps)
+            if refined is not None:
+                y, guess_set = refined
+            solver._active_sets[slot] = (signature, guess_set)
+        return y
 
     # ------------------------------------------------------------------ QP with retries
     def _solve_qp(
@@ -456,8 +480,11 @@ class _Run:
         l: FloatArray,
         u: FloatArray,
         x0: FloatArray,
-    ) -> FloatArray:
-        """Primary backend warm, then cold, then the fallback; raise when all fail."""
+    ) -> tuple[FloatArray, FloatArray | None]:
+        """Primary backend warm, then cold, then the fallback; raise when all fail.
+
+        Returns the accepted ``z`` and the backend's multipliers of ``C`` (None if unknown).
+        """
         solver = self.solver
         self.qp_solves += 1
         attempts: list[tuple[str, QPResult]] = []
@@ -471,7 +498,7 @@ class _Run:
                 self.primary_used = True
                 self.feasible_point_known = True
                 assert result.z is not None
-                return result.z
+                return result.z, result.duals
             self.retried = True
             self.events.append(f"level {slot}: {label} failed ({result.status})")
         if solver._fallback is not None:
@@ -483,7 +510,7 @@ class _Run:
                 self.feasible_point_known = True
                 self.events.append(f"level {slot}: solved by fallback {solver._fallback.name}")
                 assert result.z is not None
-                return result.z
+                return result.z, result.duals
         summary = "; ".join(f"{name}: {res.status}" for name, res in attempts)
         if not self.feasible_point_known and self._meets_inequalities(x0):
             self.feasible_point_known = True
@@ -506,14 +533,12 @@ class _Run:
 
     # ------------------------------------------------------------------ linear algebra
     def _lstsq(self, M: FloatArray, rhs: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """Minimum-norm ``argmin |M y - rhs|`` and the rows of ``V^T`` spanning ``null(M)``.
+        """Minimum-norm ``argmin |M y - rhs|`` and an orthonormal basis of ``null(M)``.
 
-        One SVD; singular values ``<= sv_tolerance`` (absolute) count as zero.
+        Singular values ``<= sv_tolerance`` (absolute) count as zero.
         """
-        U, s, Vt = np.linalg.svd(M, full_matrices=True)
-        rank = int(np.count_nonzero(s > self.solver.sv_tolerance))
-        y = Vt[:rank].T @ ((U[:, :rank].T @ rhs) / s[:rank])
-        return y, Vt[rank:]
+        space = RowSpace(M, self.solver.sv_tolerance)
+        return space.lstsq(rhs), space.null()
 
     def _push(self, A: FloatArray, lower: FloatArray, upper: FloatArray) -> None:
         """Add rows ``lower <= A x <= upper`` (widened by ``fix_tolerance``) to those in force."""

@@ -36,6 +36,8 @@ class Solution:
         retried: A QP was retried cold after a failure or a suspicious status.
         fallback: A QP was solved by the fallback backend.
         qp_solves: Number of QPs solved (closed-form levels do not count).
+        closed_form_solves: Levels solved in closed form on an active set that passed the
+            KKT check, without a QP (levels met at their starting point do not count).
         level_names: Names of the levels (empty strings when unnamed).
         events: Human-readable notes on retries and fallbacks.
     """
@@ -54,6 +56,7 @@ class Solution:
     qp_solves: int
     level_names: tuple[str, ...] = ()
     events: tuple[str, ...] = field(default=())
+    closed_form_solves: int = 0
 
     @property
     def all_met(self) -> bool:
