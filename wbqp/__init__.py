@@ -15,12 +15,23 @@ __version__ = "0.1.0"
 
 _LAZY = {
     "Robot": "wbqp.model.robot",
+    "Grasp": "wbqp.model.grasp",
+    "Controller": "wbqp.control.clik",
+    "TaskStack": "wbqp.control.stack",
+    "load_scenario": "wbqp.scenario",
+    "Scenario": "wbqp.scenario",
+    "simulate": "wbqp.simulation",
+    "Record": "wbqp.record",
+    "plot_paper_figures": "wbqp.plots",
 }
+_SUBPACKAGES = ("model", "tasks", "constraints", "hierarchy", "control", "plants")
 
-__all__ = ["WbqpError", "__version__", *_LAZY]
+__all__ = ["WbqpError", "__version__", *_LAZY, *_SUBPACKAGES]
 
 
 def __getattr__(name: str) -> Any:
+    if name in _SUBPACKAGES:
+        return importlib.import_module(f"wbqp.{name}")
     module = _LAZY.get(name)
     if module is None:
         raise AttributeError(f"module 'wbqp' has no attribute {name!r}")

@@ -41,6 +41,70 @@ def _model(args: argparse.Namespace) -> int:
     return 0
 
 
+def _scenarios(args: argparse.Namespace) -> int:
+    from .scenario import bundled_scenarios, load_scenario
+
+    for name in bundled_scenarios():
+        print(f"{name:<24} {load_scenario(name)['scenario']['description']}")
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .control import Controller
+    from .plants import KinematicPlant
+    from .scenario import load_scenario
+    from .simulation import simulate
+    from .summary import format_summary, summarize
+
+    scenario = load_scenario(args.scenario)
+    if args.plant != "kinematic":
+        from .errors import UnknownPlant
+
+        raise UnknownPlant(args.plant, ["kinematic"])
+    controller = Controller.from_scenario(scenario, solver=args.solver, backend=args.backend)
+    progress = False if args.quiet else None
+    plant = KinematicPlant(scenario)
+    viewer = None
+    if args.view:
+        from .viewer import Viewer
+
+        viewer = Viewer(scenario["robot"]["name"], scenario.data, rate_hz=30.0)
+    try:
+        record = simulate(
+            scenario,
+            controller,
+            plant,
+            args.duration,
+            progress=progress,
+            on_record=viewer.on_record() if viewer else None,
+        )
+    finally:
+        if viewer is not None:
+            viewer.close()
+    if args.out:
+        print(f"record written to {record.save(args.out)}")
+    if args.plots:
+        from .plots import plot_paper_figures
+
+        for path in plot_paper_figures(record, args.plots):
+            print(f"figure written to {path}")
+    title = f"{scenario.name}: {args.solver}" + (
+        f" ({args.backend})" if args.solver == "hqp" else ""
+    )
+    print(format_summary(summarize(record), title))
+    return 0
+
+
+def _replay(args: argparse.Namespace) -> int:
+    from .viewer import export_html, replay
+
+    if args.html:
+        print(f"animation written to {export_html(args.file, args.html)}")
+    else:
+        replay(args.file, speed=args.speed, loop=not args.once)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``wbqp``."""
     parser = argparse.ArgumentParser(
@@ -51,6 +115,31 @@ def build_parser() -> argparse.ArgumentParser:
     model = sub.add_parser("model", help="print a robot model summary and its start grasp")
     model.add_argument("robot", help="bundled robot name (planar_bimanual)")
     model.set_defaults(func=_model)
+    scenarios = sub.add_parser("scenarios", help="list the bundled scenarios")
+    scenarios.set_defaults(func=_scenarios)
+    run = sub.add_parser("run", help="run a scenario in closed loop and summarize it")
+    run.add_argument("scenario", help="bundled scenario name or path to a .toml file")
+    run.add_argument("--solver", choices=("hqp", "projection"), default="hqp")
+    run.add_argument("--backend", default="proxqp", help="QP backend of the hierarchy")
+    run.add_argument("--plant", default="kinematic", help="plant (kinematic)")
+    run.add_argument("--duration", type=float, default=None, help="seconds (default: scenario)")
+    run.add_argument("--out", help="write the run record (.npz)")
+    run.add_argument("--plots", help="write the paper's figures 5-9 (PNG) to this directory")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument(
+        "--view",
+        action="store_true",
+        help="show the run live in Meshcat (a server on 127.0.0.1; prints its URL)",
+    )
+    run.set_defaults(func=_run)
+    replay = sub.add_parser("replay", help="play a run record in Meshcat, or export it as HTML")
+    replay.add_argument("file", help="run record (.npz) written by wbqp run --out")
+    replay.add_argument(
+        "--html", metavar="OUT", help="write a self-contained HTML animation instead of serving it"
+    )
+    replay.add_argument("--speed", type=float, default=1.0, help="playback speed (live)")
+    replay.add_argument("--once", action="store_true", help="play once, then exit (live)")
+    replay.set_defaults(func=_replay)
     return parser
 
 

@@ -2,16 +2,21 @@
 
 from __future__ import annotations
 
+import itertools
 import sys
 from collections.abc import Callable
+from importlib import metadata
 from typing import Any, Protocol
 
 import numpy as np
 
 from ._validate import as_scalar
+from .constraints import JointLimits, ObjectClearance
 from .control.clik import Command, Controller
+from .model.rotations import matrix_from_quaternion, quaternion_from_matrix
 from .plants.kinematic import Measurement
 from .record import Record
+from .tasks import PalmDistanceTask
 
 
 class Plant(Protocol):
@@ -29,68 +34,161 @@ class Plant(Protocol):
 Hook = Callable[[float, Controller], None]
 
 
+def package_versions() -> dict[str, str]:
+    """Versions of wbqp and the libraries a run depends on."""
+    out = {}
+    for name in ("wbqp", "numpy", "pin", "proxsuite", "qpsolvers", "coal"):
+        try:
+            out[name] = metadata.version(name)
+        except metadata.PackageNotFoundError:
+            out[name] = "not installed"
+    return out
+
+
 def simulate(
     scenario: Any,
     controller: Controller,
     plant: Plant,
-    duration: float,
+    duration: float | None = None,
     on_tick: Hook | None = None,
     progress: bool | None = None,
+    on_record: Callable[[dict[str, Any]], None] | None = None,
 ) -> Record:
-    """Run the closed loop for ``duration`` seconds and record every tick.
+    """Run the closed loop and record every tick.
+
+    Before each tick the controller's phase supervisor (``controller.phases``, set by
+    :meth:`Controller.from_scenario`) and ``on_tick`` run.
 
     Args:
-        scenario: The scenario driving phase changes (None: no phases, the stack as it is).
-            A scenario object provides ``on_tick(t, controller)``.
+        scenario: The :class:`~wbqp.scenario.Scenario` (for the record's metadata), or None.
         controller: A reset :class:`Controller`.
         plant: The plant (e.g. :class:`~wbqp.plants.KinematicPlant`).
-        duration: Simulated time (s).
+        duration: Simulated time (s); default: the scenario's duration.
         on_tick: Extra callback ``(t, controller)`` before each tick.
         progress: Show a progress bar (default: when stderr is a terminal).
+        on_record: Callback with each tick's finished record row (a dict of the record's
+            fields), e.g. a live viewer.
 
     Returns:
         The :class:`Record` of the run.
     """
+    if duration is None:
+        if scenario is None:
+            raise TypeError("simulate needs a duration when no scenario is given")
+        duration = scenario.duration
     duration = as_scalar("duration", duration, positive=True)
     ticks = round(duration / controller.dt)
-    record = Record(
-        {
-            "solver": controller.solver,
-            "backend": controller.backend,
-            "plant": plant.name,
-            "dt": controller.dt,
-        }
-    )
+    observer = Observer(controller)
+    meta = {
+        "scenario": getattr(scenario, "name", None),
+        "solver": controller.solver,
+        "backend": controller.backend,
+        "plant": plant.name,
+        "dt": controller.dt,
+        "integrator": controller.integrator,
+        "duration": duration,
+        "versions": package_versions(),
+        "parameters": dict(scenario.data) if scenario is not None else {},
+    }
+    record = Record(meta, {"task_names": np.array(observer.task_names)})
     show = sys.stderr.isatty() if progress is None else progress
     iterator: Any = range(ticks)
     if show:
         from tqdm import tqdm
 
-        iterator = tqdm(iterator, desc="simulating", unit="tick", leave=False)
-    hooks = [h for h in (getattr(scenario, "on_tick", None), on_tick) if h is not None]
+        iterator = tqdm(iterator, desc=f"{controller.solver} run", unit="tick", leave=False)
+    solver_events: list[tuple[float, str]] = []
     for _ in iterator:
         t = controller.state.time
-        for hook in hooks:
-            hook(t, controller)
+        if controller.phases is not None:
+            controller.phases.update(t, controller)
+        if on_tick is not None:
+            on_tick(t, controller)
         command = controller.step()
+        solver_events.extend((command.time, e) for e in command.diagnostics.events)
         plant.apply(command)
-        measured = plant.measure()
-        grasp = controller.grasp
-        errors = grasp.object_pose_errors(command.state).reshape(-1, 6)
-        pose_error = np.full((len(grasp.contacts), 2), np.nan)
-        for r, i in enumerate(grasp.active_indices):
-            pose_error[i] = (np.linalg.norm(errors[r, :3]), np.linalg.norm(errors[r, 3:]))
-        record.append(
-            t=command.time,
-            q=measured.q,
-            q_ref=command.q,
-            qdot_ref=command.qdot,
-            eta=command.eta,
-            force=measured.forces,
-            force_ref=command.forces,
-            contact_active=np.array(grasp.active),
-            pose_error=pose_error,
-            tick_time=command.diagnostics.solve_time,
-            level_met=np.array(command.diagnostics.level_met, dtype=float),
-        )
+        row = observer.row(command, plant.measure())
+        record.append(**row)
+        if on_record is not None:
+            on_record(row)
+    record.meta["solver_events"] = solver_events
+    if controller.phases is not None:
+        record.meta["events"] = [(e.time, e.what) for e in controller.phases.events]
     return record
+
+
+class Observer:
+    """Computes one record row per tick (everything the paper plots, SI units, world frame)."""
+
+    def __init__(self, controller: Controller):
+        self.controller = controller
+        stack = controller.stack
+        self.task_names = [t.name for t in stack.tasks]
+        self.palm_tasks = [t for t in stack.tasks if isinstance(t, PalmDistanceTask)]
+        self.joint_limits = next((c for c in stack.constraints if isinstance(c, JointLimits)), None)
+        self.clearance = next(
+            (c for c in stack.constraints if isinstance(c, ObjectClearance)), None
+        )
+
+    def row(self, command: Command, measured: Measurement) -> dict[str, Any]:
+        """The record fields of one tick."""
+        grasp, state = self.controller.grasp, command.state
+        robot = grasp.robot
+        n = len(grasp.contacts)
+        eta = np.full((n, 5), np.nan)
+        contact_pos, contact_normal = np.full((n, 3), np.nan), np.full((n, 3), np.nan)
+        pose_error = np.full((n, 2), np.nan)
+        R_obj = matrix_from_quaternion(measured.object_quaternion)
+        errors = grasp.object_pose_errors(state).reshape(-1, 6)
+        for r, i in enumerate(grasp.active_indices):
+            contact = grasp.contacts[i]
+            eta[i, list(contact.free)] = state.eta[i, list(contact.free)]
+            sp = contact.surface.evaluate(state.eta[i, :2])
+            contact_pos[i] = measured.object_position + R_obj @ sp.point
+            contact_normal[i] = R_obj @ sp.normal
+            pose_error[i] = (np.linalg.norm(errors[r, :3]), np.linalg.norm(errors[r, 3:]))
+        eps_f, eps_m = grasp.residuals(state)
+        robot.update(measured.q)
+        tips = [robot.frame_position(t) for t in robot.fingertips]
+        rows = [r for r in grasp.twist_rows if r < 3]
+        activity = command.diagnostics.task_activity
+        return {
+            "t": command.time,
+            "q": measured.q,
+            "q_ref": command.q,
+            "eta": eta,
+            "object_pose": np.concatenate([measured.object_position, measured.object_quaternion]),
+            "object_pose_ref": np.concatenate(
+                [state.object_position, quaternion_from_matrix(state.object_rotation)]
+            ),
+            "contact_active": np.array(grasp.active),
+            "tip_pos": np.array(tips),
+            "contact_pos": contact_pos,
+            "contact_normal": contact_normal,
+            "pose_error": pose_error,
+            "force": measured.forces,
+            "force_ref": command.forces,
+            "eps_f": eps_f,
+            "eps_m": eps_m,
+            "manipulability": [robot.manipulability(t, rows) for t in robot.fingertips],
+            "palm_sigma": [task.value(grasp, state) for task in self.palm_tasks],
+            "task_active": [activity.get(name, np.nan) for name in self.task_names],
+            "finger_distance_min": min(
+                np.linalg.norm(a - b) for a, b in itertools.combinations(tips, 2)
+            ),
+            "link_clearance_min": self._clearance(state),
+            "joint_band_margin": self._band_margin(measured.q),
+            "tick_time": command.diagnostics.solve_time,
+        }
+
+    def _clearance(self, state: Any) -> float:
+        if self.clearance is None:
+            return float("nan")
+        found = self.clearance.clearances(self.controller.grasp, state)
+        return min((c.distance for c in found), default=float("nan"))
+
+    def _band_margin(self, q: np.ndarray) -> float:
+        if self.joint_limits is None:
+            return float("nan")
+        lower, upper, _ = self.joint_limits.limits(self.controller.grasp.robot)
+        return float(np.min(np.minimum(q - lower, upper - q)))

@@ -7,7 +7,7 @@ from wbqp.errors import InvalidInput, SolverFailure, UnknownSolver
 from wbqp.model.case_study import case_grasp, case_start_configuration
 from wbqp.model.contact import ContactType
 from wbqp.plants import KinematicPlant
-from wbqp.simulate import simulate
+from wbqp.simulation import simulate
 from wbqp.tasks import (
     FingertipPositionTask,
     ForceResidualTask,

@@ -6,6 +6,7 @@ and a cost ``C(q~) >= 0`` with its exact gradient over ``q~`` (eqs. 15, 21, 27-2
 
 from .base import Constraint
 from .contact_domain import ContactDomain
+from .contact_speed import ContactSpeed
 from .finger_distance import FingerDistance, PairDistance
 from .joint_limits import JointLimits
 from .object_clearance import LinkClearance, ObjectClearance, object_shape
@@ -13,6 +14,7 @@ from .object_clearance import LinkClearance, ObjectClearance, object_shape
 __all__ = [
     "Constraint",
     "ContactDomain",
+    "ContactSpeed",
     "FingerDistance",
     "JointLimits",
     "LinkClearance",

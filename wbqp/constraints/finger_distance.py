@@ -205,9 +205,9 @@ class FingerDistance(Constraint):
                         partial(_link_gradient, robot, q, n_ext, g1, w1, g2, w2, n),
                     )
                 )
-        for p in out:  # rows and cost need these now, while the robot is at state.q
-            if p.distance < p.safety + self.influence_margin:
-                p.evaluate_gradient(update=False)
+        # The gradients stay lazy: a state whose cost alone is asked for (the sequencer's
+        # predicted and re-insertion states) never needs them; rows and cost gradients
+        # compute them on first access (updating the robot to state.q if it has moved).
         result = tuple(out)
         state.cache[key] = (grasp, result)
         return result

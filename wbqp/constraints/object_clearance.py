@@ -214,9 +214,9 @@ class ObjectClearance(Constraint):
                     partial(_clearance_gradient, robot, state.q, grasp.n, g, witness, normal),
                 )
             )
-        for c in out:  # rows and cost need these now, while the robot is at state.q
-            if c.distance < self.safety_distance:
-                c.evaluate_gradient(update=False)
+        # The gradients stay lazy: a state whose cost alone is asked for (the sequencer's
+        # predicted and re-insertion states) never needs them; rows and cost gradients
+        # compute them on first access (updating the robot to state.q if it has moved).
         result = tuple(out)
         state.cache[key] = (grasp, result)
         return result

@@ -142,9 +142,31 @@ class Controller:
         self._sequencer: TaskSequencer | None = None
         self._sequencer_revision = -1
         self._base: SystemState | None = None
-        self._memo: tuple[bytes, SystemState] | None = None
+        self._memo: (
+            tuple[SystemState, dict[bytes, SystemState], dict[tuple[int, Any], Any]] | None
+        ) = None
         self._forces = np.zeros(len(grasp.contacts))
         self._state: SystemState | None = None
+        self.phases: Any = None
+        """Optional phase supervisor: ``phases.update(t, controller)`` runs before each tick."""
+
+    @classmethod
+    def from_scenario(
+        cls,
+        scenario: Any,
+        solver: str = "hqp",
+        backend: str = "proxqp",
+        integrator: str | None = None,
+    ) -> Controller:
+        """The controller of a scenario (a name, a path or a loaded ``Scenario``), at its start.
+
+        It carries the scenario's phase supervisor in :attr:`phases`.
+        """
+        from ..scenario import Scenario, load_scenario
+        from .exchange import build_controller
+
+        loaded = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+        return build_controller(loaded, solver=solver, backend=backend, integrator=integrator)
 
     # -- references ------------------------------------------------------------------------------
 
@@ -183,6 +205,11 @@ class Controller:
         if self._hqp is not None:
             self._hqp.reset()
         return self._state
+
+    @property
+    def desired_forces(self) -> FloatArray:
+        """Desired normal forces ``f_d`` (N,) (N) of every contact."""
+        return self._forces.copy()
 
     def set_desired_forces(self, forces: ArrayLike) -> None:
         """Desired normal forces ``f_d`` (N,) (N); the pads' references ``dl_d = f_d / k``."""
@@ -285,7 +312,7 @@ class Controller:
 
     def _hqp_rate(self, state: SystemState) -> tuple[FloatArray, Diagnostics]:
         assert self._hqp is not None
-        levels, hard = self.stack.build_levels(self.grasp, state)
+        levels, hard = self.stack.solver_levels(self.grasp, state)
         solution = self._hqp.solve(levels, hard)
         activity = {}
         for level, met in zip(levels, solution.met):
@@ -315,6 +342,7 @@ class Controller:
         x_ext = self.grasp.pack(state)
         if first:
             result = sequencer.step(x_ext, state.time)
+            J, rhs = self._rows_of(x_ext, "main", lambda s: self.stack.main_rows(self.grasp, s))
             rate, rho, events = (
                 result.x,
                 result.rho,
@@ -331,7 +359,7 @@ class Controller:
                 inputs.J, inputs.rhs, inputs.tasks, inputs.gradient, k_grad
             ).x
             events = ()
-        J, rhs = self.stack.main_rows(self.grasp, state)
+            J, rhs = inputs.J, inputs.rhs
         main_violation = float(np.linalg.norm(J @ rate - rhs))
         groups = self.stack.active_groups()
         names = tuple("+".join(t.name for t in g) for g in groups)
@@ -348,27 +376,53 @@ class Controller:
 
     def _state_of(self, x_ext: FloatArray) -> SystemState:
         assert self._base is not None
-        key = x_ext.tobytes() + id(self._base).to_bytes(8, "little")
-        if self._memo is not None and self._memo[0] == key:
-            return self._memo[1]
-        s = self.grasp.unpack(self._base, np.asarray(x_ext, dtype=float))
-        self._memo = (key, s)
+        # The sequencer evaluates x, x + T xdot, x again (and the re-insertion targets):
+        # keep a few states per base so that none of them is rebuilt (and re-evaluated).
+        if self._memo is None or self._memo[0] is not self._base:
+            self._memo = (self._base, {}, {})
+        states = self._memo[1]
+        key = np.asarray(x_ext, dtype=float).tobytes()
+        s = states.get(key)
+        if s is None:
+            if len(states) >= 8:
+                states.clear()
+                self._memo[2].clear()
+            s = self.grasp.unpack(self._base, np.asarray(x_ext, dtype=float))
+            states[key] = s
         return s
+
+    def _rows_of(self, x_ext: FloatArray, tag: Any, compute: Any) -> Any:
+        """``compute(state)`` at the state of ``x_ext``, once per state and ``tag`` (per tick).
+
+        The sequencer asks for a task's Jacobian and error separately (and for the main rows
+        twice); the memo lives only as long as the states of the current base state.
+        """
+        s = self._state_of(x_ext)
+        assert self._memo is not None
+        rows = self._memo[2]
+        hit = rows.get((id(s), tag))
+        if hit is None or hit[0] is not s:
+            hit = (s, compute(s))
+            rows[(id(s), tag)] = hit
+        return hit[1]
 
     def _make_sequencer(self) -> TaskSequencer:
         grasp, stack = self.grasp, self.stack
         groups = stack.active_groups()
 
         def main_rows(x: FloatArray) -> tuple[FloatArray, FloatArray]:
-            return stack.main_rows(grasp, self._state_of(x))
+            return self._rows_of(x, "main", lambda s: stack.main_rows(grasp, s))
+
+        def group_rows(x: FloatArray, group: tuple[Task, ...]) -> Any:
+            return self._rows_of(x, group, lambda s: stack.group_task(grasp, s, group))
 
         def supervised(group: tuple[Task, ...]) -> SupervisedTask:
             name = "+".join(t.name for t in group)
             gains = stack.group_task(grasp, self._base_state(), group)[2]
             return SupervisedTask(
                 name,
-                lambda x: stack.group_task(grasp, self._state_of(x), group)[0],
-                lambda x: stack.group_task(grasp, self._state_of(x), group)[1],
+                lambda x: group_rows(x, group)[0],
+                lambda x: group_rows(x, group)[1],
                 gains,
             )
 

@@ -140,6 +140,22 @@ class TaskStack:
         ]
         return levels, [h for h in hard if h.m > 0]
 
+    def solver_levels(self, grasp: Grasp, state: SystemState) -> tuple[list[Level], list[Level]]:
+        """:meth:`build_levels` with every hard row in one level (what the controller solves).
+
+        The rows are those of :meth:`build_levels`, in the same order; the hierarchy enforces
+        them all the same way, and one level is built instead of one per constraint.
+        """
+        levels = []
+        for group in self.active_groups():
+            rows = [t.compute_rows(grasp, state) for t in group]
+            levels.append(_level(rows, "+".join(t.name for t in group), grasp.n))
+        hard = [c.compute_rows(grasp, state, self.dt) for c in self._active_constraints()]
+        hard = [h for h in hard if h.A.shape[0] > 0]
+        if not hard:
+            return levels, []
+        return levels, [_level(hard, "+".join(c.name for c in self._active_constraints()), grasp.n)]
+
     def total_cost(self, grasp: Grasp, state: SystemState) -> float:
         """``C_Sigma = sum_c gamma_c C_c`` over the enabled constraints (eq. 15)."""
         return float(sum(c.weight * c.cost(grasp, state) for c in self._active_constraints()))

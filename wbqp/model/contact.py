@@ -29,7 +29,7 @@ from numpy.typing import ArrayLike
 
 from .._validate import FloatArray, as_matrix, as_scalar, as_vector
 from ..errors import InvalidInput
-from .rotations import euler_xyz, euler_xyz_from_matrix, euler_xyz_rate_matrix, rot_x, skew
+from .rotations import euler_xyz, euler_xyz_from_matrix, rot_x
 from .surfaces import Surface
 
 ETA_NAMES = ("u", "v", "theta1", "theta2", "theta3")
@@ -185,31 +185,105 @@ class Contact:
         o_F = as_vector("fingertip_position", fingertip_position, 3)
         eta = as_vector("eta", eta, 5)
         dl = as_scalar("compression", compression)
-        sp = self.surface.evaluate(eta[:2])
-        theta = eta[2:]
-        R_o = R_F @ euler_xyz(theta) @ sp.gauss_frame.T
+        return self._kinematics(R_F, o_F, eta, dl)
+
+    def _kinematics(
+        self, R_F: FloatArray, o_F: FloatArray, eta: FloatArray, dl: float
+    ) -> ContactKinematics:
+        """:meth:`kinematics` on checked inputs: float arrays (3, 3), (3,), (5,), finite.
+
+        The same formulas on lists of floats (3 x 3 numpy operations cost microseconds each);
+        ``tests/model/test_fast_paths.py`` checks it against the array formulas.
+        """
+        g = self.surface._geometry(self.surface.wrap(eta[:2]))
+        t1, t2, t3 = eta[2:].tolist()
+        c1, s1, c2, s2 = math.cos(t1), math.sin(t1), math.cos(t2), math.sin(t2)
+        c3, s3 = math.cos(t3), math.sin(t3)
+        # E = euler_xyz(theta), H = euler_xyz_rate_matrix(theta), written out
+        e00, e01, e02 = c2 * c3, -c2 * s3, s2
+        e10, e11, e12 = s1 * s2 * c3 + c1 * s3, c1 * c3 - s1 * s2 * s3, -s1 * c2
+        e20, e21, e22 = s1 * s3 - c1 * s2 * c3, c1 * s2 * s3 + s1 * c3, c1 * c2
+        h12, h22 = -s1 * c2, c1 * c2  # H = [[1, 0, s2], [0, c1, h12], [0, s1, h22]]
+        (f00, f01, f02), (f10, f11, f12), (f20, f21, f22) = R_F.tolist()
+        x0, x1, x2 = g.x
+        y0, y1, y2 = g.y
+        n0, n1, n2 = g.n
+        Ro = []
+        for a0, a1, a2 in ((f00, f01, f02), (f10, f11, f12), (f20, f21, f22)):
+            # row of R_F E, then of (R_F E) R_co^T with R_co = [x y n]
+            b0 = a0 * e00 + a1 * e10 + a2 * e20
+            b1 = a0 * e01 + a1 * e11 + a2 * e21
+            b2 = a0 * e02 + a1 * e12 + a2 * e22
+            Ro.append(
+                (
+                    b0 * x0 + b1 * y0 + b2 * n0,
+                    b0 * x1 + b1 * y1 + b2 * n1,
+                    b0 * x2 + b1 * y2 + b2 * n2,
+                )
+            )
         arm = self.rest_length - dl
-        o_o = o_F - R_o @ (sp.point + arm * sp.normal)
+        p0, p1, p2 = g.point
+        l0, l1, l2 = p0 + arm * n0, p1 + arm * n1, p2 + arm * n2  # c + arm n
+        oF0, oF1, oF2 = o_F.tolist()
+        (u0, u1, u2), (v0, v1, v2), (w0, w1, w2) = Ro
+        oo0 = oF0 - (u0 * l0 + u1 * l1 + u2 * l2)
+        oo1 = oF1 - (v0 * l0 + v1 * l1 + v2 * l2)
+        oo2 = oF2 - (w0 * l0 + w1 * l1 + w2 * l2)
+        r0, r1, r2 = oF0 - oo0, oF1 - oo1, oF2 - oo2
 
         G_T = np.eye(6)
-        G_T[:3, 3:] = -skew(o_F - o_o)
-        J_xi = np.vstack(
-            [R_o @ (sp.c_xi + arm * sp.normal_derivative), R_o @ sp.frame_angular_jacobian]
-        )
-        J_theta = np.vstack([np.zeros((3, 3)), R_F @ euler_xyz_rate_matrix(theta)])
-        normal = R_o @ sp.normal
+        G_T[:3, 3:] = ((0.0, r2, -r1), (-r2, 0.0, r0), (r1, -r0, 0.0))  # -S(o_F - o_o)
+        # J_eta = [-J_xi, J_theta], J_xi = [R_o (c_xi + arm dn); R_o Omega], J_theta = [0; R_F H]
+        (du0, du1, du2), (dv0, dv1, dv2) = g.dn
+        cu0, cu1, cu2 = g.c_u
+        cv0, cv1, cv2 = g.c_v
+        a_u = (cu0 + arm * du0, cu1 + arm * du1, cu2 + arm * du2)
+        a_v = (cv0 + arm * dv0, cv1 + arm * dv1, cv2 + arm * dv2)
+        (om00, om01), (om10, om11), (om20, om21) = g.frame_angular_jacobian()
+        rows = []
+        for q0, q1, q2 in Ro:
+            rows.append(
+                (
+                    -(q0 * a_u[0] + q1 * a_u[1] + q2 * a_u[2]),
+                    -(q0 * a_v[0] + q1 * a_v[1] + q2 * a_v[2]),
+                    0.0,
+                    0.0,
+                    0.0,
+                )
+            )
+        for (q0, q1, q2), (a0, a1, a2) in zip(
+            Ro, ((f00, f01, f02), (f10, f11, f12), (f20, f21, f22))
+        ):
+            rows.append(
+                (
+                    -(q0 * om00 + q1 * om10 + q2 * om20),
+                    -(q0 * om01 + q1 * om11 + q2 * om21),
+                    a0,
+                    a1 * c1 + a2 * s1,
+                    a0 * s2 + a1 * h12 + a2 * h22,
+                )
+            )
+        nw0 = u0 * n0 + u1 * n1 + u2 * n2
+        nw1 = v0 * n0 + v1 * n1 + v2 * n2
+        nw2 = w0 * n0 + w1 * n1 + w2 * n2
         return ContactKinematics(
-            rotation_object=R_o,
-            position_object=o_o,
-            contact_point=o_o + R_o @ sp.point,
-            contact_normal=normal,
-            point_object_frame=sp.point,
-            normal_object_frame=sp.normal,
-            c_xi=sp.c_xi,
-            dn_xi=sp.normal_derivative,
+            rotation_object=np.array(Ro),
+            position_object=np.array((oo0, oo1, oo2)),
+            contact_point=np.array(
+                (
+                    oo0 + (u0 * p0 + u1 * p1 + u2 * p2),
+                    oo1 + (v0 * p0 + v1 * p1 + v2 * p2),
+                    oo2 + (w0 * p0 + w1 * p1 + w2 * p2),
+                )
+            ),
+            contact_normal=np.array((nw0, nw1, nw2)),
+            point_object_frame=np.array((p0, p1, p2)),
+            normal_object_frame=np.array((n0, n1, n2)),
+            c_xi=np.array(((cu0, cv0), (cu1, cv1), (cu2, cv2))),
+            dn_xi=np.array(((du0, dv0), (du1, dv1), (du2, dv2))),
             grasp_transpose=G_T,
-            eta_jacobian=np.hstack([-J_xi, J_theta]),
-            compression_jacobian=np.concatenate([normal, np.zeros(3)]),
+            eta_jacobian=np.array(rows),
+            compression_jacobian=np.array((nw0, nw1, nw2, 0.0, 0.0, 0.0)),
         )
 
     # -- initialisation from the geometry -------------------------------------------------------

@@ -8,16 +8,17 @@ pad compressions held at ``dl_d`` (eq. 10), the stacked differential kinematics 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .._validate import FloatArray
+from .._validate import FloatArray, as_scalar
 from ..errors import InvalidInput, UnknownFrame
 from .contact import ETA_NAMES, Contact, ContactKinematics, ContactType
-from .rotations import log3, skew
+from .rotations import log3
 from .state import SystemState
 
 if TYPE_CHECKING:
@@ -116,6 +117,10 @@ class Grasp:
         self.eta_layout: tuple[tuple[int, int], ...] = tuple(layout)
         self.n_eta = len(layout)
         self.n = robot.nv + self.n_eta
+        self._active_rows = list(self.active_indices)
+        self._rows = np.array(
+            [6 * r + k for r in range(len(self.active_indices)) for k in self.twist_rows], dtype=int
+        )
 
     # -- configuration changes ----------------------------------------------------------------
 
@@ -180,6 +185,8 @@ class Grasp:
                 f"eta must have shape ({n}, 5) and compression ({n},), got "
                 f"{state.eta.shape} and {state.compression.shape}"
             )
+        if self.active_indices and np.isfinite(state.eta[self._active_rows]).all():
+            return
         for i in self.active_indices:
             if not np.all(np.isfinite(state.eta[i])):
                 raise InvalidInput(
@@ -226,7 +233,11 @@ class Grasp:
         for row, i in enumerate(self.active_indices):
             contact = self.contacts[i]
             R_F, o_F = robot.frame_pose(contact.tip)
-            ck = contact.kinematics(R_F, o_F, state.eta[i], state.compression[i])
+            dl = float(state.compression[i])
+            if not math.isfinite(dl):
+                as_scalar("compression", dl)  # raises InvalidInput
+            # check_state checked eta; the robot gives finite (3, 3) and (3,) arrays
+            ck = contact._kinematics(R_F, o_F, np.array(state.eta[i], dtype=float), dl)
             J_F = robot.frame_jacobian(contact.tip)
             block = slice(6 * row, 6 * row + 6)
             J[block, : robot.nv] = J_F
@@ -245,18 +256,21 @@ class Grasp:
         Per active contact: ``[o_d - o_o_i; log(R_d R_o_i^T)]``, the orientation error as the
         rotation vector in the world frame.
         """
+        cached = state.cache.get("object_pose_errors")
+        if cached is not None and cached[0] is self:
+            return cached[1].copy()
         gk = self.evaluate(state)
         errors = []
         for ck in gk.contacts:
             errors.append(state.object_position - ck.position_object)
             errors.append(log3(state.object_rotation @ ck.rotation_object.T))
-        return np.concatenate(errors) if errors else np.zeros(0)
+        result = np.concatenate(errors) if errors else np.zeros(0)
+        state.cache["object_pose_errors"] = (self, result)
+        return result.copy()
 
     def rows(self) -> FloatArray:
         """Indices of the rows of ``J~`` (and of the stacked errors) that tasks keep."""
-        return np.array(
-            [6 * r + k for r in range(len(self.active_indices)) for k in self.twist_rows], dtype=int
-        )
+        return self._rows.copy()
 
     # -- classification (section II-C) ----------------------------------------------------------
 
@@ -313,13 +327,13 @@ class Grasp:
             ck = gk.contacts[r]
             c, n = ck.point_object_frame, ck.normal_object_frame
             f += n
-            m += np.cross(c, n) / moment_scale
+            m += _cross(c, n) / moment_scale
             start = self.eta_offsets[i]
             for j, k in enumerate(self.contacts[i].free):
                 if k < 2:
                     J_f[:, start + j] = ck.dn_xi[:, k]
                     J_m[:, start + j] = (
-                        skew(c) @ ck.dn_xi[:, k] - skew(n) @ ck.c_xi[:, k]
+                        _cross(c, ck.dn_xi[:, k]) - _cross(n, ck.c_xi[:, k])
                     ) / moment_scale
         return f, J_f, m, J_m
 
@@ -334,6 +348,12 @@ class Grasp:
         """Gradients over ``q~`` of ``eps_f`` and ``eps_m``: ``J_f^T f`` and ``J_m^T m``."""
         f, J_f, m, J_m = self.residual_vectors(state, moment_scale)
         return J_f.T @ f, J_m.T @ m
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """``a x b`` of two 3-vectors (``np.cross`` costs tens of microseconds on these)."""
+    (a0, a1, a2), (b0, b1, b2) = a.tolist(), b.tolist()
+    return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 
 
 def _rank(matrix: FloatArray, tolerance: float) -> int:

@@ -154,6 +154,7 @@ class Robot:
         self._chains: dict[str, IntArray] = {}
         self._plans: dict[tuple[str, tuple[int, ...]], _RowPlan] = {}
         self._q: FloatArray = np.empty(self.nq)
+        self._q_bytes = b""
         self._q_valid = False
         self.update(self.neutral())
 
@@ -354,12 +355,21 @@ class Robot:
         Raises:
             InvalidInput: if ``q`` has the wrong shape or a non-finite entry.
         """
+        if (
+            self._q_valid
+            and type(q) is np.ndarray
+            and q.dtype == np.float64
+            and q.shape == self._q.shape
+            and q.tobytes() == self._q_bytes
+        ):
+            return  # bitwise the configuration of the last call (so finite and of shape nq)
         q = as_vector("q", q, self.nq)
         if self._q_valid and np.array_equal(q, self._q):
             return
         pin.computeJointJacobians(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
         np.copyto(self._q, q)
+        self._q_bytes = self._q.tobytes()
         self._q_valid = True
 
     def invalidate(self) -> None:
@@ -472,6 +482,12 @@ class Robot:
         """
         if q is not None:
             self.update(q)
+        return self._manipulability_and_gradient(tip, rows, min_manipulability)[1]
+
+    def _manipulability_and_gradient(
+        self, tip: str, rows: Sequence[int], min_manipulability: float = 1e-12
+    ) -> tuple[float, FloatArray]:
+        """``(w, dw/dq)`` at the last update: :meth:`manipulability` and its gradient."""
         plan = self._plan(tip, rows)
         if plan.multi_dof_joint is not None:
             raise InvalidInput(
@@ -503,7 +519,7 @@ class Robot:
         terms = (np.concatenate((point, angular), axis=1) * sums).sum(axis=0)
         gradient = np.zeros(self.nv)
         gradient[plan.chain] = w * (terms[:n] + terms[n:])
-        return gradient
+        return w, gradient
 
     def jacobian_derivative(
         self, tip: str, rows: Sequence[int] = (0, 1, 2), q: ArrayLike | None = None

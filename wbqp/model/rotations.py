@@ -11,7 +11,8 @@ from .._validate import FloatArray
 
 def skew(a: FloatArray) -> FloatArray:
     """Skew-symmetric matrix ``S(a)`` with ``S(a) b = a x b``."""
-    return np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    x, y, z = (float(v) for v in a)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
 def rot_x(angle: float) -> FloatArray:
@@ -34,7 +35,16 @@ def rot_z(angle: float) -> FloatArray:
 
 def euler_xyz(theta: FloatArray) -> FloatArray:
     """``R(theta) = Rx(theta1) Ry(theta2) Rz(theta3)`` (the ball-and-socket pair of eq. 6)."""
-    return rot_x(theta[0]) @ rot_y(theta[1]) @ rot_z(theta[2])
+    t1, t2, t3 = (float(t) for t in theta)
+    c1, s1, c2, s2 = math.cos(t1), math.sin(t1), math.cos(t2), math.sin(t2)
+    c3, s3 = math.cos(t3), math.sin(t3)
+    return np.array(  # the product written out
+        [
+            [c2 * c3, -c2 * s3, s2],
+            [s1 * s2 * c3 + c1 * s3, c1 * c3 - s1 * s2 * s3, -s1 * c2],
+            [s1 * s3 - c1 * s2 * c3, c1 * s2 * s3 + s1 * c3, c1 * c2],
+        ]
+    )
 
 
 def euler_xyz_rate_matrix(theta: FloatArray) -> FloatArray:
@@ -43,8 +53,9 @@ def euler_xyz_rate_matrix(theta: FloatArray) -> FloatArray:
     ``omega`` is the angular velocity of ``R(theta)`` expressed in the frame ``R`` is relative
     to; ``det H = cos(theta2)``.
     """
-    Rx = rot_x(theta[0])
-    return np.column_stack([[1.0, 0.0, 0.0], Rx[:, 1], (Rx @ rot_y(theta[1]))[:, 2]])
+    c1, s1 = math.cos(float(theta[0])), math.sin(float(theta[0]))
+    c2, s2 = math.cos(float(theta[1])), math.sin(float(theta[1]))
+    return np.array([[1.0, 0.0, s2], [0.0, c1, -s1 * c2], [0.0, s1, c1 * c2]])
 
 
 def euler_xyz_from_matrix(R: FloatArray, near: FloatArray | None = None) -> FloatArray:
@@ -78,9 +89,10 @@ def _unwrap_near(angles: FloatArray, near: FloatArray) -> FloatArray:
 
 def log3(R: FloatArray) -> FloatArray:
     """Rotation vector (axis times angle) of ``R``, angle in ``[0, pi]``."""
-    cos_angle = float(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0))
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).tolist()
+    cos_angle = min(max((r00 + r11 + r22 - 1.0) / 2.0, -1.0), 1.0)
     angle = math.acos(cos_angle)
-    vee = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    vee = np.array([r21 - r12, r02 - r20, r10 - r01])
     if angle < 1e-6:
         return 0.5 * vee
     if math.pi - angle < 1e-6:  # near pi: the axis from the symmetric part
@@ -89,3 +101,36 @@ def log3(R: FloatArray) -> FloatArray:
         axis = B[:, k] / math.sqrt(max(B[k, k], 1e-300))
         return angle * axis
     return angle / (2.0 * math.sin(angle)) * vee
+
+
+def quaternion_from_matrix(R: FloatArray) -> FloatArray:
+    """Unit quaternion ``(x, y, z, w)`` of a rotation matrix, ``w >= 0``."""
+    trace = float(np.trace(R))
+    if trace > 0.0:
+        s = 2.0 * math.sqrt(trace + 1.0)
+        q = np.array(
+            [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s]
+        )
+    else:
+        k = int(np.argmax(np.diag(R)))
+        i, j = (k + 1) % 3, (k + 2) % 3
+        s = 2.0 * math.sqrt(max(1.0 + R[k, k] - R[i, i] - R[j, j], 1e-300))
+        q = np.zeros(4)
+        q[k] = 0.25 * s
+        q[i] = (R[i, k] + R[k, i]) / s
+        q[j] = (R[j, k] + R[k, j]) / s
+        q[3] = (R[j, i] - R[i, j]) / s
+    q /= np.linalg.norm(q)
+    return -q if q[3] < 0 else q
+
+
+def matrix_from_quaternion(q: FloatArray) -> FloatArray:
+    """Rotation matrix of a quaternion ``(x, y, z, w)`` (normalised first)."""
+    x, y, z, w = np.asarray(q, dtype=float) / np.linalg.norm(q)
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )

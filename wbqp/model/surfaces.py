@@ -11,9 +11,11 @@ projection of a point onto chart coordinates (to initialise contact variables).
 
 from __future__ import annotations
 
+import bisect
 import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -91,17 +93,65 @@ class SurfacePoint:
         Computed as ``vee(dR_co/dxi_k R_co^T)``; equal to MATH.md's
         ``R_co [[[0, -1], [1, 0]] K M; T M]`` (checked in the tests).
         """
-        R = self.gauss_frame
+        R = self.gauss_frame.tolist()
         columns = []
-        for k in range(2):
-            W = self.gauss_frame_derivative[k] @ R.T
-            columns.append([W[2, 1], W[0, 2], W[1, 0]])
+        for dR in self.gauss_frame_derivative.tolist():  # W = dR R^T, (W21, W02, W10)
+            columns.append(
+                [_dot3(dR[2], R[1]), _dot3(dR[0], R[2]), _dot3(dR[1], R[0])],
+            )
         return np.array(columns).T
 
 
-def _tangent_derivative(unit: FloatArray, length: float, second: FloatArray) -> FloatArray:
+def _dot3(a: list[float], b: list[float]) -> float:
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+def _norm3(a: list[float]) -> float:
+    return math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+
+
+def _cross3(a: list[float], b: list[float]) -> list[float]:
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
+def _add3(a: list[float], b: list[float]) -> list[float]:
+    return [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+
+
+def _unit_derivative(unit: list[float], length: float, second: list[float]) -> list[float]:
     """Derivative of ``w/|w|`` given ``w/|w|``, ``|w|`` and the derivative of ``w``."""
-    return (second - unit * float(unit @ second)) / length
+    s = _dot3(unit, second)
+    return [(second[i] - unit[i] * s) / length for i in range(3)]
+
+
+class _Geometry(NamedTuple):
+    """A surface's first-order geometry at one point, as lists of floats (internal).
+
+    ``dx[k]``, ``dy[k]``, ``dn[k]`` are the derivatives along ``xi_k`` of the Gauss frame's
+    columns ``x``, ``y``, ``n``.
+    """
+
+    point: list[float]
+    c_u: list[float]
+    c_v: list[float]
+    len_u: float
+    len_v: float
+    x: list[float]
+    y: list[float]
+    n: list[float]
+    dx: tuple[list[float], list[float]]
+    dy: tuple[list[float], list[float]]
+    dn: tuple[list[float], list[float]]
+
+    def frame_angular_jacobian(self) -> list[list[float]]:
+        """:attr:`SurfacePoint.frame_angular_jacobian` as rows of a (3, 2) list."""
+        R = ([self.x[i], self.y[i], self.n[i]] for i in range(3))
+        R0, R1, R2 = R
+        columns = []
+        for k in range(2):
+            dR = [[self.dx[k][i], self.dy[k][i], self.dn[k][i]] for i in range(3)]
+            columns.append((_dot3(dR[2], R1), _dot3(dR[0], R2), _dot3(dR[1], R0)))
+        return [[columns[0][i], columns[1][i]] for i in range(3)]
 
 
 class Surface(ABC):
@@ -117,6 +167,18 @@ class Surface(ABC):
     def project(self, point: ArrayLike) -> FloatArray:
         """Chart coordinates of the surface point nearest to ``point`` (object frame)."""
 
+    def _chart_lists(self, xi: FloatArray) -> tuple[list[float], ...]:
+        """:meth:`chart_derivatives` as six lists ``c, c_u, c_v, c_uu, c_uv, c_vv``."""
+        d = self.chart_derivatives(xi)
+        return (
+            d.c.tolist(),
+            d.c_u.tolist(),
+            d.c_v.tolist(),
+            d.c_uu.tolist(),
+            d.c_uv.tolist(),
+            d.c_vv.tolist(),
+        )
+
     # -- domain -----------------------------------------------------------------------------
 
     def wrap(self, xi: ArrayLike) -> FloatArray:
@@ -125,7 +187,12 @@ class Surface(ABC):
         Raises:
             ChartDomainError: if a non-periodic coordinate is outside its interval.
         """
-        values = as_vector("xi", xi, 2).copy()
+        if type(xi) is np.ndarray and xi.shape == (2,) and xi.dtype == np.float64:
+            values = xi.copy()  # the common internal case: skip the conversion
+            if not (math.isfinite(values[0]) and math.isfinite(values[1])):
+                values = as_vector("xi", xi, 2)  # raises, naming the entry
+        else:
+            values = as_vector("xi", xi, 2).copy()
         for k, axis in enumerate(self.axes):
             if axis.periodic:
                 values[k] = axis.lower + math.fmod(values[k] - axis.lower, axis.period)
@@ -162,40 +229,61 @@ class Surface(ABC):
 
     def evaluate(self, xi: ArrayLike) -> SurfacePoint:
         """Differential geometry at ``xi`` (point, normal, Gauss frame, curvature...)."""
-        xi = self.wrap(xi)
-        d = self.chart_derivatives(xi)
-        len_u, len_v = float(np.linalg.norm(d.c_u)), float(np.linalg.norm(d.c_v))
+        return self._evaluate_wrapped(self.wrap(xi))
+
+    def _evaluate_wrapped(self, xi: FloatArray) -> SurfacePoint:
+        """:meth:`evaluate` at already wrapped (and checked) coordinates."""
+        g = self._geometry(xi)
+        x, y, n, dx, dy, dn = g.x, g.y, g.n, g.dx, g.dy, g.dn
+        inv = (1.0 / g.len_u, 1.0 / g.len_v)
+        curvature = [[_dot3(e, dn[k]) * inv[k] for k in range(2)] for e in (x, y)]
+        torsion = [[_dot3(y, dx[k]) * inv[k] for k in range(2)]]
+        return SurfacePoint(
+            xi=xi,
+            point=np.array(g.point),
+            c_xi=np.array([[g.c_u[i], g.c_v[i]] for i in range(3)]),
+            normal=np.array(n),
+            normal_derivative=np.array([[dn[0][i], dn[1][i]] for i in range(3)]),
+            gauss_frame=np.array([[x[i], y[i], n[i]] for i in range(3)]),
+            gauss_frame_derivative=np.array(
+                [[[dx[k][i], dy[k][i], dn[k][i]] for i in range(3)] for k in range(2)]
+            ),
+            metric=np.array([[g.len_u, 0.0], [0.0, g.len_v]]),
+            curvature=np.array(curvature),
+            torsion=np.array(torsion),
+        )
+
+    def _geometry(self, xi: FloatArray) -> _Geometry:
+        """The first-order geometry at wrapped ``xi`` as lists of floats (see :meth:`evaluate`).
+
+        The formulas of the module docstring written out on the 3-vectors' entries
+        (``np.cross`` and friends cost tens of microseconds each on 3-vectors).
+        """
+        c, c_u, c_v, c_uu, c_uv, c_vv = self._chart_lists(xi)
+        len_u, len_v = _norm3(c_u), _norm3(c_v)
         if len_u < 1e-12 or len_v < 1e-12:
             raise ChartDomainError(
                 f"{type(self).__name__}: the chart is singular at xi = {xi.tolist()}"
             )
-        x, y = d.c_u / len_u, d.c_v / len_v
-        m = np.cross(d.c_u, d.c_v)
-        len_m = float(np.linalg.norm(m))
-        n = m / len_m
-        dm = (
-            np.cross(d.c_uu, d.c_v) + np.cross(d.c_u, d.c_uv),
-            np.cross(d.c_uv, d.c_v) + np.cross(d.c_u, d.c_vv),
-        )
-        dn = np.column_stack([_tangent_derivative(n, len_m, dm_k) for dm_k in dm])
-        dx = (_tangent_derivative(x, len_u, d.c_uu), _tangent_derivative(x, len_u, d.c_uv))
-        dy = (_tangent_derivative(y, len_v, d.c_uv), _tangent_derivative(y, len_v, d.c_vv))
-        dR = np.array([np.column_stack([dx[k], dy[k], dn[:, k]]) for k in range(2)])
-        M_inv = np.diag([1.0 / len_u, 1.0 / len_v])
-        xy = np.column_stack([x, y])
-        curvature = xy.T @ dn @ M_inv
-        torsion = (y @ np.column_stack(dx) @ M_inv).reshape(1, 2)
-        return SurfacePoint(
-            xi=xi,
-            point=d.c,
-            c_xi=np.column_stack([d.c_u, d.c_v]),
-            normal=n,
-            normal_derivative=dn,
-            gauss_frame=np.column_stack([x, y, n]),
-            gauss_frame_derivative=dR,
-            metric=np.diag([len_u, len_v]),
-            curvature=curvature,
-            torsion=torsion,
+        x = [c / len_u for c in c_u]
+        y = [c / len_v for c in c_v]
+        m = _cross3(c_u, c_v)
+        len_m = _norm3(m)
+        n = [c / len_m for c in m]
+        dm_u = _add3(_cross3(c_uu, c_v), _cross3(c_u, c_uv))
+        dm_v = _add3(_cross3(c_uv, c_v), _cross3(c_u, c_vv))
+        return _Geometry(
+            point=c,
+            c_u=c_u,
+            c_v=c_v,
+            len_u=len_u,
+            len_v=len_v,
+            x=x,
+            y=y,
+            n=n,
+            dx=(_unit_derivative(x, len_u, c_uu), _unit_derivative(x, len_u, c_uv)),
+            dy=(_unit_derivative(y, len_v, c_uv), _unit_derivative(y, len_v, c_vv)),
+            dn=(_unit_derivative(n, len_m, dm_u), _unit_derivative(n, len_m, dm_v)),
         )
 
     def point(self, xi: ArrayLike) -> FloatArray:
@@ -261,6 +349,7 @@ class RoundedRectangle(Surface):
             u += length
         self._segments = tuple(s for s in segments if s.length > 0.0)
         self._starts = np.array([s.start_u for s in self._segments])
+        self._start_list = [float(s.start_u) for s in self._segments]
         self.perimeter = u
         self.axes = (
             ChartAxis("u", 0.0, self.perimeter, periodic=True),
@@ -269,26 +358,37 @@ class RoundedRectangle(Surface):
 
     def curve(self, u: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Boundary point, unit tangent and ``dt/du`` at arc length ``u`` (2-D)."""
-        index = int(np.searchsorted(self._starts, u, side="right")) - 1
+        px, py, tx, ty, dtx, dty = self._curve(u)
+        return np.array([px, py]), np.array([tx, ty]), np.array([dtx, dty])
+
+    def _curve(self, u: float) -> tuple[float, float, float, float, float, float]:
+        """:meth:`curve` as six floats ``(p, t, dt/du)``."""
+        index = bisect.bisect_right(self._start_list, u) - 1  # searchsorted(side="right")
         seg = self._segments[max(index, 0)]
         s = u - seg.start_u
+        ox, oy = seg.origin
         if not seg.is_arc:
-            direction = np.array(seg.direction)
-            return np.array(seg.origin) + s * direction, direction, np.zeros(2)
+            dx, dy = seg.direction
+            return ox + s * dx, oy + s * dy, dx, dy, 0.0, 0.0
         angle0, r = seg.direction
         angle = angle0 + s / r
-        radial = np.array([math.cos(angle), math.sin(angle)])
-        tangent = np.array([-radial[1], radial[0]])
-        return np.array(seg.origin) + r * radial, tangent, -radial / r
+        cos, sin = math.cos(angle), math.sin(angle)
+        return ox + r * cos, oy + r * sin, -sin, cos, -cos / r, -sin / r
+
+    def _chart_lists(self, xi: FloatArray) -> tuple[list[float], ...]:
+        """:meth:`chart_derivatives` as lists (without building the arrays)."""
+        px, py, tx, ty, dtx, dty = self._curve(float(xi[0]))
+        zero = [0.0, 0.0, 0.0]
+        return [px, py, float(xi[1])], [tx, ty, 0.0], [0.0, 0.0, 1.0], [dtx, dty, 0.0], zero, zero
 
     def chart_derivatives(self, xi: FloatArray) -> ChartDerivatives:
         """Chart ``c(u, v) = (p(u), v)`` and its derivatives."""
-        p, t, dt = self.curve(float(xi[0]))
+        px, py, tx, ty, dtx, dty = self._curve(float(xi[0]))
         return ChartDerivatives(
-            c=np.array([p[0], p[1], xi[1]]),
-            c_u=np.array([t[0], t[1], 0.0]),
+            c=np.array([px, py, float(xi[1])]),
+            c_u=np.array([tx, ty, 0.0]),
             c_v=np.array([0.0, 0.0, 1.0]),
-            c_uu=np.array([dt[0], dt[1], 0.0]),
+            c_uu=np.array([dtx, dty, 0.0]),
             c_uv=_zeros3(),
             c_vv=_zeros3(),
         )

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validate import FloatArray, as_vector
 from ..control.clik import Command
@@ -35,20 +38,45 @@ class KinematicPlant:
     """Joints at the commanded positions, forces equal to the desired ones, object still.
 
     Args:
-        q0: Initial joint positions (nq,).
-        n_contacts: Number of fingertip contacts (size of the force vector).
-        object_position: Object position (3,), held still.
+        start: A :class:`~wbqp.scenario.Scenario` (its start, contacts and object pose), or
+            the initial joint positions (nq,).
+        n_contacts: Number of fingertip contacts (only with joint positions; default 4).
+        object_position: Object position (3,) (only with joint positions).
+        object_quaternion: Object orientation ``(x, y, z, w)`` (only with joint positions).
     """
 
     name = "kinematic"
 
-    def __init__(self, q0: FloatArray, n_contacts: int, object_position: FloatArray | None = None):
-        self._q = as_vector("q0", q0).copy()
+    def __init__(
+        self,
+        start: Any,
+        n_contacts: int = 4,
+        object_position: ArrayLike | None = None,
+        object_quaternion: ArrayLike | None = None,
+    ):
+        from ..scenario import Scenario
+
+        if isinstance(start, Scenario):
+            obj = start["object"]
+            q0, n_contacts = start.start_q, 4
+            object_position = obj["position"]
+            yaw = float(obj["yaw"])
+            object_quaternion = [0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]
+        else:
+            q0 = as_vector("q0", start)
+        self._q = q0.copy()
         self._qdot = np.zeros_like(self._q)
         self._forces = np.zeros(int(n_contacts))
         self._time = 0.0
         self._object_position = (
-            np.zeros(3) if object_position is None else np.array(object_position, dtype=float)
+            np.zeros(3)
+            if object_position is None
+            else as_vector("object_position", object_position, 3)
+        )
+        self._object_quaternion = (
+            np.array([0.0, 0.0, 0.0, 1.0])
+            if object_quaternion is None
+            else as_vector("object_quaternion", object_quaternion, 4)
         )
 
     def apply(self, command: Command) -> None:

@@ -25,6 +25,9 @@ class ManipulabilityTask(Task):
         threshold_m2: ``w_bar`` in m^2 for the 2-row planar Jacobian (m^3 for three rows).
         gain: ``K`` (1/s).
         rows: Rows of the positional Jacobian (``(0, 1)`` for the planar case).
+        margin: Relative margin ``m``: the QP rows aim at ``w_bar (1 + m)``, so a finger that
+            starts below ``w_bar`` crosses it in finite time (``ln((w_bar (1 + m) - w_0) /
+            (w_bar m)) / K``) instead of approaching it only asymptotically.
         name: Name in the stack (default ``manipulability_<tip>``).
     """
 
@@ -36,17 +39,35 @@ class ManipulabilityTask(Task):
         threshold_m2: float,
         gain: float = 5.0,
         rows: Sequence[int] = (0, 1),
+        margin: float = 0.0,
         name: str | None = None,
     ):
         super().__init__(name or f"manipulability_{tip}", gain)
         self.tip = tip
         self.threshold = as_scalar("threshold_m2", threshold_m2, nonnegative=True)
         self.rows = tuple(rows)
+        self.margin = as_scalar("margin", margin, nonnegative=True)
 
     def value(self, grasp: Grasp, state: SystemState) -> float:
         """``w_i`` at the state (m^2 for two rows)."""
-        grasp.robot.update(state.q)
-        return grasp.robot.manipulability(self.tip, self.rows)
+        key = f"manipulability:{id(grasp.robot)}:{self.tip}:{self.rows}"
+        cached = state.cache.get(key)
+        if cached is None:
+            grasp.robot.update(state.q)
+            cached = grasp.robot.manipulability(self.tip, self.rows)
+            state.cache[key] = cached
+        return float(cached)
+
+    def _gradient(self, grasp: Grasp, state: SystemState) -> FloatArray:
+        """``grad w`` over ``q`` (nv,), cached in the state with ``w``."""
+        key = f"manipulability-gradient:{id(grasp.robot)}:{self.tip}:{self.rows}"
+        cached = state.cache.get(key)
+        if cached is None:
+            grasp.robot.update(state.q)
+            w, cached = grasp.robot._manipulability_and_gradient(self.tip, self.rows)
+            state.cache[key] = cached
+            state.cache.setdefault(f"manipulability:{id(grasp.robot)}:{self.tip}:{self.rows}", w)
+        return cached
 
     def compute_error(self, grasp: Grasp, state: SystemState) -> FloatArray:
         """``[w_bar - w]``: positive when the finger is below the threshold."""
@@ -54,15 +75,15 @@ class ManipulabilityTask(Task):
 
     def compute_jacobian(self, grasp: Grasp, state: SystemState) -> FloatArray:
         """``grad w`` over ``q~`` (1, n); zero on the contact variables."""
-        grasp.robot.update(state.q)
         J = np.zeros((1, grasp.n))
-        J[0, : grasp.robot.nv] = grasp.robot.manipulability_gradient(self.tip, self.rows)
+        J[0, : grasp.robot.nv] = self._gradient(grasp, state)
         return J
 
     def compute_rows(self, grasp: Grasp, state: SystemState) -> TaskRows:
-        """``grad w . q~dot >= K (w_bar - w)``."""
-        lower = self.gain * self.compute_error(grasp, state)
-        return TaskRows(self.compute_jacobian(grasp, state), lower, np.full(1, np.inf))
+        """``grad w . q~dot >= K (w_bar (1 + m) - w)``."""
+        J = self.compute_jacobian(grasp, state)  # first: it caches w as well
+        lower = self.gain * (self.compute_error(grasp, state) + self.margin * self.threshold)
+        return TaskRows(J, lower, np.full(1, np.inf))
 
     def is_active(self, grasp: Grasp, state: SystemState) -> bool:
         """Whether ``w < w_bar``."""

@@ -45,9 +45,15 @@ class PalmDistanceTask(Task):
         self.inverse_squares = 1.0 / axes**2
 
     def _local(self, grasp: Grasp, state: SystemState) -> FloatArray:
-        grasp.robot.update(state.q)
-        p = grasp.robot.frame_position(self.palm)
-        return state.object_rotation.T @ (p - state.object_position)
+        key = f"palm_local:{id(grasp.robot)}:{self.palm}"  # a function of the state alone
+        cached = state.cache.get(key)
+        if cached is None:
+            grasp.robot.update(state.q)
+            p = grasp.robot.frame_position(self.palm)
+            cached = state.object_rotation.T @ (p - state.object_position)
+            cached.setflags(write=False)
+            state.cache[key] = cached
+        return cached
 
     def value(self, grasp: Grasp, state: SystemState) -> float:
         """``F(p)``: negative inside ``S``."""
@@ -63,6 +69,7 @@ class PalmDistanceTask(Task):
         p = self._local(grasp, state)
         gradient = 2.0 * self.inverse_squares * p
         J = np.zeros((1, grasp.n))
+        grasp.robot.update(state.q)
         J_palm = grasp.robot.frame_jacobian(self.palm)[:3]
         J[0, : grasp.robot.nv] = gradient @ state.object_rotation.T @ J_palm
         return J

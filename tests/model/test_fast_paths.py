@@ -1,0 +1,238 @@
+"""The tick's fast paths against the reference (array) formulas they replace.
+
+Surface geometry, contact kinematics, rotations and residuals are written out on floats for
+speed; these tests keep the original numpy formulas as references and compare to round-off.
+"""
+
+import numpy as np
+import pytest
+
+from tests.helpers import make_state
+from wbqp.errors import ChartDomainError, InvalidInput
+from wbqp.model.case_study import case_grasp, case_start_configuration
+from wbqp.model.contact import Contact, ContactType
+from wbqp.model.rotations import euler_xyz, euler_xyz_rate_matrix, rot_x, rot_y, rot_z, skew
+from wbqp.model.surfaces import Cylinder, RoundedRectangle, Sphere, Spheroid
+
+SURFACES = [
+    RoundedRectangle(0.05, 0.02, 0.02, 0.04),
+    Sphere(0.1),
+    Spheroid(0.1, 0.06),
+    Cylinder(0.05, 0.2),
+]
+TOL = 1e-13
+
+
+def reference_geometry(surface, xi):
+    """The original ``Surface.evaluate`` (np.cross, column_stack, matrix products)."""
+    xi = surface.wrap(xi)
+    d = surface.chart_derivatives(xi)
+    len_u, len_v = float(np.linalg.norm(d.c_u)), float(np.linalg.norm(d.c_v))
+    x, y = d.c_u / len_u, d.c_v / len_v
+    m = np.cross(d.c_u, d.c_v)
+    len_m = float(np.linalg.norm(m))
+    n = m / len_m
+
+    def tangent(unit, length, second):
+        return (second - unit * float(unit @ second)) / length
+
+    dm = (
+        np.cross(d.c_uu, d.c_v) + np.cross(d.c_u, d.c_uv),
+        np.cross(d.c_uv, d.c_v) + np.cross(d.c_u, d.c_vv),
+    )
+    dn = np.column_stack([tangent(n, len_m, dm_k) for dm_k in dm])
+    dx = (tangent(x, len_u, d.c_uu), tangent(x, len_u, d.c_uv))
+    dy = (tangent(y, len_v, d.c_uv), tangent(y, len_v, d.c_vv))
+    dR = np.array([np.column_stack([dx[k], dy[k], dn[:, k]]) for k in range(2)])
+    M_inv = np.diag([1.0 / len_u, 1.0 / len_v])
+    R = np.column_stack([x, y, n])
+    omega = np.array([[W[2, 1], W[0, 2], W[1, 0]] for W in (dR[k] @ R.T for k in range(2))]).T
+    return {
+        "xi": xi,
+        "point": d.c,
+        "c_xi": np.column_stack([d.c_u, d.c_v]),
+        "normal": n,
+        "normal_derivative": dn,
+        "gauss_frame": R,
+        "gauss_frame_derivative": dR,
+        "metric": np.diag([len_u, len_v]),
+        "curvature": np.column_stack([x, y]).T @ dn @ M_inv,
+        "torsion": (y @ np.column_stack(dx) @ M_inv).reshape(1, 2),
+        "frame_angular_jacobian": omega,
+    }
+
+
+def reference_kinematics(contact, R_F, o_F, eta, dl):
+    """The original ``Contact.kinematics`` on numpy arrays."""
+    sp = reference_geometry(contact.surface, eta[:2])
+    theta = eta[2:]
+    R_cf = rot_x(theta[0]) @ rot_y(theta[1]) @ rot_z(theta[2])
+    R_o = R_F @ R_cf @ sp["gauss_frame"].T
+    arm = contact.rest_length - dl
+    o_o = o_F - R_o @ (sp["point"] + arm * sp["normal"])
+    G_T = np.eye(6)
+    G_T[:3, 3:] = -skew(o_F - o_o)
+    J_xi = np.vstack(
+        [
+            R_o @ (sp["c_xi"] + arm * sp["normal_derivative"]),
+            R_o @ sp["frame_angular_jacobian"],
+        ]
+    )
+    Rx = rot_x(theta[0])
+    H = np.column_stack([[1.0, 0.0, 0.0], Rx[:, 1], (Rx @ rot_y(theta[1]))[:, 2]])
+    J_theta = np.vstack([np.zeros((3, 3)), R_F @ H])
+    normal = R_o @ sp["normal"]
+    return {
+        "rotation_object": R_o,
+        "position_object": o_o,
+        "contact_point": o_o + R_o @ sp["point"],
+        "contact_normal": normal,
+        "point_object_frame": sp["point"],
+        "normal_object_frame": sp["normal"],
+        "c_xi": sp["c_xi"],
+        "dn_xi": sp["normal_derivative"],
+        "grasp_transpose": G_T,
+        "eta_jacobian": np.hstack([-J_xi, J_theta]),
+        "compression_jacobian": np.concatenate([normal, np.zeros(3)]),
+    }
+
+
+def random_xi(surface, rng):
+    u_axis, v_axis = surface.axes
+    return np.array(
+        [
+            rng.uniform(u_axis.lower, u_axis.upper),
+            rng.uniform(v_axis.lower + 1e-3, v_axis.upper - 1e-3),
+        ]
+    )
+
+
+@pytest.mark.parametrize("surface", SURFACES, ids=lambda s: type(s).__name__)
+def test_surface_evaluate_matches_the_array_formulas(surface):
+    rng = np.random.default_rng(3)
+    samples = [random_xi(surface, rng) for _ in range(40)]
+    if isinstance(surface, RoundedRectangle):  # every segment start, and across the period
+        samples += [np.array([u, 0.0]) for u in surface._starts] + [
+            np.array([surface.perimeter + 0.01, 0.0]),
+            np.array([-0.01, 0.0]),
+        ]
+    for xi in samples:
+        sp, ref = surface.evaluate(xi), reference_geometry(surface, xi)
+        for name, value in ref.items():
+            np.testing.assert_allclose(getattr(sp, name), value, rtol=0, atol=TOL, err_msg=name)
+
+
+def test_rounded_rectangle_curve_matches_searchsorted():
+    surface = SURFACES[0]
+    for u in np.linspace(0.0, surface.perimeter, 97):
+        index = max(int(np.searchsorted(surface._starts, u, side="right")) - 1, 0)
+        seg = surface._segments[index]
+        p, t, dt = surface.curve(float(u))
+        s = u - seg.start_u
+        if seg.is_arc:
+            angle = seg.direction[0] + s / seg.direction[1]
+            radial = np.array([np.cos(angle), np.sin(angle)])
+            expected = (
+                np.array(seg.origin) + seg.direction[1] * radial,
+                np.array([-radial[1], radial[0]]),
+                -radial / seg.direction[1],
+            )
+        else:
+            direction = np.array(seg.direction)
+            expected = (np.array(seg.origin) + s * direction, direction, np.zeros(2))
+        for got, want in zip((p, t, dt), expected):
+            np.testing.assert_allclose(got, want, rtol=0, atol=TOL)
+
+
+def test_wrap_fast_path_still_checks():
+    surface = SURFACES[0]
+    with pytest.raises(InvalidInput):
+        surface.wrap(np.array([np.nan, 0.0]))
+    with pytest.raises(ChartDomainError):
+        surface.wrap(np.array([0.0, 1.0]))
+    np.testing.assert_allclose(surface.wrap([surface.perimeter + 0.01, 0.0]), [0.01, 0.0])
+
+
+@pytest.mark.parametrize("surface", SURFACES, ids=lambda s: type(s).__name__)
+@pytest.mark.parametrize("kind", list(ContactType))
+def test_contact_kinematics_match_the_array_formulas(surface, kind):
+    rng = np.random.default_rng(5)
+    contact = Contact("tip", surface, kind)
+    for _ in range(20):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        R_F = q * np.sign(np.linalg.det(q))
+        o_F = rng.normal(scale=0.1, size=3)
+        eta = np.concatenate([random_xi(surface, rng), rng.uniform(-1.2, 1.2, 3)])
+        dl = float(rng.uniform(0.0, 1e-3))
+        ck = contact.kinematics(R_F, o_F, eta, dl)
+        for name, value in reference_kinematics(contact, R_F, o_F, eta, dl).items():
+            np.testing.assert_allclose(getattr(ck, name), value, rtol=0, atol=TOL, err_msg=name)
+
+
+def test_rotations_match_their_products():
+    rng = np.random.default_rng(7)
+    for theta in rng.uniform(-3.0, 3.0, size=(50, 3)):
+        np.testing.assert_allclose(
+            euler_xyz(theta), rot_x(theta[0]) @ rot_y(theta[1]) @ rot_z(theta[2]), atol=TOL
+        )
+        Rx = rot_x(theta[0])
+        H = np.column_stack([[1.0, 0.0, 0.0], Rx[:, 1], (Rx @ rot_y(theta[1]))[:, 2]])
+        np.testing.assert_allclose(euler_xyz_rate_matrix(theta), H, atol=TOL)
+        a, b = rng.normal(size=3), rng.normal(size=3)
+        np.testing.assert_allclose(skew(a) @ b, np.cross(a, b), atol=TOL)
+
+
+def test_grasp_evaluate_and_residuals_match_the_references(planar_robot):
+    grasp = case_grasp(planar_robot, holding=("tip_1", "tip_2"), sliding=("tip_3", "tip_4"))
+    state = make_state(grasp, case_start_configuration())
+    gk = grasp.evaluate(state)
+    planar_robot.update(state.q)
+    f, m = np.zeros(3), np.zeros(3)
+    J_f, J_m = np.zeros((3, grasp.n)), np.zeros((3, grasp.n))
+    for r, i in enumerate(grasp.active_indices):
+        contact = grasp.contacts[i]
+        R_F, o_F = planar_robot.frame_pose(contact.tip)
+        ref = reference_kinematics(contact, R_F, o_F, state.eta[i], state.compression[i])
+        for name, value in ref.items():
+            np.testing.assert_allclose(getattr(gk.contacts[r], name), value, atol=TOL)
+        c, n = ref["point_object_frame"], ref["normal_object_frame"]
+        f += n
+        m += np.cross(c, n) / 0.05
+        start = grasp.eta_offsets[i]
+        for j, k in enumerate(contact.free):
+            if k < 2:
+                J_f[:, start + j] = ref["dn_xi"][:, k]
+                J_m[:, start + j] = (
+                    skew(c) @ ref["dn_xi"][:, k] - skew(n) @ ref["c_xi"][:, k]
+                ) / 0.05
+    got = grasp.residual_vectors(state, 0.05)
+    for value, want in zip(got, (f, J_f, m, J_m)):
+        np.testing.assert_allclose(value, want, atol=1e-12)
+
+
+def test_grasp_evaluate_still_rejects_a_non_finite_compression(planar_robot):
+    grasp = case_grasp(planar_robot, holding=("tip_1", "tip_2"))
+    state = make_state(grasp, case_start_configuration())
+    bad = state.replace(compression=np.full(len(grasp.contacts), np.nan))
+    with pytest.raises(InvalidInput, match="compression"):
+        grasp.evaluate(bad)
+
+
+def test_robot_update_cache_follows_the_values(planar_robot):
+    """The bitwise fast path of ``update`` recomputes on any change and still validates."""
+    q = case_start_configuration()
+    planar_robot.update(q)
+    p = planar_robot.frame_position("tip_1")
+    moved = q.copy()
+    moved[0] += 1e-3
+    planar_robot.update(moved)
+    assert not np.allclose(planar_robot.frame_position("tip_1"), p)
+    moved[0] = q[0]  # the same array, mutated back in place
+    planar_robot.update(moved)
+    np.testing.assert_array_equal(planar_robot.frame_position("tip_1"), p)
+    with pytest.raises(InvalidInput):
+        planar_robot.update(q.reshape(2, 7))
+    with pytest.raises(InvalidInput):
+        planar_robot.update(np.full(14, np.nan))
+    planar_robot.update(list(q))
+    np.testing.assert_array_equal(planar_robot.frame_position("tip_1"), p)

@@ -1,0 +1,90 @@
+import os
+import subprocess
+import sys
+from importlib import metadata
+
+import pytest
+
+from wbqp.errors import ScenarioError, UnknownScenario
+from wbqp.scenario import bundled_scenarios, load_scenario
+
+BUNDLED = bundled_scenarios()
+
+
+def test_bundled_scenarios_are_listed_and_valid():
+    assert {"object_exchange", "object_exchange_tight"} <= set(BUNDLED)
+    for name in BUNDLED:
+        scenario = load_scenario(name)
+        assert scenario.name == name
+        assert scenario.start_q.shape == (14,)
+        assert scenario.duration == pytest.approx(4.5)
+        assert scenario.dt == pytest.approx(0.002)
+
+
+def test_tight_scenario_tightens_the_constraints():
+    default, tight = load_scenario("object_exchange"), load_scenario("object_exchange_tight")
+    assert tight["limits"]["joint_band_deg"] == 104.0 < default["limits"]["joint_band_deg"]
+    assert tight["limits"]["manipulability_threshold_m2"] == 0.066
+    assert tight["limits"]["finger_safety_distance"] == 0.08
+
+
+def write_variant(tmp_path, old, new, name="bad.toml"):
+    text = BUNDLED["object_exchange"].read_text()
+    assert old in text, old
+    path = tmp_path / name
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        ("dt = 0.002", "dt = 0.002\nspeed = 3", r"unknown key scenario\.speed"),
+        ("dt = 0.002", 'dt = "fast"', r"scenario\.dt must be a finite number, got 'fast'"),
+        ("dt = 0.002", "", r"missing key scenario\.dt"),
+        ('integrator = "euler"', 'integrator = "midpoint"', r"integrator = 'midpoint' \(allowed"),
+        ("[pads]", "[padz]", r"unknown section \[padz\]"),
+        ("position = [0.0, 0.0, 0.0]", "position = [0.0, 0.0]", r"object\.position must have 3"),
+        ("dt = 0.002", "dt = -0.002", r"scenario\.dt must be > 0"),
+        ("reconfigure_end = 2.6", "reconfigure_end = 9.0", r"approach_end < reconfigure_end"),
+        ("dt = 0.002", "dt = 0.002 0.003", r"not valid TOML"),
+        ("position = [0.0, 0.0, 0.0]", 'position = [0.0, "a", 0.0]', r"list of numbers"),
+        ("duration = 4.5", "duration = true", r"finite number, got True"),
+    ],
+)
+def test_bad_files_name_the_file_and_the_key(tmp_path, old, new, message):
+    path = write_variant(tmp_path, old, new)
+    with pytest.raises(ScenarioError, match=message) as info:
+        load_scenario(path)
+    assert str(path) in str(info.value)
+
+
+def test_unknown_scenario_lists_the_bundled_ones():
+    with pytest.raises(UnknownScenario, match="object_exchange, object_exchange_tight"):
+        load_scenario("object_swap")
+
+
+def test_scenarios_found_from_an_installed_package(tmp_path):
+    """After `pip install .` the bundled files load from any working directory."""
+    try:
+        location = metadata.distribution("wbqp").locate_file("wbqp")
+    except metadata.PackageNotFoundError:
+        pytest.skip("wbqp is not installed (running from the source tree)")
+    if "site-packages" not in str(location):
+        pytest.skip("wbqp is installed in editable mode")
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    code = (
+        "import wbqp.scenario as s, wbqp.model.robot as r; "
+        "print(sorted(s.bundled_scenarios())); print(r.Robot.load('planar_bimanual').nq); "
+        "print(s.load_scenario('object_exchange').path)"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=tmp_path,
+        env=env,
+        check=True,
+        capture_output=True,
+        text=True,
+    ).stdout
+    assert "object_exchange_tight" in out and "\n14\n" in out
+    assert "site-packages" in out

@@ -1,0 +1,82 @@
+"""Bound the sliding speed of contact points on the object surface."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .._validate import FloatArray, as_scalar
+from ..model.grasp import Grasp
+from ..model.state import SystemState
+from ..tasks.base import TaskRows
+from .base import Constraint
+
+
+class ContactSpeed(Constraint):
+    """Bound how fast the contact points slide and how fast their contact frames turn.
+
+    Rows, for every active contact with free ``xi``:
+
+    - ``|xidot_k| <= v_max`` for each free chart coordinate (chart units/s; m/s for an
+      arc-length coordinate);
+    - ``|Omega(xi) xidot|_j <= omega_max`` for each axis j of the contact frame's angular
+      velocity relative to the object (rad/s), ``Omega`` as in eq. 9.
+
+    The turn-rate bound is what keeps one explicit Euler step per tick exact enough where the
+    curvature jumps (a C1 surface such as the rounded rectangle): the predicted frame
+    rotation ``kappa udot dt`` is wrong by at most ``omega_max dt`` per tick there. A velocity
+    bound is not a function of the configuration, so the projection law's cost is zero: only
+    the hierarchy enforces it.
+
+    Args:
+        max_speed: ``v_max`` (> 0).
+        max_turn_rate: ``omega_max`` (rad/s, > 0), or None for no turn-rate rows.
+        name: Name in the stack.
+    """
+
+    def __init__(
+        self,
+        max_speed: float = 0.05,
+        max_turn_rate: float | None = 0.75,
+        name: str = "contact_speed",
+    ):
+        super().__init__(name, 0.0)
+        self.max_speed = as_scalar(f"{name}.max_speed", max_speed, positive=True)
+        self.max_turn_rate = (
+            None
+            if max_turn_rate is None
+            else as_scalar(f"{name}.max_turn_rate", max_turn_rate, positive=True)
+        )
+
+    def _columns(self, grasp: Grasp) -> list[int]:
+        return [grasp.robot.nv + j for j, (_, k) in enumerate(grasp.eta_layout) if k < 2]
+
+    def compute_rows(self, grasp: Grasp, state: SystemState, dt: float) -> TaskRows:
+        """Speed rows (one per free ``xi``) and turn-rate rows (non-zero axes only)."""
+        columns = self._columns(grasp)
+        A = np.zeros((len(columns), grasp.n))
+        A[np.arange(len(columns)), columns] = 1.0
+        bounds = [np.full(len(columns), self.max_speed)]
+        blocks = [A]
+        if self.max_turn_rate is not None:
+            for i in grasp.active_indices:
+                contact = grasp.contacts[i]
+                free_xi = [(j, k) for j, k in enumerate(contact.free) if k < 2]
+                if not free_xi:
+                    continue
+                omega = contact.surface.evaluate(state.eta[i, :2]).frame_angular_jacobian
+                rows = np.zeros((3, grasp.n))
+                for j, k in free_xi:
+                    rows[:, grasp.eta_offsets[i] + j] = omega[:, k]
+                keep = np.abs(rows).max(axis=1) > 1e-12
+                blocks.append(rows[keep])
+                bounds.append(np.full(int(keep.sum()), self.max_turn_rate))
+        bound = np.concatenate(bounds)
+        return TaskRows(np.vstack(blocks), -bound, bound)
+
+    def cost(self, grasp: Grasp, state: SystemState) -> float:
+        """Zero: a velocity bound has no configuration cost."""
+        return 0.0
+
+    def cost_gradient(self, grasp: Grasp, state: SystemState) -> FloatArray:
+        """Zeros (n,)."""
+        return np.zeros(grasp.n)

@@ -1,0 +1,243 @@
+"""Scenario files (``scenarios/*.toml``): load, validate, and build a controller from them.
+
+A scenario names the robot and its start, the object, the pads, the task gains, the
+constraint thresholds, the parameters of the paper's projection law and the phase times.
+Files are parsed with :mod:`tomllib` (no code is evaluated) and validated against a schema:
+an unknown key, a wrong type or a missing field raises :class:`~wbqp.errors.ScenarioError`
+naming the file and the key.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Mapping
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ScenarioError, UnknownScenario
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+Number = (int, float)
+
+SCHEMA: dict[str, dict[str, Any]] = {
+    "scenario": {
+        "name": str,
+        "description": str,
+        "duration": Number,
+        "dt": Number,
+        "integrator": ("euler", "rk4"),
+    },
+    "robot": {"name": str, "start_q": list},
+    "object": {
+        "shape": ("rounded_rectangle",),
+        "flat_half_x": Number,
+        "flat_half_y": Number,
+        "radius": Number,
+        "height": Number,
+        "mass": Number,
+        "position": list,
+        "yaw": Number,
+    },
+    "pads": {"rest_length": Number, "stiffness": Number, "damping": Number},
+    "gains": {
+        "object_pose": Number,
+        "fingertip": Number,
+        "force_residual": Number,
+        "moment_residual": Number,
+        "residual_form": ("vector", "scalar"),
+        "moment_scale": Number,
+        "manipulability": Number,
+        "palm": Number,
+        "posture": Number,
+    },
+    "limits": {
+        "joint_band_deg": Number,
+        "joint_cost_k": Number,
+        "joint_cost_delta": Number,
+        "finger_safety_distance": Number,
+        "finger_cost_k": Number,
+        "manipulability_threshold_m2": Number,
+        "manipulability_margin": Number,
+        "palm_semi_axes": list,
+        "link_clearance": Number,
+        "link_influence": Number,
+        "contact_speed": Number,
+        "contact_turn_rate": Number,
+    },
+    "projection": {
+        "C_bar": Number,
+        "C_low": Number,
+        "mu": Number,
+        "k_grad": Number,
+        "variant": ("successive", "paper"),
+        "weight_joint_limits": Number,
+        "weight_finger_distance": Number,
+        "weight_object_clearance": Number,
+    },
+    "phases": {
+        "approach_end": Number,
+        "approach_depth": Number,
+        "reconfigure_end": Number,
+        "ramp_duration": Number,
+        "retreat_offset": list,
+        "holding_force": Number,
+        "sliding_force": Number,
+        "release_force": Number,
+    },
+}
+"""Every section and key a scenario file must have, with its type (or allowed values)."""
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario: one dictionary per section of the file.
+
+    Attributes:
+        name: The scenario's name.
+        path: The file it was read from.
+        data: ``{section: {key: value}}`` exactly as in the file (validated).
+    """
+
+    name: str
+    path: Path
+    data: Mapping[str, Mapping[str, Any]]
+
+    def __getitem__(self, section: str) -> Mapping[str, Any]:
+        return self.data[section]
+
+    @property
+    def duration(self) -> float:
+        """Default run length (s)."""
+        return float(self.data["scenario"]["duration"])
+
+    @property
+    def dt(self) -> float:
+        """Control period (s)."""
+        return float(self.data["scenario"]["dt"])
+
+    @property
+    def start_q(self) -> np.ndarray:
+        """Approximate start configuration (rad); the exact contact one is solved at start-up."""
+        return np.array(self.data["robot"]["start_q"], dtype=float)
+
+
+def bundled_scenarios() -> dict[str, Path]:
+    """Names and paths of the scenario files shipped with wbqp."""
+    found: dict[str, Path] = {}
+    for directory in _scenario_dirs():
+        for path in sorted(directory.glob("*.toml")):
+            found.setdefault(path.stem, path)
+    return found
+
+
+def _scenario_dirs() -> list[Path]:
+    dirs = []
+    try:
+        dirs.append(Path(str(resources.files("wbqp.scenarios"))))
+    except ModuleNotFoundError:  # pragma: no cover - source tree without the mapping
+        pass
+    dirs.append(Path(__file__).resolve().parent.parent / "scenarios")
+    return [d for d in dirs if d.is_dir()]
+
+
+def load_scenario(name_or_path: str | Path) -> Scenario:
+    """Load a bundled scenario by name, or a scenario file by path.
+
+    Raises:
+        UnknownScenario: if it is neither a bundled name nor an existing file.
+        ScenarioError: if the file is not valid TOML or does not match :data:`SCHEMA`.
+    """
+    bundled = bundled_scenarios()
+    candidate = Path(name_or_path)
+    if str(name_or_path) in bundled:
+        path = bundled[str(name_or_path)]
+    elif candidate.is_file():
+        path = candidate
+    else:
+        raise UnknownScenario(name_or_path, bundled)
+    try:
+        with path.open("rb") as handle:
+            data = tomllib.load(handle)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from exc
+    _validate(path, data)
+    return Scenario(str(data["scenario"]["name"]), path, data)
+
+
+def _validate(path: Path, data: Mapping[str, Any]) -> None:
+    for section in data:
+        if section not in SCHEMA:
+            raise ScenarioError(f"{path}: unknown section [{section}] (known: {', '.join(SCHEMA)})")
+    for section, keys in SCHEMA.items():
+        if section not in data:
+            raise ScenarioError(f"{path}: missing section [{section}]")
+        values = data[section]
+        if not isinstance(values, dict):
+            raise ScenarioError(f"{path}: [{section}] must be a table")
+        for key in values:
+            if key not in keys:
+                raise ScenarioError(
+                    f"{path}: unknown key {section}.{key} (known: {', '.join(keys)})"
+                )
+        for key, kind in keys.items():
+            if key not in values:
+                raise ScenarioError(f"{path}: missing key {section}.{key}")
+            _check_value(path, f"{section}.{key}", values[key], kind)
+    _check_lengths(path, data)
+
+
+def _check_value(path: Path, key: str, value: Any, kind: Any) -> None:
+    if isinstance(kind, tuple) and all(isinstance(k, str) for k in kind):
+        if value not in kind:
+            raise ScenarioError(f"{path}: {key} = {value!r} (allowed: {', '.join(kind)})")
+        return
+    if kind is Number:
+        if isinstance(value, bool) or not isinstance(value, Number) or not math.isfinite(value):
+            raise ScenarioError(f"{path}: {key} must be a finite number, got {value!r}")
+        return
+    if not isinstance(value, kind):
+        raise ScenarioError(f"{path}: {key} must be a {kind.__name__}, got {value!r}")
+    if kind is list and not all(isinstance(v, Number) and not isinstance(v, bool) for v in value):
+        raise ScenarioError(f"{path}: {key} must be a list of numbers, got {value!r}")
+
+
+def _check_lengths(path: Path, data: Mapping[str, Any]) -> None:
+    lengths = {"object.position": 3, "limits.palm_semi_axes": 2, "phases.retreat_offset": 2}
+    for dotted, size in lengths.items():
+        section, key = dotted.split(".")
+        if len(data[section][key]) != size:
+            raise ScenarioError(
+                f"{path}: {dotted} must have {size} numbers, got {len(data[section][key])}"
+            )
+    positive = [
+        "scenario.duration",
+        "scenario.dt",
+        "object.radius",
+        "object.height",
+        "pads.rest_length",
+        "pads.stiffness",
+        "gains.moment_scale",
+        "limits.contact_speed",
+        "limits.contact_turn_rate",
+        "limits.link_influence",
+    ]
+    for dotted in positive:
+        section, key = dotted.split(".")
+        if data[section][key] <= 0:
+            raise ScenarioError(f"{path}: {dotted} must be > 0, got {data[section][key]!r}")
+    phases = data["phases"]
+    if not 0 < phases["approach_end"] < phases["reconfigure_end"] < data["scenario"]["duration"]:
+        raise ScenarioError(
+            f"{path}: phases must satisfy 0 < approach_end < reconfigure_end < duration, got "
+            f"{phases['approach_end']}, {phases['reconfigure_end']}, "
+            f"{data['scenario']['duration']}"
+        )

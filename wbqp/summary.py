@@ -1,0 +1,92 @@
+"""The end-of-run summary: what a run achieved and how close it came to its constraints."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .record import Record
+
+
+@dataclass(frozen=True)
+class RunSummary:
+    """Headline numbers of one run (SI units; margins negative where violated).
+
+    Attributes:
+        eps_f, eps_m: Smallest residuals while all contacts were active (NaN if never).
+        all_contacts: Whether all contacts were active at some tick.
+        final_contacts: Indices (0-based) of the contacts active at the end.
+        pose_error_m, pose_error_rad: Worst object pose error through any active chain.
+        joint_band_margin_rad: Smallest distance to the safe band.
+        finger_distance_margin_m: Smallest fingertip distance minus ``d_s``.
+        manipulability_ratio: Smallest ``w_i / w_bar``.
+        palm_function: Smallest palm function ``F`` (>= 0: outside S).
+        link_clearance_m: Smallest finger-link to object distance.
+        tick_median_s, tick_p95_s: Stage-1 wall time per tick.
+        removals: Task removals by the paper's supervisor (0 for the hierarchy).
+    """
+
+    eps_f: float
+    eps_m: float
+    all_contacts: bool
+    final_contacts: tuple[int, ...]
+    pose_error_m: float
+    pose_error_rad: float
+    joint_band_margin_rad: float
+    finger_distance_margin_m: float
+    manipulability_ratio: float
+    palm_function: float
+    link_clearance_m: float
+    tick_median_s: float
+    tick_p95_s: float
+    removals: int
+
+
+def summarize(record: Record) -> RunSummary:
+    """Headline numbers of a record."""
+    limits = record.meta.get("parameters", {}).get("limits", {})
+    active = record["contact_active"]
+    every = active.all(axis=1)
+    d_s = float(limits.get("finger_safety_distance", 0.0))
+    w_bar = float(limits.get("manipulability_threshold_m2", np.nan))
+    pose = record["pose_error"]
+    events = record.meta.get("solver_events", [])
+    return RunSummary(
+        eps_f=float(record["eps_f"][every].min()) if every.any() else float("nan"),
+        eps_m=float(record["eps_m"][every].min()) if every.any() else float("nan"),
+        all_contacts=bool(every.any()),
+        final_contacts=tuple(int(i) for i in np.flatnonzero(active[-1])),
+        pose_error_m=float(np.nanmax(pose[:, :, 0])),
+        pose_error_rad=float(np.nanmax(pose[:, :, 1])),
+        joint_band_margin_rad=float(record["joint_band_margin"].min()),
+        finger_distance_margin_m=float(record["finger_distance_min"].min() - d_s),
+        manipulability_ratio=float(record["manipulability"].min() / w_bar),
+        palm_function=float(record["palm_sigma"].min()),
+        link_clearance_m=float(np.nanmin(record["link_clearance_min"])),
+        tick_median_s=float(np.median(record["tick_time"])),
+        tick_p95_s=float(np.percentile(record["tick_time"], 95)),
+        removals=sum(1 for _, text in events if " removed " in str(text)),
+    )
+
+
+def format_summary(summary: RunSummary, title: str) -> str:
+    """A small text table of a summary."""
+    s = summary
+    rows = [
+        ("force closure eps_f (4 contacts, min)", f"{s.eps_f:.3g}"),
+        ("force closure eps_m (4 contacts, min, m^2)", f"{s.eps_m:.3g}"),
+        ("contacts active at the end", ", ".join(f"tip_{i + 1}" for i in s.final_contacts)),
+        ("worst object pose error", f"{s.pose_error_m:.3g} m, {s.pose_error_rad:.3g} rad"),
+        ("joint band margin (min)", f"{np.degrees(s.joint_band_margin_rad):.3g} deg"),
+        ("fingertip distance - d_s (min)", f"{s.finger_distance_margin_m * 1e3:.3g} mm"),
+        ("manipulability / w_bar (min)", f"{s.manipulability_ratio:.3g}"),
+        ("palm function F (min, >= 0 outside S)", f"{s.palm_function:.3g}"),
+        ("finger link clearance (min)", f"{s.link_clearance_m * 1e3:.3g} mm"),
+        ("stage-1 tick median / p95", f"{s.tick_median_s * 1e3:.3g} / {s.tick_p95_s * 1e3:.3g} ms"),
+        ("task removals (supervisor)", str(s.removals)),
+    ]
+    width = max(len(r[0]) for r in rows)
+    lines = [title, "-" * len(title)]
+    lines += [f"{name:<{width}}  {value}" for name, value in rows]
+    return "\n".join(lines)
