@@ -407,3 +407,83 @@ def test_solution_reports_metadata():
     assert sol.level_names[0] == "main"
     assert sol.met.dtype == bool and sol.met.shape == (5,)
     assert "proxqp" in repr(sol)
+
+
+# ---------------------------------------------------------------- fast path vs reference
+@pytest.mark.parametrize(("n", "seed"), [(22, 0), (22, 7), (12, 2)])
+def test_fast_path_matches_the_reference_closed_form_path(n, seed):
+    """The lean closed-form path (wbqp.hierarchy.fast) against the reference one."""
+    stream = HierarchyStream(n, seed=seed)
+    lean = HierarchySolver("proxqp")
+    reference = HierarchySolver("proxqp", fast_path=False)
+    closed = 0
+    for tick in range(60):
+        problem = stream.problem(tick)
+        a = lean.solve(problem.levels, problem.constraints)
+        b = reference.solve(problem.levels, problem.constraints)
+        np.testing.assert_allclose(a.x, b.x, atol=1e-7)
+        np.testing.assert_allclose(a.violations, b.violations, atol=1e-8)
+        assert a.constraint_violation <= 1e-7
+        closed += a.closed_form_solves
+    assert closed >= 60 * 3  # the stream really runs through the fast path
+
+
+def test_fast_path_on_mixed_and_upper_levels_matches_the_reference():
+    from wbqp.hierarchy.random_problems import LevelSpec
+
+    specs = (
+        LevelSpec(3, "equality"),
+        LevelSpec(4, "interval", scale=2.0),
+        LevelSpec(3, "upper", scale=2.0),
+        LevelSpec(10, "equality", scale=1.5),
+    )
+    stream = HierarchyStream(10, seed=4, specs=specs)
+    lean = HierarchySolver("proxqp")
+    reference = HierarchySolver("proxqp", fast_path=False)
+    for tick in range(40):
+        problem = stream.problem(tick)
+        levels = list(problem.levels)
+        # One mixed level: the equality rows of level 0 joined to the interval rows.
+        mixed = Level(
+            np.vstack([levels[0].A, levels[1].A]),
+            np.concatenate([levels[0].lower, levels[1].lower]),
+            np.concatenate([levels[0].upper, levels[1].upper]),
+        )
+        hierarchy = [mixed, *levels[2:]]
+        a = lean.solve(hierarchy, problem.constraints)
+        b = reference.solve(hierarchy, problem.constraints)
+        np.testing.assert_allclose(a.x, b.x, atol=1e-7)
+        np.testing.assert_allclose(a.violations, b.violations, atol=1e-8)
+        assert a.constraint_violation <= 1e-7
+
+
+def test_cold_solves_on_singular_levels_are_exact():
+    """Issue (a): a cold solve's QP answer is refined (and polished) to the exact optimum."""
+    stream = HierarchyStream(22, seed=0)
+    warm = HierarchySolver("proxqp")
+    cold = HierarchySolver("proxqp", warm_start=False)
+    for tick in range(300):
+        problem = stream.problem(tick)
+        a = warm.solve(problem.levels, problem.constraints)
+        if tick in (0, 96, 200, 296):  # 296: ProxSuite alone is 4e-6 off at L4/L5
+            b = cold.solve(problem.levels, problem.constraints)
+            gap = np.abs(a.violations - b.violations) / np.maximum(1.0, a.violations)
+            assert gap.max() <= 1e-6
+            np.testing.assert_allclose(a.x, b.x, atol=1e-6)
+
+
+def test_warm_iteration_budget_retries_cold_and_reports_it():
+    """Issue (b): a warm ProxSuite solve past its budget is retried cold (in events)."""
+    stream = HierarchyStream(12, seed=1)
+    budget = HierarchySolver("proxqp", active_set=False, warm_max_iter=1)
+    plain = HierarchySolver("proxqp", active_set=False)
+    events = []
+    for tick in range(6):
+        problem = stream.problem(tick)
+        a = budget.solve(problem.levels, problem.constraints)
+        b = plain.solve(problem.levels, problem.constraints)
+        events += a.events
+        # QP-only path (no closed-form refinement): both as accurate as ProxSuite's eps_abs.
+        np.testing.assert_allclose(a.violations, b.violations, rtol=1e-5, atol=1e-6)
+    assert any("MAX_ITER" in e for e in events)
+    assert budget._backend._qps  # the QPs were built (and re-built cold)

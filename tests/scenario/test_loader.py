@@ -1,7 +1,6 @@
 import os
 import subprocess
 import sys
-from importlib import metadata
 
 import pytest
 
@@ -66,25 +65,20 @@ def test_unknown_scenario_lists_the_bundled_ones():
 
 def test_scenarios_found_from_an_installed_package(tmp_path):
     """After `pip install .` the bundled files load from any working directory."""
-    try:
-        location = metadata.distribution("wbqp").locate_file("wbqp")
-    except metadata.PackageNotFoundError:
-        pytest.skip("wbqp is not installed (running from the source tree)")
-    if "site-packages" not in str(location):
-        pytest.skip("wbqp is installed in editable mode")
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
     code = (
-        "import wbqp.scenario as s, wbqp.model.robot as r; "
+        "import wbqp, wbqp.scenario as s, wbqp.model.robot as r; print(wbqp.__file__); "
         "print(sorted(s.bundled_scenarios())); print(r.Robot.load('planar_bimanual').nq); "
         "print(s.load_scenario('object_exchange').path)"
     )
-    out = subprocess.run(
-        [sys.executable, "-c", code],
-        cwd=tmp_path,
-        env=env,
-        check=True,
-        capture_output=True,
-        text=True,
-    ).stdout
-    assert "object_exchange_tight" in out and "\n14\n" in out
-    assert "site-packages" in out
+    result = subprocess.run(
+        [sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True
+    )
+    if result.returncode != 0 and "No module named 'wbqp'" in result.stderr:
+        pytest.skip("wbqp is not installed (running from the source tree)")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    if "site-packages" not in lines[0]:
+        pytest.skip(f"wbqp is installed in editable mode ({lines[0]})")
+    assert "object_exchange_tight" in lines[1] and lines[2] == "14"
+    assert "site-packages" in lines[3]

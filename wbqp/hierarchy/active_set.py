@@ -26,6 +26,7 @@ back to its QP backend.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
@@ -67,6 +68,16 @@ class ActiveSet:
     def size(self) -> int:
         """Number of rows in force held at a bound."""
         return int(self.lower.size + self.upper.size)
+
+    @cached_property
+    def held(self) -> IndexArray:
+        """``lower`` then ``upper`` (the held rows in force, in the order of the multipliers)."""
+        return np.concatenate((self.lower, self.upper))
+
+    @cached_property
+    def side(self) -> IndexArray:
+        """Per held row: 0 if held at its lower bound, 1 at its upper one."""
+        return np.repeat(np.array([0, 1], dtype=np.intp), (self.lower.size, self.upper.size))
 
     @property
     def empty(self) -> bool:

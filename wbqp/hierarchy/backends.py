@@ -168,8 +168,13 @@ class ProxQPBackend:
         eps_abs: Absolute tolerance. Inside a cascade it must be tight (~1e-10), or the
             next level inherits the round-off as infeasibility.
         eps_rel: Relative tolerance.
-        max_iter: Iteration limit per solve (a warm solve needs a handful; a solve that
-            hits the limit is retried cold, then handed to the fallback backend).
+        max_iter: Iteration limit of a cold solve (a solve that hits its limit is retried
+            cold, then handed to the fallback backend).
+        warm_max_iter: Iteration budget of a warm-started solve (outer iterations, and inner
+            ones per outer iteration). A warm start after an active-set change can crawl
+            (ProxSuite keeps the previous penalty parameters); past the budget the solve
+            reports ``MAX_ITER_REACHED`` and the cascade retries it cold (noted in
+            :attr:`Solution.events`).
         **settings: Further ``qp.settings`` attributes (e.g. ``check_duality_gap=True``).
     """
 
@@ -180,10 +185,12 @@ class ProxQPBackend:
         eps_abs: float = 1e-10,
         eps_rel: float = 0.0,
         max_iter: int = 500,
+        warm_max_iter: int = 100,
         **settings: Any,
     ) -> None:
         import proxsuite
 
+        self._warm_max_iter = int(warm_max_iter)
         self._proxqp = proxsuite.proxqp
         self._settings: dict[str, Any] = {
             "eps_abs": eps_abs,
@@ -233,6 +240,8 @@ class ProxQPBackend:
                 qp.init(H, g)
             qp.solve()
             qp.settings.initial_guess = self._proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            qp.settings.max_iter = self._warm_max_iter
+            qp.settings.max_iter_in = min(int(qp.settings.max_iter_in), self._warm_max_iter)
             self._qps[slot] = (qp, key)
         else:
             qp = entry[0]

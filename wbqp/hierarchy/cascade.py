@@ -38,6 +38,8 @@ solved raises :class:`~wbqp.errors.SolverFailure`. A returned ``x`` is always fi
 
 from __future__ import annotations
 
+import itertools
+import math
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -46,13 +48,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..errors import InfeasibleConstraints, InvalidInput, SolverFailure, UnknownBackend
-from .active_set import EMPTY, ActiveSet, LevelData, detect, solve_from
+from . import fast
+from .active_set import EMPTY, PRIMAL_TOLERANCE, ActiveSet, LevelData, detect, solve_from
 from .backends import QPBackend, QPResult, available_backends, default_fallback, make_backend
 from .level import Level
 from .linalg import RowSpace
 from .solution import SOLVED, SOLVED_AFTER_RETRY, SOLVED_BY_FALLBACK, Solution
 
 FloatArray = NDArray[np.float64]
+_REFINE_STEPS = 12
+"""Least number of active-set corrections tried when refining a QP's solution."""
+_CHECK_SIGNS = np.array([[-PRIMAL_TOLERANCE], [PRIMAL_TOLERANCE]])
 LevelsArg = Sequence[Level]
 ConstraintsArg = Level | Sequence[Level] | None
 _QPArrays = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
@@ -79,6 +85,11 @@ class HierarchySolver:
         check_tolerance: Largest violation of a QP's own constraints accepted from a
             backend (relative to ``1 + |bound|``); above it the result counts as a failure.
         warm_start: Keep QP objects between calls (``False`` rebuilds them every solve).
+        active_set: Solve levels in closed form on a guessed active set (KKT-checked)
+            before using a QP; ``False`` sends every constrained level to the QP backend.
+        active_set_steps: Corrections of a guessed active set tried before giving up.
+        fast_path: Use the lean closed-form implementation (:mod:`.fast`) first; ``False``
+            keeps only the reference one (:mod:`.active_set`). Same results either way.
         **settings: Backend settings (ProxSuite: ``eps_abs``, ``eps_rel``, ``max_iter``, any
             ``qp.settings`` attribute; qpsolvers: the solver's own keys).
 
@@ -99,6 +110,7 @@ class HierarchySolver:
         warm_start: bool = True,
         active_set: bool = True,
         active_set_steps: int = 4,
+        fast_path: bool = True,
         **settings: Any,
     ) -> None:
         if not isinstance(backend, str):
@@ -121,6 +133,11 @@ class HierarchySolver:
         self.warm_start = bool(warm_start)
         self.active_set = bool(active_set)
         self.active_set_steps = int(active_set_steps)
+        self.fast_path = bool(fast_path) and self.active_set
+        self._fix_signs = np.array([[-self.fix_tolerance], [self.fix_tolerance]])
+        # Check bounds: the fixed bounds widened by PRIMAL_TOLERANCE (1 + |bound|) (to first
+        # order in the tolerances, which are far below the round-off allowance they model).
+        self._check_signs = self._fix_signs + _CHECK_SIGNS
         self._active_sets: dict[int, tuple[tuple[int, ...], ActiveSet]] = {}
         self._eye_cache: dict[int, FloatArray] = {}
         self._buffer_cache: dict[int, tuple[tuple[int, ...], _QPArrays]] = {}
@@ -154,7 +171,7 @@ class HierarchySolver:
         run = _Run(self, list(levels), _as_level_list(constraints))
         x = run.execute()
         violations = _violation_norms(run.levels, x)
-        hard = max((float(c.violation(x).max(initial=0.0)) for c in run.constraints), default=0.0)
+        hard = max((_worst_violation(c, x) for c in run.constraints), default=0.0)
         if run.fallback_used:
             status = SOLVED_BY_FALLBACK
         elif run.retried:
@@ -237,19 +254,46 @@ def _violation_norms(levels: Sequence[Level], x: FloatArray) -> FloatArray:
     """``||v_k(x)||`` for every level with one stacked product (cheaper than per level)."""
     if not levels:
         return np.zeros(0)
-    sizes = [lv.m for lv in levels]
     if len(levels) == 1:
         return np.array([levels[0].violation_norm(x)])
-    ax = np.concatenate([lv.A for lv in levels]) @ x
-    lower = np.concatenate([lv.lower for lv in levels])
-    upper = np.concatenate([lv.upper for lv in levels])
-    v = np.maximum(np.maximum(lower - ax, ax - upper), 0.0)
-    squares = np.zeros(len(levels))
-    nonempty = [i for i, m in enumerate(sizes) if m]
-    if nonempty:
-        starts = np.cumsum([0, *sizes])[:-1]
-        squares[nonempty] = np.add.reduceat(v * v, starts[nonempty])
+    sizes = [lv.A.shape[0] for lv in levels]
+    ax = np.dot(np.concatenate([lv.A for lv in levels]), x)
+    v = np.concatenate([lv.lower for lv in levels])
+    v -= ax
+    ax -= np.concatenate([lv.upper for lv in levels])
+    np.maximum(v, ax, out=v)
+    np.maximum(v, 0.0, out=v)
+    v *= v
+    if all(sizes):
+        return np.sqrt(np.add.reduceat(v, list(itertools.accumulate(sizes, initial=0))[:-1]))
+    squares = [0.0] * len(levels)
+    start = 0
+    for i, m in enumerate(sizes):
+        if m:
+            squares[i] = float(v[start : start + m].sum())
+        start += m
     return np.sqrt(squares)
+
+
+def _worst_violation(level: Level, x: FloatArray) -> float:
+    """Largest violation ``max_i dist(a_i x, [lower_i, upper_i])`` (0 when met)."""
+    if not level.A.shape[0]:
+        return 0.0
+    ax = np.dot(level.A, x)
+    return max(float((level.lower - ax).max()), float((ax - level.upper).max()), 0.0)
+
+
+def _level_rows(
+    A_I: FloatArray, l_I: FloatArray, u_I: FloatArray, ax0: FloatArray
+) -> fast.LevelRows:
+    """A level's inequality rows with their check bounds (see :class:`.fast.LevelRows`)."""
+    bounds = np.array((l_I, u_I))
+    scale = np.minimum(np.abs(bounds), 1e300)
+    scale += 1.0
+    scale *= PRIMAL_TOLERANCE
+    narrow = bounds - scale
+    wide = bounds + scale
+    return fast.LevelRows(A_I, l_I, u_I, ax0, (narrow[0], wide[0]), (narrow[1], wide[1]))
 
 
 def _as_level_list(constraints: ConstraintsArg) -> list[Level]:
@@ -274,9 +318,9 @@ class _Run:
         every = constraints + levels
         if not every:
             raise InvalidInput("solve() needs at least one level or constraint")
-        n = every[0].n
+        n = every[0].A.shape[1]
         for item in every:
-            if item.n != n:
+            if item.A.shape[1] != n:
                 raise InvalidInput(
                     f"all levels must have the same number of variables: {every[0]!r} has "
                     f"{n}, {item!r} has {item.n}"
@@ -301,9 +345,16 @@ class _Run:
             lv.inequality_rows.size for lv in levels
         )
         self.C = np.empty((capacity, n))
-        self.l = np.empty(capacity)
-        self.u = np.empty(capacity)
+        self.LU = np.empty((2, capacity))
+        self.l = self.LU[0]
+        self.u = self.LU[1]
+        # The same bounds widened once more by PRIMAL_TOLERANCE (checks of the fast path).
+        self.chk = np.empty((2, capacity))
         self.k = 0
+        # C[:k] @ x for the x it was computed at (None: not known).
+        self._cx: FloatArray | None = None
+        self._cx_for: FloatArray | None = None
+        self._in_force: fast.InForce | None = None
 
     # ------------------------------------------------------------------ main loop
     def execute(self) -> FloatArray:
@@ -312,8 +363,11 @@ class _Run:
         x0 = np.zeros(n)
         Z = solver._eye(n)
         # Hard equalities: eliminated once. Hard inequalities: kept in every QP.
-        eq_blocks = [(c.A[c.equality_rows], c.lower[c.equality_rows]) for c in self.constraints]
-        eq_blocks = [(A, b) for A, b in eq_blocks if A.shape[0]]
+        eq_blocks = [
+            (c.A[c.equality_rows], c.lower[c.equality_rows])
+            for c in self.constraints
+            if c.equality_rows.size
+        ]
         if eq_blocks:
             A_eq = np.concatenate([A for A, _ in eq_blocks])
             b_eq = np.concatenate([b for _, b in eq_blocks])
@@ -330,7 +384,13 @@ class _Run:
                 self._push(c.A, c.lower, c.upper)
             elif rows.size:
                 self._push(c.A[rows], c.lower[rows], c.upper[rows])
-        self.feasible_point_known = self._meets_inequalities(x0)
+        if eq_blocks:
+            self.feasible_point_known = self._meets_inequalities(x0)
+        else:  # x0 = 0: C x0 = 0
+            k = self.k
+            self.feasible_point_known = k == 0 or bool(
+                float(self.l[:k].max()) <= 0.0 <= float(self.u[:k].min())
+            )
 
         for index, level in enumerate(self.levels):
             if level.m == 0 or Z.shape[1] == 0:
@@ -351,15 +411,18 @@ class _Run:
         self, index: int, A: FloatArray, b: FloatArray, x0: FloatArray, Z: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
         """Equality rows only: least squares on the level's active set (QP if it fails)."""
-        M = A @ Z
-        rhs = b - A @ x0
-        space = RowSpace(M, self.solver.sv_tolerance)
+        M = np.dot(A, Z)
+        rhs = b - np.dot(A, x0)
+        space = RowSpace(M, self.solver.sv_tolerance, null_needed=True)
         if self.k == 0:
-            y = space.lstsq(rhs)
+            x_new = x0 + np.dot(Z, space.lstsq(rhs))
+        elif self.solver.fast_path:
+            x_new = self._fast_level(index, M, rhs, space, None, x0, Z)
         else:
-            y = self._level(index, M, rhs, space, None, None, None, x0, Z)
+            x_new = x0 + np.dot(Z, self._level(index, M, rhs, space, None, None, None, x0, Z))
         self.feasible_point_known = True
-        return x0 + Z @ y, Z @ space.null()
+        null = space.null()
+        return x_new, np.dot(Z, null) if null.shape[1] else np.zeros((self.n, 0))
 
     def _inequality_level(
         self, index: int, level: Level, x0: FloatArray, Z: FloatArray
@@ -370,35 +433,93 @@ class _Run:
         A_I = level.A[in_rows] if mixed else level.A
         l_I = level.lower[in_rows] if mixed else level.lower
         u_I = level.upper[in_rows] if mixed else level.upper
-        ax0 = A_I @ x0
+        ax0 = np.dot(A_I, x0)
         M: FloatArray | None = None
         rhs: FloatArray | None = None
         space: RowSpace | None = None
-        met = bool((ax0 >= l_I).all() and (ax0 <= u_I).all())
+        met = float(np.minimum(ax0 - l_I, u_I - ax0).min()) >= 0.0
         if mixed:
             A_E = level.A[eq_rows]
             M = A_E @ Z
             rhs = level.lower[eq_rows] - A_E @ x0
-            space = RowSpace(M, self.solver.sv_tolerance)
+            space = RowSpace(M, self.solver.sv_tolerance, null_needed=True)
             met = met and bool((np.abs(rhs) <= self.solver.fix_tolerance).all())
         if met:
             x_new = x0
+            ax = ax0
         else:
-            y = self._level(index, M, rhs, space, A_I, l_I - ax0, u_I - ax0, x0, Z)
-            x_new = x0 + Z @ y
+            if self.solver.fast_path:
+                rows = _level_rows(A_I, l_I, u_I, ax0)
+                x_new = self._fast_level(index, M, rhs, space, rows, x0, Z)
+            else:
+                y = self._level(index, M, rhs, space, A_I, l_I - ax0, u_I - ax0, x0, Z)
+                x_new = x0 + Z @ y
             self.feasible_point_known = True
+            ax = np.dot(A_I, x_new)
         if space is not None:
             Z = Z @ space.null()
-        ax = A_I @ x_new
-        self._push(A_I, np.minimum(l_I, ax), np.maximum(u_I, ax))
+        self._push(A_I, np.minimum(l_I, ax), np.maximum(u_I, ax), x_new, ax)
         return x_new, Z
 
     def _regularize(self, slot: int, x0: FloatArray, Z: FloatArray) -> FloatArray:
         """Final step ``min |x0 + Z y|^2``, i.e. ``min |y + Z^T x0|^2`` (``Z`` orthonormal)."""
-        target = -(Z.T @ x0)
+        target = -np.dot(x0, Z)
         if self.k == 0:
-            return x0 + Z @ target
+            return x0 + np.dot(Z, target)
+        if self.solver.fast_path:
+            return self._fast_level(slot, None, target, None, None, x0, Z)
         return x0 + Z @ self._level(slot, None, target, None, None, None, None, x0, Z)
+
+    def _fast_level(
+        self,
+        slot: int,
+        M: FloatArray | None,
+        rhs: FloatArray | None,
+        space: RowSpace | None,
+        rows: fast.LevelRows | None,
+        x0: FloatArray,
+        Z: FloatArray,
+    ) -> FloatArray:
+        """The level's new ``x`` by :func:`.fast.solve_level`, else by :meth:`_level`."""
+        solver = self.solver
+        k = self.k
+        r = Z.shape[1]
+        m_I = 0 if rows is None else rows.A.shape[0]
+        signature = (r, k, 0 if M is None else M.shape[0], m_I)
+        stored = solver._active_sets.get(slot)
+        start = stored[1] if stored is not None and stored[0] == signature else EMPTY
+        cx = self._cx if self._cx_for is x0 else None
+        if cx is None:
+            cx = np.dot(self.C[:k], x0)
+        in_force = self._in_force
+        if in_force is None or in_force.C.shape[0] != k:
+            in_force = fast.InForce(self.C[:k], self.LU[:, :k], self.chk[0, :k], self.chk[1, :k])
+            self._in_force = in_force
+        found = fast.solve_level(
+            in_force,
+            cx,
+            M,
+            rhs,
+            space,
+            rows,
+            x0,
+            Z,
+            start,
+            solver.sv_tolerance,
+            solver.active_set_steps,
+        )
+        if found is not None:
+            solver._active_sets[slot] = (signature, found.guess)
+            self.closed_form += 1
+            self._cx, self._cx_for = found.cx, found.x
+            return found.x
+        if rows is None:
+            y = self._level(slot, M, rhs, space, None, None, None, x0, Z)
+        else:
+            y = self._level(
+                slot, M, rhs, space, rows.A, rows.l_I - rows.ax0, rows.u_I - rows.ax0, x0, Z
+            )
+        return x0 + Z @ y
 
     def _level(
         self,
@@ -463,10 +584,27 @@ class _Run:
         z, _ = self._solve_qp(slot, H, g, C, l, u, x0)
         y = z[:r]
         if solver.active_set:
+            # The QP's solution is only accurate to its tolerance: refine it in closed form on
+            # its active set, with corrections enough to cross a degenerate vertex (a level
+            # with singular cost rows can leave ProxSuite's answer ~1e-6 off the optimum).
             guess_set = detect(data, y)
-            refined = solve_from(data, guess_set, solver.sv_tolerance, steps)
+            budget = max(steps, _REFINE_STEPS, 2 * (k + m_I))
+            refined = solve_from(data, guess_set, solver.sv_tolerance, budget)
+            if refined is None and solver._fallback is not None:
+                # Polish with the fallback (an active-set solver: its vertex is exact).
+                polished = solver._fallback.solve(slot, H, g, C, l, u, True, True)
+                self.iterations += polished.iterations
+                if self._accept(polished, C, l, u):
+                    assert polished.z is not None
+                    guess_set = detect(data, polished.z[:r])
+                    refined = solve_from(data, guess_set, solver.sv_tolerance, budget)
+                    self.events.append(
+                        f"level {slot}: QP solution polished by {solver._fallback.name}"
+                    )
             if refined is not None:
                 y, guess_set = refined
+            else:
+                self.events.append(f"level {slot}: QP solution kept (active-set refinement failed)")
             solver._active_sets[slot] = (signature, guess_set)
         return y
 
@@ -537,20 +675,40 @@ class _Run:
 
         Singular values ``<= sv_tolerance`` (absolute) count as zero.
         """
-        space = RowSpace(M, self.solver.sv_tolerance)
+        space = RowSpace(M, self.solver.sv_tolerance, null_needed=True)
         return space.lstsq(rhs), space.null()
 
-    def _push(self, A: FloatArray, lower: FloatArray, upper: FloatArray) -> None:
-        """Add rows ``lower <= A x <= upper`` (widened by ``fix_tolerance``) to those in force."""
-        keep = np.isfinite(lower) | np.isfinite(upper)
-        if not keep.all():
-            A, lower, upper = A[keep], lower[keep], upper[keep]
+    def _push(
+        self,
+        A: FloatArray,
+        lower: FloatArray,
+        upper: FloatArray,
+        x: FloatArray | None = None,
+        ax: FloatArray | None = None,
+    ) -> None:
+        """Add rows ``lower <= A x <= upper`` (widened by ``fix_tolerance``) to those in force.
+
+        ``ax = A x`` (optional) extends the kept ``C x`` when it was computed at that ``x``.
+        """
+        if not math.isfinite(float(lower.sum())):  # an infinite lower bound (or overflow)
+            keep = np.isfinite(lower) | np.isfinite(upper)
+            if not keep.all():
+                A, lower, upper = A[keep], lower[keep], upper[keep]
+                ax = None if ax is None else ax[keep]
         m = A.shape[0]
         k = self.k
-        tol = self.solver.fix_tolerance
         self.C[k : k + m] = A
-        self.l[k : k + m] = lower - tol * (1.0 + np.abs(lower))
-        self.u[k : k + m] = upper + tol * (1.0 + np.abs(upper))
+        # lower - tol (1 + |lower|), upper + tol (1 + |upper|), and the check bounds (a further
+        # PRIMAL_TOLERANCE (1 + |bound|)); infinite sides stay infinite.
+        bounds = np.array((lower, upper))
+        scale = np.abs(bounds)
+        scale += 1.0
+        np.add(bounds, self.solver._fix_signs * scale, out=self.LU[:, k : k + m])
+        np.add(bounds, self.solver._check_signs * scale, out=self.chk[:, k : k + m])
+        if self._cx is not None and self._cx_for is x and ax is not None and self._cx.size == k:
+            self._cx = np.concatenate((self._cx, ax))
+        else:
+            self._cx = self._cx_for = None
         self.k = k + m
 
     def _meets_inequalities(self, x: FloatArray) -> bool:

@@ -16,6 +16,11 @@ from scipy.linalg import lapack
 
 FloatArray = NDArray[np.float64]
 
+_dot = np.dot
+_dgeqp3 = lapack.dgeqp3
+_dorgqr = lapack.dorgqr
+_dtrtrs = lapack.dtrtrs
+
 _AMBIGUITY = 1e3
 """A pivoted-QR diagonal within this factor of the cutoff is re-decided by an SVD."""
 
@@ -30,18 +35,24 @@ class RowSpace:
     Args:
         M: The matrix, shape ``(m, r)``.
         tol: Absolute cutoff: directions with singular value ``<= tol`` count as rank loss.
+        null_needed: :meth:`null` will be asked for: :meth:`lstsq` then forms the whole
+            ``Q`` at once (otherwise only the columns it needs).
     """
 
-    __slots__ = ("Q", "_L", "_perm", "_qr", "rank")
+    __slots__ = ("_L", "_Q", "_full", "_perm", "_qr", "_r", "_tau", "rank")
 
-    def __init__(self, M: FloatArray, tol: float) -> None:
+    def __init__(self, M: FloatArray, tol: float, null_needed: bool = False) -> None:
         m, r = M.shape
+        self._r = r
+        self._full = null_needed
         self._qr: FloatArray | None = None
+        self._tau: FloatArray | None = None
         self._perm: NDArray[np.intc] | None = None
         self._L: FloatArray | None = None
+        self._Q: FloatArray | None = None
         if m == 0 or r == 0:
             self.rank = 0
-            self.Q = np.eye(r)
+            self._Q = np.eye(r)
             self._L = np.zeros((m, 0))
             return
         if not self._from_pivoted_qr(M, tol):
@@ -49,47 +60,70 @@ class RowSpace:
 
     def _from_pivoted_qr(self, M: FloatArray, tol: float) -> bool:
         m, r = M.shape
-        qr, jpvt, tau, _, info = lapack.dgeqp3(M.T)
+        qr, jpvt, tau, _, info = _dgeqp3(M.T)
         if info != 0:
             return False
         k = min(m, r)
         low, high = tol / _AMBIGUITY, tol * _AMBIGUITY
         p = 0
-        for d in np.abs(qr.diagonal()[:k]).tolist():
+        for d in np.abs(qr.diagonal()).tolist():
             if low < d < high:
                 return False
             p += d > tol
-        if m < r:
-            full = np.zeros((r, r), order="F")
-            full[:, :m] = qr
-        else:
-            full = qr[:, :r]
-        Q, _, info = lapack.dorgqr(full, tau[:k])
-        if info != 0:
-            return False
         self.rank = p
-        self.Q = Q
         self._qr = qr
-        self._perm = jpvt - 1
+        self._tau = tau[:k]
+        jpvt -= 1
+        self._perm = jpvt
         return True
 
     def _from_svd(self, M: FloatArray, tol: float) -> None:
         U, s, Vt = np.linalg.svd(M, full_matrices=True)
         p = int(np.count_nonzero(s > tol))
         self.rank = p
-        self.Q = Vt.T
+        self._Q = Vt.T
         self._L = U[:, :p] * s[:p]
+
+    @property
+    def Q(self) -> FloatArray:
+        """The orthogonal ``r x r`` factor (formed on first use)."""
+        Q = self._Q
+        if Q is None:
+            qr, tau = self._qr, self._tau
+            assert qr is not None and tau is not None
+            r, m = qr.shape
+            if m < r:
+                full = np.empty((r, r), order="F")
+                full[:, :m] = qr
+            else:
+                full = qr[:, :r].copy(order="F")
+            Q, _, info = _dorgqr(full, tau, overwrite_a=1)
+            if info != 0:  # pragma: no cover - LAPACK argument errors only
+                raise np.linalg.LinAlgError(f"dorgqr failed (info {info})")
+            self._Q = Q
+        return Q
 
     def null(self) -> FloatArray:
         """Orthonormal basis of ``null(M)``, shape ``(r, r - p)``."""
+        if self.rank == self._r:
+            return np.zeros((self._r, 0))
         return self.Q[:, self.rank :]
 
     def lstsq(self, rhs: FloatArray) -> FloatArray:
         """Minimum-norm ``argmin_y |M y - rhs|`` (within the numerical rank)."""
         p = self.rank
         if p == 0:
-            return np.zeros(self.Q.shape[0])
-        return self.Q[:, :p] @ self._solve_L(rhs)
+            return np.zeros(self._r)
+        Q = self.Q if self._full else self._Q
+        if Q is not None:
+            Q1 = Q[:, :p]
+        else:  # only the first p columns: H_1 ... H_p applied to them (H_j, j > p, fix them)
+            qr, tau = self._qr, self._tau
+            assert qr is not None and tau is not None
+            Q1, _, info = _dorgqr(qr[:, :p].copy(order="F"), tau[:p], overwrite_a=1)
+            if info != 0:  # pragma: no cover - LAPACK argument errors only
+                return _dot(self.Q[:, :p], self._solve_L(rhs))
+        return _dot(Q1, self._solve_L(rhs))
 
     def _solve_L(self, rhs: FloatArray) -> FloatArray:
         """``argmin_a |L a - rhs|`` (``L`` has full column rank)."""
@@ -97,16 +131,28 @@ class RowSpace:
         qr, perm = self._qr, self._perm
         if qr is not None and perm is not None:
             if p == qr.shape[1]:  # M of full row rank: L = P R^T, R upper triangular
-                a, _ = lapack.dtrtrs(qr[:p, :p], rhs[perm], trans=1)
+                a, _ = _dtrtrs(qr, rhs.take(perm), trans=1)
                 return np.asarray(a)
-            R = np.triu(qr[:p])
-            L = R.T
-            b = rhs[perm]
+            L = (qr[:p] * _upper_mask(p, qr.shape[1])).T
+            b = rhs.take(perm)
         else:
             assert self._L is not None
             L, b = self._L, rhs
         _, x, _ = lapack.dgels(L, b)[:3]
         return np.asarray(x[:p])
+
+
+_MASKS: dict[tuple[int, int], FloatArray] = {}
+
+
+def _upper_mask(p: int, m: int) -> FloatArray:
+    """0/1 matrix of shape ``(p, m)`` selecting the upper trapezoid (cached per shape)."""
+    mask = _MASKS.get((p, m))
+    if mask is None:
+        mask = np.triu(np.ones((p, m)))
+        mask.setflags(write=False)
+        _MASKS[(p, m)] = mask
+    return mask
 
 
 def orthogonal_complement(G: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray] | None:
