@@ -118,3 +118,29 @@ def test_bad_input():
         ObjectClearance(influence=0.0)
     with pytest.raises(InvalidInput, match="gain"):
         ObjectClearance(gain=2.0)
+
+
+def test_batched_clearance_rows_match_the_single_link_gradients(planar_robot):
+    """The rows' one-product gradients against ``directional_point_gradient`` per link."""
+    from tests.helpers import exchange_start
+    from wbqp.constraints._common import directional_point_gradient, directional_point_gradients
+
+    grasp, state = exchange_start(planar_robot)
+    constraint = ObjectClearance(influence=0.2)  # every link close: all of them get a row
+    rows = constraint.compute_rows(grasp, state, 0.002)
+    clearances = constraint.clearances(grasp, state)
+    assert rows.A.shape[0] == len(clearances) > 0
+    planar_robot.update(state.q)
+    geometries = {g.name: g for g in constraint.geometries(planar_robot)}
+    for row, c in zip(rows.A, clearances):
+        g = geometries[c.link]
+        want = directional_point_gradient(planar_robot, g, c.witness, c.normal)
+        np.testing.assert_allclose(row[: planar_robot.nv], want, rtol=0, atol=1e-14)
+        np.testing.assert_array_equal(row[planar_robot.nv :], 0.0)
+        lazy = c._make_gradient(True)  # the lazy single-link path of the cost gradient
+        np.testing.assert_allclose(c.gradient, lazy, rtol=0, atol=1e-14)
+    joints = [geometries[c.link].joint for c in clearances]
+    batch = directional_point_gradients(
+        planar_robot, joints, [c.witness for c in clearances], [c.normal for c in clearances]
+    )
+    np.testing.assert_allclose(batch, rows.A[:, : planar_robot.nv], rtol=0, atol=1e-15)

@@ -81,9 +81,12 @@ def test_task_caches_match_the_robot_queries(planar_robot):
         planar_robot.update(state.q)
         w = planar_robot.manipulability(tip, (0, 1))
         gradient = planar_robot.manipulability_gradient(tip, (0, 1))
-        assert task.value(grasp, state) == w
-        np.testing.assert_array_equal(rows.A[0, : planar_robot.nv], gradient)
-        np.testing.assert_array_equal(rows.lower, task.gain * np.array([0.0255 - w]))
+        # the task reads the vectorised pass over every fingertip (Robot._manipulability_batch):
+        # the same formulas with other summation orders, so equal to round-off, not bitwise
+        assert task.value(grasp, state) == pytest.approx(w, rel=1e-14)
+        np.testing.assert_allclose(rows.A[0, : planar_robot.nv], gradient, rtol=1e-13, atol=1e-15)
+        np.testing.assert_allclose(rows.lower, task.gain * np.array([0.0255 - w]), rtol=1e-12)
+        np.testing.assert_array_equal(rows.A[0, planar_robot.nv :], 0.0)
     for palm in planar_robot.palms:
         task = PalmDistanceTask(palm)
         first = task.compute_rows(grasp, state)
@@ -93,3 +96,56 @@ def test_task_caches_match_the_robot_queries(planar_robot):
     errors = grasp.object_pose_errors(state)
     errors[:] = 0.0  # callers get a copy of the cached errors
     assert np.any(grasp.object_pose_errors(state) != 0.0)
+
+
+def test_solver_levels_are_checked_views_that_fall_back_to_the_validating_constructor(
+    planar_robot,
+):
+    from wbqp.errors import InvalidLevel
+    from wbqp.hierarchy import Level
+    from wbqp.tasks.base import Task, TaskRows
+
+    grasp = case_grasp(planar_robot, holding=("tip_1", "tip_2"), sliding=("tip_3", "tip_4"))
+    stack = case_stack(planar_robot)
+    state = make_state(grasp, case_start_configuration())
+    levels, hard = stack.solver_levels(grasp, state)
+    for lv in [*levels, *hard]:
+        ref = Level(lv.A, lv.lower, lv.upper, name=lv.name)  # the validating constructor
+        assert not lv.A.flags.writeable and not lv.lower.flags.writeable
+        np.testing.assert_array_equal(lv.is_equality, ref.is_equality)
+        np.testing.assert_array_equal(lv.equality_rows, ref.equality_rows)
+        np.testing.assert_array_equal(lv.inequality_rows, ref.inequality_rows)
+        assert (lv.m, lv.n, lv.name) == (ref.m, ref.n, ref.name)
+
+    class Broken(Task):
+        def __init__(self, A, lower, upper):
+            super().__init__("broken")
+            self.rows = TaskRows(np.asarray(A), np.asarray(lower), np.asarray(upper))
+
+        def compute_error(self, grasp, state):
+            raise NotImplementedError
+
+        def compute_jacobian(self, grasp, state):
+            raise NotImplementedError
+
+        def compute_rows(self, grasp, state):
+            return self.rows
+
+    n = grasp.n
+    bad_rows = [
+        (np.full((1, n), np.nan), np.zeros(1), np.zeros(1), "not finite"),
+        (np.full((1, n), np.inf), np.zeros(1), np.zeros(1), "not finite"),
+        (np.ones((1, n)), np.full(1, np.nan), np.zeros(1), "NaN"),
+        (np.ones((1, n)), np.full(1, np.inf), np.full(1, np.inf), r"\+inf"),
+        (np.ones((1, n)), np.full(1, -np.inf), np.full(1, -np.inf), "-inf"),
+        (np.ones((1, n)), np.ones(1), np.zeros(1), "lower"),
+        (np.ones((1, n)), np.zeros(2), np.zeros(2), "rows"),
+    ]
+    for A, lower, upper, message in bad_rows:
+        broken = TaskStack([ObjectPoseTask(50.0), Broken(A, lower, upper)])
+        with pytest.raises(InvalidLevel, match=message):
+            broken.solver_levels(grasp, state.replace())
+    # integer rows are not trusted as they are: the validating constructor converts them
+    ints = TaskStack([ObjectPoseTask(50.0), Broken(np.ones((1, n), dtype=int), [0], [1])])
+    levels, _ = ints.solver_levels(grasp, state.replace())
+    assert levels[1].A.dtype == np.float64

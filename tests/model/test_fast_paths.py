@@ -236,3 +236,70 @@ def test_robot_update_cache_follows_the_values(planar_robot):
         planar_robot.update(np.full(14, np.nan))
     planar_robot.update(list(q))
     np.testing.assert_array_equal(planar_robot.frame_position("tip_1"), p)
+
+
+@pytest.mark.parametrize("rows", [(0, 1), (0, 1, 5), (5,), (0, 1, 3, 5)])
+def test_manipulability_batch_matches_the_single_finger_path(planar_robot, rows):
+    """``Robot._manipulability_batch`` (every chain side by side) against the per-finger path."""
+    rng = np.random.default_rng(11)
+    tips = planar_robot.fingertips
+    for _ in range(6):
+        q = rng.uniform(-1.5, 1.5, planar_robot.nq)
+        planar_robot.update(q)
+        ws, gradients, valid = planar_robot._manipulability_batch(tips, rows)
+        assert gradients.shape == (len(tips), planar_robot.nv)
+        for f, tip in enumerate(tips):
+            w = planar_robot.manipulability(tip, rows)
+            assert ws[f] == pytest.approx(w, rel=1e-13, abs=1e-15)
+            if valid[f]:
+                gradient = planar_robot.manipulability_gradient(tip, rows)
+                scale = max(float(np.abs(gradient).max()), 1.0)
+                np.testing.assert_allclose(gradients[f], gradient, rtol=0, atol=1e-13 * scale)
+            else:  # singular (the planar robot's angular x row is zero): the single path raises
+                with pytest.raises(InvalidInput, match="singular"):
+                    planar_robot.manipulability_gradient(tip, rows)
+
+
+def test_manipulability_task_reports_a_singular_finger_through_the_single_path(planar_robot):
+    from wbqp.tasks import ManipulabilityTask
+
+    grasp = case_grasp(planar_robot, holding=("tip_1", "tip_2"), sliding=("tip_3", "tip_4"))
+    state = make_state(grasp, case_start_configuration()).replace(q=np.zeros(planar_robot.nq))
+    with pytest.raises(InvalidInput, match="singular"):
+        ManipulabilityTask("tip_1", 0.0255).compute_rows(grasp, state)
+
+
+def test_residual_vectors_of_both_scales_share_one_pass(planar_robot):
+    grasp = case_grasp(planar_robot, holding=("tip_1", "tip_2"), sliding=("tip_3", "tip_4"))
+    state = make_state(grasp, case_start_configuration())
+    gk = grasp.evaluate(state)
+    for scale in (1.0, 0.05, 1.0, 0.3):
+        f, m = np.zeros(3), np.zeros(3)
+        J_f, J_m = np.zeros((3, grasp.n)), np.zeros((3, grasp.n))
+        for r, i in enumerate(grasp.active_indices):
+            ck = gk.contacts[r]
+            c, n = ck.point_object_frame, ck.normal_object_frame
+            f += n
+            m += np.cross(c, n) / scale
+            start = grasp.eta_offsets[i]
+            for j, k in enumerate(grasp.contacts[i].free):
+                if k < 2:
+                    J_f[:, start + j] = ck.dn_xi[:, k]
+                    J_m[:, start + j] = (
+                        np.cross(c, ck.dn_xi[:, k]) - np.cross(n, ck.c_xi[:, k])
+                    ) / scale
+        got = grasp.residual_vectors(state, scale)
+        for value, want in zip(got, (f, J_f, m, J_m)):
+            np.testing.assert_allclose(value, want, rtol=1e-14, atol=1e-14)
+        got[0][:] = 7.0  # callers get fresh arrays, never the cached sums
+    assert not np.any(grasp.residual_vectors(state)[0] == 7.0)
+
+
+@pytest.mark.parametrize("surface", SURFACES)
+def test_geometry_memo_returns_what_geometry_computes(surface):
+    rng = np.random.default_rng(5)
+    lows = [a.lower + 0.1 * a.period for a in surface.axes]
+    highs = [a.upper - 0.1 * a.period for a in surface.axes]
+    points = [surface.wrap(rng.uniform(lows, highs)) for _ in range(20)]
+    for xi in points + points:  # the second round hits the memo (or a cleared one)
+        assert surface._geometry_memo(xi) == surface._geometry(xi)

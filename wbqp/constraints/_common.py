@@ -199,6 +199,23 @@ def directional_point_gradient(
     return np.asarray(direction @ J[:3] + cross3(r, direction) @ J[3:], dtype=float)
 
 
+def directional_point_gradients(
+    robot: Robot, joints: list[int], points: list[FloatArray], directions: list[FloatArray]
+) -> FloatArray:
+    """:func:`directional_point_gradient` of several points at once, (k, nv).
+
+    Row ``i`` is ``d_i^T J_p(w_i)`` for point ``w_i`` on joint ``joints[i]``: with the world
+    joint twists ``(v0_j, omega_j)`` of ``robot.data.J`` (the velocity of the point at the
+    world origin), ``d^T (v0_j + omega_j x w) = [d; w x d]^T [v0_j; omega_j]`` on the columns
+    supporting the joint, zero elsewhere. The robot must be at the state (``robot.update``).
+    """
+    rows = []
+    for w, d in zip(points, directions):
+        (w0, w1, w2), (d0, d1, d2) = w.tolist(), d.tolist()
+        rows.append((d0, d1, d2, w1 * d2 - w2 * d1, w2 * d0 - w0 * d2, w0 * d1 - w1 * d0))
+    return np.asarray((np.array(rows) @ robot.data.J) * robot._support_masks()[joints])
+
+
 def cross3(a: FloatArray, b: FloatArray) -> FloatArray:
     """Cross product of two 3-vectors (``np.cross`` costs ~10x more on these)."""
     return np.array(
@@ -235,14 +252,14 @@ class DistanceQuery:
         d = coal.distance(shape_1, transform_1, shape_2, transform_2, self.request, self.result)
         p1 = np.array(self.result.getNearestPoint1(), dtype=float)
         p2 = np.array(self.result.getNearestPoint2(), dtype=float)
-        normal = np.array(self.result.normal, dtype=float)
-        length = float(np.linalg.norm(normal))
+        n0, n1, n2 = np.asarray(self.result.normal, dtype=float).tolist()
+        length = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
         if not math.isfinite(length) or length < 1e-12:
             gap = p2 - p1
             length = float(np.linalg.norm(gap))
             normal = gap / length if length > 1e-12 else np.array([1.0, 0.0, 0.0])
         else:
-            normal = normal / length
+            normal = np.array((n0 / length, n1 / length, n2 / length))
         return float(d), p1, p2, normal
 
 

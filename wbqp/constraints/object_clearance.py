@@ -23,6 +23,7 @@ from ._common import (
     check_dt,
     check_gain,
     directional_point_gradient,
+    directional_point_gradients,
     finger_link_geometries,
     geometry_transform,
     inverse_distance_cost,
@@ -78,7 +79,7 @@ class LinkClearance(LazyDistance):
         normal: Unit normal from the object to the link (world).
     """
 
-    __slots__ = ("link", "witness")
+    __slots__ = ("_joint", "link", "witness")
 
     def __init__(
         self,
@@ -87,10 +88,12 @@ class LinkClearance(LazyDistance):
         witness: FloatArray,
         normal: FloatArray,
         make_gradient: Callable[[bool], FloatArray],
+        joint: int | None = None,
     ):
         super().__init__(distance, normal, make_gradient)
         self.link = link
         self.witness = witness
+        self._joint = joint  # parent joint of the link, for the batched gradients
 
     def __repr__(self) -> str:
         return f"LinkClearance({self.link!r}, distance={self.distance:.6g})"
@@ -212,6 +215,7 @@ class ObjectClearance(Constraint):
                     witness,
                     normal,
                     partial(_clearance_gradient, robot, state.q, grasp.n, g, witness, normal),
+                    g.joint,
                 )
             )
         # The gradients stay lazy: a state whose cost alone is asked for (the sequencer's
@@ -225,6 +229,19 @@ class ObjectClearance(Constraint):
         """``n^T J_p(w) q~dot >= -gain (d - d_min)/dt`` for links closer than the influence."""
         dt = check_dt(dt)
         close = [c for c in self.clearances(grasp, state) if c.distance < self.safety_distance]
+        pending = [c for c in close if c._gradient is None and c._joint is not None]
+        if pending:  # the gradients of every close link in one product (same values)
+            robot = grasp.robot
+            robot.update(state.q)
+            gradients = np.zeros((len(pending), grasp.n))
+            gradients[:, : robot.nv] = directional_point_gradients(
+                robot,
+                [int(c._joint) for c in pending if c._joint is not None],
+                [c.witness for c in pending],
+                [c.normal for c in pending],
+            )
+            for c, row in zip(pending, gradients):
+                c._gradient = row
         A = np.array([c.gradient for c in close]).reshape(len(close), grasp.n)
         lower = np.array([-self.gain * (c.distance - self.min_distance) / dt for c in close])
         return TaskRows(A, lower.reshape(len(close)), np.full(len(close), np.inf))

@@ -8,6 +8,7 @@ projection (main task, secondary tasks, gradient of the total constraint cost, e
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -144,17 +145,33 @@ class TaskStack:
         """:meth:`build_levels` with every hard row in one level (what the controller solves).
 
         The rows are those of :meth:`build_levels`, in the same order; the hierarchy enforces
-        them all the same way, and one level is built instead of one per constraint.
+        them all the same way, and one level is built instead of one per constraint. Every
+        row is stacked into one matrix, checked once (as :class:`~wbqp.hierarchy.Level`
+        checks its rows) and the levels are views of it; when a check fails the levels are
+        rebuilt with the validating constructor, which raises its usual message.
         """
-        levels = []
+        n = grasp.n
+        blocks: list[TaskRows] = []
+        spans: list[tuple[str, int]] = []  # (name, number of row blocks) per level
         for group in self.active_groups():
-            rows = [t.compute_rows(grasp, state) for t in group]
-            levels.append(_level(rows, "+".join(t.name for t in group), grasp.n))
-        hard = [c.compute_rows(grasp, state, self.dt) for c in self._active_constraints()]
+            for t in group:
+                blocks.append(t.compute_rows(grasp, state))
+            spans.append(("+".join(t.name for t in group), len(group)))
+        constraints = self._active_constraints()
+        hard = [c.compute_rows(grasp, state, self.dt) for c in constraints]
         hard = [h for h in hard if h.A.shape[0] > 0]
-        if not hard:
-            return levels, []
-        return levels, [_level(hard, "+".join(c.name for c in self._active_constraints()), grasp.n)]
+        if hard:
+            blocks.extend(hard)
+            spans.append(("+".join(c.name for c in constraints), len(hard)))
+        levels = _trusted_levels(blocks, spans, n)
+        if levels is None:  # a check failed: the validating path raises the right message
+            levels, start = [], 0
+            for name, count in spans:
+                levels.append(_level(blocks[start : start + count], name, n))
+                start += count
+        if hard:
+            return levels[:-1], levels[-1:]
+        return levels, []
 
     def total_cost(self, grasp: Grasp, state: SystemState) -> float:
         """``C_Sigma = sum_c gamma_c C_c`` over the enabled constraints (eq. 15)."""
@@ -227,3 +244,54 @@ def _level(rows: Sequence[TaskRows], name: str, n: int) -> Level:
         np.concatenate([r.upper for r in rows]),
         name=name,
     )
+
+
+def _trusted_levels(
+    blocks: Sequence[TaskRows], spans: Sequence[tuple[str, int]], n: int
+) -> list[Level] | None:
+    """Levels as views of the stacked ``blocks`` after one check of them all (None: failed).
+
+    The checks are those of :class:`~wbqp.hierarchy.Level`: float64 rows of ``n`` columns,
+    bounds of one entry per row, a finite ``A``, no NaN bound, ``lower < +inf``,
+    ``upper > -inf`` and ``lower <= upper``. A sum that overflows only sends the rows to the
+    validating constructor.
+    """
+    sizes = []
+    for r in blocks:
+        A, lo, up = r.A, r.lower, r.upper
+        if (
+            type(A) is not np.ndarray
+            or type(lo) is not np.ndarray
+            or type(up) is not np.ndarray
+            or A.ndim != 2
+            or A.shape[1] != n
+            or lo.shape != (A.shape[0],)
+            or up.shape != lo.shape
+        ):
+            return None
+        sizes.append(A.shape[0])
+    if not blocks:
+        return None
+    A_all = np.concatenate([r.A for r in blocks])
+    lo_all = np.concatenate([r.lower for r in blocks])
+    up_all = np.concatenate([r.upper for r in blocks])
+    if A_all.dtype != np.float64 or lo_all.dtype != np.float64 or up_all.dtype != np.float64:
+        return None
+    if lo_all.size:
+        if not math.isfinite(float(A_all.sum())):
+            return None
+        if not (
+            float(lo_all.max()) < math.inf
+            and float(up_all.min()) > -math.inf
+            and bool((lo_all <= up_all).all())
+        ):
+            return None
+    levels, block, row = [], 0, 0
+    for name, count in spans:
+        m = sum(sizes[block : block + count])
+        levels.append(
+            Level._trusted(A_all[row : row + m], lo_all[row : row + m], up_all[row : row + m], name)
+        )
+        block += count
+        row += m
+    return levels

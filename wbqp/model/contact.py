@@ -195,7 +195,7 @@ class Contact:
         The same formulas on lists of floats (3 x 3 numpy operations cost microseconds each);
         ``tests/model/test_fast_paths.py`` checks it against the array formulas.
         """
-        g = self.surface._geometry(self.surface.wrap(eta[:2]))
+        g = self.surface._geometry_memo(self.surface.wrap(eta[:2]))
         t1, t2, t3 = eta[2:].tolist()
         c1, s1, c2, s2 = math.cos(t1), math.sin(t1), math.cos(t2), math.sin(t2)
         c3, s3 = math.cos(t3), math.sin(t3)

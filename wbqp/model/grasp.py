@@ -118,6 +118,9 @@ class Grasp:
         self.n_eta = len(layout)
         self.n = robot.nv + self.n_eta
         self._active_rows = list(self.active_indices)
+        self._free_columns = {
+            i: np.array(self.contacts[i].free, dtype=np.intp) for i in self.active_indices
+        }
         self._rows = np.array(
             [6 * r + k for r in range(len(self.active_indices)) for k in self.twist_rows], dtype=int
         )
@@ -232,7 +235,8 @@ class Grasp:
         G_T = np.zeros((6 * len(self.active_indices), 6))
         for row, i in enumerate(self.active_indices):
             contact = self.contacts[i]
-            R_F, o_F = robot.frame_pose(contact.tip)
+            placement = robot.data.oMf[robot.frame_id(contact.tip)]  # read, not kept
+            R_F, o_F = placement.rotation, placement.translation
             dl = float(state.compression[i])
             if not math.isfinite(dl):
                 as_scalar("compression", dl)  # raises InvalidInput
@@ -242,7 +246,8 @@ class Grasp:
             block = slice(6 * row, 6 * row + 6)
             J[block, : robot.nv] = J_F
             start = self.eta_offsets[i]
-            J[block, start : start + len(contact.free)] = ck.eta_jacobian[:, list(contact.free)]
+            free = self._free_columns[i]
+            J[block, start : start + free.size] = ck.eta_jacobian[:, free]
             G_T[block] = ck.grasp_transpose
             kinematics.append(ck)
             jacobians.append(J_F)
@@ -320,22 +325,52 @@ class Grasp:
         The Jacobians (3, n) are non-zero only in the free ``xi`` columns:
         ``df/dxi_i = dn_i/dxi``, ``dm/dxi_i = (S(c_i) dn_i/dxi - S(n_i) dc_i/dxi) / L``.
         """
+        cached = state.cache.get("residual_vectors")
+        if cached is None or cached[0] is not self:
+            cached = (self, *self._residual_sums(state))
+            state.cache["residual_vectors"] = cached
+        _, f, J_f, m, J_m = cached
+        if moment_scale != 1.0:
+            m = [v / moment_scale for v in m]
+            J_m = [[v / moment_scale for v in row] for row in J_m]
+        return np.array(f), np.array(J_f), np.array(m), np.array(J_m)
+
+    def _residual_sums(
+        self, state: SystemState
+    ) -> tuple[list[float], list[list[float]], list[float], list[list[float]]]:
+        """``f``, ``J_f``, ``m`` and ``J_m`` of :meth:`residual_vectors` at ``L = 1``, as lists.
+
+        The same sums on floats (``tests/model/test_fast_paths.py`` checks them against the
+        array formulas); the moment of another ``L`` is this one divided by ``L``.
+        """
         gk = self.evaluate(state)
-        f, m = np.zeros(3), np.zeros(3)
-        J_f, J_m = np.zeros((3, self.n)), np.zeros((3, self.n))
+        f0 = f1 = f2 = m0 = m1 = m2 = 0.0
+        J_f = [[0.0] * self.n for _ in range(3)]
+        J_m = [[0.0] * self.n for _ in range(3)]
         for r, i in enumerate(self.active_indices):
             ck = gk.contacts[r]
-            c, n = ck.point_object_frame, ck.normal_object_frame
-            f += n
-            m += _cross(c, n) / moment_scale
+            c0, c1, c2 = ck.point_object_frame.tolist()
+            n0, n1, n2 = ck.normal_object_frame.tolist()
+            f0, f1, f2 = f0 + n0, f1 + n1, f2 + n2
+            m0 += c1 * n2 - c2 * n1
+            m1 += c2 * n0 - c0 * n2
+            m2 += c0 * n1 - c1 * n0
             start = self.eta_offsets[i]
-            for j, k in enumerate(self.contacts[i].free):
+            free = self.contacts[i].free
+            if not any(k < 2 for k in free):
+                continue
+            dn, dc = ck.dn_xi.tolist(), ck.c_xi.tolist()
+            for j, k in enumerate(free):
                 if k < 2:
-                    J_f[:, start + j] = ck.dn_xi[:, k]
-                    J_m[:, start + j] = (
-                        _cross(c, ck.dn_xi[:, k]) - _cross(n, ck.c_xi[:, k])
-                    ) / moment_scale
-        return f, J_f, m, J_m
+                    col = start + j
+                    d0, d1, d2 = dn[0][k], dn[1][k], dn[2][k]
+                    e0, e1, e2 = dc[0][k], dc[1][k], dc[2][k]
+                    J_f[0][col], J_f[1][col], J_f[2][col] = d0, d1, d2
+                    # c x dn - n x dc
+                    J_m[0][col] = (c1 * d2 - c2 * d1) - (n1 * e2 - n2 * e1)
+                    J_m[1][col] = (c2 * d0 - c0 * d2) - (n2 * e0 - n0 * e2)
+                    J_m[2][col] = (c0 * d1 - c1 * d0) - (n0 * e1 - n1 * e0)
+        return [f0, f1, f2], J_f, [m0, m1, m2], J_m
 
     def residuals(self, state: SystemState, moment_scale: float = 1.0) -> tuple[float, float]:
         """``(eps_f, eps_m) = (|f|^2 / 2, |m|^2 / 2)`` (eqs. 22-23)."""

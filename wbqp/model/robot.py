@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import importlib
 import importlib.resources
+import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -88,6 +89,23 @@ class _RowPlan:
     ang_axes_tuple: tuple[int, ...]
 
 
+@dataclass(frozen=True)
+class _BatchPlan:
+    """Index arrays of several (frame, rows) restrictions evaluated together (same rows)."""
+
+    plans: tuple[_RowPlan, ...]
+    frame_ids: tuple[int, ...]
+    rows: IntArray  # selected rows of the 6-row twist Jacobian (as every plan's)
+    columns: tuple[IntArray, ...]  # chain columns of each frame
+    finger: IntArray  # (N,) frame index of each batched column
+    chain: IntArray  # (N,) v index of each batched column
+    indicator: FloatArray  # (N, F) 1 where column c belongs to frame f
+    pair_rows: tuple[IntArray, IntArray]  # (r, s), r <= s: the Gram entries computed
+    pair_list: tuple[tuple[int, int], ...]
+    partial_sums: FloatArray  # (3N, 2N) block-diagonal partial_sums of the frames
+    lifted_rows: IntArray  # rows of [E; F] (6, N) that hold A^-1 J
+
+
 class Robot:
     """A fixed-base robot with named fingertip and palm frames.
 
@@ -153,6 +171,8 @@ class Robot:
 
         self._chains: dict[str, IntArray] = {}
         self._plans: dict[tuple[str, tuple[int, ...]], _RowPlan] = {}
+        self._batch_plans: dict[tuple[tuple[str, ...], tuple[int, ...]], _BatchPlan] = {}
+        self._masks: FloatArray | None = None
         self._q: FloatArray = np.empty(self.nq)
         self._q_bytes = b""
         self._q_valid = False
@@ -521,6 +541,129 @@ class Robot:
         gradient[plan.chain] = w * (terms[:n] + terms[n:])
         return w, gradient
 
+    def _manipulability_batch(
+        self, tips: Sequence[str], rows: Sequence[int], min_manipulability: float = 1e-12
+    ) -> tuple[list[float], FloatArray, list[bool]]:
+        """:meth:`_manipulability_and_gradient` of several frames in one vectorised pass.
+
+        Returns ``(w, gradients, valid)``: ``w`` per frame, the gradients (F, nv) (one row
+        per frame) and whether each gradient exists (``w >= min_manipulability``); the row of
+        an invalid frame is meaningless (ask :meth:`manipulability_gradient` for its error).
+        The same formulas as the single-frame path, with the columns of every chain side by
+        side (``tests/model/test_fast_paths.py`` checks it against that path).
+
+        Raises:
+            InvalidInput: if a chain contains a joint with more than one degree of freedom.
+        """
+        bp = self._batch_plan(tuple(tips), rows)
+        F = len(bp.plans)
+        cols = np.concatenate(
+            [
+                np.asarray(
+                    pin.getFrameJacobian(self.model, self.data, fid, pin.LOCAL_WORLD_ALIGNED)
+                )[:, c]
+                for fid, c in zip(bp.frame_ids, bp.columns)
+            ],
+            axis=1,
+        )  # (6, N): [Jp; omega] of every chain
+        J = cols[bp.rows]  # (m, N)
+        m = bp.rows.size
+        r_idx, s_idx = bp.pair_rows
+        gram = ((J[r_idx] * J[s_idx]) @ bp.indicator).T.tolist()  # F lists of Gram entries
+        ws: list[float] = []
+        valid: list[bool] = []
+        inverses: list[list[float]] = []
+        pairs = bp.pair_list
+        for f in range(F):
+            A = [[0.0] * m for _ in range(m)]
+            for (r, c), value in zip(pairs, gram[f]):
+                A[r][c] = A[c][r] = value
+            det, inverse = _det_and_inverse_lists(A)
+            w = math.sqrt(max(det, 0.0))
+            ok = w >= min_manipulability and inverse is not None
+            ws.append(w)
+            valid.append(ok)
+            inverses.append(inverse if ok and inverse is not None else [0.0] * (m * m))
+        # every column's A^-1 (m*m, N) (the 0/1 indicator copies it exactly), then A^-1 J
+        inv_cols = (np.array(inverses).T @ bp.indicator.T).reshape(m, m, -1)
+        P = (inv_cols * J).sum(axis=1)
+        N = bp.chain.size
+        lifted = np.zeros((_TWIST_ROWS, N))
+        lifted[bp.lifted_rows] = P
+        point, angular = cols[:3], cols[3:]
+        products = _cross3(
+            np.concatenate((lifted[:3], point, angular), axis=1),
+            np.concatenate((angular, lifted[:3], lifted[3:]), axis=1),
+        )
+        sums = products @ bp.partial_sums
+        terms = (np.concatenate((point, angular), axis=1) * sums).sum(axis=0)
+        gradients = np.zeros((F, self.nv))
+        gradients[bp.finger, bp.chain] = np.array(ws)[bp.finger] * (terms[:N] + terms[N:])
+        return ws, gradients, valid
+
+    def _support_masks(self) -> FloatArray:
+        """(njoints, nv) 0/1, read-only: entry ``[j, v]`` is 1 when ``v`` supports joint ``j``.
+
+        Masks the world joint twists ``data.J`` (every joint's column) down to the columns of
+        one joint's chain, as ``getJointJacobian`` does.
+        """
+        if self._masks is None:
+            model = self.model
+            masks = np.zeros((int(model.njoints), self.nv))
+            for joint in range(1, int(model.njoints)):
+                for support in list(model.supports[joint])[1:]:
+                    start = int(model.joints[support].idx_v)
+                    masks[joint, start : start + int(model.joints[support].nv)] = 1.0
+            masks.setflags(write=False)
+            self._masks = masks
+        return self._masks
+
+    def _batch_plan(self, tips: tuple[str, ...], rows: Sequence[int]) -> _BatchPlan:
+        key = (tips, tuple(int(r) for r in rows))
+        bp = self._batch_plans.get(key)
+        if bp is not None:
+            return bp
+        plans = tuple(self._plan(tip, rows) for tip in tips)
+        for tip, plan in zip(tips, plans):
+            if plan.multi_dof_joint is not None:
+                raise InvalidInput(
+                    f"the exact Jacobian derivative needs 1-DOF joints; "
+                    f"{plan.multi_dof_joint!r} on the chain of {tip!r} is not"
+                )
+        sizes = [p.chain.size for p in plans]
+        N = sum(sizes)
+        finger = np.repeat(np.arange(len(tips)), sizes).astype(np.intp)
+        chain = np.concatenate([p.chain for p in plans]).astype(np.intp)
+        indicator = np.zeros((N, len(tips)))
+        indicator[np.arange(N), finger] = 1.0
+        row_array = plans[0].rows if plans else np.array(key[1], dtype=np.intp)
+        m = row_array.size
+        r_idx, s_idx = np.triu_indices(m)
+        partial = np.zeros((3 * N, 2 * N))
+        offset = 0
+        for n in sizes:
+            block = _partial_sum_matrix(n)
+            for b, out in ((0, 0), (1, 1), (2, 1)):
+                partial[
+                    b * N + offset : b * N + offset + n, out * N + offset : out * N + offset + n
+                ] = block[b * n : (b + 1) * n, out * n : (out + 1) * n]
+            offset += n
+        bp = _BatchPlan(
+            plans=plans,
+            frame_ids=tuple(self.frame_id(t) for t in tips),
+            rows=row_array,
+            columns=tuple(p.chain for p in plans),
+            finger=finger,
+            chain=chain,
+            indicator=indicator,
+            pair_rows=(r_idx.astype(np.intp), s_idx.astype(np.intp)),
+            pair_list=tuple(zip(r_idx.tolist(), s_idx.tolist())),
+            partial_sums=partial,
+            lifted_rows=row_array,
+        )
+        self._batch_plans[key] = bp
+        return bp
+
     def jacobian_derivative(
         self, tip: str, rows: Sequence[int] = (0, 1, 2), q: ArrayLike | None = None
     ) -> FloatArray:
@@ -730,6 +873,39 @@ def _det_and_inverse(A: FloatArray, *, invert: bool) -> tuple[float, FloatArray 
         return det, (adjugate / det if invert and det != 0.0 else None)
     det = float(np.linalg.det(A))
     return det, (np.asarray(np.linalg.inv(A), dtype=np.float64) if invert and det != 0.0 else None)
+
+
+def _det_and_inverse_lists(A: list[list[float]]) -> tuple[float, list[float] | None]:
+    """:func:`_det_and_inverse` on a list matrix: ``det`` and the row-major inverse as a list.
+
+    The same closed forms (sizes 1-3, the same float operations) without building arrays;
+    LAPACK beyond. The inverse is None when ``det == 0``.
+    """
+    m = len(A)
+    if m == 1:
+        det = A[0][0]
+        return det, ([1.0 / det] if det != 0.0 else None)
+    if m == 2:
+        (a, b), (c, d) = A
+        det = a * d - b * c
+        return det, ([d / det, -b / det, -c / det, a / det] if det != 0.0 else None)
+    if m == 3:
+        (a, b, c), (d, e, f), (g, h, i) = A
+        adjugate = (
+            e * i - f * h,
+            c * h - b * i,
+            b * f - c * e,
+            f * g - d * i,
+            a * i - c * g,
+            c * d - a * f,
+            d * h - e * g,
+            b * g - a * h,
+            a * e - b * d,
+        )
+        det = a * (e * i - f * h) + b * (f * g - d * i) + c * (d * h - e * g)
+        return det, ([x / det for x in adjugate] if det != 0.0 else None)
+    det_m, inverse = _det_and_inverse(np.array(A), invert=True)
+    return det_m, (None if inverse is None else inverse.ravel().tolist())
 
 
 def _fmt(values: FloatArray) -> str:

@@ -286,6 +286,24 @@ class Surface(ABC):
             dn=(_unit_derivative(n, len_m, dm_u), _unit_derivative(n, len_m, dm_v)),
         )
 
+    def _geometry_memo(self, xi: FloatArray) -> _Geometry:
+        """:meth:`_geometry`, remembered for the last few ``xi`` (internal; do not mutate).
+
+        A contact whose ``xi`` is frozen evaluates the same point every tick; the memo is
+        keyed by the exact coordinates, so it returns what :meth:`_geometry` would.
+        """
+        memo: dict[tuple[float, ...], _Geometry] | None = self.__dict__.get("_wbqp_geometry")
+        if memo is None:
+            memo = self.__dict__["_wbqp_geometry"] = {}
+        key = tuple(xi.tolist())
+        g = memo.get(key)
+        if g is None:
+            g = self._geometry(xi)
+            if len(memo) >= 16:
+                memo.clear()
+            memo[key] = g
+        return g
+
     def point(self, xi: ArrayLike) -> FloatArray:
         """``c(xi)`` in the object frame (3,)."""
         return self.chart_derivatives(self.wrap(xi)).c

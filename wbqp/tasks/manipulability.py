@@ -11,6 +11,8 @@ from ..model.grasp import Grasp
 from ..model.state import SystemState
 from .base import FloatArray, Task, TaskRows
 
+_UNBOUNDED_ABOVE = np.full(1, np.inf)
+
 
 class ManipulabilityTask(Task):
     """``w_i = sqrt(det(J_i J_i^T)) >= w_bar`` for finger ``tip`` (eq. 24).
@@ -59,14 +61,32 @@ class ManipulabilityTask(Task):
         return float(cached)
 
     def _gradient(self, grasp: Grasp, state: SystemState) -> FloatArray:
-        """``grad w`` over ``q`` (nv,), cached in the state with ``w``."""
-        key = f"manipulability-gradient:{id(grasp.robot)}:{self.tip}:{self.rows}"
+        """``grad w`` over ``q`` (nv,), cached in the state with ``w``.
+
+        When the tip is one of the robot's fingertips, ``w`` and ``grad w`` of every
+        fingertip (same rows) come from one vectorised pass, cached for the other fingers'
+        tasks; a singular finger still raises through the single-finger path.
+        """
+        robot = grasp.robot
+        key = f"manipulability-gradient:{id(robot)}:{self.tip}:{self.rows}"
         cached = state.cache.get(key)
         if cached is None:
-            grasp.robot.update(state.q)
-            w, cached = grasp.robot._manipulability_and_gradient(self.tip, self.rows)
+            robot.update(state.q)
+            tips = robot.fingertips
+            if self.tip in tips:
+                batch_key = f"manipulability-batch:{id(robot)}:{self.rows}"
+                batch = state.cache.get(batch_key)
+                if batch is None:
+                    batch = robot._manipulability_batch(tips, self.rows)
+                    state.cache[batch_key] = batch
+                ws, gradients, valid = batch
+                f = tips.index(self.tip)
+                if valid[f]:
+                    w, cached = ws[f], gradients[f].copy()
+            if cached is None:  # not a fingertip, or singular: the path that raises
+                w, cached = robot._manipulability_and_gradient(self.tip, self.rows)
             state.cache[key] = cached
-            state.cache.setdefault(f"manipulability:{id(grasp.robot)}:{self.tip}:{self.rows}", w)
+            state.cache.setdefault(f"manipulability:{id(robot)}:{self.tip}:{self.rows}", w)
         return cached
 
     def compute_error(self, grasp: Grasp, state: SystemState) -> FloatArray:
@@ -82,8 +102,10 @@ class ManipulabilityTask(Task):
     def compute_rows(self, grasp: Grasp, state: SystemState) -> TaskRows:
         """``grad w . q~dot >= K (w_bar (1 + m) - w)``."""
         J = self.compute_jacobian(grasp, state)  # first: it caches w as well
-        lower = self.gain * (self.compute_error(grasp, state) + self.margin * self.threshold)
-        return TaskRows(J, lower, np.full(1, np.inf))
+        # the float operations of gain * (compute_error + margin * threshold)
+        error = self.threshold - self.value(grasp, state)
+        lower = np.array([self.gain * (error + self.margin * self.threshold)])
+        return TaskRows(J, lower, _UNBOUNDED_ABOVE.copy())
 
     def is_active(self, grasp: Grasp, state: SystemState) -> bool:
         """Whether ``w < w_bar``."""
