@@ -105,6 +105,12 @@ def _replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _bench(args: argparse.Namespace) -> int:
+    from .bench.run import cli_main
+
+    return cli_main(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``wbqp``."""
     parser = argparse.ArgumentParser(
@@ -140,6 +146,26 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("--speed", type=float, default=1.0, help="playback speed (live)")
     replay.add_argument("--once", action="store_true", help="play once, then exit (live)")
     replay.set_defaults(func=_replay)
+    from .bench.config import SETS  # names only: the harness loads when the command runs
+
+    bench = sub.add_parser("bench", help="benchmark the hierarchy solvers; write REPORT.md")
+    bench.add_argument("--quick", action="store_true", help="fewer ticks (under 3 minutes)")
+    bench.add_argument(
+        "--set", dest="sets", action="append", choices=SETS, help="test set (repeatable)"
+    )
+    bench.add_argument(
+        "--solver",
+        dest="solvers",
+        action="append",
+        metavar="NAME",
+        help="solver (repeatable; default: all installed, e.g. hqp-proxqp-warm, hqp-daqp, "
+        "projection, weighted-daqp; the reference daqp-native always runs)",
+    )
+    bench.add_argument(
+        "--out", default="benchmarks/results", help="output directory (benchmarks/results)"
+    )
+    bench.add_argument("--quiet", action="store_true", help="no progress bar")
+    bench.set_defaults(func=_bench)
     return parser
 
 

@@ -154,7 +154,7 @@ def test_solver_failure_raises_or_holds(planar_robot):
     for policy in ("raise", "hold"):
         ctrl = Controller(grasp, TaskStack([ObjectPoseTask()]), on_failure=policy)
         state = ctrl.reset(case_start_configuration(), forces=FORCES)
-        ctrl._hqp = FailingSolver()  # type: ignore[assignment]
+        ctrl.use_hierarchy_solver(FailingSolver(), "failing")
         if policy == "raise":
             with pytest.raises(SolverFailure, match="scripted"):
                 ctrl.step()

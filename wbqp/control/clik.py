@@ -168,6 +168,30 @@ class Controller:
         loaded = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
         return build_controller(loaded, solver=solver, backend=backend, integrator=integrator)
 
+    @property
+    def hierarchy_solver(self) -> Any:
+        """The hierarchy solver of ``solver="hqp"`` (None for the projection law)."""
+        return self._hqp
+
+    def use_hierarchy_solver(self, solver: Any, name: str) -> None:
+        """Replace the hierarchy solver by any object with ``solve(levels, constraints)``.
+
+        The object must return a :class:`~wbqp.hierarchy.Solution` (or the same fields) and
+        have ``reset()``; ``name`` becomes :attr:`backend` in the diagnostics and records.
+        Benchmarks use it to run external references and weighted QPs in the same loop.
+
+        Raises:
+            InvalidInput: for the projection law, or an object without ``solve``/``reset``.
+        """
+        if self._hqp is None:
+            raise InvalidInput("use_hierarchy_solver needs solver='hqp'")
+        if not (
+            callable(getattr(solver, "solve", None)) and callable(getattr(solver, "reset", None))
+        ):
+            raise InvalidInput(f"{type(solver).__name__} has no solve() and reset() methods")
+        self._hqp = solver
+        self.backend = str(name)
+
     # -- references ------------------------------------------------------------------------------
 
     @property

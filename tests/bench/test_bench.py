@@ -1,0 +1,98 @@
+"""A tiny configuration of ``wbqp bench``: both files, their structure, the key claims."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from wbqp.bench import run as bench_run
+from wbqp.bench.config import TINY
+from wbqp.bench.metrics import gaps, shifted_geometric_mean
+from wbqp.bench.reference import PRIMAL_TOLERANCE, build_daqp_hierarchy
+from wbqp.cli import main
+from wbqp.hierarchy import HierarchySolver, Level
+
+pytest.importorskip("daqp")
+
+SOLVERS = ["hqp-proxqp-warm", "hqp-proxqp-cold", "projection", "weighted-daqp"]
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("bench")
+    bench_run.run_benchmark(TINY, out, solvers=SOLVERS, progress=False)
+    return out, json.loads((out / "results.json").read_text())
+
+
+def test_files_and_structure(tiny: tuple[Path, dict]) -> None:
+    out, results = tiny
+    text = (out / "REPORT.md").read_text()
+    for needle in ("# wbqp benchmark report", "Date:", "CPU:", "Versions:", "proxsuite"):
+        assert needle in text
+    assert set(results) >= {"environment", "config", "sets", "closed_loop", "wall_time_s"}
+    assert set(results["sets"]) == {"random-n10", "real"}
+    for entry in results["sets"].values():
+        assert f"### {entry['title']}" in text
+        assert next(iter(entry["solvers"])) == "daqp-native"
+        for row in entry["solvers"].values():
+            for key in ("success_rate", "median_us", "p95_us", "p99_us", "sgm_us", "ratio"):
+                assert key in row
+            assert len(row["gap_per_level"]) == len(entry["level_labels"])
+    assert set(results["closed_loop"]) == {"hqp-proxqp-warm", "projection", "weighted-daqp"}
+    assert "split" in results["closed_loop"]["hqp-proxqp-warm"]
+    assert (out / "results.json").stat().st_size < 50_000
+
+
+def test_real_set_claims(tiny: tuple[Path, dict]) -> None:
+    _, results = tiny
+    real = results["sets"]["real"]["solvers"]
+    assert real["daqp-native"]["success_rate"] == 1.0
+    for name in ("hqp-proxqp-warm", "hqp-proxqp-cold"):
+        assert real[name]["success_rate"] == 1.0
+        assert max(g for g in real[name]["gap_per_level"] if g is not None) <= 1e-6
+        assert real[name]["worst_hard_violation"] <= 1e-6
+    weighted = [g for g in real["weighted-daqp"]["gap_per_level"] if g is not None]
+    assert max(weighted) > 1e-6  # the levels conflict: weights trade them
+    assert real["projection"]["worst_hard_violation"] > 1e-6  # constraints only as costs
+
+
+def test_cli_bench(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(bench_run, "QUICK", TINY)
+    code = main(["bench", "--quick", "--set", "random", "--solver", "hqp-proxqp-warm",
+                 "--out", str(tmp_path), "--quiet"])  # fmt: skip
+    assert code == 0
+    results = json.loads((tmp_path / "results.json").read_text())
+    assert list(results["sets"]["random-n10"]["solvers"]) == ["daqp-native", "hqp-proxqp-warm"]
+    assert (tmp_path / "REPORT.md").exists()
+    assert main(["bench", "--quick", "--solver", "nope", "--out", str(tmp_path)]) == 2
+
+
+def test_reference_matches_cascade() -> None:
+    rng = np.random.default_rng(3)
+    n = 6
+    levels = [Level.equality(rng.standard_normal((2, n)), rng.standard_normal(2)),
+              Level.inequality(rng.standard_normal((3, n)), lower=np.ones(3)),
+              Level.equality(np.eye(n), rng.standard_normal(n))]  # fmt: skip
+    box = Level.box(n, -0.5, 0.5)
+    import daqp
+
+    A, bu, bl, sense, breaks = build_daqp_hierarchy(levels, [box])
+    x, _, flag, _ = daqp.solve(
+        None, None, A, bu, bl, sense, break_points=breaks, primal_tol=PRIMAL_TOLERANCE
+    )
+    ref = [lv.violation_norm(np.asarray(x[:n])) for lv in levels]
+    sol = HierarchySolver("proxqp").solve(levels, box)
+    assert flag > 0
+    assert np.allclose(sol.violations, ref, atol=1e-7)
+
+
+def test_metric_definitions() -> None:
+    assert shifted_geometric_mean(np.array([10.0, 10.0])) == pytest.approx(10.0)
+    v = np.array([[0.5, 3.0], [np.nan, 2.0]])
+    ref = np.array([[0.5, 1.0], [np.nan, 2.0]])
+    out = gaps(v, ref)
+    assert out["gap_per_level"] == [0.0, pytest.approx(2.0)]  # relative above 1
+    assert out["exact_rate"] == 0.5

@@ -1,0 +1,78 @@
+"""What a benchmark run measures: sizes, durations and the solvers of the closed loop."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+SETS = ("random", "real", "closed-loop")
+"""The test sets: random hierarchies, captured real problems, closed-loop runs."""
+
+
+@dataclass(frozen=True)
+class BenchConfig:
+    """Sizes of one benchmark run.
+
+    Attributes:
+        name: Label written in the report (``"quick"``, ``"full"``, ...).
+        random_cases: ``(n, steps, warmup)`` per random stream: variables, ticks, and the
+            first ticks left out of the time statistics (warm-start build-up).
+        duration_s: Simulated time of the capture run and of every closed-loop run (s);
+            ``None``: the scenario's duration.
+        capture_window: Consecutive ticks captured per window (warm starts stay meaningful).
+        capture_period: A window starts every this many ticks (from tick 0).
+        closed_loop_solvers: Solvers run in closed loop (names of :mod:`wbqp.bench.solvers`).
+        top_weight: Weight of the first level of the weighted QP.
+        weight_ratio: Ratio of the weights of two consecutive levels of the weighted QP.
+        seed: Seed of the random streams.
+        scenario: The scenario of the real and closed-loop sets.
+    """
+
+    name: str
+    random_cases: tuple[tuple[int, int, int], ...]
+    duration_s: float | None
+    capture_window: int
+    capture_period: int
+    closed_loop_solvers: tuple[str, ...]
+    top_weight: float = 1e4
+    weight_ratio: float = 1e2
+    seed: int = 0
+    scenario: str = "object_exchange"
+
+
+FULL = BenchConfig(
+    name="full",
+    random_cases=((22, 400, 20), (90, 150, 10)),
+    duration_s=None,
+    capture_window=10,
+    capture_period=50,
+    closed_loop_solvers=(
+        "hqp-proxqp-warm",
+        "hqp-proxqp-cold",
+        "hqp-daqp",
+        "daqp-native",
+        "projection",
+        "weighted-proxqp",
+        "weighted-daqp",
+    ),
+)
+"""The committed report's configuration (several minutes on two cores)."""
+
+QUICK = BenchConfig(
+    name="quick",
+    random_cases=((22, 60, 10), (90, 30, 5)),
+    duration_s=None,
+    capture_window=5,
+    capture_period=50,
+    closed_loop_solvers=("hqp-proxqp-warm", "daqp-native", "projection", "weighted-daqp"),
+)
+"""``wbqp bench --quick``: every set, fewer ticks (under three minutes on two cores)."""
+
+TINY = BenchConfig(
+    name="tiny",
+    random_cases=((10, 6, 1),),
+    duration_s=0.03,
+    capture_window=3,
+    capture_period=5,
+    closed_loop_solvers=("hqp-proxqp-warm", "projection", "weighted-daqp"),
+)
+"""A smoke configuration for the tests (seconds)."""
