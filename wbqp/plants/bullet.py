@@ -1,0 +1,789 @@
+"""PyBullet as the plant: rigid-body dynamics, elastic fingertip pads, force sensors, stage 2.
+
+:class:`BulletPlant` simulates the robot of a scenario in PyBullet (DIRECT mode) from the
+same URDF as the Pinocchio model, plus a generated URDF of the object: for the planar case a
+body on a planar chain (prismatic x, prismatic y, revolute z) with the scenario's mass and a
+rounded-box collision shape. PyBullet's default velocity motors are disabled and every joint
+is torque controlled.
+
+Each control tick (``dt``, the scenario's period) is split into ``substeps`` physics steps.
+In each substep the plant
+
+1. reads the joint and object states from PyBullet;
+2. evaluates the elastic pad of every fingertip itself (PyBullet's own contact between the
+   pad spheres and the object is disabled, as its ``contactStiffness`` is not a true
+   stiffness): the gap from the pad centre to the object surface along the surface normal,
+   the compression ``dl = l - gap`` and the normal force ``f_n = max(0, k dl + d dl_dot)``,
+   plus a regularised Coulomb friction ``f_t = -mu f_n tanh(|v_t| / v_eps) v_t / |v_t|``;
+3. runs stage 2 (:class:`~wbqp.control.force.ParallelForceController`, eq. 13:
+   ``tau_i = J_i^T (k_P dp_i + f_di + k_F df_ni + k_I int df_ni) - k_d qdot_i + g_i(q_i)``)
+   with the sensed normal forces;
+4. applies the motor torques plus the generalized forces of the pad forces (``J^T f`` on the
+   robot, the opposite wrench on the object's chain joints) with ``TORQUE_CONTROL`` and steps.
+
+The force sensors report the pad model's normal force (optionally with a bias and Gaussian
+noise). A non-finite state, or a pad compressed beyond its rest length (the rigid fingertip
+inside the object), raises :class:`~wbqp.errors.SimulationDiverged`.
+
+PyBullet is imported only in this module, and only when a :class:`BulletPlant` is built.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from .._validate import FloatArray, as_scalar, as_vector
+from ..control.force import ForceGains, ParallelForceController
+from ..errors import InvalidInput, ModelFileError, SimulationDiverged, UnknownPlant
+from ..model.robot import Robot
+from ..model.surfaces import RoundedRectangle, Surface
+from .kinematic import KinematicPlant, Measurement
+
+__all__ = ["PLANTS", "BulletPlant", "PadContact", "PadModel", "make_plant"]
+
+PLANTS = ("kinematic", "bullet")
+"""The plant names :func:`make_plant` knows."""
+
+_GRAVITY = (0.0, 0.0, -9.81)
+_CHAIN_MASS = 1e-4  # kg, each of the two massless-in-spirit links of the planar chain
+_CHAIN_INERTIA = 1e-9  # kg m^2
+
+
+class References(Protocol):
+    """What the plant reads from a stage-1 command (:class:`~wbqp.control.clik.Command`)."""
+
+    @property
+    def q(self) -> FloatArray:
+        """Joint position references ``q_d`` (nq,)."""
+
+    @property
+    def qdot(self) -> FloatArray:
+        """Joint velocity references ``qdot_d`` (nv,)."""
+
+    @property
+    def forces(self) -> FloatArray:
+        """Desired normal forces ``f_d`` (N,)."""
+
+
+@dataclass(frozen=True)
+class PadModel:
+    """The elastic pad of every fingertip (CASE_STUDY.md: paper values).
+
+    Attributes:
+        rest_length: ``l`` (m); a pad touches when the gap is below it.
+        stiffness: ``k`` (N/m).
+        damping: ``d`` (N s/m).
+        friction: Coulomb coefficient ``mu`` per fingertip (near zero for sliding tips).
+        friction_velocity: ``v_eps`` (m/s) of the ``tanh`` regularisation of friction.
+    """
+
+    rest_length: float
+    stiffness: float
+    damping: float
+    friction: tuple[float, ...]
+    friction_velocity: float = 1e-3
+
+
+@dataclass(frozen=True)
+class PadContact:
+    """The state of one pad after the last substep (world frame).
+
+    Attributes:
+        tip: Fingertip frame name.
+        gap: Distance from the pad centre to the object surface along the normal (m).
+        compression: ``dl = l - gap`` (m); positive when the pad touches.
+        compression_rate: ``dl_dot`` (m/s).
+        normal: Outward unit normal of the object at the nearest surface point (3,).
+        point: Nearest surface point (3,) (m).
+        normal_force: ``max(0, k dl + d dl_dot)`` when touching, else 0 (N).
+        friction_force: Tangential force on the fingertip (3,) (N).
+        in_contact: Whether the pad touches (``dl > 0``).
+    """
+
+    tip: str
+    gap: float
+    compression: float
+    compression_rate: float
+    normal: FloatArray
+    point: FloatArray
+    normal_force: float
+    friction_force: FloatArray
+    in_contact: bool
+
+
+def make_plant(name: str, scenario: Any, **options: Any) -> KinematicPlant | BulletPlant:
+    """Build a plant by name for a scenario.
+
+    Args:
+        name: ``"kinematic"`` or ``"bullet"``.
+        scenario: A loaded :class:`~wbqp.scenario.Scenario`.
+        **options: Keyword arguments of :class:`BulletPlant` (``"bullet"`` only).
+
+    Raises:
+        UnknownPlant: for any other name (the message lists the known ones).
+    """
+    if name == "kinematic":
+        if options:
+            raise InvalidInput(f"the kinematic plant takes no options, got {sorted(options)}")
+        return KinematicPlant(scenario)
+    if name == "bullet":
+        return BulletPlant(scenario, **options)
+    raise UnknownPlant(name, PLANTS)
+
+
+class BulletPlant:
+    """A PyBullet plant running stage 2 (eq. 13) on elastic fingertip pads.
+
+    Args:
+        scenario: A loaded :class:`~wbqp.scenario.Scenario` (robot, object, pads, ``dt``).
+        robot: The Pinocchio robot (default ``Robot.load(scenario["robot"]["name"])``).
+        urdf_path: The robot URDF PyBullet loads (default ``robot.urdf_path``).
+        q0: Initial joint positions (default the scenario's ``start_q``).
+        substeps: Physics steps per control tick (PyBullet's time step is ``dt/substeps``).
+            The pads are stiff (``sqrt(k / m_tip)`` ~ 2e3 rad/s): keep ``dt/substeps`` at
+            0.25 ms or below.
+        gains: Stage-2 gains (default :class:`~wbqp.control.force.ForceGains`).
+        friction: Pad Coulomb coefficient, one value or one per fingertip.
+        friction_velocity: ``v_eps`` of the friction regularisation (m/s).
+        force_noise: Standard deviation of the force sensors' Gaussian noise (N).
+        force_bias: Bias of the force sensors (N), one value or one per fingertip.
+        seed: Seed of the sensor noise.
+        fixed_object: Weld the object to the world (no chain; for the one-finger test).
+        object_mass: Override the scenario's object mass (kg).
+
+    Raises:
+        ModelFileError: if PyBullet cannot load the robot URDF.
+        InvalidInput: for a non-planar object or invalid options.
+    """
+
+    name = "bullet"
+
+    def __init__(
+        self,
+        scenario: Any,
+        *,
+        robot: Robot | None = None,
+        urdf_path: str | Path | None = None,
+        q0: ArrayLike | None = None,
+        substeps: int = 8,
+        gains: ForceGains | None = None,
+        friction: float | Sequence[float] = 0.0,
+        friction_velocity: float = 1e-3,
+        force_noise: float = 0.0,
+        force_bias: float | Sequence[float] = 0.0,
+        seed: int | None = 0,
+        fixed_object: bool = False,
+        object_mass: float | None = None,
+    ):
+        import pybullet
+
+        self._p = pybullet
+        self.scenario = scenario
+        self.robot = robot if robot is not None else Robot.load(str(scenario["robot"]["name"]))
+        self.fingertips: tuple[str, ...] = self.robot.fingertips
+        n_tips = len(self.fingertips)
+        if int(substeps) < 1:
+            raise InvalidInput(f"substeps must be >= 1, got {substeps!r}")
+        self.substeps = int(substeps)
+        self.dt = float(scenario.dt)
+        self.time_step = self.dt / self.substeps
+        pads = scenario["pads"]
+        self.pads = PadModel(
+            as_scalar("pads.rest_length", pads["rest_length"], positive=True),
+            as_scalar("pads.stiffness", pads["stiffness"], positive=True),
+            as_scalar("pads.damping", pads["damping"], nonnegative=True),
+            tuple(float(x) for x in _per_tip("friction", friction, n_tips)),
+            as_scalar("friction_velocity", friction_velocity, positive=True),
+        )
+        self.force_noise = as_scalar("force_noise", force_noise, nonnegative=True)
+        self.force_bias = _per_tip("force_bias", force_bias, n_tips)
+        self._friction = np.array(self.pads.friction)
+        self._rng = np.random.default_rng(seed)
+        self.surface = _object_surface(scenario["object"])
+        self.controller = ParallelForceController(self.robot, gains, self.fingertips)
+        self.fixed_object = bool(fixed_object)
+        self._object_mass = as_scalar(
+            "object_mass",
+            scenario["object"]["mass"] if object_mass is None else object_mass,
+            positive=True,
+        )
+        obj = scenario["object"]
+        self._object_origin = as_vector("object.position", obj["position"], 3)
+        self._object_yaw0 = float(obj["yaw"])
+
+        urdf = Path(urdf_path) if urdf_path is not None else self.robot.urdf_path
+        if urdf is None:
+            raise ModelFileError(f"robot {self.robot.name!r} has no URDF file for PyBullet")
+        self.urdf_path = urdf
+        self._cid = -1
+        self._object_file: str | None = None
+        self._cid = int(pybullet.connect(pybullet.DIRECT))
+        try:
+            self._build(urdf)
+        except BaseException:
+            self.close()
+            raise
+
+        self._q = np.zeros(self.robot.nq)
+        self._qdot = np.zeros(self.robot.nv)
+        self._object_state = np.zeros(3)  # x, y, yaw offsets of the chain
+        self._object_rate = np.zeros(3)
+        self._time = 0.0
+        self._tau = np.zeros(self.robot.nv)
+        self._pad: _PadState | None = None
+        self._sensed = np.zeros(n_tips)
+        self.reset(self.scenario.start_q if q0 is None else q0)
+
+    # ------------------------------------------------------------------------------ set-up
+
+    def _build(self, urdf: Path) -> None:
+        p, cid = self._p, self._cid
+        if not urdf.is_file():
+            raise ModelFileError(f"robot description not found: {urdf}")
+        p.setGravity(*_GRAVITY, physicsClientId=cid)
+        p.setTimeStep(self.time_step, physicsClientId=cid)
+        try:
+            self._robot_id = int(
+                p.loadURDF(
+                    str(urdf),
+                    useFixedBase=True,
+                    flags=p.URDF_USE_INERTIA_FROM_FILE,
+                    physicsClientId=cid,
+                )
+            )
+        except p.error as exc:
+            raise ModelFileError(f"PyBullet cannot load robot description {urdf}: {exc}") from exc
+        names: dict[str, int] = {}
+        links: dict[str, int] = {}
+        for j in range(p.getNumJoints(self._robot_id, physicsClientId=cid)):
+            info = p.getJointInfo(self._robot_id, j, physicsClientId=cid)
+            links[info[12].decode()] = j
+            if info[2] != p.JOINT_FIXED:
+                names[info[1].decode()] = j
+        missing = [n for n in self.robot.joint_names if n not in names]
+        if missing or len(names) != self.robot.nv:
+            raise ModelFileError(
+                f"{urdf}: PyBullet's moving joints {sorted(names)} do not match the model's "
+                f"{self.robot.joint_names}"
+            )
+        # Bullet joint index of each Pinocchio v coordinate.
+        order = [self.robot.joint_index(n) for n in self.robot.joint_names]
+        bullet = [names[n] for n in self.robot.joint_names]
+        self._joints = [b for _, b in sorted(zip(order, bullet))]
+        self._tip_links = [links[t] for t in self.fingertips if t in links]
+        _disable_motors_and_damping(p, cid, self._robot_id, self._joints)
+
+        self._object_file = _write_object_urdf(
+            self.scenario["object"],
+            self._object_mass,
+            self._object_yaw0,
+            fixed=self.fixed_object,
+        )
+        try:
+            self._object_id = int(
+                p.loadURDF(
+                    self._object_file,
+                    basePosition=self._object_origin.tolist(),
+                    useFixedBase=True,
+                    flags=p.URDF_USE_INERTIA_FROM_FILE,
+                    physicsClientId=cid,
+                )
+            )
+        except p.error as exc:  # pragma: no cover - generated file
+            raise ModelFileError(f"PyBullet cannot load the object description: {exc}") from exc
+        n_obj = p.getNumJoints(self._object_id, physicsClientId=cid)
+        self._object_joints = [
+            j
+            for j in range(n_obj)
+            if p.getJointInfo(self._object_id, j, physicsClientId=cid)[2] != p.JOINT_FIXED
+        ]
+        _disable_motors_and_damping(p, cid, self._object_id, self._object_joints)
+        # The pads are ours: no PyBullet contact between a pad sphere and the object.
+        for tip_link in self._tip_links:
+            for obj_link in range(-1, n_obj):
+                p.setCollisionFilterPair(
+                    self._robot_id, self._object_id, tip_link, obj_link, 0, physicsClientId=cid
+                )
+
+    def close(self) -> None:
+        """Disconnect from PyBullet and delete the generated object file (idempotent)."""
+        if self._cid >= 0:
+            try:
+                self._p.disconnect(physicsClientId=self._cid)
+            except self._p.error:  # pragma: no cover - already gone
+                pass
+            self._cid = -1
+        if self._object_file is not None:
+            try:
+                os.unlink(self._object_file)
+            except OSError:  # pragma: no cover
+                pass
+            self._object_file = None
+
+    def __enter__(self) -> BulletPlant:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # pragma: no cover - interpreter shutdown
+            pass
+
+    # ------------------------------------------------------------------------------- state
+
+    def reset(
+        self,
+        q: ArrayLike,
+        qdot: ArrayLike | None = None,
+        time: float = 0.0,
+    ) -> Measurement:
+        """Put the robot at ``q`` (at rest unless ``qdot``), the object at its start pose.
+
+        Also clears the stage-2 integrators. Returns the measurement there.
+
+        Raises:
+            InvalidInput: for a wrong shape or a non-finite value.
+            SimulationDiverged: if a pad starts compressed beyond its rest length.
+        """
+        p, cid = self._p, self._require()
+        q_arr = as_vector("q", q, self.robot.nq)
+        v_arr = np.zeros(self.robot.nv) if qdot is None else as_vector("qdot", qdot, self.robot.nv)
+        for k, joint in enumerate(self._joints):
+            p.resetJointState(
+                self._robot_id, joint, float(q_arr[k]), float(v_arr[k]), physicsClientId=cid
+            )
+        for joint in self._object_joints:
+            p.resetJointState(self._object_id, joint, 0.0, 0.0, physicsClientId=cid)
+        self.controller.reset()
+        self._time = float(time)
+        self._tau = np.zeros(self.robot.nv)
+        self._read_state()
+        tips = self.controller.kinematics(self._q, self._qdot)
+        self._pad = self._pad_contacts(tips.positions, tips.velocities)
+        self._check(self._pad)
+        self._sensed = self._sense(self._pad)
+        return self.measure()
+
+    @property
+    def time(self) -> float:
+        """Plant time (s)."""
+        return self._time
+
+    @property
+    def contacts(self) -> list[PadContact]:
+        """The pad states after the last substep, in fingertip order."""
+        pad = self._pad
+        if pad is None:
+            return []
+        return [
+            PadContact(
+                tip,
+                float(pad.gap[k]),
+                float(pad.compression[k]),
+                float(pad.compression_rate[k]),
+                pad.normal[k].copy(),
+                pad.point[k].copy(),
+                float(pad.normal_force[k]),
+                pad.friction[k].copy(),
+                bool(pad.touching[k]),
+            )
+            for k, tip in enumerate(self.fingertips)
+        ]
+
+    @property
+    def torques(self) -> FloatArray:
+        """Stage-2 motor torques of the last substep (nv,) (N m), pad forces excluded."""
+        return self._tau.copy()
+
+    def object_pose(self) -> tuple[FloatArray, float]:
+        """The simulated object pose: position (3,) (m) and yaw (rad)."""
+        x, y, yaw = self._object_state
+        return self._object_origin + np.array([x, y, 0.0]), self._object_yaw0 + float(yaw)
+
+    def measure(self) -> Measurement:
+        """Measured joints, sensed normal forces and the simulated object pose."""
+        position, yaw = self.object_pose()
+        return Measurement(
+            self._time,
+            self._q.copy(),
+            self._qdot.copy(),
+            self._sensed.copy(),
+            position,
+            np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]),
+        )
+
+    # ----------------------------------------------------------------------------- stepping
+
+    def apply(self, command: References) -> None:
+        """Run stage 2 on the command's references for one tick (``substeps`` steps).
+
+        Args:
+            command: A stage-1 :class:`~wbqp.control.clik.Command` (or anything with ``q``,
+                ``qdot`` and ``forces``).
+
+        Raises:
+            InvalidInput: if the references have the wrong shape or a non-finite value.
+            SimulationDiverged: if the state becomes non-finite or a pad is compressed
+                beyond its rest length; the plant keeps the state of the failing substep.
+        """
+        p, cid = self._p, self._require()
+        q_ref = as_vector("command.q", command.q, self.robot.nq)
+        qdot_ref = as_vector("command.qdot", command.qdot, self.robot.nv)
+        f_d = as_vector("command.forces", command.forces, len(self.fingertips))
+        torque_mode = p.TORQUE_CONTROL
+        h = self.time_step
+        for _ in range(self.substeps):
+            tips = self.controller.kinematics(self._q, self._qdot)
+            pad = self._pad = self._pad_contacts(tips.positions, tips.velocities)
+            self._check(pad)
+            self._sensed = self._sense(pad)
+            self._tau = self.controller._torques(
+                self._q, self._qdot, q_ref, qdot_ref, f_d, self._sensed, pad.normal, h, tips=tips
+            )
+            robot_force, object_force = self._pad_generalized_forces(pad, tips.jacobians)
+            total = self._tau + robot_force
+            p.setJointMotorControlArray(
+                self._robot_id, self._joints, torque_mode, forces=total.tolist(),
+                physicsClientId=cid,
+            )  # fmt: skip
+            if self._object_joints:
+                p.setJointMotorControlArray(
+                    self._object_id, self._object_joints, torque_mode,
+                    forces=object_force.tolist(), physicsClientId=cid,
+                )  # fmt: skip
+            p.stepSimulation(physicsClientId=cid)
+            self._time += h
+            self._read_state()
+        tips = self.controller.kinematics(self._q, self._qdot)
+        self._pad = self._pad_contacts(tips.positions, tips.velocities)
+        self._check(self._pad)
+        self._sensed = self._sense(self._pad)
+
+    # ----------------------------------------------------------------------------- internals
+
+    def _require(self) -> int:
+        if self._cid < 0:
+            raise InvalidInput("the PyBullet plant is closed")
+        return self._cid
+
+    def _read_state(self) -> None:
+        p, cid = self._p, self._cid
+        states = p.getJointStates(self._robot_id, self._joints, physicsClientId=cid)
+        self._q = np.array([s[0] for s in states])
+        self._qdot = np.array([s[1] for s in states])
+        if self._object_joints:
+            obj = p.getJointStates(self._object_id, self._object_joints, physicsClientId=cid)
+            self._object_state = np.array([s[0] for s in obj])
+            self._object_rate = np.array([s[1] for s in obj])
+        finite = np.isfinite(self._q).all() and np.isfinite(self._qdot).all()
+        if not (finite and np.isfinite(self._object_state).all()):
+            raise SimulationDiverged(f"non-finite plant state at t = {self._time:.4f} s")
+
+    def _check(self, pad: _PadState) -> None:
+        rest = self.pads.rest_length
+        beyond = np.flatnonzero(~(pad.compression <= rest))  # NaN counts as beyond
+        if beyond.size:
+            k = int(beyond[0])
+            raise SimulationDiverged(
+                f"pad of {self.fingertips[k]} compressed by {pad.compression[k] * 1e3:.2f} mm, "
+                f"beyond its rest length {rest * 1e3:.2f} mm, at t = {self._time:.4f} s"
+            )
+
+    def _sense(self, pad: _PadState) -> FloatArray:
+        forces = pad.normal_force + self.force_bias
+        if self.force_noise > 0.0:
+            forces = forces + self._rng.normal(0.0, self.force_noise, forces.shape)
+        return forces
+
+    def _pad_contacts(self, positions: FloatArray, velocities: FloatArray) -> _PadState:
+        """Evaluate every pad against the object surface (world frame, all tips at once)."""
+        pads = self.pads
+        origin, yaw = self.object_pose()
+        if isinstance(self.surface, RoundedRectangle):
+            return self._pad_contacts_planar(positions, velocities, origin, yaw)
+        c, s = math.cos(yaw), math.sin(yaw)
+        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        offset = positions - origin
+        gap, n_local, c_local = _surface_query_batch(self.surface, offset @ R)
+        normal = n_local @ R.T
+        point = origin + c_local @ R.T
+        vx, vy, wz = self._object_rate
+        relative = velocities.copy()  # tip velocity minus the object's material velocity there
+        relative[:, 0] -= vx - wz * offset[:, 1]
+        relative[:, 1] -= vy + wz * offset[:, 0]
+        normal_rate = np.einsum("ij,ij->i", normal, relative)
+        dl = pads.rest_length - gap
+        dl_dot = -normal_rate
+        touching = dl > 0.0
+        f_n = np.where(touching, np.maximum(0.0, pads.stiffness * dl + pads.damping * dl_dot), 0.0)
+        friction = np.zeros_like(relative)
+        mu = self._friction
+        if mu.any():
+            tangential = relative - normal_rate[:, None] * normal
+            speed = np.sqrt(np.einsum("ij,ij->i", tangential, tangential))
+            safe = np.where(speed > 1e-12, speed, 1.0)
+            scale = mu * f_n * np.tanh(speed / pads.friction_velocity) / safe
+            friction = -np.where(speed > 1e-12, scale, 0.0)[:, None] * tangential
+        return _PadState(gap, dl, dl_dot, normal, point, f_n, friction, touching)
+
+    def _pad_contacts_planar(
+        self, positions: FloatArray, velocities: FloatArray, origin: FloatArray, yaw: float
+    ) -> _PadState:
+        """:meth:`_pad_contacts` for a rounded rectangle, in scalar arithmetic (4 tips: faster)."""
+        pads = self.pads
+        surface = self.surface
+        assert isinstance(surface, RoundedRectangle)
+        a, b, r = surface.flat_half_x, surface.flat_half_y, surface.radius
+        half_h = surface.height / 2
+        rest, k_pad, d_pad, v_eps = (
+            pads.rest_length, pads.stiffness, pads.damping, pads.friction_velocity
+        )  # fmt: skip
+        c, s = math.cos(yaw), math.sin(yaw)
+        ox, oy, oz = (float(v) for v in origin)
+        vx, vy, wz = (float(v) for v in self._object_rate)
+        gaps, dls, rates, forces, touch = [], [], [], [], []
+        normals, points, frictions = [], [], []
+        for k, (p, v) in enumerate(zip(positions.tolist(), velocities.tolist())):
+            dx, dy = p[0] - ox, p[1] - oy
+            x, y = c * dx + s * dy, -s * dx + c * dy  # object frame
+            cx, cy = min(max(x, -a), a), min(max(y, -b), b)
+            ex, ey = x - cx, y - cy
+            dist = math.hypot(ex, ey)
+            if dist > 1e-12:
+                nx, ny, gap = ex / dist, ey / dist, dist - r
+            else:  # inside the core rectangle: the nearest flat
+                side_gaps = (a - x, x + a, b - y, y + b)
+                side = min(range(4), key=side_gaps.__getitem__)
+                nx, ny = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))[side]
+                gap = -side_gaps[side] - r
+            px, py = x - gap * nx, y - gap * ny
+            pz = min(max(p[2] - oz, -half_h), half_h)
+            wnx, wny = c * nx - s * ny, s * nx + c * ny  # world normal
+            rx, ry, rz = v[0] - (vx - wz * dy), v[1] - (vy + wz * dx), v[2]
+            normal_rate = wnx * rx + wny * ry
+            dl = rest - gap
+            touching = dl > 0.0
+            f_n = max(0.0, k_pad * dl - d_pad * normal_rate) if touching else 0.0
+            fx = fy = fz = 0.0
+            mu = self.pads.friction[k]
+            if touching and mu > 0.0 and f_n > 0.0:
+                tx, ty, tz = rx - normal_rate * wnx, ry - normal_rate * wny, rz
+                speed = math.sqrt(tx * tx + ty * ty + tz * tz)
+                if speed > 1e-12:
+                    scale = -mu * f_n * math.tanh(speed / v_eps) / speed
+                    fx, fy, fz = scale * tx, scale * ty, scale * tz
+            gaps.append(gap)
+            dls.append(dl)
+            rates.append(-normal_rate)
+            forces.append(f_n)
+            touch.append(touching)
+            normals.append((wnx, wny, 0.0))
+            points.append((ox + c * px - s * py, oy + s * px + c * py, oz + pz))
+            frictions.append((fx, fy, fz))
+        return _PadState(
+            np.array(gaps),
+            np.array(dls),
+            np.array(rates),
+            np.array(normals),
+            np.array(points),
+            np.array(forces),
+            np.array(frictions),
+            np.array(touch),
+        )
+
+    def _pad_generalized_forces(
+        self, pad: _PadState, jacobians: FloatArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """Generalized forces of the pad forces on the robot (nv,) and the object chain (3,)."""
+        on_tip = pad.normal_force[:, None] * pad.normal + pad.friction
+        robot_force = np.einsum("kij,ki->j", jacobians[:, :3, :], on_tip)
+        if self._friction.any():  # friction acts at the surface point, -gap n from the centre
+            arm = -pad.gap[:, None] * pad.normal
+            moment = np.empty_like(on_tip)
+            moment[:, 0] = arm[:, 1] * pad.friction[:, 2] - arm[:, 2] * pad.friction[:, 1]
+            moment[:, 1] = arm[:, 2] * pad.friction[:, 0] - arm[:, 0] * pad.friction[:, 2]
+            moment[:, 2] = arm[:, 0] * pad.friction[:, 1] - arm[:, 1] * pad.friction[:, 0]
+            robot_force += np.einsum("kij,ki->j", jacobians[:, 3:, :], moment)
+        origin, _ = self.object_pose()
+        lever = pad.point - origin
+        object_force = np.array(
+            [
+                -on_tip[:, 0].sum(),
+                -on_tip[:, 1].sum(),
+                -(lever[:, 0] * on_tip[:, 1] - lever[:, 1] * on_tip[:, 0]).sum(),
+            ]
+        )
+        return robot_force, object_force
+
+
+@dataclass(frozen=True)
+class _PadState:
+    """All pads at once (arrays over the fingertips); see :class:`PadContact`."""
+
+    gap: FloatArray
+    compression: FloatArray
+    compression_rate: FloatArray
+    normal: FloatArray
+    point: FloatArray
+    normal_force: FloatArray
+    friction: FloatArray
+    touching: np.ndarray
+
+
+# ---------------------------------------------------------------------------------- helpers
+
+
+def _per_tip(name: str, value: float | Sequence[float], n: int) -> FloatArray:
+    array = np.asarray(value, dtype=float)
+    if array.ndim == 0:
+        array = np.full(n, float(array))
+    array = as_vector(name, array, n)
+    return array
+
+
+def _object_surface(obj: Mapping[str, Any]) -> Surface:
+    if obj["shape"] != "rounded_rectangle":
+        raise InvalidInput(f"the PyBullet plant supports rounded_rectangle objects, got {obj!r}")
+    return RoundedRectangle(obj["flat_half_x"], obj["flat_half_y"], obj["radius"], obj["height"])
+
+
+def _surface_query(surface: Surface, local: FloatArray) -> tuple[float, FloatArray, FloatArray]:
+    """Gap along the normal, outward normal and nearest point of a point (object frame).
+
+    Closed form for a :class:`RoundedRectangle` (its side walls, the planar case); any other
+    surface through its chart (``project`` then ``evaluate``).
+    """
+    if isinstance(surface, RoundedRectangle):
+        a, b, r = surface.flat_half_x, surface.flat_half_y, surface.radius
+        x, y = float(local[0]), float(local[1])
+        cx, cy = min(max(x, -a), a), min(max(y, -b), b)
+        ox, oy = x - cx, y - cy
+        d = math.hypot(ox, oy)
+        if d > 1e-12:
+            nx, ny, gap = ox / d, oy / d, d - r
+        else:  # inside the core rectangle: the nearest flat
+            gaps = (a - x, x + a, b - y, y + b)
+            side = min(range(4), key=gaps.__getitem__)
+            nx, ny = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))[side]
+            gap = -gaps[side] - r
+        half = surface.height / 2
+        z = min(max(float(local[2]), -half), half)
+        normal = np.array([nx, ny, 0.0])
+        return gap, normal, np.array([x - gap * nx, y - gap * ny, z])
+    xi = surface.project(local)
+    sp = surface.evaluate(xi)
+    return float(sp.normal @ (local - sp.point)), sp.normal, sp.point
+
+
+def _surface_query_batch(
+    surface: Surface, local: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`_surface_query` for points (N, 3): gaps (N,), normals (N, 3), points (N, 3)."""
+    if not isinstance(surface, RoundedRectangle):
+        results = [_surface_query(surface, p) for p in local]
+        return (
+            np.array([r[0] for r in results]),
+            np.array([r[1] for r in results]),
+            np.array([r[2] for r in results]),
+        )
+    half = np.array([surface.flat_half_x, surface.flat_half_y])
+    r = surface.radius
+    xy = local[:, :2]
+    offset = xy - np.clip(xy, -half, half)
+    d = np.sqrt(np.einsum("ij,ij->i", offset, offset))
+    outside = d > 1e-12
+    normal = np.zeros_like(local)
+    gap = d - r
+    normal[:, :2] = offset / np.where(outside, d, 1.0)[:, None]
+    if not outside.all():
+        for k in np.flatnonzero(~outside):
+            g, n, _ = _surface_query(surface, local[k])
+            gap[k], normal[k] = g, n
+    point = np.empty_like(local)
+    point[:, :2] = xy - gap[:, None] * normal[:, :2]
+    point[:, 2] = np.clip(local[:, 2], -surface.height / 2, surface.height / 2)
+    return gap, normal, point
+
+
+def _disable_motors_and_damping(p: Any, cid: int, body: int, joints: list[int]) -> None:
+    """Turn off the default velocity motors and Bullet's artificial link damping."""
+    if joints:
+        p.setJointMotorControlArray(
+            body, joints, p.VELOCITY_CONTROL, forces=[0.0] * len(joints), physicsClientId=cid
+        )
+    for link in [-1, *range(p.getNumJoints(body, physicsClientId=cid))]:
+        p.changeDynamics(body, link, linearDamping=0.0, angularDamping=0.0, physicsClientId=cid)
+
+
+def _write_object_urdf(obj: Mapping[str, Any], mass: float, yaw: float, *, fixed: bool) -> str:
+    """Write the object's URDF to a temporary file (PyBullet loads files only); its path.
+
+    Planar: a fixed root, prismatic x, prismatic y, continuous z, then the body (the yaw
+    offset in the last joint's origin, so the chain's coordinates are world x, y and the yaw
+    change). Fixed: the body welded to the root.
+    """
+    a, b, r, h = (float(obj[k]) for k in ("flat_half_x", "flat_half_y", "radius", "height"))
+    sx, sy = 2 * (a + r), 2 * (b + r)
+    ixx, iyy, izz = (
+        mass / 12 * (sy**2 + h**2),
+        mass / 12 * (sx**2 + h**2),
+        mass / 12 * (sx**2 + sy**2),
+    )
+    shapes = [
+        f'<origin xyz="0 0 0"/><geometry><box size="{2 * a} {sy} {h}"/></geometry>',
+        f'<origin xyz="0 0 0"/><geometry><box size="{sx} {2 * b} {h}"/></geometry>',
+    ]
+    for cx in (-a, a):
+        for cy in (-b, b):
+            shapes.append(
+                f'<origin xyz="{cx} {cy} 0"/>'
+                f'<geometry><cylinder radius="{r}" length="{h}"/></geometry>'
+            )
+    collisions = "".join(f"<collision>{s}</collision>" for s in shapes)
+    visuals = "".join(f"<visual>{s}</visual>" for s in shapes)
+    body = (
+        f'<link name="body"><inertial><origin xyz="0 0 0"/><mass value="{mass}"/>'
+        f'<inertia ixx="{ixx}" ixy="0" ixz="0" iyy="{iyy}" iyz="0" izz="{izz}"/></inertial>'
+        f"{visuals}{collisions}</link>"
+    )
+    small = (
+        f'<inertial><origin xyz="0 0 0"/><mass value="{_CHAIN_MASS}"/><inertia '
+        f'ixx="{_CHAIN_INERTIA}" ixy="0" ixz="0" iyy="{_CHAIN_INERTIA}" iyz="0" '
+        f'izz="{_CHAIN_INERTIA}"/></inertial>'
+    )
+    root = f'<link name="root">{small}</link>'
+    if fixed:
+        joints = (
+            f'<joint name="weld" type="fixed"><parent link="root"/><child link="body"/>'
+            f'<origin xyz="0 0 0" rpy="0 0 {yaw}"/></joint>'
+        )
+        links = root + body
+    else:
+        links = root + f'<link name="slide_x">{small}</link><link name="slide_y">{small}</link>'
+        links += body
+        limit = '<limit lower="-10" upper="10" effort="1000" velocity="100"/>'
+        joints = (
+            f'<joint name="x" type="prismatic"><parent link="root"/><child link="slide_x"/>'
+            f'<axis xyz="1 0 0"/>{limit}</joint>'
+            f'<joint name="y" type="prismatic"><parent link="slide_x"/><child link="slide_y"/>'
+            f'<axis xyz="0 1 0"/>{limit}</joint>'
+            f'<joint name="yaw" type="continuous"><parent link="slide_y"/><child link="body"/>'
+            f'<origin xyz="0 0 0" rpy="0 0 {yaw}"/><axis xyz="0 0 1"/></joint>'
+        )
+    text = f'<?xml version="1.0"?><robot name="object">{links}{joints}</robot>\n'
+    handle, path = tempfile.mkstemp(prefix="wbqp_object_", suffix=".urdf")
+    with os.fdopen(handle, "w") as stream:
+        stream.write(text)
+    return path
