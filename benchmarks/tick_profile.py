@@ -34,18 +34,11 @@ from typing import Any
 
 import numpy as np
 
-from wbqp.constraints import ContactDomain, FingerDistance, JointLimits, ObjectClearance
-from wbqp.control import Controller, TaskStack
+from wbqp.control import Controller
+from wbqp.control.exchange import build_stack
 from wbqp.model.case_study import case_grasp, case_start_configuration
 from wbqp.model.robot import Robot
-from wbqp.tasks import (
-    ForceResidualTask,
-    ManipulabilityTask,
-    MomentResidualTask,
-    ObjectPoseTask,
-    PalmDistanceTask,
-    PostureTask,
-)
+from wbqp.scenario import load_scenario
 
 CONFIGS = (("hqp", "euler"), ("hqp", "rk4"), ("projection", "euler"), ("projection", "rk4"))
 FORCES = [2.0, 2.0, 0.05, 0.05]
@@ -64,22 +57,7 @@ PROJECTION_METHODS = ("compute", "pinv", "null_projector")
 def case_controller(robot: Robot, solver: str, integrator: str) -> Controller:
     q0 = case_start_configuration()
     grasp = case_grasp(robot, holding=("tip_1", "tip_2"), sliding=("tip_3", "tip_4"))
-    stack = TaskStack(
-        [
-            ObjectPoseTask(50.0),
-            ForceResidualTask(10.0),
-            MomentResidualTask(20.0),
-            [ManipulabilityTask(t, 0.0255) for t in robot.fingertips],
-            [PalmDistanceTask("palm_A"), PalmDistanceTask("palm_B")],
-            PostureTask(q0, 1.0),
-        ],
-        [
-            JointLimits.band(robot, 110.0),
-            FingerDistance(safety_distance=0.05),
-            ObjectClearance(),
-            ContactDomain(),
-        ],
-    )
+    stack = build_stack(load_scenario("object_exchange"), robot)
     ctrl = Controller(grasp, stack, solver=solver, integrator=integrator)
     ctrl.reset(q0, forces=FORCES)
     return ctrl

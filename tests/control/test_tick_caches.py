@@ -4,39 +4,18 @@ import numpy as np
 import pytest
 
 from tests.helpers import make_state
-from wbqp.constraints import ContactDomain, FingerDistance, JointLimits, ObjectClearance
 from wbqp.control import Controller, TaskStack
+from wbqp.control.exchange import build_stack
 from wbqp.model.case_study import case_grasp, case_start_configuration
-from wbqp.tasks import (
-    ForceResidualTask,
-    ManipulabilityTask,
-    MomentResidualTask,
-    ObjectPoseTask,
-    PalmDistanceTask,
-    PostureTask,
-)
+from wbqp.scenario import load_scenario
+from wbqp.tasks import ManipulabilityTask, ObjectPoseTask, PalmDistanceTask
 
 FORCES = [2.0, 2.0, 0.05, 0.05]
 
 
 def case_stack(robot):
-    q0 = case_start_configuration()
-    return TaskStack(
-        [
-            ObjectPoseTask(50.0),
-            ForceResidualTask(10.0),
-            MomentResidualTask(20.0),
-            [ManipulabilityTask(t, 0.0255) for t in robot.fingertips],
-            [PalmDistanceTask("palm_A"), PalmDistanceTask("palm_B")],
-            PostureTask(q0, 1.0),
-        ],
-        [
-            JointLimits.band(robot, 110.0),
-            FingerDistance(safety_distance=0.05),
-            ObjectClearance(),
-            ContactDomain(),
-        ],
-    )
+    """The object-exchange stack (every task and constraint) with the default parameters."""
+    return build_stack(load_scenario("object_exchange"), robot)
 
 
 def run(robot, solver, integrator, ticks, uncached=False):
