@@ -53,25 +53,36 @@ class ContactSpeed(Constraint):
     def compute_rows(self, grasp: Grasp, state: SystemState, dt: float) -> TaskRows:
         """Speed rows (one per free ``xi``) and turn-rate rows (non-zero axes only)."""
         columns = self._columns(grasp)
-        A = np.zeros((len(columns), grasp.n))
-        A[np.arange(len(columns)), columns] = 1.0
-        bounds = [np.full(len(columns), self.max_speed)]
-        blocks = [A]
+        n_speed = len(columns)
+        rows, cols, values = list(range(n_speed)), list(columns), [1.0] * n_speed
+        m = n_speed
         if self.max_turn_rate is not None:
             for i in grasp.active_indices:
                 contact = grasp.contacts[i]
                 free_xi = [(j, k) for j, k in enumerate(contact.free) if k < 2]
                 if not free_xi:
                     continue
-                omega = contact.surface.evaluate(state.eta[i, :2]).frame_angular_jacobian
-                rows = np.zeros((3, grasp.n))
-                for j, k in free_xi:
-                    rows[:, grasp.eta_offsets[i] + j] = omega[:, k]
-                keep = np.abs(rows).max(axis=1) > 1e-12
-                blocks.append(rows[keep])
-                bounds.append(np.full(int(keep.sum()), self.max_turn_rate))
-        bound = np.concatenate(bounds)
-        return TaskRows(np.vstack(blocks), -bound, bound)
+                surface = contact.surface
+                # Omega of surface.evaluate(xi), from the memoised geometry (same floats)
+                omega = surface._geometry_memo(
+                    surface.wrap(state.eta[i, :2])
+                ).frame_angular_jacobian()
+                offset = grasp.eta_offsets[i]
+                for axis in omega:
+                    entries = [(offset + j, axis[k]) for j, k in free_xi]
+                    if max(abs(v) for _, v in entries) > 1e-12:
+                        for col, v in entries:
+                            rows.append(m)
+                            cols.append(col)
+                            values.append(v)
+                        m += 1
+        A = np.zeros((m, grasp.n))
+        A[rows, cols] = values
+        bound = np.empty(m)
+        bound[:n_speed] = self.max_speed
+        if m > n_speed:
+            bound[n_speed:] = self.max_turn_rate
+        return TaskRows(A, -bound, bound)
 
     def cost(self, grasp: Grasp, state: SystemState) -> float:
         """Zero: a velocity bound has no configuration cost."""

@@ -74,9 +74,11 @@ _FREE = {
 }
 
 
-@dataclass(frozen=True)
 class ContactKinematics:
     """Everything eqs. 4-10 give for one contact at one configuration (world frame).
+
+    Read-only; the arrays are built from the computed floats on first access (a tick reads
+    only a few of them), each access returns the same array.
 
     Attributes:
         rotation_object: ``R_o`` through this extended finger (3, 3).
@@ -92,17 +94,141 @@ class ContactKinematics:
         compression_jacobian: ``J_dl`` (6,).
     """
 
-    rotation_object: FloatArray
-    position_object: FloatArray
-    contact_point: FloatArray
-    contact_normal: FloatArray
-    point_object_frame: FloatArray
-    normal_object_frame: FloatArray
-    c_xi: FloatArray
-    dn_xi: FloatArray
-    grasp_transpose: FloatArray
-    eta_jacobian: FloatArray
-    compression_jacobian: FloatArray
+    __slots__ = (
+        "_arrays",
+        "_c",
+        "_c_u",
+        "_c_v",
+        "_dn_u",
+        "_dn_v",
+        "_eta_rows",
+        "_lever",
+        "_n",
+        "_normal",
+        "_point",
+        "_position",
+        "_rotation",
+    )
+
+    def __init__(
+        self,
+        rotation: tuple[tuple[float, float, float], ...],
+        position: tuple[float, float, float],
+        point: tuple[float, float, float],
+        normal: tuple[float, float, float],
+        c: list[float],
+        n: list[float],
+        c_u: list[float],
+        c_v: list[float],
+        dn_u: list[float],
+        dn_v: list[float],
+        lever: tuple[float, float, float],
+        eta_rows: list[tuple[float, float, float, float, float]],
+    ):
+        self._rotation = rotation
+        self._position = position
+        self._point = point
+        self._normal = normal
+        self._c = c
+        self._n = n
+        self._c_u = c_u
+        self._c_v = c_v
+        self._dn_u = dn_u
+        self._dn_v = dn_v
+        self._lever = lever  # o_F - o_o
+        self._eta_rows = eta_rows
+        self._arrays: dict[str, FloatArray] = {}
+
+    def _array(self, name: str) -> FloatArray:
+        array = self._arrays.get(name)
+        if array is None:
+            array = self._arrays[name] = self._build(name)
+            array.flags.writeable = False
+        return array
+
+    def _build(self, name: str) -> FloatArray:
+        if name == "rotation_object":
+            return np.array(self._rotation)
+        if name == "position_object":
+            return np.array(self._position)
+        if name == "contact_point":
+            return np.array(self._point)
+        if name == "contact_normal":
+            return np.array(self._normal)
+        if name == "point_object_frame":
+            return np.array(self._c)
+        if name == "normal_object_frame":
+            return np.array(self._n)
+        if name == "c_xi":
+            (cu0, cu1, cu2), (cv0, cv1, cv2) = self._c_u, self._c_v
+            return np.array(((cu0, cv0), (cu1, cv1), (cu2, cv2)))
+        if name == "dn_xi":
+            (du0, du1, du2), (dv0, dv1, dv2) = self._dn_u, self._dn_v
+            return np.array(((du0, dv0), (du1, dv1), (du2, dv2)))
+        if name == "grasp_transpose":
+            r0, r1, r2 = self._lever
+            G_T = np.eye(6)
+            G_T[:3, 3:] = ((0.0, r2, -r1), (-r2, 0.0, r0), (r1, -r0, 0.0))  # -S(o_F - o_o)
+            return G_T
+        if name == "eta_jacobian":
+            return np.array(self._eta_rows)
+        nw0, nw1, nw2 = self._normal  # compression_jacobian
+        return np.array((nw0, nw1, nw2, 0.0, 0.0, 0.0))
+
+    @property
+    def rotation_object(self) -> FloatArray:
+        """``R_o`` (3, 3)."""
+        return self._array("rotation_object")
+
+    @property
+    def position_object(self) -> FloatArray:
+        """``o_o`` (3,)."""
+        return self._array("position_object")
+
+    @property
+    def contact_point(self) -> FloatArray:
+        """``o_c`` (3,), world."""
+        return self._array("contact_point")
+
+    @property
+    def contact_normal(self) -> FloatArray:
+        """``R_o n(xi)`` (3,)."""
+        return self._array("contact_normal")
+
+    @property
+    def point_object_frame(self) -> FloatArray:
+        """``c(xi)`` (3,)."""
+        return self._array("point_object_frame")
+
+    @property
+    def normal_object_frame(self) -> FloatArray:
+        """``n(xi)`` (3,)."""
+        return self._array("normal_object_frame")
+
+    @property
+    def c_xi(self) -> FloatArray:
+        """``dc/dxi`` (3, 2), object frame."""
+        return self._array("c_xi")
+
+    @property
+    def dn_xi(self) -> FloatArray:
+        """``dn/dxi`` (3, 2), object frame."""
+        return self._array("dn_xi")
+
+    @property
+    def grasp_transpose(self) -> FloatArray:
+        """``G_i^T`` (6, 6)."""
+        return self._array("grasp_transpose")
+
+    @property
+    def eta_jacobian(self) -> FloatArray:
+        """``J_eta`` (6, 5)."""
+        return self._array("eta_jacobian")
+
+    @property
+    def compression_jacobian(self) -> FloatArray:
+        """``J_dl`` (6,)."""
+        return self._array("compression_jacobian")
 
 
 @dataclass(frozen=True)
@@ -231,8 +357,6 @@ class Contact:
         oo2 = oF2 - (w0 * l0 + w1 * l1 + w2 * l2)
         r0, r1, r2 = oF0 - oo0, oF1 - oo1, oF2 - oo2
 
-        G_T = np.eye(6)
-        G_T[:3, 3:] = ((0.0, r2, -r1), (-r2, 0.0, r0), (r1, -r0, 0.0))  # -S(o_F - o_o)
         # J_eta = [-J_xi, J_theta], J_xi = [R_o (c_xi + arm dn); R_o Omega], J_theta = [0; R_F H]
         (du0, du1, du2), (dv0, dv1, dv2) = g.dn
         cu0, cu1, cu2 = g.c_u
@@ -267,23 +391,22 @@ class Contact:
         nw1 = v0 * n0 + v1 * n1 + v2 * n2
         nw2 = w0 * n0 + w1 * n1 + w2 * n2
         return ContactKinematics(
-            rotation_object=np.array(Ro),
-            position_object=np.array((oo0, oo1, oo2)),
-            contact_point=np.array(
-                (
-                    oo0 + (u0 * p0 + u1 * p1 + u2 * p2),
-                    oo1 + (v0 * p0 + v1 * p1 + v2 * p2),
-                    oo2 + (w0 * p0 + w1 * p1 + w2 * p2),
-                )
+            (Ro[0], Ro[1], Ro[2]),
+            (oo0, oo1, oo2),
+            (
+                oo0 + (u0 * p0 + u1 * p1 + u2 * p2),
+                oo1 + (v0 * p0 + v1 * p1 + v2 * p2),
+                oo2 + (w0 * p0 + w1 * p1 + w2 * p2),
             ),
-            contact_normal=np.array((nw0, nw1, nw2)),
-            point_object_frame=np.array((p0, p1, p2)),
-            normal_object_frame=np.array((n0, n1, n2)),
-            c_xi=np.array(((cu0, cv0), (cu1, cv1), (cu2, cv2))),
-            dn_xi=np.array(((du0, dv0), (du1, dv1), (du2, dv2))),
-            grasp_transpose=G_T,
-            eta_jacobian=np.array(rows),
-            compression_jacobian=np.array((nw0, nw1, nw2, 0.0, 0.0, 0.0)),
+            (nw0, nw1, nw2),
+            g.point,
+            g.n,
+            g.c_u,
+            g.c_v,
+            g.dn[0],
+            g.dn[1],
+            (r0, r1, r2),
+            rows,
         )
 
     # -- initialisation from the geometry -------------------------------------------------------

@@ -18,7 +18,7 @@ import numpy as np
 from .._validate import FloatArray, as_scalar
 from ..errors import InvalidInput, UnknownFrame
 from .contact import ETA_NAMES, Contact, ContactKinematics, ContactType
-from .rotations import log3
+from .rotations import _log3_list
 from .state import SystemState
 
 if TYPE_CHECKING:
@@ -124,6 +124,7 @@ class Grasp:
         self._rows = np.array(
             [6 * r + k for r in range(len(self.active_indices)) for k in self.twist_rows], dtype=int
         )
+        self._stacked_identity = np.tile(np.eye(6), (len(self.active_indices), 1))
 
     # -- configuration changes ----------------------------------------------------------------
 
@@ -232,23 +233,29 @@ class Grasp:
         robot.update(state.q)
         kinematics, jacobians = [], []
         J = np.zeros((6 * len(self.active_indices), self.n))
-        G_T = np.zeros((6 * len(self.active_indices), 6))
+        G_T = self._stacked_identity.copy()
+        nv = robot.nv
+        oMf = robot.data.oMf
+        eta_all = state.eta
         for row, i in enumerate(self.active_indices):
             contact = self.contacts[i]
-            placement = robot.data.oMf[robot.frame_id(contact.tip)]  # read, not kept
+            placement = oMf[robot.frame_id(contact.tip)]  # read, not kept
             R_F, o_F = placement.rotation, placement.translation
             dl = float(state.compression[i])
             if not math.isfinite(dl):
                 as_scalar("compression", dl)  # raises InvalidInput
             # check_state checked eta; the robot gives finite (3, 3) and (3,) arrays
-            ck = contact._kinematics(R_F, o_F, np.array(state.eta[i], dtype=float), dl)
+            ck = contact._kinematics(R_F, o_F, np.array(eta_all[i], dtype=float), dl)
             J_F = robot.frame_jacobian(contact.tip)
-            block = slice(6 * row, 6 * row + 6)
-            J[block, : robot.nv] = J_F
+            top = 6 * row
+            J[top : top + 6, :nv] = J_F
             start = self.eta_offsets[i]
-            free = self._free_columns[i]
-            J[block, start : start + free.size] = ck.eta_jacobian[:, free]
-            G_T[block] = ck.grasp_transpose
+            free = contact.free
+            J[top : top + 6, start : start + len(free)] = [
+                [r[k] for k in free] for r in ck._eta_rows
+            ]  # the free columns of J_eta
+            r0, r1, r2 = ck._lever
+            G_T[top : top + 3, 3:] = ((0.0, r2, -r1), (-r2, 0.0, r0), (r1, -r0, 0.0))
             kinematics.append(ck)
             jacobians.append(J_F)
         result = GraspKinematics(tuple(kinematics), tuple(jacobians), J, G_T)
@@ -265,11 +272,14 @@ class Grasp:
         if cached is not None and cached[0] is self:
             return cached[1].copy()
         gk = self.evaluate(state)
-        errors = []
+        errors: list[float] = []
+        d0, d1, d2 = state.object_position.tolist()
+        R_d = state.object_rotation
         for ck in gk.contacts:
-            errors.append(state.object_position - ck.position_object)
-            errors.append(log3(state.object_rotation @ ck.rotation_object.T))
-        result = np.concatenate(errors) if errors else np.zeros(0)
+            o0, o1, o2 = ck._position
+            errors += (d0 - o0, d1 - o1, d2 - o2)
+            errors += _log3_list(R_d @ ck.rotation_object.T)
+        result = np.array(errors, dtype=float)
         state.cache["object_pose_errors"] = (self, result)
         return result.copy()
 
@@ -349,8 +359,8 @@ class Grasp:
         J_m = [[0.0] * self.n for _ in range(3)]
         for r, i in enumerate(self.active_indices):
             ck = gk.contacts[r]
-            c0, c1, c2 = ck.point_object_frame.tolist()
-            n0, n1, n2 = ck.normal_object_frame.tolist()
+            c0, c1, c2 = ck._c
+            n0, n1, n2 = ck._n
             f0, f1, f2 = f0 + n0, f1 + n1, f2 + n2
             m0 += c1 * n2 - c2 * n1
             m1 += c2 * n0 - c0 * n2
@@ -359,12 +369,12 @@ class Grasp:
             free = self.contacts[i].free
             if not any(k < 2 for k in free):
                 continue
-            dn, dc = ck.dn_xi.tolist(), ck.c_xi.tolist()
+            dn, dc = (ck._dn_u, ck._dn_v), (ck._c_u, ck._c_v)  # columns of dn/dxi, dc/dxi
             for j, k in enumerate(free):
                 if k < 2:
                     col = start + j
-                    d0, d1, d2 = dn[0][k], dn[1][k], dn[2][k]
-                    e0, e1, e2 = dc[0][k], dc[1][k], dc[2][k]
+                    d0, d1, d2 = dn[k]
+                    e0, e1, e2 = dc[k]
                     J_f[0][col], J_f[1][col], J_f[2][col] = d0, d1, d2
                     # c x dn - n x dc
                     J_m[0][col] = (c1 * d2 - c2 * d1) - (n1 * e2 - n2 * e1)

@@ -89,18 +89,24 @@ def _unwrap_near(angles: FloatArray, near: FloatArray) -> FloatArray:
 
 def log3(R: FloatArray) -> FloatArray:
     """Rotation vector (axis times angle) of ``R``, angle in ``[0, pi]``."""
+    return np.array(_log3_list(R))
+
+
+def _log3_list(R: FloatArray) -> list[float]:
+    """:func:`log3` as a list of floats (internal)."""
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).tolist()
     cos_angle = min(max((r00 + r11 + r22 - 1.0) / 2.0, -1.0), 1.0)
     angle = math.acos(cos_angle)
-    vee = np.array([r21 - r12, r02 - r20, r10 - r01])
+    v0, v1, v2 = r21 - r12, r02 - r20, r10 - r01
     if angle < 1e-6:
-        return 0.5 * vee
+        return [0.5 * v0, 0.5 * v1, 0.5 * v2]
     if math.pi - angle < 1e-6:  # near pi: the axis from the symmetric part
-        B = (R + np.eye(3)) / 2.0
+        B = (np.asarray(R, dtype=float) + np.eye(3)) / 2.0
         k = int(np.argmax(np.diag(B)))
         axis = B[:, k] / math.sqrt(max(B[k, k], 1e-300))
-        return angle * axis
-    return angle / (2.0 * math.sin(angle)) * vee
+        return (angle * axis).tolist()
+    scale = angle / (2.0 * math.sin(angle))
+    return [scale * v0, scale * v1, scale * v2]
 
 
 def quaternion_from_matrix(R: FloatArray) -> FloatArray:

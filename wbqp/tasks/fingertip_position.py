@@ -10,7 +10,7 @@ from numpy.typing import ArrayLike
 from .._validate import as_vector
 from ..model.grasp import Grasp
 from ..model.state import SystemState
-from .base import FloatArray, Task
+from .base import FloatArray, Task, TaskRows
 
 
 class FingertipPositionTask(Task):
@@ -52,3 +52,22 @@ class FingertipPositionTask(Task):
         J = np.zeros((len(self.rows), grasp.n))
         J[:, : grasp.robot.nv] = grasp.robot.frame_jacobian(self.tip)[self.rows]
         return J
+
+    def compute_rows(self, grasp: Grasp, state: SystemState) -> TaskRows:
+        """``J q~dot = K (p_target - p_tip)``, kept rows (the base rows, on floats)."""
+        if type(self).compute_error is not FingertipPositionTask.compute_error or (
+            type(self).compute_jacobian is not FingertipPositionTask.compute_jacobian
+            or type(self).feedforward is not Task.feedforward
+        ):
+            return super().compute_rows(grasp, state)  # a subclass changed the formulas
+        robot = grasp.robot
+        robot.update(state.q)
+        position = robot.data.oMf[robot.frame_id(self.tip)].translation.tolist()
+        target = self.target.tolist()
+        gain = self.gain
+        rows = self.rows
+        # the float operations of gain * (target - position)[rows]
+        values = np.array([gain * (target[r] - position[r]) for r in rows], dtype=float)
+        J = np.zeros((len(rows), grasp.n))
+        J[:, : robot.nv] = robot.frame_jacobian(self.tip)[rows]
+        return TaskRows(J, values, values)

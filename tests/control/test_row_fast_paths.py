@@ -1,0 +1,125 @@
+"""Fast paths of the tick's rows against the array formulas they replace (exact equality)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from wbqp.constraints import ContactSpeed
+from wbqp.control import Controller
+from wbqp.control.exchange import build_stack
+from wbqp.model.case_study import case_grasp, case_start_configuration
+from wbqp.model.rotations import _log3_list, log3
+from wbqp.scenario import load_scenario
+from wbqp.tasks.base import Task
+from wbqp.tasks.fingertip_position import FingertipPositionTask
+
+
+def reference_log3(R):
+    """The original ``log3`` on arrays."""
+    cos_angle = min(max((np.trace(R) - 1.0) / 2.0, -1.0), 1.0)
+    angle = math.acos(cos_angle)
+    vee = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if angle < 1e-6:
+        return 0.5 * vee
+    if math.pi - angle < 1e-6:
+        B = (R + np.eye(3)) / 2.0
+        k = int(np.argmax(np.diag(B)))
+        return angle * B[:, k] / math.sqrt(max(B[k, k], 1e-300))
+    return angle / (2.0 * math.sin(angle)) * vee
+
+
+@pytest.fixture(scope="module")
+def states(planar_robot):
+    """States along the exchange's first ticks (sliding and fixed contacts)."""
+    grasp = case_grasp(planar_robot, holding=("tip_1", "tip_2"), sliding=("tip_3", "tip_4"))
+    stack = build_stack(load_scenario("object_exchange"), planar_robot)
+    ctrl = Controller(grasp, stack, solver="hqp", integrator="euler")
+    ctrl.reset(case_start_configuration(), forces=[2.0, 2.0, 0.05, 0.05])
+    out = []
+    for k in range(30):
+        ctrl.step()
+        if k % 6 == 0:
+            out.append((ctrl.grasp, ctrl.stack, ctrl.state.replace()))
+    return out
+
+
+def test_log3_matches_the_array_formula():
+    rng = np.random.default_rng(0)
+    from wbqp.model.rotations import rot_x, rot_y, rot_z
+
+    for _ in range(200):
+        a, b, c = rng.uniform(-math.pi, math.pi, 3)
+        R = rot_x(a) @ rot_y(b) @ rot_z(c)
+        np.testing.assert_array_equal(log3(R), reference_log3(R))
+        assert _log3_list(R) == reference_log3(R).tolist()
+    for R in (np.eye(3), rot_z(1e-8), rot_x(math.pi), rot_y(math.pi - 1e-8)):
+        np.testing.assert_array_equal(log3(R), reference_log3(R))
+
+
+def test_grasp_jacobian_and_errors_match_the_contact_arrays(states):
+    for grasp, _, state in states:
+        gk = grasp.evaluate(state)
+        nv = grasp.robot.nv
+        J = np.zeros((6 * len(grasp.active_indices), grasp.n))
+        G_T = np.zeros((6 * len(grasp.active_indices), 6))
+        errors = []
+        for row, i in enumerate(grasp.active_indices):
+            ck = gk.contacts[row]
+            block = slice(6 * row, 6 * row + 6)
+            J[block, :nv] = gk.fingertip_jacobians[row]
+            start = grasp.eta_offsets[i]
+            free = list(grasp.contacts[i].free)
+            J[block, start : start + len(free)] = ck.eta_jacobian[:, free]
+            G_T[block] = ck.grasp_transpose
+            errors.append(state.object_position - ck.position_object)
+            errors.append(reference_log3(state.object_rotation @ ck.rotation_object.T))
+        np.testing.assert_array_equal(gk.jacobian, J)
+        np.testing.assert_array_equal(gk.grasp_transpose, G_T)
+        np.testing.assert_array_equal(grasp.object_pose_errors(state), np.concatenate(errors))
+
+
+def reference_contact_speed(constraint, grasp, state):
+    """The original ``ContactSpeed.compute_rows`` (SurfacePoint arrays)."""
+    columns = constraint._columns(grasp)
+    A = np.zeros((len(columns), grasp.n))
+    A[np.arange(len(columns)), columns] = 1.0
+    bounds = [np.full(len(columns), constraint.max_speed)]
+    blocks = [A]
+    for i in grasp.active_indices:
+        contact = grasp.contacts[i]
+        free_xi = [(j, k) for j, k in enumerate(contact.free) if k < 2]
+        if not free_xi:
+            continue
+        omega = contact.surface.evaluate(state.eta[i, :2]).frame_angular_jacobian
+        rows = np.zeros((3, grasp.n))
+        for j, k in free_xi:
+            rows[:, grasp.eta_offsets[i] + j] = omega[:, k]
+        keep = np.abs(rows).max(axis=1) > 1e-12
+        blocks.append(rows[keep])
+        bounds.append(np.full(int(keep.sum()), constraint.max_turn_rate))
+    bound = np.concatenate(bounds)
+    return np.vstack(blocks), -bound, bound
+
+
+def test_contact_speed_rows_match_the_array_formulas(states):
+    for grasp, _, state in states:
+        for constraint in (ContactSpeed(), ContactSpeed(0.02, 0.3)):
+            rows = constraint.compute_rows(grasp, state, 0.002)
+            A, lo, up = reference_contact_speed(constraint, grasp, state)
+            np.testing.assert_array_equal(rows.A, A)
+            np.testing.assert_array_equal(rows.lower, lo)
+            np.testing.assert_array_equal(rows.upper, up)
+        plain = ContactSpeed(max_turn_rate=None).compute_rows(grasp, state, 0.002)
+        assert plain.A.shape[0] == len(ContactSpeed()._columns(grasp))
+
+
+def test_fingertip_rows_match_the_base_formula(states):
+    for grasp, _, state in states:
+        for rows in ((0, 1), (0, 1, 2), (2,)):
+            task = FingertipPositionTask("tip_3", [0.01, -0.02, 0.03], gain=7.0, rows=rows)
+            fast = task.compute_rows(grasp, state)
+            reference = Task.compute_rows(task, grasp, state)
+            np.testing.assert_array_equal(fast.A, reference.A)
+            np.testing.assert_array_equal(fast.lower, reference.lower)
+            np.testing.assert_array_equal(fast.upper, reference.upper)
