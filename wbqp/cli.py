@@ -10,6 +10,8 @@ import numpy as np
 
 from .errors import WbqpError
 
+PLANT_NAMES = ("bullet", "kinematic")  # wbqp.plants.PLANTS, without importing the plants
+
 
 def _model(args: argparse.Namespace) -> int:
     from .model.robot import Robot
@@ -51,19 +53,23 @@ def _scenarios(args: argparse.Namespace) -> int:
 
 def _run(args: argparse.Namespace) -> int:
     from .control import Controller
-    from .plants import KinematicPlant
     from .scenario import load_scenario
     from .simulation import simulate
     from .summary import format_summary, summarize
 
     scenario = load_scenario(args.scenario)
-    if args.plant != "kinematic":
+    if args.plant not in PLANT_NAMES:
         from .errors import UnknownPlant
 
-        raise UnknownPlant(args.plant, ["kinematic"])
+        raise UnknownPlant(args.plant, PLANT_NAMES)
     controller = Controller.from_scenario(scenario, solver=args.solver, backend=args.backend)
     progress = False if args.quiet else None
-    plant = KinematicPlant(scenario)
+    from .plants import make_plant
+
+    plant = make_plant(args.plant, scenario)
+    if args.plant != "kinematic":
+        # the controller's exact start (after its start-up contact solve), not start_q
+        plant.reset(controller.state.q)  # type: ignore[union-attr]
     viewer = None
     if args.view:
         from .viewer import Viewer
@@ -81,6 +87,13 @@ def _run(args: argparse.Namespace) -> int:
     finally:
         if viewer is not None:
             viewer.close()
+        close = getattr(plant, "close", None)
+        if close is not None:
+            close()
+    error = record.meta.get("error")
+    if error is not None and len(record) == 0:
+        print(f"wbqp: error: {error['type']}: {error['message']}", file=sys.stderr)
+        return 2
     if args.out:
         print(f"record written to {record.save(args.out)}")
     if args.plots:
@@ -91,7 +104,16 @@ def _run(args: argparse.Namespace) -> int:
     title = f"{scenario.name}: {args.solver}" + (
         f" ({args.backend})" if args.solver == "hqp" else ""
     )
+    if args.plant != "kinematic":
+        title += f" on {args.plant}"
     print(format_summary(summarize(record), title))
+    if error is not None:
+        print(
+            f"wbqp: error: {error['type']} at t = {error['time']:.4f} s: {error['message']} "
+            f"(record kept up to t = {record['t'][-1]:.4f} s)",
+            file=sys.stderr,
+        )
+        return 2
     return 0
 
 
@@ -127,7 +149,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("scenario", help="bundled scenario name or path to a .toml file")
     run.add_argument("--solver", choices=("hqp", "projection"), default="hqp")
     run.add_argument("--backend", default="proxqp", help="QP backend of the hierarchy")
-    run.add_argument("--plant", default="kinematic", help="plant (kinematic)")
+    run.add_argument(
+        "--plant", default="kinematic", help="plant: kinematic (ideal) or bullet (PyBullet)"
+    )
     run.add_argument("--duration", type=float, default=None, help="seconds (default: scenario)")
     run.add_argument("--out", help="write the run record (.npz)")
     run.add_argument("--plots", help="write the paper's figures 5-9 (PNG) to this directory")

@@ -4,7 +4,10 @@ A scenario names the robot and its start, the object, the pads, the task gains, 
 constraint thresholds, the parameters of the paper's projection law and the phase times.
 Files are parsed with :mod:`tomllib` (no code is evaluated) and validated against a schema:
 an unknown key, a wrong type or a missing field raises :class:`~wbqp.errors.ScenarioError`
-naming the file and the key.
+naming the file and the key. The sections of :data:`SCHEMA` are required, key by key; those
+of :data:`OPTIONAL_SCHEMA` (stage-2 gains, PyBullet plant) may be left out, in whole or in
+part: the keys present are validated the same way, the missing ones take the defaults listed
+there, and unknown keys are still rejected.
 """
 
 from __future__ import annotations
@@ -96,6 +99,32 @@ SCHEMA: dict[str, dict[str, Any]] = {
 }
 """Every section and key a scenario file must have, with its type (or allowed values)."""
 
+OPTIONAL_SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
+    # stage 2 (wbqp.control.force.ForceGains, eq. 13): used by the PyBullet plant
+    "force_control": {
+        "position": (Number, 200.0),  # k_P, fingertip position stiffness, N/m
+        "force": (Number, 0.5),  # k_F, proportional normal-force gain
+        "integral": (Number, 40.0),  # k_I, integral normal-force gain, 1/s
+        "damping": (Number, 0.01),  # k_d, finger joint damping, N m s/rad
+        "integral_limit": (Number, 5.0),  # bound on |k_I int df_n|, N
+        "arm_stiffness": (Number, 1600.0),  # arm computed torque, 1/s^2
+        "arm_damping": (Number, 80.0),  # 1/s
+        "arm_force_feedforward": (bool, True),  # J_a^T of the fingers' force terms
+    },
+    # the PyBullet plant (wbqp.plants.bullet.BulletPlant)
+    "bullet": {
+        "substeps": (int, 8),  # physics steps per control tick (dt / substeps <= 0.25 ms)
+        "friction_holding": (Number, 0.5),  # pad Coulomb coefficient of fixed contacts
+        "friction_sliding": (Number, 0.0),  # ... of sliding (and inactive) contacts
+        "friction_velocity": (Number, 5e-3),  # m/s, tanh regularisation (1e-3 chatters)
+        "force_noise": (Number, 0.0),  # N, standard deviation of the sensors' noise
+        "force_bias": (Number, 0.0),  # N, bias of the force sensors
+        "seed": (int, 0),  # of the sensor noise
+        "grasp_force_planner": (bool, False),  # holding tips' forces from the planner
+    },
+}
+"""Sections a scenario file may have: ``{section: {key: (type, default)}}``."""
+
 
 @dataclass(frozen=True)
 class Scenario:
@@ -104,7 +133,8 @@ class Scenario:
     Attributes:
         name: The scenario's name.
         path: The file it was read from.
-        data: ``{section: {key: value}}`` exactly as in the file (validated).
+        data: ``{section: {key: value}}`` as in the file (validated), every section of
+            :data:`OPTIONAL_SCHEMA` present with its missing keys at their defaults.
     """
 
     name: str
@@ -170,13 +200,18 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from exc
     _validate(path, data)
+    data = dict(data)
+    for section, keys in OPTIONAL_SCHEMA.items():
+        given = data.get(section, {})
+        data[section] = {key: given.get(key, default) for key, (_, default) in keys.items()}
     return Scenario(str(data["scenario"]["name"]), path, data)
 
 
 def _validate(path: Path, data: Mapping[str, Any]) -> None:
+    known = [*SCHEMA, *OPTIONAL_SCHEMA]
     for section in data:
-        if section not in SCHEMA:
-            raise ScenarioError(f"{path}: unknown section [{section}] (known: {', '.join(SCHEMA)})")
+        if section not in known:
+            raise ScenarioError(f"{path}: unknown section [{section}] (known: {', '.join(known)})")
     for section, keys in SCHEMA.items():
         if section not in data:
             raise ScenarioError(f"{path}: missing section [{section}]")
@@ -192,7 +227,18 @@ def _validate(path: Path, data: Mapping[str, Any]) -> None:
             if key not in values:
                 raise ScenarioError(f"{path}: missing key {section}.{key}")
             _check_value(path, f"{section}.{key}", values[key], kind)
+    for section, optional in OPTIONAL_SCHEMA.items():
+        values = data.get(section, {})
+        if not isinstance(values, dict):
+            raise ScenarioError(f"{path}: [{section}] must be a table")
+        for key in values:
+            if key not in optional:
+                raise ScenarioError(
+                    f"{path}: unknown key {section}.{key} (known: {', '.join(optional)})"
+                )
+            _check_value(path, f"{section}.{key}", values[key], optional[key][0])
     _check_lengths(path, data)
+    _check_optional_ranges(path, data)
 
 
 def _check_value(path: Path, key: str, value: Any, kind: Any) -> None:
@@ -204,8 +250,11 @@ def _check_value(path: Path, key: str, value: Any, kind: Any) -> None:
         if isinstance(value, bool) or not isinstance(value, Number) or not math.isfinite(value):
             raise ScenarioError(f"{path}: {key} must be a finite number, got {value!r}")
         return
+    if kind is int and isinstance(value, bool):
+        raise ScenarioError(f"{path}: {key} must be an int, got {value!r}")
     if not isinstance(value, kind):
-        raise ScenarioError(f"{path}: {key} must be a {kind.__name__}, got {value!r}")
+        article = "an" if kind.__name__[0] in "aeiou" else "a"
+        raise ScenarioError(f"{path}: {key} must be {article} {kind.__name__}, got {value!r}")
     if kind is list and not all(isinstance(v, Number) and not isinstance(v, bool) for v in value):
         raise ScenarioError(f"{path}: {key} must be a list of numbers, got {value!r}")
 
@@ -240,4 +289,26 @@ def _check_lengths(path: Path, data: Mapping[str, Any]) -> None:
             f"{path}: phases must satisfy 0 < approach_end < reconfigure_end < duration, got "
             f"{phases['approach_end']}, {phases['reconfigure_end']}, "
             f"{data['scenario']['duration']}"
+        )
+
+
+def _check_optional_ranges(path: Path, data: Mapping[str, Any]) -> None:
+    gains = data.get("force_control", {})
+    for key, value in gains.items():
+        if OPTIONAL_SCHEMA["force_control"][key][0] is Number and value < 0:
+            raise ScenarioError(f"{path}: force_control.{key} must be >= 0, got {value!r}")
+    bullet = data.get("bullet", {})
+    lower = {
+        "substeps": (1, ">= 1"),
+        "friction_holding": (0, ">= 0"),
+        "friction_sliding": (0, ">= 0"),
+        "force_noise": (0, ">= 0"),
+        "seed": (0, ">= 0"),
+    }
+    for key, (bound, text) in lower.items():
+        if key in bullet and bullet[key] < bound:
+            raise ScenarioError(f"{path}: bullet.{key} must be {text}, got {bullet[key]!r}")
+    if "friction_velocity" in bullet and bullet["friction_velocity"] <= 0:
+        raise ScenarioError(
+            f"{path}: bullet.friction_velocity must be > 0, got {bullet['friction_velocity']!r}"
         )

@@ -13,6 +13,7 @@ import numpy as np
 from ._validate import as_scalar
 from .constraints import JointLimits, ObjectClearance
 from .control.clik import Command, Controller
+from .errors import WbqpError
 from .model.rotations import matrix_from_quaternion, quaternion_from_matrix
 from .plants.kinematic import Measurement
 from .record import Record
@@ -57,7 +58,15 @@ def simulate(
     """Run the closed loop and record every tick.
 
     Before each tick the controller's phase supervisor (``controller.phases``, set by
-    :meth:`Controller.from_scenario`) and ``on_tick`` run.
+    :meth:`Controller.from_scenario`) and ``on_tick`` run; a plant with a ``sync(controller)``
+    method (:class:`~wbqp.plants.BulletPlant`: friction and holding tips from the grasp) is
+    synced after stage 1's step, before it applies the command.
+
+    If the plant raises a :class:`~wbqp.errors.WbqpError` mid-run (e.g.
+    :class:`~wbqp.errors.SimulationDiverged`), the run stops there: the record keeps every
+    tick up to the last good one, and ``record.meta["error"]`` holds
+    ``{"type", "message", "time"}`` of the failure (``time``: the end of the failed tick).
+    Errors of the controller itself still propagate.
 
     Args:
         scenario: The :class:`~wbqp.scenario.Scenario` (for the record's metadata), or None.
@@ -70,7 +79,7 @@ def simulate(
             fields), e.g. a live viewer.
 
     Returns:
-        The :class:`Record` of the run.
+        The :class:`Record` of the run (partial, with ``meta["error"]``, if the plant failed).
     """
     if duration is None:
         if scenario is None:
@@ -98,6 +107,7 @@ def simulate(
 
         iterator = tqdm(iterator, desc=f"{controller.solver} run", unit="tick", leave=False)
     solver_events: list[tuple[float, str]] = []
+    sync = getattr(plant, "sync", None)
     for _ in iterator:
         t = controller.state.time
         if controller.phases is not None:
@@ -106,11 +116,24 @@ def simulate(
             on_tick(t, controller)
         command = controller.step()
         solver_events.extend((command.time, e) for e in command.diagnostics.events)
-        plant.apply(command)
-        row = observer.row(command, plant.measure())
+        try:
+            if sync is not None:
+                sync(controller)
+            plant.apply(command)
+            measured = plant.measure()
+        except WbqpError as exc:
+            record.meta["error"] = {
+                "type": type(exc).__name__,
+                "message": str(exc),
+                "time": command.time,
+            }
+            break
+        row = observer.row(command, measured)
         record.append(**row)
         if on_record is not None:
             on_record(row)
+    if show:
+        iterator.close()
     record.meta["solver_events"] = solver_events
     if controller.phases is not None:
         record.meta["events"] = [(e.time, e.what) for e in controller.phases.events]

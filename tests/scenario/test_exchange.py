@@ -76,8 +76,8 @@ def test_cli_run_writes_record_and_figures(tmp_path, capsys):
 def test_cli_errors_are_reported(capsys):
     assert main(["run", "object_swap", "--quiet"]) == 2
     assert "UnknownScenario" in capsys.readouterr().err
-    assert main(["run", "object_exchange", "--plant", "bullet", "--quiet"]) == 2
-    assert "unknown plant 'bullet'" in capsys.readouterr().err
+    assert main(["run", "object_exchange", "--plant", "mujoco", "--quiet"]) == 2
+    assert "unknown plant 'mujoco' (known: bullet, kinematic)" in capsys.readouterr().err
 
 
 def test_cli_lists_scenarios(capsys):

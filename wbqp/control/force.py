@@ -22,6 +22,10 @@ loads the fingers are asked to produce.
 
 The controller is plain numpy/Pinocchio; a plant (``wbqp.plants.bullet``) calls it at its
 own rate with the measured state, forces and contact normals.
+
+:class:`GraspForcePlanner` chooses, each tick, the desired normal forces of the holding tips
+so that with the measured forces of the other tips the net planar wrench on the object is
+zero (a small ProxSuite QP with a minimum normal force).
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ from .._validate import FloatArray, as_scalar, as_vector
 from ..errors import InvalidInput
 from ..model.robot import Robot
 
-__all__ = ["ForceGains", "ParallelForceController", "TipKinematics"]
+__all__ = ["ForceGains", "GraspForcePlanner", "ParallelForceController", "TipKinematics"]
 
 
 @dataclass(frozen=True)
@@ -281,3 +285,170 @@ class ParallelForceController:
             g.arm_stiffness * (q_ref[arm] - q[arm]) + g.arm_damping * (qdot_ref[arm] - qdot[arm])
         )
         return tau + pin.computeGeneralizedGravity(model, data, q)
+
+
+class GraspForcePlanner:
+    """Desired normal forces of the holding tips for zero net planar wrench on the object.
+
+    The force a tip exerts on the object is ``-f_i n_i`` (``n_i`` the outward normal) at
+    the contact point ``p_i``. In the object frame (origin ``o``, yaw ``psi``) its planar
+    wrench is ``w_i f_i`` with ``w_i = -(n_x, n_y, (r_x n_y - r_y n_x) / s)``,
+    ``r = R^T (p_i - o)`` and ``s`` the moment scale (rows fx, fy, mz / s: all O(1)). With
+    ``W_h`` the columns of the holding tips and ``w_o = sum w_j f_j`` over the measured
+    forces of the other tips, each call solves
+
+    ``min_f |W_h f + w_o|^2 + lambda |f - f_nominal|^2   s.t.   f >= f_min``
+
+    with ProxSuite's dense ProxQP (box constraints): one QP object, rebuilt only when the
+    number of holding tips changes, warm-started from the previous solution. Then
+    ``refinements`` proximal passes solve it again with ``f_nominal`` replaced by the last
+    solution: the wrench that ``lambda`` leaves shrinks by ``lambda / sigma^2`` per pass
+    while the component of ``f`` that does not change the wrench (the squeeze of antipodal
+    tips) stays the nominal one. When some ``f >= f_min`` zeroes the net wrench the result
+    does so (to ~1e-9 with the defaults), nearest the nominal forces.
+    Otherwise the result is the least-squares wrench within the bounds (e.g. a force along
+    the object's x that tips with normals along y cannot balance: friction must).
+
+    Args:
+        min_force: ``f_min`` (N), lower bound of every holding tip's normal force.
+        regularization: ``lambda`` (dimensionless, on the wrench rows' scale).
+        moment_scale: ``s`` (m), scale of the moment row.
+        refinements: Proximal passes after the first solve.
+
+    Raises:
+        InvalidInput: for a negative or non-finite parameter, or a non-positive scale.
+    """
+
+    def __init__(
+        self,
+        min_force: float = 0.1,
+        regularization: float = 1e-6,
+        moment_scale: float = 0.05,
+        refinements: int = 1,
+    ):
+        self.min_force = as_scalar("min_force", min_force, nonnegative=True)
+        self.regularization = as_scalar("regularization", regularization, positive=True)
+        self.moment_scale = as_scalar("moment_scale", moment_scale, positive=True)
+        if isinstance(refinements, bool) or not isinstance(refinements, int) or refinements < 0:
+            raise InvalidInput(f"refinements must be an int >= 0, got {refinements!r}")
+        self.refinements = refinements
+        self._qp: Any = None
+        self._n = -1
+        self.iterations = 0
+        """ProxQP iterations of the last :meth:`plan` (all passes)."""
+
+    def wrench_matrix(
+        self,
+        points: ArrayLike,
+        normals: ArrayLike,
+        object_position: ArrayLike = (0.0, 0.0, 0.0),
+        object_yaw: float = 0.0,
+    ) -> FloatArray:
+        """``W`` (3, N): the object-frame planar wrench (fx, fy, mz / s) per newton of each tip."""
+        p = np.asarray(points, dtype=float).reshape(-1, 3)
+        n = np.asarray(normals, dtype=float).reshape(-1, 3)
+        o = as_vector("object_position", object_position, 3)
+        c, s = np.cos(float(object_yaw)), np.sin(float(object_yaw))
+        R2 = np.array([[c, -s], [s, c]])
+        r = (p[:, :2] - o[:2]) @ R2  # R^T (p - o), row-wise
+        nl = n[:, :2] @ R2
+        moment = (r[:, 0] * nl[:, 1] - r[:, 1] * nl[:, 0]) / self.moment_scale
+        return -np.vstack([nl[:, 0], nl[:, 1], moment])
+
+    def net_wrench(
+        self,
+        points: ArrayLike,
+        normals: ArrayLike,
+        forces: ArrayLike,
+        object_position: ArrayLike = (0.0, 0.0, 0.0),
+        object_yaw: float = 0.0,
+    ) -> FloatArray:
+        """Net planar wrench (fx, fy, mz / s) of normal forces on the object (object frame)."""
+        W = self.wrench_matrix(points, normals, object_position, object_yaw)
+        return W @ np.asarray(forces, dtype=float).reshape(W.shape[1])
+
+    def plan(
+        self,
+        points: ArrayLike,
+        normals: ArrayLike,
+        measured: ArrayLike,
+        nominal: ArrayLike,
+        holding: ArrayLike,
+        active: ArrayLike | None = None,
+        object_position: ArrayLike = (0.0, 0.0, 0.0),
+        object_yaw: float = 0.0,
+    ) -> FloatArray:
+        """Desired normal forces (N,): the holding tips' from the QP, the others' nominal.
+
+        Args:
+            points: Contact points (N, 3), world frame (m); ignored where not active.
+            normals: Outward unit normals of the object there (N, 3).
+            measured: Measured normal forces (N,) (N), used for the non-holding tips.
+            nominal: Nominal desired forces (N,) (N): the regularisation target of the
+                holding tips, passed through for the others.
+            holding: Which tips' forces are chosen (N,) bool.
+            active: Which tips touch (default all); inactive ones contribute nothing.
+            object_position: Object position (3,) (m): the origin of the wrench's frame.
+            object_yaw: Object yaw (rad): the orientation of the wrench's frame.
+
+        Returns:
+            The desired forces; the nominal ones unchanged when no tip is holding.
+
+        Raises:
+            InvalidInput: for inconsistent shapes or non-finite values.
+        """
+        f_nom = as_vector("nominal", nominal)
+        size = f_nom.size
+        f_meas = as_vector("measured", measured, size)
+        hold = np.asarray(holding, dtype=bool).reshape(size)
+        on = np.ones(size, dtype=bool) if active is None else np.asarray(active, bool).reshape(size)
+        hold = hold & on
+        others = on & ~hold
+        out = f_nom.copy()
+        k = int(hold.sum())
+        if k == 0:
+            return out
+        p = np.asarray(points, dtype=float).reshape(size, 3)
+        n = np.asarray(normals, dtype=float).reshape(size, 3)
+        if not (np.isfinite(p[on]).all() and np.isfinite(n[on]).all()):
+            raise InvalidInput("contact points and normals of active tips must be finite")
+        W = self.wrench_matrix(np.where(on[:, None], p, 0.0), np.where(on[:, None], n, 0.0),
+                               object_position, object_yaw)  # fmt: skip
+        W_h = W[:, hold]
+        w_o = W[:, others] @ f_meas[others]
+        lam = self.regularization
+        H = 2.0 * (W_h.T @ W_h + lam * np.eye(k))
+        lower = np.full(k, self.min_force)
+        target = f_nom[hold]
+        iterations = 0
+        for _ in range(1 + self.refinements):
+            x = self._solve(H, 2.0 * (W_h.T @ w_o - lam * target), lower)
+            iterations += int(self._qp.results.info.iter)
+            target = x  # proximal pass: the wrench left by lambda shrinks by lambda / sigma^2
+        self.iterations = iterations
+        out[hold] = np.maximum(x, self.min_force)
+        return out
+
+    def _solve(self, H: FloatArray, g: FloatArray, lower: FloatArray) -> FloatArray:
+        from proxsuite import proxqp
+
+        k = g.size
+        upper = np.full(k, 1e20)
+        if self._qp is None or self._n != k:
+            qp = proxqp.dense.QP(k, 0, 0, True)  # box constraints only
+            qp.settings.eps_abs = 1e-12
+            qp.settings.eps_rel = 0.0
+            qp.settings.verbose = False
+            none, empty = np.zeros((0, k)), np.zeros(0)
+            qp.init(H, g, none, empty, none, empty, empty, lower, upper)
+            qp.solve()
+            # warm start from the next solve on (asking for it before the first one crashes)
+            qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+            self._qp, self._n = qp, k
+        else:
+            self._qp.update(H=H, g=g, l_box=lower, u_box=upper)
+            self._qp.solve()
+        x = np.asarray(self._qp.results.x, dtype=float).copy()
+        if not np.isfinite(x).all():  # pragma: no cover - ProxQP on a convex box QP
+            raise InvalidInput("the grasp force planner produced a non-finite solution")
+        return x

@@ -34,7 +34,7 @@ import math
 import os
 import tempfile
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -42,13 +42,13 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .._validate import FloatArray, as_scalar, as_vector
-from ..control.force import ForceGains, ParallelForceController
+from ..control.force import ForceGains, GraspForcePlanner, ParallelForceController
 from ..errors import InvalidInput, ModelFileError, SimulationDiverged, UnknownPlant
 from ..model.robot import Robot
 from ..model.surfaces import RoundedRectangle, Surface
 from .kinematic import KinematicPlant, Measurement
 
-__all__ = ["PLANTS", "BulletPlant", "PadContact", "PadModel", "make_plant"]
+__all__ = ["PLANTS", "BulletPlant", "PadContact", "PadModel", "bullet_options", "make_plant"]
 
 PLANTS = ("kinematic", "bullet")
 """The plant names :func:`make_plant` knows."""
@@ -120,13 +120,49 @@ class PadContact:
     in_contact: bool
 
 
+def bullet_options(scenario: Any) -> dict[str, Any]:
+    """Keyword arguments of :class:`BulletPlant` from a scenario's optional sections.
+
+    ``[force_control]`` gives the stage-2 :class:`~wbqp.control.force.ForceGains`,
+    ``[bullet]`` the substeps, friction (``friction_holding`` for tips 1, 2 that hold at the
+    start, ``friction_sliding`` for the others; :meth:`BulletPlant.sync` switches them with
+    the contact types), sensor noise, bias and seed, and whether the
+    :class:`~wbqp.control.force.GraspForcePlanner` runs. Missing keys take the defaults of
+    :data:`wbqp.scenario.OPTIONAL_SCHEMA` (also for a scenario built by hand without them).
+    """
+    from ..scenario import OPTIONAL_SCHEMA
+
+    data = getattr(scenario, "data", scenario)
+
+    def section(name: str) -> dict[str, Any]:
+        given = data.get(name, {}) if hasattr(data, "get") else {}
+        return {k: given.get(k, default) for k, (_, default) in OPTIONAL_SCHEMA[name].items()}
+
+    b = section("bullet")
+    friction = (b["friction_holding"],) * 2 + (b["friction_sliding"],) * 2
+    return {
+        "substeps": int(b["substeps"]),
+        "gains": ForceGains.from_mapping(section("force_control")),
+        "friction": friction,
+        "friction_holding": float(b["friction_holding"]),
+        "friction_sliding": float(b["friction_sliding"]),
+        "friction_velocity": float(b["friction_velocity"]),
+        "force_noise": float(b["force_noise"]),
+        "force_bias": float(b["force_bias"]),
+        "seed": int(b["seed"]),
+        "grasp_force_planner": GraspForcePlanner() if b["grasp_force_planner"] else None,
+    }
+
+
 def make_plant(name: str, scenario: Any, **options: Any) -> KinematicPlant | BulletPlant:
     """Build a plant by name for a scenario.
 
     Args:
         name: ``"kinematic"`` or ``"bullet"``.
         scenario: A loaded :class:`~wbqp.scenario.Scenario`.
-        **options: Keyword arguments of :class:`BulletPlant` (``"bullet"`` only).
+        **options: Keyword arguments of :class:`BulletPlant` (``"bullet"`` only); they
+            override those of the scenario's ``[bullet]`` and ``[force_control]`` sections
+            (:func:`bullet_options`).
 
     Raises:
         UnknownPlant: for any other name (the message lists the known ones).
@@ -136,7 +172,7 @@ def make_plant(name: str, scenario: Any, **options: Any) -> KinematicPlant | Bul
             raise InvalidInput(f"the kinematic plant takes no options, got {sorted(options)}")
         return KinematicPlant(scenario)
     if name == "bullet":
-        return BulletPlant(scenario, **options)
+        return BulletPlant(scenario, **{**bullet_options(scenario), **options})
     raise UnknownPlant(name, PLANTS)
 
 
@@ -159,6 +195,11 @@ class BulletPlant:
         seed: Seed of the sensor noise.
         fixed_object: Weld the object to the world (no chain; for the one-finger test).
         object_mass: Override the scenario's object mass (kg).
+        friction_holding, friction_sliding: Friction coefficients :meth:`sync` gives fixed
+            and sliding (or inactive) contacts; default: no switching.
+        grasp_force_planner: If given, each tick the desired forces of the holding tips
+            (fixed active contacts, set by :meth:`sync`) come from it: zero net wrench on
+            the object with the sensed forces of the other tips (:attr:`planned_forces`).
 
     Raises:
         ModelFileError: if PyBullet cannot load the robot URDF.
@@ -183,6 +224,9 @@ class BulletPlant:
         seed: int | None = 0,
         fixed_object: bool = False,
         object_mass: float | None = None,
+        friction_holding: float | None = None,
+        friction_sliding: float | None = None,
+        grasp_force_planner: GraspForcePlanner | None = None,
     ):
         import pybullet
 
@@ -207,6 +251,18 @@ class BulletPlant:
         self.force_noise = as_scalar("force_noise", force_noise, nonnegative=True)
         self.force_bias = _per_tip("force_bias", force_bias, n_tips)
         self._friction = np.array(self.pads.friction)
+        self._friction_by_type = (
+            None
+            if friction_holding is None or friction_sliding is None
+            else (
+                as_scalar("friction_holding", friction_holding, nonnegative=True),
+                as_scalar("friction_sliding", friction_sliding, nonnegative=True),
+            )
+        )
+        self.planner = grasp_force_planner
+        self._holding = np.zeros(n_tips, dtype=bool)
+        self.planned_forces = np.zeros(n_tips)
+        """Desired forces stage 2 used in the last tick (the planner's, else the command's)."""
         self._rng = np.random.default_rng(seed)
         self.surface = _object_surface(scenario["object"])
         self.controller = ParallelForceController(self.robot, gains, self.fingertips)
@@ -424,6 +480,33 @@ class BulletPlant:
             np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]),
         )
 
+    def set_friction(self, friction: ArrayLike) -> None:
+        """Pad Coulomb coefficients, one value or one per fingertip."""
+        values = _per_tip("friction", friction, len(self.fingertips))
+        if (values < 0).any():
+            raise InvalidInput(f"friction must be >= 0, got {values.tolist()}")
+        self.pads = replace(self.pads, friction=tuple(float(x) for x in values))
+        self._friction = values.copy()
+
+    def sync(self, controller: Any) -> None:
+        """Follow the controller's grasp (:func:`wbqp.simulate` calls it before each tick).
+
+        A fixed active contact is *holding*: it gets ``friction_holding`` (when given) and
+        its desired force from the grasp force planner (when there is one); every other
+        tip gets ``friction_sliding``.
+        """
+        grasp = controller.grasp
+        holding = np.zeros(len(self.fingertips), dtype=bool)
+        for contact, active in zip(grasp.contacts, grasp.active):
+            if contact.tip in self.fingertips:
+                holding[self.fingertips.index(contact.tip)] = (
+                    active and not contact.contact_type.sliding
+                )
+        self._holding = holding
+        if self._friction_by_type is not None:
+            hold, slide = self._friction_by_type
+            self.set_friction(np.where(holding, hold, slide))
+
     # ----------------------------------------------------------------------------- stepping
 
     def apply(self, command: References) -> None:
@@ -442,6 +525,13 @@ class BulletPlant:
         q_ref = as_vector("command.q", command.q, self.robot.nq)
         qdot_ref = as_vector("command.qdot", command.qdot, self.robot.nv)
         f_d = as_vector("command.forces", command.forces, len(self.fingertips))
+        if self.planner is not None and self._pad is not None:
+            pad, (origin, yaw) = self._pad, self.object_pose()
+            f_d = self.planner.plan(
+                pad.point, pad.normal, self._sensed, f_d, self._holding & (f_d > 0.0),
+                active=pad.touching, object_position=origin, object_yaw=yaw,
+            )  # fmt: skip
+        self.planned_forces = f_d.copy()
         torque_mode = p.TORQUE_CONTROL
         h = self.time_step
         for _ in range(self.substeps):
@@ -645,7 +735,7 @@ class _PadState:
 # ---------------------------------------------------------------------------------- helpers
 
 
-def _per_tip(name: str, value: float | Sequence[float], n: int) -> FloatArray:
+def _per_tip(name: str, value: ArrayLike, n: int) -> FloatArray:
     array = np.asarray(value, dtype=float)
     if array.ndim == 0:
         array = np.full(n, float(array))

@@ -1,0 +1,150 @@
+"""simulate with a failing plant, and ``wbqp run --plant bullet`` (issue 6)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from wbqp.cli import main
+from wbqp.control import Controller
+from wbqp.errors import SimulationDiverged, SolverFailure
+from wbqp.plants import KinematicPlant
+from wbqp.plants.bullet import BulletPlant, bullet_options, make_plant
+from wbqp.record import Record
+from wbqp.simulation import simulate
+
+
+class DivergingPlant(KinematicPlant):
+    """The ideal plant, but its ``apply`` raises at a scripted tick (1-based)."""
+
+    def __init__(self, scenario, at_tick, error=SimulationDiverged):
+        super().__init__(scenario)
+        self.at_tick, self.error, self.ticks = at_tick, error, 0
+
+    def apply(self, command):
+        self.ticks += 1
+        if self.ticks == self.at_tick:
+            raise self.error(f"scripted divergence at tick {self.ticks}")
+        super().apply(command)
+
+
+def test_simulate_stops_cleanly_and_keeps_the_record_up_to_the_last_good_tick(scenario, tmp_path):
+    controller = Controller.from_scenario(scenario)
+    dt = controller.dt
+    plant = DivergingPlant(scenario, at_tick=6)
+    seen = []
+    record = simulate(scenario, controller, plant, 0.04, progress=False, on_record=seen.append)
+    assert len(record) == 5 == len(seen)
+    assert record["t"][-1] == pytest.approx(5 * dt)
+    error = record.meta["error"]
+    assert error["type"] == "SimulationDiverged" and "tick 6" in error["message"]
+    assert error["time"] == pytest.approx(6 * dt)
+    assert "events" in record.meta and "solver_events" in record.meta
+    # the partial record round-trips through a file with its error
+    loaded = Record.load(record.save(tmp_path / "partial.npz"))
+    assert len(loaded) == 5 and loaded.meta["error"] == error
+    # a run without failure has no error entry
+    clean = simulate(scenario, Controller.from_scenario(scenario), KinematicPlant(scenario),
+                     0.01, progress=False)  # fmt: skip
+    assert "error" not in clean.meta and len(clean) == 5
+
+
+def test_simulate_failure_at_the_first_tick_gives_an_empty_record(scenario):
+    controller = Controller.from_scenario(scenario)
+    record = simulate(scenario, controller, DivergingPlant(scenario, 1), 0.01, progress=False)
+    assert len(record) == 0 and record.meta["error"]["type"] == "SimulationDiverged"
+
+
+def test_controller_errors_still_propagate(scenario):
+    controller = Controller.from_scenario(scenario)
+
+    def fail(t, ctrl):
+        if t > 0.005:
+            raise SolverFailure("scripted")
+
+    with pytest.raises(SolverFailure):
+        simulate(scenario, controller, KinematicPlant(scenario), 0.02, on_tick=fail,
+                 progress=False)  # fmt: skip
+
+
+def test_cli_reports_a_plant_failure_with_status_2(monkeypatch, tmp_path, capsys):
+    import wbqp.plants as plants
+
+    def diverging(name, scenario, **options):
+        return DivergingPlant(scenario, at_tick=4)
+
+    monkeypatch.setattr(plants, "make_plant", diverging)
+    out = tmp_path / "run.npz"
+    code = main(["run", "object_exchange", "--duration", "0.02", "--quiet", "--out", str(out)])
+    captured = capsys.readouterr()
+    assert code == 2
+    assert "stage-1 tick median" in captured.out  # the summary of the partial run
+    assert "SimulationDiverged at t = 0.0080 s" in captured.err
+    assert "record kept up to t = 0.0060 s" in captured.err
+    assert len(Record.load(out)) == 3
+
+
+def test_bullet_options_come_from_the_scenario(scenario):
+    options = bullet_options(scenario)
+    assert options["substeps"] == 8 and options["friction"] == (0.5, 0.5, 0.0, 0.0)
+    assert options["friction_velocity"] == 5e-3
+    assert options["gains"] == options["gains"].__class__()  # the scenario lists the defaults
+    assert options["grasp_force_planner"] is None
+    data = {k: dict(v) for k, v in scenario.data.items()}
+    data["bullet"].update(substeps=4, friction_holding=0.8, grasp_force_planner=True)
+    data["force_control"]["integral"] = 10.0
+    changed = bullet_options(type(scenario)(scenario.name, scenario.path, data))
+    assert changed["substeps"] == 4 and changed["friction"] == (0.8, 0.8, 0.0, 0.0)
+    assert changed["gains"].integral == 10.0 and changed["grasp_force_planner"] is not None
+    # a scenario built by hand without the optional sections takes the defaults
+    bare = {k: v for k, v in data.items() if k not in ("bullet", "force_control")}
+    assert bullet_options(type(scenario)(scenario.name, scenario.path, bare)) == options
+
+
+def test_make_plant_bullet_follows_the_scenario_and_the_grasp(scenario):
+    controller = Controller.from_scenario(scenario)
+    with make_plant("bullet", scenario, substeps=4) as plant:
+        assert isinstance(plant, BulletPlant) and plant.substeps == 4
+        plant.reset(controller.state.q)
+        plant.sync(controller)  # tips 1, 2 fixed and active, 3, 4 sliding
+        assert plant.pads.friction == (0.5, 0.5, 0.0, 0.0)
+        assert plant._holding.tolist() == [True, True, False, False]
+
+
+def test_bullet_exchange_start_with_the_planner(scenario):
+    """A short exchange on PyBullet: the planner sets tips 1, 2 from the sensed forces."""
+    controller = Controller.from_scenario(scenario)
+    options = bullet_options(scenario)
+    options["grasp_force_planner"] = __import__(
+        "wbqp.control.force", fromlist=["GraspForcePlanner"]
+    ).GraspForcePlanner()
+    with BulletPlant(scenario, **options) as plant:
+        plant.reset(controller.state.q)
+        record = simulate(scenario, controller, plant, 0.06, progress=False)
+        assert "error" not in record.meta and len(record) == 30
+        assert record.meta["plant"] == "bullet"
+        # tips 1, 2 hold, 3, 4 touch: the planned forces differ from the command's only
+        # on the holding tips, and stay above f_min
+        assert record["contact_active"][-1].all()
+        assert np.all(plant.planned_forces[:2] >= 0.1)
+        assert np.allclose(plant.planned_forces[2:], record["force_ref"][-1][2:])
+        # the sensed forces are the plant's, not the references
+        assert not np.allclose(record["force"], record["force_ref"])
+
+
+@pytest.mark.parametrize("solver", ["hqp", "projection"])
+def test_cli_run_on_bullet(solver, tmp_path, capsys):
+    out = tmp_path / "bullet.npz"
+    code = main(["run", "object_exchange", "--plant", "bullet", "--solver", solver,
+                 "--duration", "0.04", "--quiet", "--out", str(out)])  # fmt: skip
+    text = capsys.readouterr().out
+    assert code == 0
+    assert f"object_exchange: {solver}" in text and "on bullet" in text
+    record = Record.load(out)
+    assert record.meta["plant"] == "bullet" and len(record) == 20
+    controller = Controller.from_scenario("object_exchange", solver=solver)
+    # the plant started at the controller's exact start (not start_q): the first measured
+    # q is within one tick of motion of it
+    assert np.abs(record["q"][0] - controller.state.q).max() < 5e-3
+    assert np.abs(controller.state.q - controller.phases.scenario.start_q).max() > 1e-4
+    assert record["object_pose"].shape == (20, 7)
