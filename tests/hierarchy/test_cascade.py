@@ -487,3 +487,36 @@ def test_warm_iteration_budget_retries_cold_and_reports_it():
         np.testing.assert_allclose(a.violations, b.violations, rtol=1e-5, atol=1e-6)
     assert any("MAX_ITER" in e for e in events)
     assert budget._backend._qps  # the QPs were built (and re-built cold)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_factored_least_squares_of_a_rank_deficient_level_matches_the_rank_revealing_one(seed):
+    """The fast path's ``(L K)^+`` shortcut for a rank-deficient ``M`` equals the pivoted-QR
+    minimum-norm least squares of ``M N`` (what the reference computes)."""
+    from wbqp.hierarchy import fast
+    from wbqp.hierarchy.linalg import RowSpace
+
+    rng = np.random.default_rng(seed)
+    r, p, m, c = 17, 2, 4, 12
+    M = rng.standard_normal((m, p)) @ rng.standard_normal((p, r))  # rank p < m rows
+    N = np.linalg.qr(rng.standard_normal((r, c)))[0]
+    rhs = rng.standard_normal(m)
+    space = RowSpace(M, 1e-9, null_needed=True)
+    assert space.rank == p
+    w = fast._lstsq_factored(space, N, rhs, 1e-9)
+    assert w is not None
+    expected = RowSpace(M @ N, 1e-9).lstsq(rhs)
+    np.testing.assert_allclose(w, expected, rtol=0, atol=1e-10 * (1 + np.abs(expected).max()))
+
+
+def test_reused_hard_bounds_follow_a_changed_box():
+    """The widened bounds of an unchanged hard box are reused; a changed box is not."""
+    problem = HierarchyStream(12, seed=3).problem(0)
+    box = problem.constraints[0]
+    tight = Level(box.A, 0.5 * box.lower, 0.5 * box.upper, name="tight box")
+    solver = HierarchySolver()
+    for constraint in (box, box, tight, tight, box):
+        got = solver.solve(problem.levels, constraint)
+        fresh = HierarchySolver().solve(problem.levels, constraint)
+        np.testing.assert_allclose(got.x, fresh.x, rtol=0, atol=1e-9)
+        assert got.constraint_violation <= 1e-7

@@ -39,7 +39,6 @@ solved raises :class:`~wbqp.errors.SolverFailure`. A returned ``x`` is always fi
 from __future__ import annotations
 
 import itertools
-import math
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -58,7 +57,6 @@ from .solution import SOLVED, SOLVED_AFTER_RETRY, SOLVED_BY_FALLBACK, Solution
 FloatArray = NDArray[np.float64]
 _REFINE_STEPS = 12
 """Least number of active-set corrections tried when refining a QP's solution."""
-_CHECK_SIGNS = np.array([[-PRIMAL_TOLERANCE], [PRIMAL_TOLERANCE]])
 LevelsArg = Sequence[Level]
 ConstraintsArg = Level | Sequence[Level] | None
 _QPArrays = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
@@ -134,13 +132,17 @@ class HierarchySolver:
         self.active_set = bool(active_set)
         self.active_set_steps = int(active_set_steps)
         self.fast_path = bool(fast_path) and self.active_set
-        self._fix_signs = np.array([[-self.fix_tolerance], [self.fix_tolerance]])
-        # Check bounds: the fixed bounds widened by PRIMAL_TOLERANCE (1 + |bound|) (to first
-        # order in the tolerances, which are far below the round-off allowance they model).
-        self._check_signs = self._fix_signs + _CHECK_SIGNS
+        # Widening of the rows in force (relative to 1 + |bound|), and of their check bounds:
+        # further by PRIMAL_TOLERANCE (to first order in the tolerances, which are far below
+        # the round-off allowance they model).
+        self._fix_widening = self.fix_tolerance
+        self._check_widening = self.fix_tolerance + PRIMAL_TOLERANCE
         self._active_sets: dict[int, tuple[tuple[int, ...], ActiveSet]] = {}
         self._eye_cache: dict[int, FloatArray] = {}
         self._buffer_cache: dict[int, tuple[tuple[int, ...], _QPArrays]] = {}
+        # Widened bounds of the last hard inequality block, keyed by its raw bounds (hard
+        # boxes are often the same from one tick to the next).
+        self._bounds_memo: tuple[tuple[bytes, bytes, float], FloatArray, FloatArray] | None = None
 
     # ------------------------------------------------------------------ public API
     def reset(self) -> None:
@@ -195,7 +197,7 @@ class HierarchySolver:
             fallback=run.fallback_used,
             qp_solves=run.qp_solves,
             closed_form_solves=run.closed_form,
-            level_names=tuple(lv.name for lv in run.levels),
+            level_names=tuple([lv.name for lv in run.levels]),
             events=tuple(run.events),
         )
 
@@ -258,9 +260,10 @@ def _violation_norms(levels: Sequence[Level], x: FloatArray) -> FloatArray:
         return np.array([levels[0].violation_norm(x)])
     sizes = [lv.A.shape[0] for lv in levels]
     ax = np.dot(np.concatenate([lv.A for lv in levels]), x)
-    v = np.concatenate([lv.lower for lv in levels])
+    bounds = np.concatenate([lv.lower for lv in levels] + [lv.upper for lv in levels])
+    v = bounds[: ax.shape[0]]  # the lower bounds, then the upper ones
     v -= ax
-    ax -= np.concatenate([lv.upper for lv in levels])
+    ax -= bounds[ax.shape[0] :]
     np.maximum(v, ax, out=v)
     np.maximum(v, 0.0, out=v)
     v *= v
@@ -280,7 +283,7 @@ def _worst_violation(level: Level, x: FloatArray) -> float:
     if not level.A.shape[0]:
         return 0.0
     ax = np.dot(level.A, x)
-    return max(float((level.lower - ax).max()), float((ax - level.upper).max()), 0.0)
+    return max(max((level.lower - ax).tolist()), max((ax - level.upper).tolist()), 0.0)
 
 
 def _level_rows(
@@ -348,7 +351,8 @@ class _Run:
         self.LU = np.empty((2, capacity))
         self.l = self.LU[0]
         self.u = self.LU[1]
-        # The same bounds widened once more by PRIMAL_TOLERANCE (checks of the fast path).
+        # The same bounds widened once more by PRIMAL_TOLERANCE (checks of the fast path),
+        # signed: -lower, upper.
         self.chk = np.empty((2, capacity))
         self.k = 0
         # C[:k] @ x for the x it was computed at (None: not known).
@@ -381,15 +385,15 @@ class _Run:
         for c in self.constraints:
             rows = c.inequality_rows
             if rows.size == c.m:
-                self._push(c.A, c.lower, c.upper)
+                self._push(c.A, c.lower, c.upper, memo=len(self.constraints) == 1)
             elif rows.size:
                 self._push(c.A[rows], c.lower[rows], c.upper[rows])
         if eq_blocks:
             self.feasible_point_known = self._meets_inequalities(x0)
         else:  # x0 = 0: C x0 = 0
             k = self.k
-            self.feasible_point_known = k == 0 or bool(
-                float(self.l[:k].max()) <= 0.0 <= float(self.u[:k].min())
+            self.feasible_point_known = k == 0 or not (
+                np.count_nonzero(self.l[:k] > 0.0) or np.count_nonzero(self.u[:k] < 0.0)
             )
 
         for index, level in enumerate(self.levels):
@@ -411,7 +415,8 @@ class _Run:
         self, index: int, A: FloatArray, b: FloatArray, x0: FloatArray, Z: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
         """Equality rows only: least squares on the level's active set (QP if it fails)."""
-        M = np.dot(A, Z)
+        eye = Z is self.solver._eye_cache.get(self.n)  # Z = I (A I == A exactly)
+        M = A if eye else np.dot(A, Z)
         rhs = b - np.dot(A, x0)
         space = RowSpace(M, self.solver.sv_tolerance, null_needed=True)
         if self.k == 0:
@@ -422,7 +427,9 @@ class _Run:
             x_new = x0 + np.dot(Z, self._level(index, M, rhs, space, None, None, None, x0, Z))
         self.feasible_point_known = True
         null = space.null()
-        return x_new, np.dot(Z, null) if null.shape[1] else np.zeros((self.n, 0))
+        if not null.shape[1]:
+            return x_new, np.zeros((self.n, 0))
+        return x_new, np.ascontiguousarray(null) if eye else np.dot(Z, null)
 
     def _inequality_level(
         self, index: int, level: Level, x0: FloatArray, Z: FloatArray
@@ -437,7 +444,7 @@ class _Run:
         M: FloatArray | None = None
         rhs: FloatArray | None = None
         space: RowSpace | None = None
-        met = float(np.minimum(ax0 - l_I, u_I - ax0).min()) >= 0.0
+        met = not (np.count_nonzero(ax0 < l_I) or np.count_nonzero(ax0 > u_I))
         if mixed:
             A_E = level.A[eq_rows]
             M = A_E @ Z
@@ -493,7 +500,7 @@ class _Run:
             cx = np.dot(self.C[:k], x0)
         in_force = self._in_force
         if in_force is None or in_force.C.shape[0] != k:
-            in_force = fast.InForce(self.C[:k], self.LU[:, :k], self.chk[0, :k], self.chk[1, :k])
+            in_force = fast.InForce(self.C[:k], self.LU[:, :k], self.chk[:, :k])
             self._in_force = in_force
         found = fast.solve_level(
             in_force,
@@ -685,26 +692,56 @@ class _Run:
         upper: FloatArray,
         x: FloatArray | None = None,
         ax: FloatArray | None = None,
+        memo: bool = False,
     ) -> None:
         """Add rows ``lower <= A x <= upper`` (widened by ``fix_tolerance``) to those in force.
 
         ``ax = A x`` (optional) extends the kept ``C x`` when it was computed at that ``x``.
+        ``memo``: reuse (and keep) the widened bounds of the solver's previous call with the
+        same ``lower`` and ``upper`` (byte-identical: same results).
         """
-        if not math.isfinite(float(lower.sum())):  # an infinite lower bound (or overflow)
-            keep = np.isfinite(lower) | np.isfinite(upper)
+        key = None
+        if memo:
+            key = (lower.tobytes(), upper.tobytes(), self.solver._fix_widening)
+            kept = self.solver._bounds_memo
+            if kept is not None and kept[0] == key:
+                k, e = self.k, self.k + A.shape[0]
+                self.C[k:e] = A
+                self.LU[:, k:e] = kept[1]
+                self.chk[:, k:e] = kept[2]
+                self._cx = self._cx_for = None
+                self.k = e
+                return
+        finite = np.isfinite(lower)
+        if np.count_nonzero(finite) < finite.size:  # an infinite lower bound
+            keep = finite | np.isfinite(upper)
             if not keep.all():
                 A, lower, upper = A[keep], lower[keep], upper[keep]
                 ax = None if ax is None else ax[keep]
+                key = None
         m = A.shape[0]
         k = self.k
         self.C[k : k + m] = A
         # lower - tol (1 + |lower|), upper + tol (1 + |upper|), and the check bounds (a further
         # PRIMAL_TOLERANCE (1 + |bound|)); infinite sides stay infinite.
-        bounds = np.array((lower, upper))
-        scale = np.abs(bounds)
-        scale += 1.0
-        np.add(bounds, self.solver._fix_signs * scale, out=self.LU[:, k : k + m])
-        np.add(bounds, self.solver._check_signs * scale, out=self.chk[:, k : k + m])
+        e = k + m
+        tol = self.solver._fix_widening
+        wide = self.solver._check_widening
+        LU, chk = self.LU, self.chk
+        for side, bound in enumerate((lower, upper)):
+            scale = np.abs(bound)
+            scale += 1.0
+            step = scale * tol
+            if side:
+                np.add(bound, step, out=LU[1, k:e])
+                scale *= wide
+                np.add(bound, scale, out=chk[1, k:e])
+            else:
+                np.subtract(bound, step, out=LU[0, k:e])
+                scale *= wide
+                np.subtract(scale, bound, out=chk[0, k:e])
+        if key is not None:
+            self.solver._bounds_memo = (key, LU[:, k:e].copy(), chk[:, k:e].copy())
         if self._cx is not None and self._cx_for is x and ax is not None and self._cx.size == k:
             self._cx = np.concatenate((self._cx, ax))
         else:

@@ -34,9 +34,14 @@ _dgeqrf = lapack.dgeqrf
 _dorgqr = lapack.dorgqr
 _dtrtrs = lapack.dtrtrs
 _dgels = lapack.dgels
+_SAFE = 1e6
+"""Kept pivots of a rank-deficient ``M`` above ``_SAFE * sv_tol``: see :func:`_lstsq_factored`."""
+_K_REGULAR = 1e-2
+"""See :func:`_lstsq_factored`."""
 _CLEAR = 1e3
 """A triangular factor whose diagonal exceeds ``_CLEAR * sv_tol`` counts as regular (the
 ambiguity factor of :class:`.linalg.RowSpace`)."""
+_SIGNS = np.array([[-1.0], [1.0]])
 _NONE: IndexArray = np.zeros(0, dtype=np.intp)
 _NONE.setflags(write=False)
 
@@ -47,13 +52,14 @@ class InForce(NamedTuple):
     Attributes:
         C: Rows, shape ``(k, n)``.
         LU: Their bounds (widened by the fix tolerance), shape ``(2, k)``: lower, upper.
-        lo_chk, up_chk: The bounds once more widened by :data:`PRIMAL_TOLERANCE` (checks).
+        chk: The bounds once more widened by :data:`PRIMAL_TOLERANCE` (checks), signed,
+            shape ``(2, k)``: ``-lower``, ``upper`` (``C x`` is in bounds when
+            ``[-C x; C x] <= chk``).
     """
 
     C: FloatArray
     LU: FloatArray
-    lo_chk: FloatArray
-    up_chk: FloatArray
+    chk: FloatArray
 
 
 class LevelRows(NamedTuple):
@@ -80,13 +86,19 @@ class Result(NamedTuple):
     guess: ActiveSet
 
 
-def _lstsq(B: FloatArray, N: FloatArray, rhs: FloatArray, sv_tol: float) -> FloatArray:
+def _lstsq(
+    B: FloatArray, N: FloatArray, rhs: FloatArray, sv_tol: float, deficient: bool = False
+) -> FloatArray:
     """Minimum-norm ``argmin_w |B N w - rhs|`` (absolute singular-value cutoff ``sv_tol``).
 
     One ``dgels`` (QR or LQ, no pivoting) when its triangular factor is clearly regular;
     otherwise the rank-revealing :class:`.linalg.RowSpace` decides, as in the reference.
+    ``deficient``: ``B`` is known to have dependent rows (so has ``B N``): straight to
+    :class:`.linalg.RowSpace`.
     """
     BN = _dot(B, N)
+    if deficient:
+        return RowSpace(BN, sv_tol).lstsq(rhs)
     m, n = BN.shape
     if m >= n:
         b = rhs.copy()
@@ -99,6 +111,33 @@ def _lstsq(B: FloatArray, N: FloatArray, rhs: FloatArray, sv_tol: float) -> Floa
         if min(diag) > max(sv_tol * _CLEAR, 1e-8 * max(diag)):
             return w[:n]
     return RowSpace(_dot(B, N), sv_tol).lstsq(rhs)
+
+
+def _lstsq_factored(
+    space: RowSpace, N: FloatArray, rhs: FloatArray, sv_tol: float
+) -> FloatArray | None:
+    """Minimum-norm ``argmin_w |M N w - rhs|`` for a rank-deficient ``M``, through ``space``.
+
+    ``M = L Q_1^T`` (rank ``p``, :class:`.linalg.RowSpace`): ``w = K^+ L^+ rhs`` with
+    ``K = Q_1^T N``, the rows of ``M`` beyond its rank being dropped as in the reference.
+    Used only when the product keeps rank ``p`` clearly: the kept pivots of ``M`` exceed
+    ``_SAFE * sv_tol`` and ``K`` (singular values ``<= 1``) is far from singular (product of
+    the ``|diag|`` of its triangular factor, a lower bound of its smallest singular value,
+    at least ``_K_REGULAR``), so the rank decision of the reference (``p``, cutoff
+    ``sv_tol`` on ``M N``) is the same. None otherwise.
+    """
+    p = space.rank
+    pivot = space.min_pivot
+    c = N.shape[1]
+    if p == 0 or p > c or pivot is None or pivot < _SAFE * sv_tol:
+        return None
+    K = _dot(N.T, space.Q[:, :p]).T  # (p, c), Fortran order: LAPACK may overwrite it
+    b = np.zeros(c)
+    b[:p] = space.solve_L(rhs)
+    lqr, w, info = _dgels(K, b, overwrite_a=1, overwrite_b=1)
+    if info != 0 or math.prod(np.abs(lqr.diagonal()).tolist()) < _K_REGULAR:
+        return None
+    return w
 
 
 def widen(bound: FloatArray, tol: float) -> FloatArray:
@@ -175,7 +214,8 @@ def _attempt(
             return None
         CS = rows.C.take(held, axis=0)
         GT = _dot(CS, Z).T  # (r, s), Fortran order: LAPACK may overwrite it
-        h = rows.LU[guess.side, held] - cx0.take(held)
+        h = rows.LU[guess.side, held]
+        h -= cx0.take(held)
         qr, tau, _, info = _dgeqrf(GT, overwrite_a=1)
         if info != 0:
             return None
@@ -188,20 +228,27 @@ def _attempt(
         if info != 0:
             return None
         Q1 = Q[:, :s]
-        v, _ = _dtrtrs(qr, h, trans=1)
+        v, _ = _dtrtrs(qr, h, trans=1, overwrite_b=1)
         y = _dot(Q1, v)
         if s < r:
             N = Q[:, s:]
             if identity:
                 y = y + _dot(N, _dot(t - y, N))
             elif B is not None and B.shape[0]:
-                y = y + _dot(N, _lstsq(B, N, t - _dot(B, y), sv_tol))
+                deficient = space is not None and M is not None and space.rank < M.shape[0]
+                w = None
+                if deficient and not held_level:  # B = M
+                    assert space is not None
+                    w = _lstsq_factored(space, N, t - _dot(B, y), sv_tol)
+                if w is None:
+                    w = _lstsq(B, N, t - _dot(B, y), sv_tol, deficient)
+                y = y + _dot(N, w)
         if identity:
             gradient = y - t
         else:
             assert B is not None
             gradient = _dot(_dot(B, y) - t, B)
-        lam, _ = _dtrtrs(qr, _dot(gradient, Q1))
+        lam, _ = _dtrtrs(qr, _dot(gradient, Q1), overwrite_b=1)
         lam_list = lam.tolist()
     elif identity:
         y = t.copy()
@@ -220,7 +267,7 @@ def _attempt(
         if max(lam_list[n_lo:], default=0.0) > tol:
             drop_upper = guess.upper[lam[n_lo:] > tol]
     x = x0 + _dot(Z, y)
-    if not math.isfinite(float(_dot(x, x))):
+    if not math.isfinite(_dot(x, x)):
         return None
     ax = None
     if level is not None:
@@ -238,7 +285,7 @@ def _attempt(
         )
     # Primal feasibility in x: every row in force, every free level row.
     cx = _dot(rows.C, x)
-    bad_force = bool(cx.size) and float(np.minimum(cx - rows.lo_chk, rows.up_chk - cx).min()) < 0.0
+    bad_force = bool(cx.size) and np.count_nonzero(np.multiply(_SIGNS, cx) > rows.chk) > 0
     bad_level = False
     if level is not None and ax is not None:
         l_out, u_out = level.l_chk[0], level.u_chk[1]
@@ -246,13 +293,13 @@ def _attempt(
             l_out, u_out = l_out.copy(), u_out.copy()
             l_out[below] = -np.inf
             u_out[above] = np.inf
-        bad_level = float(np.minimum(ax - l_out, u_out - ax).min()) < 0.0
+        bad_level = np.count_nonzero(ax < l_out) + np.count_nonzero(ax > u_out) > 0
     if not (bad_force or bad_level):
         return Result(y, x, cx, guess)
     add_lower = add_upper = add_below = add_above = _NONE
     if bad_force:
-        add_lower = np.flatnonzero(cx < rows.lo_chk)
-        add_upper = np.flatnonzero(cx > rows.up_chk)
+        add_lower = np.flatnonzero(-cx > rows.chk[0])
+        add_upper = np.flatnonzero(cx > rows.chk[1])
     if bad_level and ax is not None:
         add_below = np.flatnonzero(ax < l_out)
         add_above = np.flatnonzero(ax > u_out)

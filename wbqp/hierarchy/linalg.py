@@ -39,7 +39,7 @@ class RowSpace:
             ``Q`` at once (otherwise only the columns it needs).
     """
 
-    __slots__ = ("_L", "_Q", "_full", "_perm", "_qr", "_r", "_tau", "rank")
+    __slots__ = ("_L", "_Q", "_full", "_perm", "_qr", "_r", "_tau", "min_pivot", "rank")
 
     def __init__(self, M: FloatArray, tol: float, null_needed: bool = False) -> None:
         m, r = M.shape
@@ -50,6 +50,8 @@ class RowSpace:
         self._perm: NDArray[np.intc] | None = None
         self._L: FloatArray | None = None
         self._Q: FloatArray | None = None
+        # Smallest kept diagonal entry of the pivoted QR (None: SVD or no kept direction).
+        self.min_pivot: float | None = None
         if m == 0 or r == 0:
             self.rank = 0
             self._Q = np.eye(r)
@@ -60,21 +62,25 @@ class RowSpace:
 
     def _from_pivoted_qr(self, M: FloatArray, tol: float) -> bool:
         m, r = M.shape
-        qr, jpvt, tau, _, info = _dgeqp3(M.T)
+        # An explicit copy is cheaper than f2py's defensive one (M is kept for the SVD).
+        qr, jpvt, tau, _, info = _dgeqp3(M.T.copy(order="F"), overwrite_a=1)
         if info != 0:
             return False
         k = min(m, r)
         low, high = tol / _AMBIGUITY, tol * _AMBIGUITY
         p = 0
+        kept = None
         for d in np.abs(qr.diagonal()).tolist():
             if low < d < high:
                 return False
-            p += d > tol
+            if d > tol:
+                p += 1
+                kept = d if kept is None or d < kept else kept
         self.rank = p
+        self.min_pivot = kept
         self._qr = qr
-        self._tau = tau[:k]
-        jpvt -= 1
-        self._perm = jpvt
+        self._tau = tau if tau.shape[0] == k else tau[:k]
+        self._perm = jpvt  # 1-based (LAPACK); see _solve_L
         return True
 
     def _from_svd(self, M: FloatArray, tol: float) -> None:
@@ -125,20 +131,23 @@ class RowSpace:
                 return _dot(self.Q[:, :p], self._solve_L(rhs))
         return _dot(Q1, self._solve_L(rhs))
 
+    def solve_L(self, rhs: FloatArray) -> FloatArray:
+        """``argmin_a |L a - rhs|`` (``M = L Q_1^T``, ``L`` of full column rank)."""
+        return self._solve_L(rhs)
+
     def _solve_L(self, rhs: FloatArray) -> FloatArray:
         """``argmin_a |L a - rhs|`` (``L`` has full column rank)."""
         p = self.rank
         qr, perm = self._qr, self._perm
         if qr is not None and perm is not None:
             if p == qr.shape[1]:  # M of full row rank: L = P R^T, R upper triangular
-                a, _ = _dtrtrs(qr, rhs.take(perm), trans=1)
+                a, _ = _dtrtrs(qr, rhs.take(perm - 1), trans=1, overwrite_b=1)
                 return np.asarray(a)
-            L = (qr[:p] * _upper_mask(p, qr.shape[1])).T
-            b = rhs.take(perm)
+            L = (qr[:p] * _upper_mask(p, qr.shape[1])).T  # temporaries: LAPACK may overwrite
+            _, x, _ = lapack.dgels(L, rhs.take(perm - 1), overwrite_a=1, overwrite_b=1)[:3]
         else:
             assert self._L is not None
-            L, b = self._L, rhs
-        _, x, _ = lapack.dgels(L, b)[:3]
+            _, x, _ = lapack.dgels(self._L, rhs)[:3]
         return np.asarray(x[:p])
 
 
