@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from wbqp.bench.reference import build_daqp_hierarchy
+from wbqp.bench.report import cpu_name
 from wbqp.hierarchy import HierarchySolver, available_backends
 from wbqp.hierarchy.random_problems import HierarchyProblem, HierarchyStream
 
@@ -39,44 +41,18 @@ class DaqpHierarchical:
         self.residuals = residuals
 
     def build(self, p: HierarchyProblem):
-        n, levels = p.n, p.levels
+        levels = p.levels
         if not self.residuals:  # plain native mode (row-normalised, not exact LS)
             rows = [c.A for c in p.constraints] + [lv.A for lv in levels]
             lo = [c.lower for c in p.constraints] + [lv.lower for lv in levels]
             up = [c.upper for c in p.constraints] + [lv.upper for lv in levels]
             sizes = [sum(c.m for c in p.constraints)] + [lv.m for lv in levels]
-        else:
-            R = sum(lv.m for lv in levels)
-            N = n + R
-            rows, lo, up = [], [], []
-            for c in p.constraints:
-                rows.append(np.hstack([c.A, np.zeros((c.m, R))]))
-                lo.append(c.lower)
-                up.append(c.upper)
-            offset = 0
-            for lv in levels:
-                block = np.zeros((lv.m, R))
-                block[:, offset : offset + lv.m] = -np.eye(lv.m)
-                rows.append(np.hstack([lv.A, block]))
-                lo.append(lv.lower)
-                up.append(lv.upper)
-                offset += lv.m
-            sizes = [sum(r.shape[0] for r in rows)]
-            offset = 0
-            for lv in levels:
-                unit = np.zeros((lv.m, N))
-                unit[:, n + offset : n + offset + lv.m] = np.eye(lv.m)
-                rows.append(unit)
-                lo.append(np.zeros(lv.m))
-                up.append(np.zeros(lv.m))
-                sizes.append(lv.m)
-                offset += lv.m
-        A = np.ascontiguousarray(np.vstack(rows))
-        bl = np.clip(np.concatenate(lo), -1e30, 1e30)
-        bu = np.clip(np.concatenate(up), -1e30, 1e30)
-        sense = np.zeros(A.shape[0], dtype=np.int32)
-        breaks = np.cumsum(sizes).astype(np.int32)
-        return A, bu, bl, sense, breaks
+            A = np.ascontiguousarray(np.vstack(rows))
+            bl = np.clip(np.concatenate(lo), -1e30, 1e30)
+            bu = np.clip(np.concatenate(up), -1e30, 1e30)
+            sense = np.zeros(A.shape[0], dtype=np.int32)
+            return A, bu, bl, sense, np.cumsum(sizes).astype(np.int32)
+        return build_daqp_hierarchy(levels, p.constraints)
 
     def solve(self, data, n: int):
         A, bu, bl, sense, breaks = data
@@ -84,16 +60,6 @@ class DaqpHierarchical:
         x, _, flag, _ = self.daqp.solve(None, None, A, bu, bl, sense, break_points=breaks)
         elapsed = time.perf_counter() - start
         return np.asarray(x[:n]), elapsed, int(flag)
-
-
-def cpu_name() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def versions() -> str:
