@@ -124,3 +124,14 @@ def test_off_domain_and_bad_input_raise():
         Sphere(-1.0)
     with pytest.raises(ChartDomainError):
         Sphere(0.1).project([0.0, 0.0, 0.0])
+
+
+def test_nearest_in_plane_matches_the_chart():
+    """Signed gap and normal of the float fast path equal the chart's (inside and outside)."""
+    rng = np.random.default_rng(2)
+    for x, y in rng.uniform([-0.1, -0.07], [0.1, 0.07], size=(200, 2)):
+        gap, nx, ny = CASE_OBJECT.nearest_in_plane(float(x), float(y))
+        assert gap == pytest.approx(CASE_OBJECT.signed_distance_2d([x, y, 0.0]), abs=1e-12)
+        sp = CASE_OBJECT.evaluate(CASE_OBJECT.project([x, y, 0.0]))
+        np.testing.assert_allclose([nx, ny], sp.normal[:2], atol=1e-9)
+        np.testing.assert_allclose([x - gap * nx, y - gap * ny], sp.point[:2], atol=1e-9)

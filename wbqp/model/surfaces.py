@@ -447,6 +447,24 @@ class RoundedRectangle(Surface):
                 best, best_u = gap, seg.start_u + s
         return best_u % self.perimeter
 
+    def nearest_in_plane(self, x: float, y: float) -> tuple[float, float, float]:
+        """Signed gap to the boundary curve and its outward normal, on plain floats.
+
+        For an in-plane point ``(x, y)`` (object frame): ``(gap, nx, ny)`` with ``gap`` the
+        signed distance to the curve (negative inside) and ``(nx, ny)`` the outward normal at
+        the nearest boundary point ``(x - gap nx, y - gap ny)``. Inside the core rectangle
+        the nearest flat is taken. Used in hot loops (the PyBullet pads): no validation.
+        """
+        a, b, r = self.flat_half_x, self.flat_half_y, self.radius
+        ex, ey = x - min(max(x, -a), a), y - min(max(y, -b), b)
+        dist = math.hypot(ex, ey)
+        if dist > 1e-12:
+            return dist - r, ex / dist, ey / dist
+        gaps = (a - x, x + a, b - y, y + b)  # to the flats x = +a, x = -a, y = +b, y = -b
+        side = min(range(4), key=gaps.__getitem__)
+        nx, ny = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))[side]
+        return -gaps[side] - r, nx, ny
+
     def signed_distance_2d(self, point: ArrayLike) -> float:
         """Signed distance of an in-plane point to the boundary curve (negative inside)."""
         p = as_vector("point", point)[:2]

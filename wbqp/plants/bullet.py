@@ -635,7 +635,7 @@ class BulletPlant:
         pads = self.pads
         surface = self.surface
         assert isinstance(surface, RoundedRectangle)
-        a, b, r = surface.flat_half_x, surface.flat_half_y, surface.radius
+        nearest = surface.nearest_in_plane
         half_h = surface.height / 2
         rest, k_pad, d_pad, v_eps = (
             pads.rest_length, pads.stiffness, pads.damping, pads.friction_velocity
@@ -648,16 +648,7 @@ class BulletPlant:
         for k, (p, v) in enumerate(zip(positions.tolist(), velocities.tolist())):
             dx, dy = p[0] - ox, p[1] - oy
             x, y = c * dx + s * dy, -s * dx + c * dy  # object frame
-            cx, cy = min(max(x, -a), a), min(max(y, -b), b)
-            ex, ey = x - cx, y - cy
-            dist = math.hypot(ex, ey)
-            if dist > 1e-12:
-                nx, ny, gap = ex / dist, ey / dist, dist - r
-            else:  # inside the core rectangle: the nearest flat
-                side_gaps = (a - x, x + a, b - y, y + b)
-                side = min(range(4), key=side_gaps.__getitem__)
-                nx, ny = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))[side]
-                gap = -side_gaps[side] - r
+            gap, nx, ny = nearest(x, y)
             px, py = x - gap * nx, y - gap * ny
             pz = min(max(p[2] - oz, -half_h), half_h)
             wnx, wny = c * nx - s * ny, s * nx + c * ny  # world normal
@@ -756,18 +747,8 @@ def _surface_query(surface: Surface, local: FloatArray) -> tuple[float, FloatArr
     surface through its chart (``project`` then ``evaluate``).
     """
     if isinstance(surface, RoundedRectangle):
-        a, b, r = surface.flat_half_x, surface.flat_half_y, surface.radius
         x, y = float(local[0]), float(local[1])
-        cx, cy = min(max(x, -a), a), min(max(y, -b), b)
-        ox, oy = x - cx, y - cy
-        d = math.hypot(ox, oy)
-        if d > 1e-12:
-            nx, ny, gap = ox / d, oy / d, d - r
-        else:  # inside the core rectangle: the nearest flat
-            gaps = (a - x, x + a, b - y, y + b)
-            side = min(range(4), key=gaps.__getitem__)
-            nx, ny = ((1.0, 0.0), (-1.0, 0.0), (0.0, 1.0), (0.0, -1.0))[side]
-            gap = -gaps[side] - r
+        gap, nx, ny = surface.nearest_in_plane(x, y)
         half = surface.height / 2
         z = min(max(float(local[2]), -half), half)
         normal = np.array([nx, ny, 0.0])
