@@ -67,9 +67,13 @@ def _run(args: argparse.Namespace) -> int:
     from .plants import make_plant
 
     plant = make_plant(args.plant, scenario)
+    feedback = None
     if args.plant != "kinematic":
         # the controller's exact start (after its start-up contact solve), not start_q
         plant.reset(controller.state.q)  # type: ignore[union-attr]
+        from .control.object_feedback import object_feedback_from_scenario
+
+        feedback = object_feedback_from_scenario(scenario, controller)
     viewer = None
     if args.view:
         from .viewer import Viewer
@@ -83,6 +87,7 @@ def _run(args: argparse.Namespace) -> int:
             args.duration,
             progress=progress,
             on_record=viewer.on_record() if viewer else None,
+            on_measurement=feedback,
         )
     finally:
         if viewer is not None:

@@ -143,8 +143,7 @@ def plot_paper_figures(records: Record | Sequence[Record], out_dir: str | Path) 
     )
     for ax, rec in zip(axes[:, 0], runs):
         names = [str(s) for s in rec["task_names"]]
-        cmap = matplotlib.colormaps["Greens"].copy()
-        cmap.set_bad("0.85")  # switched off
+        cmap = matplotlib.colormaps["Greens"].with_extremes(bad="0.85")  # grey: switched off
         ax.imshow(
             np.ma.masked_invalid(rec["task_active"].T),
             aspect="auto",

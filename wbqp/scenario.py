@@ -110,6 +110,7 @@ OPTIONAL_SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
         "arm_stiffness": (Number, 1600.0),  # arm computed torque, 1/s^2
         "arm_damping": (Number, 80.0),  # 1/s
         "arm_force_feedforward": (bool, True),  # J_a^T of the fingers' force terms
+        "internal_integral": (bool, True),  # integrate only the internal force errors
     },
     # the PyBullet plant (wbqp.plants.bullet.BulletPlant)
     "bullet": {
@@ -121,6 +122,7 @@ OPTIONAL_SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
         "force_bias": (Number, 0.0),  # N, bias of the force sensors
         "seed": (int, 0),  # of the sensor noise
         "grasp_force_planner": (bool, False),  # holding tips' forces from the planner
+        "object_feedback": (Number, 5.0),  # 1/s, stage 1 on the measured object pose (0: off)
     },
 }
 """Sections a scenario file may have: ``{section: {key: (type, default)}}``."""
@@ -304,6 +306,7 @@ def _check_optional_ranges(path: Path, data: Mapping[str, Any]) -> None:
         "friction_sliding": (0, ">= 0"),
         "force_noise": (0, ">= 0"),
         "seed": (0, ">= 0"),
+        "object_feedback": (0, ">= 0"),
     }
     for key, (bound, text) in lower.items():
         if key in bullet and bullet[key] < bound:

@@ -54,6 +54,7 @@ def simulate(
     on_tick: Hook | None = None,
     progress: bool | None = None,
     on_record: Callable[[dict[str, Any]], None] | None = None,
+    on_measurement: Callable[[Measurement, Controller], None] | None = None,
 ) -> Record:
     """Run the closed loop and record every tick.
 
@@ -77,6 +78,9 @@ def simulate(
         progress: Show a progress bar (default: when stderr is a terminal).
         on_record: Callback with each tick's finished record row (a dict of the record's
             fields), e.g. a live viewer.
+        on_measurement: Callback ``(measurement, controller)`` after each plant step,
+            before the next tick, e.g. an
+            :class:`~wbqp.control.object_feedback.ObjectPoseFeedback`.
 
     Returns:
         The :class:`Record` of the run (partial, with ``meta["error"]``, if the plant failed).
@@ -128,6 +132,8 @@ def simulate(
                 "time": command.time,
             }
             break
+        if on_measurement is not None:
+            on_measurement(measured, controller)
         row = observer.row(command, measured)
         record.append(**row)
         if on_record is not None:

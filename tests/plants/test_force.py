@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wbqp.control.force import ForceGains, ParallelForceController
+from wbqp.control.force import ForceGains, ParallelForceController, internal_force_error
 from wbqp.errors import InvalidInput
 
 from .conftest import F_D
@@ -36,7 +36,10 @@ def test_eq13_at_the_reference_with_the_desired_force(robot, one_finger):
 
 def test_eq13_force_error_terms_integral_and_damping(robot, one_finger):
     _, q = one_finger
-    g = ForceGains(force=0.5, integral=40.0, damping=0.02, arm_force_feedforward=True)
+    g = ForceGains(
+        force=0.5, integral=40.0, damping=0.02, arm_force_feedforward=True,
+        internal_integral=False,  # eq. 13 as printed: each tip integrates its own error
+    )  # fmt: skip
     ctrl = ParallelForceController(robot, g)
     n = np.tile([0.0, 1.0, 0.0], (4, 1))
     f_d, f_m = np.array([F_D, 0.0, 0.0, 0.0]), np.array([1.5, 0.0, 0.0, 0.0])
@@ -86,3 +89,47 @@ def test_gains_from_mapping():
         ForceGains.from_mapping({"k_z": 1.0})
     with pytest.raises(InvalidInput):
         ForceGains(position=-1.0)
+
+
+def _wrench_map(positions, normals, scale=0.05):
+    return np.vstack([normals.T, np.cross(positions, normals).T / scale])
+
+
+def test_internal_force_error_of_antipodal_tips_is_the_squeeze():
+    p = np.array([[0.0, 0.04, 0.0], [0.0, -0.04, 0.0], [0.07, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    n = np.array([[0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    error = np.array([-0.09, 0.01, 0.3, 0.05])
+    out = internal_force_error(error, p, n, np.array([True, True, False, False]))
+    assert np.allclose(out, [-0.04, -0.04, 0.3, 0.05], atol=1e-15)  # others unchanged
+    # a third tip that nothing balances: the squeeze of tips 1, 2 stays, its error goes
+    three = internal_force_error(error, p, n, np.array([True, True, True, False]))
+    assert np.allclose(three, [-0.04, -0.04, 0.0, 0.05], atol=1e-15)
+    assert np.array_equal(internal_force_error(error, p, n, np.zeros(4, bool)), error)
+
+
+def test_internal_force_error_is_the_null_space_projection():
+    rng = np.random.default_rng(3)
+    p = rng.normal(scale=0.05, size=(4, 3))
+    n = rng.normal(size=(4, 3))
+    n[:, 2] = 0.0  # planar: 3 independent wrench rows, one internal force
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    p[:, 2] = 0.0
+    error = rng.normal(size=4)
+    out = internal_force_error(error, p, n, np.ones(4, bool))
+    G = _wrench_map(p, n)
+    assert np.allclose(G @ out, 0.0, atol=1e-12)  # loads no net wrench
+    assert abs(out @ (error - out)) < 1e-12  # orthogonal projection
+    assert np.linalg.norm(out) > 1e-3  # and not trivially zero
+
+
+def test_internal_integral_leaves_the_net_wrench_to_the_object(robot, one_finger):
+    _, q = one_finger
+    ctrl = ParallelForceController(robot, ForceGains())  # internal_integral by default
+    n = np.array([[0.0, 1.0, 0.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [1.0, 0.0, 0.0]])
+    f_d, f_m = np.array([F_D, F_D, 0.0, 0.0]), np.array([F_D + 0.09, F_D - 0.01, 0.0, 0.0])
+    for _ in range(10):
+        ctrl.torques(q, np.zeros(14), q, np.zeros(14), f_d, f_m, n, 0.002)
+    tips = ctrl.kinematics(q, np.zeros(14)).positions
+    expected = internal_force_error(f_d - f_m, tips, n, f_m > 0)
+    assert np.allclose(ctrl.integral, 10 * 0.002 * expected, atol=1e-15)
+    assert not np.allclose(expected[:2], f_d[:2] - f_m[:2])

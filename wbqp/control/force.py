@@ -15,6 +15,18 @@ gravity torques (Pinocchio, for generality: zero for the planar robot, whose joi
 vertical). The integral is reset whenever the tip has no force demand (``f_d <= 0``) and is
 clamped (anti-windup).
 
+By default (``ForceGains.internal_integral``) the integral accumulates only the *internal*
+part of the force errors of the touching tips (not in the paper). On a free object the net
+wrench of the contact forces is set by the object's dynamics, not by the fingers: two
+antipodal tips asked for 2 N each while a third pushes with 0.1 N measure 2.1 N and 2.0 N
+whatever they do, and integrating those errors winds up opposite pushes that drag hand and
+object away (measured: 10 mm in 2 s on PyBullet). With ``G`` the (6, k) wrench map of the
+touching tips' normal forces (column ``i``: ``[n_i; (p_i x n_i) / s]``, ``p_i`` the fingertip
+centre, through which the normal's line of action passes, ``s`` a moment scale), the
+integrand is ``(I - G^+ G) df_n`` (:func:`internal_force_error`): the squeeze is integrated,
+the net wrench is left to the position loop. A tip that does not touch (sensed force 0)
+integrates its whole error, to find the surface again.
+
 The arm joints (everything that is not a finger joint) run computed-torque motion control
 from Pinocchio, ``tau = M_aa (k_a e + d_a edot) + g_a``, plus (by default) the feedforward
 ``J_a^T`` of the fingers' force terms, so that the arm does not yield under the contact
@@ -58,6 +70,8 @@ class ForceGains:
         arm_stiffness: Arm computed-torque stiffness ``k_a`` (1/s^2).
         arm_damping: Arm computed-torque damping ``d_a`` (1/s).
         arm_force_feedforward: Add ``J_a^T`` of the fingers' force terms on the arm joints.
+        internal_integral: Integrate only the internal part of the touching tips' force
+            errors (:func:`internal_force_error`); False: each tip its own error (eq. 13).
     """
 
     position: float = 200.0
@@ -68,13 +82,14 @@ class ForceGains:
     arm_stiffness: float = 1600.0
     arm_damping: float = 80.0
     arm_force_feedforward: bool = True
+    internal_integral: bool = True
 
     def __post_init__(self) -> None:
         for item in fields(self):
             value = getattr(self, item.name)
-            if item.name == "arm_force_feedforward":
+            if item.type in (bool, "bool"):
                 if not isinstance(value, bool):
-                    raise InvalidInput(f"arm_force_feedforward must be a bool, got {value!r}")
+                    raise InvalidInput(f"{item.name} must be a bool, got {value!r}")
             else:
                 as_scalar(item.name, value, nonnegative=True)
 
@@ -264,7 +279,10 @@ class ParallelForceController:
         model, data = self._model, self._data
         active = f_d > 0.0
         error = np.where(active, f_d - f_m, 0.0)
-        integral = np.where(active, self._integral + error * dt, 0.0)
+        integrand = error
+        if g.internal_integral:
+            integrand = internal_force_error(error, tips.positions, normals, active & (f_m > 0.0))
+        integral = np.where(active, self._integral + integrand * dt, 0.0)
         if g.integral > 0.0:
             bound = g.integral_limit / g.integral
             np.clip(integral, -bound, bound, out=integral)
@@ -285,6 +303,43 @@ class ParallelForceController:
             g.arm_stiffness * (q_ref[arm] - q[arm]) + g.arm_damping * (qdot_ref[arm] - qdot[arm])
         )
         return tau + pin.computeGeneralizedGravity(model, data, q)
+
+
+def internal_force_error(
+    error: FloatArray,
+    positions: FloatArray,
+    normals: FloatArray,
+    touching: np.ndarray,
+    moment_scale: float = 0.05,
+    rank_tolerance: float = 1e-9,
+) -> FloatArray:
+    """The part of the touching tips' normal-force errors that loads no net object wrench.
+
+    With ``G`` (6, k) over the touching tips, column ``i`` = ``[n_i; (p_i x n_i) / s]`` (the
+    wrench of a unit normal force along ``n_i`` whose line passes through ``p_i``), returns
+    ``error`` with its touching entries replaced by ``(I - G^+ G) e`` (the projection onto
+    the null space of ``G``, from its SVD; singular values below ``rank_tolerance`` times the
+    largest count as zero). Other entries are returned unchanged.
+
+    Args:
+        error: Normal-force errors (N,) (N).
+        positions: Points on each force's line of action, e.g. the fingertip centres (N, 3).
+        normals: Unit contact normals (N, 3).
+        touching: Which tips take part (N,) bool.
+        moment_scale: ``s`` (m), makes the moment rows O(1) for the rank decision.
+        rank_tolerance: Relative singular-value threshold.
+    """
+    out = np.array(error, dtype=float)
+    index = np.flatnonzero(touching)
+    if index.size == 0:
+        return out
+    n, p = normals[index], positions[index]
+    G = np.vstack([n.T, np.cross(p, n).T / moment_scale])
+    _, sigma, Vt = np.linalg.svd(G)
+    rank = int(np.count_nonzero(sigma > rank_tolerance * sigma[0])) if sigma[0] > 0 else 0
+    null = Vt[rank:]
+    out[index] = null.T @ (null @ out[index])
+    return out
 
 
 class GraspForcePlanner:

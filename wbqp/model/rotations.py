@@ -92,6 +92,16 @@ def log3(R: FloatArray) -> FloatArray:
     return np.array(_log3_list(R))
 
 
+def exp3(w: FloatArray) -> FloatArray:
+    """Rotation matrix of a rotation vector ``w`` (Rodrigues), the inverse of :func:`log3`."""
+    w = np.asarray(w, dtype=float)
+    angle = float(np.linalg.norm(w))
+    if angle < 1e-12:
+        return np.eye(3) + skew(w)
+    K = skew(w / angle)
+    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
+
+
 def _log3_list(R: FloatArray) -> list[float]:
     """:func:`log3` as a list of floats (internal)."""
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).tolist()

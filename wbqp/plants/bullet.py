@@ -194,6 +194,8 @@ class BulletPlant:
         force_bias: Bias of the force sensors (N), one value or one per fingertip.
         seed: Seed of the sensor noise.
         fixed_object: Weld the object to the world (no chain; for the one-finger test).
+            The world then takes any net wrench, so stage 2 integrates every tip's whole
+            force error (``ForceGains.internal_integral`` is switched off).
         object_mass: Override the scenario's object mass (kg).
         friction_holding, friction_sliding: Friction coefficients :meth:`sync` gives fixed
             and sliding (or inactive) contacts; default: no switching.
@@ -265,8 +267,10 @@ class BulletPlant:
         """Desired forces stage 2 used in the last tick (the planner's, else the command's)."""
         self._rng = np.random.default_rng(seed)
         self.surface = _object_surface(scenario["object"])
-        self.controller = ParallelForceController(self.robot, gains, self.fingertips)
         self.fixed_object = bool(fixed_object)
+        if self.fixed_object:
+            gains = replace(gains or ForceGains(), internal_integral=False)
+        self.controller = ParallelForceController(self.robot, gains, self.fingertips)
         self._object_mass = as_scalar(
             "object_mass",
             scenario["object"]["mass"] if object_mass is None else object_mass,

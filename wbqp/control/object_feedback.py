@@ -1,0 +1,107 @@
+r"""Closing stage 1 on the measured object pose (an outer loop; not in the paper).
+
+Stage 1 integrates a kinematic model in which the object moves only with the fingertips. On
+a physical plant it also moves by itself: a sliding tip loses contact for a moment, the
+holding forces do not cancel exactly, the regularised friction creeps under a steady load.
+Nothing in stage 1 sees that drift. This outer loop does: it moves stage 1's object
+reference against the measured error, so that the fingers carry the real object back.
+
+With the desired pose ``(p_d, R_d)`` (held by the scenario) and the measured one
+``(p_m, R_m)``, each tick of period ``dt``
+
+.. math::
+
+    e = \begin{bmatrix} p_d - p_m \\ \log(R_d R_m^T) \end{bmatrix}, \qquad
+    c \leftarrow c + k\,dt\,e, \qquad
+    p_r = p_d + c_p, \quad R_r = \exp(c_o) R_d, \quad \dot x_r = k e,
+
+(rotation vectors in the world frame) and ``(p_r, R_r, \dot x_r)`` becomes the reference of
+the main task (:meth:`Controller.set_object_reference`). It is an integral action: in
+steady state the measured pose equals the desired one whatever the offset between the
+real object and stage 1's model of it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .._validate import as_scalar, as_vector
+from ..errors import InvalidInput
+from ..model.rotations import exp3, log3, matrix_from_quaternion
+
+FloatArray = NDArray[np.float64]
+
+
+class ObjectPoseFeedback:
+    """Integral feedback of the measured object pose into stage 1's object reference.
+
+    Call it after each plant measurement (:func:`wbqp.simulate` does, as its
+    ``on_measurement`` hook): it updates the controller's object reference for the next tick.
+
+    Args:
+        gain: ``k`` (1/s), the integral gain; 0 leaves the reference at the desired pose.
+        desired_rotation: ``R_d`` (3, 3).
+        desired_position: ``p_d`` (3,) (m).
+        dt: Period of the calls (s), the controller's tick.
+
+    Raises:
+        InvalidInput: for a negative or non-finite gain, a non-positive ``dt`` or wrong shapes.
+    """
+
+    def __init__(
+        self, gain: float, desired_rotation: ArrayLike, desired_position: ArrayLike, dt: float
+    ):
+        self.gain = as_scalar("gain", gain, nonnegative=True)
+        self.dt = as_scalar("dt", dt, positive=True)
+        R = np.asarray(desired_rotation, dtype=float)
+        if R.shape != (3, 3) or not np.isfinite(R).all():
+            raise InvalidInput(f"desired_rotation must be a finite (3, 3) matrix, got {R!r}")
+        self.desired_rotation = R.copy()
+        self.desired_position = as_vector("desired_position", desired_position, 3).copy()
+        self.correction = np.zeros(6)
+        """``c = [c_p; c_o]`` (6,) (m, rad): the reference's offset from the desired pose."""
+        self.error = np.zeros(6)
+        """The last measured error ``e`` (6,) (m, rad)."""
+
+    @classmethod
+    def at_reference(cls, controller: Any, gain: float) -> ObjectPoseFeedback:
+        """Hold the controller's current object reference as the desired pose."""
+        state = controller.state
+        return cls(gain, state.object_rotation, state.object_position, controller.dt)
+
+    def reference(self) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Stage 1's object reference ``(R_r, p_r, xdot_r)`` from the current correction."""
+        R = exp3(self.correction[3:]) @ self.desired_rotation
+        p = self.desired_position + self.correction[:3]
+        return R, p, self.gain * self.error
+
+    def update(self, position: ArrayLike, quaternion: ArrayLike) -> None:
+        """Advance the integral with a measured pose (position, quaternion x, y, z, w)."""
+        p_m = as_vector("position", position, 3)
+        R_m = matrix_from_quaternion(as_vector("quaternion", quaternion, 4))
+        self.error = np.concatenate(
+            [self.desired_position - p_m, log3(self.desired_rotation @ R_m.T)]
+        )
+        self.correction = self.correction + self.gain * self.dt * self.error
+
+    def __call__(self, measurement: Any, controller: Any) -> None:
+        """The ``on_measurement`` hook of :func:`wbqp.simulate`: update, then set the reference."""
+        self.update(measurement.object_position, measurement.object_quaternion)
+        R, p, xdot = self.reference()
+        controller.set_object_reference(R, p, xdot)
+
+
+def object_feedback_from_scenario(scenario: Any, controller: Any) -> ObjectPoseFeedback | None:
+    """The feedback of a scenario's ``[bullet] object_feedback`` gain, or None when it is 0.
+
+    The desired pose is the controller's current object reference (call it after ``reset``).
+    """
+    from ..scenario import OPTIONAL_SCHEMA
+
+    data = getattr(scenario, "data", scenario)
+    default = OPTIONAL_SCHEMA["bullet"]["object_feedback"][1]
+    gain = float(data.get("bullet", {}).get("object_feedback", default))
+    return ObjectPoseFeedback.at_reference(controller, gain) if gain > 0.0 else None
