@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 
 from wbqp.constraints import ObjectClearance, object_shape
+from wbqp.constraints._common import DistanceQuery, geometry_transform
 from wbqp.errors import InvalidInput, UnknownFrame
 from wbqp.model.case_study import case_object
 from wbqp.model.rotations import rot_z
@@ -56,6 +57,27 @@ def test_distances_at_the_start_configuration(grasp4, state0):
     assert 0.002 < clearance["A_finger1_link_2_0"] < 0.01
     assert clearance["A_finger1_link_1_0"] > 0.04
     assert all(d > 0.0 for d in clearance.values())
+
+
+def test_batched_distances_are_the_single_coal_queries(grasp4, state0):
+    """One ``computeDistances`` call gives each link's coal query, whatever came before."""
+    constraint = ObjectClearance()
+    robot, shape = grasp4.robot, constraint.shape(grasp4)
+    query = DistanceQuery()
+    states = list(random_states(grasp4, state0, count=4, seed=3, scale=0.05))
+    for state in states + states[::-1]:  # penetrating states too; GJK/EPA start afresh
+        clearances = constraint.clearances(grasp4, state.replace())
+        robot.update(state.q)
+        placement = coal.Transform3s(state.object_rotation, state.object_position)
+        for c, g in zip(clearances, constraint.geometries(robot)):
+            d, _, witness, normal = query(
+                shape, placement, g.shape, geometry_transform(robot, g)[0]
+            )
+            assert c.link == g.name
+            assert c.distance == d
+            np.testing.assert_array_equal(c.witness, witness)
+            np.testing.assert_array_equal(c.normal, normal)
+    assert min(c.distance for s in states for c in constraint.clearances(grasp4, s)) < 0.0
 
 
 def test_gradient_is_the_derivative_of_the_distance(grasp4, state0):

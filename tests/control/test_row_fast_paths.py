@@ -81,7 +81,7 @@ def test_grasp_jacobian_and_errors_match_the_contact_arrays(states):
 
 def reference_contact_speed(constraint, grasp, state):
     """The original ``ContactSpeed.compute_rows`` (SurfacePoint arrays)."""
-    columns = constraint._columns(grasp)
+    columns = list(constraint._layout(grasp)[0])
     A = np.zeros((len(columns), grasp.n))
     A[np.arange(len(columns)), columns] = 1.0
     bounds = [np.full(len(columns), constraint.max_speed)]
@@ -111,7 +111,7 @@ def test_contact_speed_rows_match_the_array_formulas(states):
             np.testing.assert_array_equal(rows.lower, lo)
             np.testing.assert_array_equal(rows.upper, up)
         plain = ContactSpeed(max_turn_rate=None).compute_rows(grasp, state, 0.002)
-        assert plain.A.shape[0] == len(ContactSpeed()._columns(grasp))
+        assert plain.A.shape[0] == len(ContactSpeed()._layout(grasp)[0])
 
 
 def test_fingertip_rows_match_the_base_formula(states):

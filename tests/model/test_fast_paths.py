@@ -5,12 +5,14 @@ speed; these tests keep the original numpy formulas as references and compare to
 """
 
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from tests.helpers import make_state
 from wbqp.errors import ChartDomainError, InvalidInput
 from wbqp.model.case_study import case_grasp, case_start_configuration
 from wbqp.model.contact import Contact, ContactType
+from wbqp.model.robot import Robot
 from wbqp.model.rotations import euler_xyz, euler_xyz_rate_matrix, rot_x, rot_y, rot_z, skew
 from wbqp.model.surfaces import Cylinder, RoundedRectangle, Sphere, Spheroid
 
@@ -236,6 +238,50 @@ def test_robot_update_cache_follows_the_values(planar_robot):
         planar_robot.update(np.full(14, np.nan))
     planar_robot.update(list(q))
     np.testing.assert_array_equal(planar_robot.frame_position("tip_1"), p)
+
+
+def test_frame_cache_is_what_pinocchio_gives_at_the_last_update(planar_robot):
+    """``Robot._frame`` (one Pinocchio query per frame and update) against Pinocchio itself."""
+    robot = planar_robot
+    q = case_start_configuration()
+    for shift in (0.0, 1e-3, 0.0):
+        moved = q + shift
+        robot.update(moved)
+        for name in (*robot.fingertips, *robot.palms):
+            frame_id = robot.frame_id(name)
+            R, p, J = robot._frame(frame_id)
+            placement = robot.data.oMf[frame_id]
+            np.testing.assert_array_equal(R, placement.rotation)
+            np.testing.assert_array_equal(p, placement.translation)
+            expected = pin.getFrameJacobian(
+                robot.model, robot.data, frame_id, pin.LOCAL_WORLD_ALIGNED
+            )
+            np.testing.assert_array_equal(J, expected)
+            assert not J.flags.writeable
+            jacobian = robot.frame_jacobian(name)
+            jacobian[:] = 0.0  # callers get copies, never the cached arrays
+            np.testing.assert_array_equal(robot._frame(frame_id)[2], expected)
+    pin.computeJointJacobians(robot.model, robot.data, q + 0.2)  # behind the robot's back
+    pin.updateFramePlacements(robot.model, robot.data)
+    robot.invalidate()
+    robot.update(q)
+    np.testing.assert_array_equal(
+        robot.frame_position("tip_1"), robot.data.oMf[robot.frame_id("tip_1")].translation
+    )
+
+
+def test_state_memo_computes_once_per_owner():
+    state = make_state(
+        case_grasp(Robot.load("planar_bimanual"), holding=("tip_1", "tip_2"), sliding=()),
+        case_start_configuration(),
+    )
+    calls = []
+    first, second = object(), object()
+    assert state.memo("key", first, lambda: calls.append(1) or "a") == "a"
+    assert state.memo("key", first, lambda: calls.append(2) or "b") == "a"
+    assert state.memo("key", second, lambda: calls.append(3) or "c") == "c"
+    assert calls == [1, 3]
+    assert state.replace().memo("key", second, lambda: "d") == "d"  # a fresh cache
 
 
 @pytest.mark.parametrize("rows", [(0, 1), (0, 1, 5), (5,), (0, 1, 3, 5)])

@@ -250,17 +250,27 @@ class DistanceQuery:
         """
         self.result.clear()
         d = coal.distance(shape_1, transform_1, shape_2, transform_2, self.request, self.result)
-        p1 = np.array(self.result.getNearestPoint1(), dtype=float)
-        p2 = np.array(self.result.getNearestPoint2(), dtype=float)
-        n0, n1, n2 = np.asarray(self.result.normal, dtype=float).tolist()
-        length = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
-        if not math.isfinite(length) or length < 1e-12:
-            gap = p2 - p1
-            length = float(np.linalg.norm(gap))
-            normal = gap / length if length > 1e-12 else np.array([1.0, 0.0, 0.0])
-        else:
-            normal = np.array((n0 / length, n1 / length, n2 / length))
+        p1, p2, normal = witnesses(self.result)
         return float(d), p1, p2, normal
+
+
+def witnesses(result: Any) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Witness points on shapes 1 and 2 of a coal ``DistanceResult`` and its unit normal.
+
+    The normal points from shape 1 to shape 2; where coal leaves it undefined (zero or not
+    finite), it is the direction between the witness points (``e_x`` if they coincide).
+    """
+    p1 = np.array(result.getNearestPoint1(), dtype=float)
+    p2 = np.array(result.getNearestPoint2(), dtype=float)
+    n0, n1, n2 = np.asarray(result.normal, dtype=float).tolist()
+    length = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+    if not math.isfinite(length) or length < 1e-12:
+        gap = p2 - p1
+        length = float(np.linalg.norm(gap))
+        normal = gap / length if length > 1e-12 else np.array([1.0, 0.0, 0.0])
+    else:
+        normal = np.array((n0 / length, n1 / length, n2 / length))
+    return p1, p2, normal
 
 
 class LazyDistance:

@@ -10,6 +10,7 @@ import numpy as np
 from .._validate import FloatArray, as_scalar
 from ..errors import InvalidInput
 from ..model.grasp import Grasp
+from ..model.robot import IntArray
 from ..model.state import SystemState
 from ..tasks.base import TaskRows
 from ._common import band_excess, check_dt, check_gain, exponential_band_cost
@@ -29,6 +30,20 @@ class _Bounded:
     lower: float
     upper: float
     scale: float  # the margin, which normalises the cost's excess
+
+
+@dataclass(frozen=True)
+class _Plan:
+    """The bounded variables of one grasp as arrays (read-only), for every tick's rows."""
+
+    variables: tuple[_Bounded, ...]
+    contacts: IntArray  # eta row and entry of each variable
+    entries: IntArray
+    columns: IntArray  # its column in q~
+    lower: FloatArray
+    upper: FloatArray
+    scale: FloatArray
+    matrix: FloatArray  # the rows' A: one 1 per row, on the variable's column
 
 
 class ContactDomain(Constraint):
@@ -83,10 +98,13 @@ class ContactDomain(Constraint):
         self.gain = check_gain(f"{name}.gain", gain)
         self.k = as_scalar(f"{name}.k", k, nonnegative=True)
         self.delta = as_scalar(f"{name}.delta", delta, positive=True)
-        self._plans: dict[int, tuple[Grasp, tuple[_Bounded, ...]]] = {}
+        self._plans: dict[int, tuple[Grasp, _Plan]] = {}
 
     def bounded_variables(self, grasp: Grasp) -> tuple[_Bounded, ...]:
         """The bounded free variables of a grasp (computed once per grasp)."""
+        return self._plan(grasp).variables
+
+    def _plan(self, grasp: Grasp) -> _Plan:
         cached = self._plans.get(id(grasp))
         if cached is not None and cached[0] is grasp:
             return cached[1]
@@ -111,41 +129,51 @@ class ContactDomain(Constraint):
                     out.append(_Bounded(column, i, entry, lower, upper, self.margin))
                 elif entry == _THETA2 and all(a in free for a in _ALL_ANGLES):
                     out.append(_Bounded(column, i, entry, -half, half, self.theta2_margin))
-        plan = tuple(out)
+        columns = np.array([b.column for b in out], dtype=np.intp)
+        matrix = np.zeros((len(out), grasp.n))
+        matrix[np.arange(len(out)), columns] = 1.0
+        plan = _Plan(
+            tuple(out),
+            np.array([b.contact for b in out], dtype=np.intp),
+            np.array([b.entry for b in out], dtype=np.intp),
+            columns,
+            np.array([b.lower for b in out], dtype=float),
+            np.array([b.upper for b in out], dtype=float),
+            np.array([b.scale for b in out], dtype=float),
+            matrix,
+        )
+        for array in (plan.contacts, plan.entries, columns, plan.lower, plan.upper, matrix):
+            array.setflags(write=False)
+        plan.scale.setflags(write=False)
         if len(self._plans) > 16:
             self._plans.clear()
         self._plans[id(grasp)] = (grasp, plan)
         return plan
 
-    def _values(
-        self, grasp: Grasp, state: SystemState
-    ) -> tuple[tuple[_Bounded, ...], FloatArray, FloatArray, FloatArray]:
-        plan = self.bounded_variables(grasp)
-        x = np.array([state.eta[b.contact, b.entry] for b in plan], dtype=float)
-        lower = np.array([b.lower for b in plan], dtype=float)
-        upper = np.array([b.upper for b in plan], dtype=float)
-        return plan, x, lower, upper
+    def _values(self, grasp: Grasp, state: SystemState) -> tuple[_Plan, FloatArray]:
+        plan = self._plan(grasp)
+        return plan, np.asarray(state.eta[plan.contacts, plan.entries], dtype=float)
 
     def compute_rows(self, grasp: Grasp, state: SystemState, dt: float) -> TaskRows:
         """Damper rows ``gain (lower - x)/dt <= xdot <= gain (upper - x)/dt`` per variable."""
         dt = check_dt(dt)
-        plan, x, lower, upper = self._values(grasp, state)
-        A = np.zeros((len(plan), grasp.n))
-        A[np.arange(len(plan)), [b.column for b in plan]] = 1.0
-        return TaskRows(A, self.gain * (lower - x) / dt, self.gain * (upper - x) / dt)
+        plan, x = self._values(grasp, state)
+        return TaskRows(
+            plan.matrix, self.gain * (plan.lower - x) / dt, self.gain * (plan.upper - x) / dt
+        )
 
     def cost(self, grasp: Grasp, state: SystemState) -> float:
         """``sum k (exp(delta t^2) - 1)`` over the bounded variables (zero inside the band)."""
-        plan, x, lower, upper = self._values(grasp, state)
-        scale = np.array([b.scale for b in plan], dtype=float)
-        value, _ = exponential_band_cost(band_excess(x, lower, upper) / scale, self.k, self.delta)
+        plan, x = self._values(grasp, state)
+        excess = band_excess(x, plan.lower, plan.upper) / plan.scale
+        value, _ = exponential_band_cost(excess, self.k, self.delta)
         return float(value.sum())
 
     def cost_gradient(self, grasp: Grasp, state: SystemState) -> FloatArray:
         """Exact gradient over ``q~`` (n,): non-zero only on the bounded ``eta`` columns."""
-        plan, x, lower, upper = self._values(grasp, state)
-        scale = np.array([b.scale for b in plan], dtype=float)
-        _, slope = exponential_band_cost(band_excess(x, lower, upper) / scale, self.k, self.delta)
+        plan, x = self._values(grasp, state)
+        excess = band_excess(x, plan.lower, plan.upper) / plan.scale
+        _, slope = exponential_band_cost(excess, self.k, self.delta)
         gradient = np.zeros(grasp.n)
-        gradient[[b.column for b in plan]] = slope / scale
+        gradient[plan.columns] = slope / plan.scale
         return gradient

@@ -10,6 +10,9 @@ from ..model.state import SystemState
 from ..tasks.base import TaskRows
 from .base import Constraint
 
+_Layout = tuple[tuple[int, ...], tuple[tuple[int, int, tuple[tuple[int, int], ...]], ...]]
+"""Speed columns in ``q~``; per sliding contact: index, first ``eta`` column, free ``xi``."""
+
 
 class ContactSpeed(Constraint):
     """Bound how fast the contact points slide and how fast their contact frames turn.
@@ -46,28 +49,36 @@ class ContactSpeed(Constraint):
             if max_turn_rate is None
             else as_scalar(f"{name}.max_turn_rate", max_turn_rate, positive=True)
         )
+        self._layouts: dict[int, tuple[Grasp, _Layout]] = {}
 
-    def _columns(self, grasp: Grasp) -> list[int]:
-        return [grasp.robot.nv + j for j, (_, k) in enumerate(grasp.eta_layout) if k < 2]
+    def _layout(self, grasp: Grasp) -> _Layout:
+        """The grasp's speed columns and sliding contacts (computed once per grasp)."""
+        cached = self._layouts.get(id(grasp))
+        if cached is not None and cached[0] is grasp:
+            return cached[1]
+        columns = tuple(grasp.robot.nv + j for j, (_, k) in enumerate(grasp.eta_layout) if k < 2)
+        sliding = []
+        for i in grasp.active_indices:
+            free_xi = tuple((j, k) for j, k in enumerate(grasp.contacts[i].free) if k < 2)
+            if free_xi:
+                sliding.append((i, grasp.eta_offsets[i], free_xi))
+        layout = (columns, tuple(sliding))
+        if len(self._layouts) > 16:
+            self._layouts.clear()
+        self._layouts[id(grasp)] = (grasp, layout)
+        return layout
 
     def compute_rows(self, grasp: Grasp, state: SystemState, dt: float) -> TaskRows:
         """Speed rows (one per free ``xi``) and turn-rate rows (non-zero axes only)."""
-        columns = self._columns(grasp)
+        columns, sliding = self._layout(grasp)
         n_speed = len(columns)
         rows, cols, values = list(range(n_speed)), list(columns), [1.0] * n_speed
         m = n_speed
         if self.max_turn_rate is not None:
-            for i in grasp.active_indices:
-                contact = grasp.contacts[i]
-                free_xi = [(j, k) for j, k in enumerate(contact.free) if k < 2]
-                if not free_xi:
-                    continue
-                surface = contact.surface
+            for i, offset, free_xi in sliding:
+                surface = grasp.contacts[i].surface
                 # Omega of surface.evaluate(xi), from the memoised geometry (same floats)
-                omega = surface._geometry_memo(
-                    surface.wrap(state.eta[i, :2])
-                ).frame_angular_jacobian()
-                offset = grasp.eta_offsets[i]
+                omega = surface._geometry_memo(surface.wrap(state.eta[i, :2])).omega
                 for axis in omega:
                     entries = [(offset + j, axis[k]) for j, k in free_xi]
                     if max(abs(v) for _, v in entries) > 1e-12:

@@ -11,7 +11,7 @@ import numpy as np
 from .._validate import FloatArray, as_scalar
 from ..errors import InvalidInput, UnknownFrame
 from ..model.grasp import Grasp
-from ..model.robot import Robot
+from ..model.robot import IntArray, Robot
 from ..model.state import SystemState
 from ..tasks.base import TaskRows
 from ._common import (
@@ -133,6 +133,8 @@ class FingerDistance(Constraint):
         self._query = DistanceQuery()
         self._plan_for: int | None = None
         self._tip_pairs: tuple[tuple[str, str], ...] = ()
+        self._tip_frames: tuple[int, ...] = ()  # frame ids of the tips of the pairs
+        self._pair_tips: tuple[IntArray, IntArray] = (np.zeros(0, np.intp), np.zeros(0, np.intp))
         self._link_pairs: tuple[tuple[LinkGeometry, LinkGeometry], ...] = ()
 
     # -------------------------------------------------------------------------------- plan
@@ -159,33 +161,44 @@ class FingerDistance(Constraint):
                     continue  # both hinged at the same body: they touch at the hinge
                 link_pairs.append((g1, g2))
         self._tip_pairs, self._link_pairs = tip_pairs, tuple(link_pairs)
+        tips = sorted({tip for pair in tip_pairs for tip in pair})
+        self._tip_frames = tuple(robot.frame_id(tip) for tip in tips)
+        self._pair_tips = (
+            np.array([tips.index(a) for a, _ in tip_pairs], dtype=np.intp),
+            np.array([tips.index(b) for _, b in tip_pairs], dtype=np.intp),
+        )
         self._plan_for = id(robot)
 
     def distances(self, grasp: Grasp, state: SystemState) -> tuple[PairDistance, ...]:
         """Distances and their gradients over ``q~`` of every pair (cached in ``state``)."""
-        key = f"constraint:{id(self)}"
-        cached = state.cache.get(key)
-        if cached is not None and cached[0] is grasp:
-            return cached[1]
+        return state.memo(f"constraint:{id(self)}", grasp, lambda: self._distances(grasp, state))
+
+    def _distances(self, grasp: Grasp, state: SystemState) -> tuple[PairDistance, ...]:
         robot = grasp.robot
         self._plan(robot)
         robot.update(state.q)
         q, n_ext = state.q, grasp.n
         out = []
-        positions = {tip: robot.frame_position(tip) for pair in self._tip_pairs for tip in pair}
-        for a, b in self._tip_pairs:
-            gap = positions[a] - positions[b]
-            d = float(np.linalg.norm(gap))
-            n = gap / d if d > 1e-12 else np.array([1.0, 0.0, 0.0])
-            out.append(
-                PairDistance(
-                    f"{a}/{b}",
-                    d,
-                    self.safety_distance,
-                    n,
-                    partial(_tip_gradient, robot, q, n_ext, a, b, n),
-                )
+        if self._tip_pairs:  # every tip pair in one pass: p_a - p_b, |p_a - p_b|
+            positions = np.array([robot._frame(f)[1] for f in self._tip_frames])
+            a_index, b_index = self._pair_tips
+            gaps = positions[a_index] - positions[b_index]
+            distances = np.sqrt((gaps * gaps).sum(axis=1))
+            far = distances > 1e-12
+            normals = (
+                np.where(far[:, None], gaps, (1.0, 0.0, 0.0))
+                / np.where(far, distances, 1.0)[:, None]
             )
+            for (a, b), d, n in zip(self._tip_pairs, distances.tolist(), normals):
+                out.append(
+                    PairDistance(
+                        f"{a}/{b}",
+                        d,
+                        self.safety_distance,
+                        n,
+                        partial(_tip_gradient, robot, q, n_ext, a, b, n),
+                    )
+                )
         if self._link_pairs:
             transforms = {}
             for pair in self._link_pairs:
@@ -208,9 +221,7 @@ class FingerDistance(Constraint):
         # The gradients stay lazy: a state whose cost alone is asked for (the sequencer's
         # predicted and re-insertion states) never needs them; rows and cost gradients
         # compute them on first access (updating the robot to state.q if it has moved).
-        result = tuple(out)
-        state.cache[key] = (grasp, result)
-        return result
+        return tuple(out)
 
     # ----------------------------------------------------------------------------- contract
 
@@ -253,7 +264,8 @@ def _tip_gradient(
     if update:
         robot.update(q)
     gradient = np.zeros(n_ext)
-    gradient[: robot.nv] = n @ (robot.frame_jacobian(a)[:3] - robot.frame_jacobian(b)[:3])
+    J_a, J_b = robot._frame(robot.frame_id(a))[2], robot._frame(robot.frame_id(b))[2]
+    gradient[: robot.nv] = n @ (J_a[:3] - J_b[:3])
     return gradient
 
 

@@ -8,6 +8,7 @@ from typing import Any
 
 import coal
 import numpy as np
+import pinocchio as pin
 
 from .._validate import FloatArray, as_scalar
 from ..errors import InvalidInput
@@ -17,7 +18,6 @@ from ..model.state import SystemState
 from ..model.surfaces import Cylinder, RoundedRectangle, Sphere, Spheroid, Surface
 from ..tasks.base import TaskRows
 from ._common import (
-    DistanceQuery,
     LazyDistance,
     LinkGeometry,
     check_dt,
@@ -25,9 +25,9 @@ from ._common import (
     directional_point_gradient,
     directional_point_gradients,
     finger_link_geometries,
-    geometry_transform,
     inverse_distance_cost,
     select_geometries,
+    witnesses,
 )
 from .base import Constraint
 
@@ -159,9 +159,9 @@ class ObjectClearance(Constraint):
                 f"{name}.cost_floor must be below min_distance + influence, got {self.cost_floor}"
             )
         self._user_shape = object_shape
-        self._query = DistanceQuery()
         self._geometries: tuple[int, tuple[LinkGeometry, ...]] | None = None
         self._shapes: dict[tuple[int, bool], Any] = {}
+        self._scene: tuple[int, Any, pin.GeometryModel, pin.GeometryData] | None = None
 
     @property
     def safety_distance(self) -> float:
@@ -196,22 +196,24 @@ class ObjectClearance(Constraint):
 
     def clearances(self, grasp: Grasp, state: SystemState) -> tuple[LinkClearance, ...]:
         """Distance, gradient and witness of every link (cached in ``state``)."""
-        key = f"constraint:{id(self)}"
-        cached = state.cache.get(key)
-        if cached is not None and cached[0] is grasp:
-            return cached[1]
+        return state.memo(f"constraint:{id(self)}", grasp, lambda: self._clearances(grasp, state))
+
+    def _clearances(self, grasp: Grasp, state: SystemState) -> tuple[LinkClearance, ...]:
         robot = grasp.robot
         robot.update(state.q)
-        shape = self.shape(grasp)
-        placement = coal.Transform3s(state.object_rotation, state.object_position)
+        geometries = self.geometries(robot)
+        model, data = self._distance_scene(robot, self.shape(grasp))
+        # the object is geometry 0, on the universe joint: its placement is the object pose
+        model.geometryObjects[0].placement = pin.SE3(state.object_rotation, state.object_position)
+        pin.updateGeometryPlacements(robot.model, robot.data, model, data)
+        pin.computeDistances(model, data)  # coal's signed distance of every (object, link)
         out = []
-        for g in self.geometries(robot):
-            transform, _ = geometry_transform(robot, g)
-            d, _, witness, normal = self._query(shape, placement, g.shape, transform)
+        for g, result in zip(geometries, data.distanceResults):
+            _, witness, normal = witnesses(result)
             out.append(
                 LinkClearance(
                     g.name,
-                    d,
+                    float(result.min_distance),
                     witness,
                     normal,
                     partial(_clearance_gradient, robot, state.q, grasp.n, g, witness, normal),
@@ -221,9 +223,36 @@ class ObjectClearance(Constraint):
         # The gradients stay lazy: a state whose cost alone is asked for (the sequencer's
         # predicted and re-insertion states) never needs them; rows and cost gradients
         # compute them on first access (updating the robot to state.q if it has moved).
-        result = tuple(out)
-        state.cache[key] = (grasp, result)
-        return result
+        return tuple(out)
+
+    def _distance_scene(
+        self, robot: Robot, shape: Any
+    ) -> tuple[pin.GeometryModel, pin.GeometryData]:
+        """The object and the links as one Pinocchio geometry model (built once per shape).
+
+        Geometry 0 is the object on the universe joint, then one geometry per link on its
+        parent joint, with one collision pair (object, link) each: ``computeDistances``
+        evaluates every clearance in one call, at the placements ``oMi * placement`` that
+        :func:`~wbqp.constraints._common.geometry_transform` gives.
+        """
+        if self._scene is not None and self._scene[0] == id(robot) and self._scene[1] is shape:
+            return self._scene[2], self._scene[3]
+        model = pin.GeometryModel()
+        model.addGeometryObject(pin.GeometryObject("object", 0, 0, pin.SE3.Identity(), shape))
+        for g in self.geometries(robot):
+            index = model.addGeometryObject(
+                pin.GeometryObject(g.name, g.joint, 0, g.placement, g.shape)
+            )
+            model.addCollisionPair(pin.CollisionPair(0, index))
+        data = pin.GeometryData(model)
+        for pair in range(len(data.distanceRequests)):
+            # coal's default request (signed), as a fresh query: Pinocchio's own requests
+            # start GJK from the previous result, which makes a distance depend on history
+            request = coal.DistanceRequest()
+            request.enable_signed_distance = True
+            data.distanceRequests[pair] = request
+        self._scene = (id(robot), shape, model, data)
+        return model, data
 
     def compute_rows(self, grasp: Grasp, state: SystemState, dt: float) -> TaskRows:
         """``n^T J_p(w) q~dot >= -gain (d - d_min)/dt`` for links closer than the influence."""

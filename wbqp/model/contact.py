@@ -363,7 +363,7 @@ class Contact:
         cv0, cv1, cv2 = g.c_v
         a_u = (cu0 + arm * du0, cu1 + arm * du1, cu2 + arm * du2)
         a_v = (cv0 + arm * dv0, cv1 + arm * dv1, cv2 + arm * dv2)
-        (om00, om01), (om10, om11), (om20, om21) = g.frame_angular_jacobian()
+        (om00, om01), (om10, om11), (om20, om21) = g.omega
         rows = []
         for q0, q1, q2 in Ro:
             rows.append(

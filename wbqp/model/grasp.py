@@ -125,6 +125,20 @@ class Grasp:
             [6 * r + k for r in range(len(self.active_indices)) for k in self.twist_rows], dtype=int
         )
         self._stacked_identity = np.tile(np.eye(6), (len(self.active_indices), 1))
+        self._tip_frames = tuple(robot.frame_id(self.contacts[i].tip) for i in self.active_indices)
+        # where evaluate() writes the free J_eta columns and the -S(o_F - o_o) blocks of G^T
+        eta_rows, eta_cols = [], []
+        for r, i in enumerate(self.active_indices):
+            for a in range(6):
+                for j in range(len(self.contacts[i].free)):
+                    eta_rows.append(6 * r + a)
+                    eta_cols.append(offsets[i] + j)
+        self._eta_index = (np.array(eta_rows, dtype=np.intp), np.array(eta_cols, dtype=np.intp))
+        tops = np.repeat(6 * np.arange(len(self.active_indices)), 6)
+        self._lever_index = (
+            tops + np.tile([0, 0, 1, 1, 2, 2], len(self.active_indices)),
+            np.tile([4, 5, 3, 5, 3, 4], len(self.active_indices)),
+        )
 
     # -- configuration changes ----------------------------------------------------------------
 
@@ -225,42 +239,37 @@ class Grasp:
 
     def evaluate(self, state: SystemState) -> GraspKinematics:
         """Contact kinematics, ``J~`` and ``G^T`` of every active contact (cached in ``state``)."""
-        cached = state.cache.get("grasp")
-        if cached is not None and cached[0] is self:
-            return cached[1]
+        return state.memo("grasp", self, lambda: self._evaluate(state))
+
+    def _evaluate(self, state: SystemState) -> GraspKinematics:
         self.check_state(state)
         robot = self.robot
         robot.update(state.q)
         kinematics, jacobians = [], []
-        J = np.zeros((6 * len(self.active_indices), self.n))
-        G_T = self._stacked_identity.copy()
-        nv = robot.nv
-        oMf = robot.data.oMf
+        eta_values: list[float] = []
+        lever_values: list[float] = []
         eta_all = state.eta
-        for row, i in enumerate(self.active_indices):
+        for i, frame_id in zip(self.active_indices, self._tip_frames):
             contact = self.contacts[i]
-            placement = oMf[robot.frame_id(contact.tip)]  # read, not kept
-            R_F, o_F = placement.rotation, placement.translation
+            R_F, o_F, J_F = robot._frame(frame_id)
             dl = float(state.compression[i])
             if not math.isfinite(dl):
                 as_scalar("compression", dl)  # raises InvalidInput
             # check_state checked eta; the robot gives finite (3, 3) and (3,) arrays
             ck = contact._kinematics(R_F, o_F, np.array(eta_all[i], dtype=float), dl)
-            J_F = robot.frame_jacobian(contact.tip)
-            top = 6 * row
-            J[top : top + 6, :nv] = J_F
-            start = self.eta_offsets[i]
             free = contact.free
-            J[top : top + 6, start : start + len(free)] = [
-                [r[k] for k in free] for r in ck._eta_rows
-            ]  # the free columns of J_eta
+            eta_values += [r[k] for r in ck._eta_rows for k in free]  # free columns of J_eta
             r0, r1, r2 = ck._lever
-            G_T[top : top + 3, 3:] = ((0.0, r2, -r1), (-r2, 0.0, r0), (r1, -r0, 0.0))
+            lever_values += (r2, -r1, -r2, r0, r1, -r0)  # -S(o_F - o_o), row by row
             kinematics.append(ck)
             jacobians.append(J_F)
-        result = GraspKinematics(tuple(kinematics), tuple(jacobians), J, G_T)
-        state.cache["grasp"] = (self, result)
-        return result
+        J = np.zeros((6 * len(self.active_indices), self.n))
+        G_T = self._stacked_identity.copy()
+        if jacobians:
+            J[:, : robot.nv] = np.concatenate(jacobians)
+            J[self._eta_index] = eta_values
+            G_T[self._lever_index] = lever_values
+        return GraspKinematics(tuple(kinematics), tuple(jacobians), J, G_T)
 
     def object_pose_errors(self, state: SystemState) -> FloatArray:
         """Pose error ``e~_o`` (6 n_active,) between the desired pose and each chain's (eq. 12).
@@ -268,9 +277,9 @@ class Grasp:
         Per active contact: ``[o_d - o_o_i; log(R_d R_o_i^T)]``, the orientation error as the
         rotation vector in the world frame.
         """
-        cached = state.cache.get("object_pose_errors")
-        if cached is not None and cached[0] is self:
-            return cached[1].copy()
+        return state.memo("object_pose_errors", self, lambda: self._pose_errors(state)).copy()
+
+    def _pose_errors(self, state: SystemState) -> FloatArray:
         gk = self.evaluate(state)
         errors: list[float] = []
         d0, d1, d2 = state.object_position.tolist()
@@ -279,9 +288,7 @@ class Grasp:
             o0, o1, o2 = ck._position
             errors += (d0 - o0, d1 - o1, d2 - o2)
             errors += _log3_list(R_d @ ck.rotation_object.T)
-        result = np.array(errors, dtype=float)
-        state.cache["object_pose_errors"] = (self, result)
-        return result.copy()
+        return np.array(errors, dtype=float)
 
     def rows(self) -> FloatArray:
         """Indices of the rows of ``J~`` (and of the stacked errors) that tasks keep."""
@@ -335,11 +342,7 @@ class Grasp:
         The Jacobians (3, n) are non-zero only in the free ``xi`` columns:
         ``df/dxi_i = dn_i/dxi``, ``dm/dxi_i = (S(c_i) dn_i/dxi - S(n_i) dc_i/dxi) / L``.
         """
-        cached = state.cache.get("residual_vectors")
-        if cached is None or cached[0] is not self:
-            cached = (self, *self._residual_sums(state))
-            state.cache["residual_vectors"] = cached
-        _, f, J_f, m, J_m = cached
+        f, J_f, m, J_m = state.memo("residual_vectors", self, lambda: self._residual_sums(state))
         if moment_scale != 1.0:
             m = [v / moment_scale for v in m]
             J_m = [[v / moment_scale for v in row] for row in J_m]

@@ -176,6 +176,7 @@ class Robot:
         self._q: FloatArray = np.empty(self.nq)
         self._q_bytes = b""
         self._q_valid = False
+        self._frames: dict[int, tuple[FloatArray, FloatArray, FloatArray]] = {}
         self.update(self.neutral())
 
     # ----------------------------------------------------------------------------- loading
@@ -388,6 +389,7 @@ class Robot:
             return
         pin.computeJointJacobians(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
+        self._frames.clear()
         np.copyto(self._q, q)
         self._q_bytes = self._q.tobytes()
         self._q_valid = True
@@ -395,6 +397,7 @@ class Robot:
     def invalidate(self) -> None:
         """Forget the cached configuration: the next :meth:`update` recomputes everything."""
         self._q_valid = False
+        self._frames.clear()
 
     @property
     def q(self) -> FloatArray:
@@ -410,12 +413,16 @@ class Robot:
         Raises:
             UnknownFrame: if there is no such frame.
         """
-        placement = self._placement(name, q)
-        return np.array(placement.rotation), np.array(placement.translation)
+        if q is not None:
+            self.update(q)
+        R, p, _ = self._frame(self.frame_id(name))
+        return R.copy(), p.copy()
 
     def frame_position(self, name: str, q: ArrayLike | None = None) -> FloatArray:
         """World position (3,) of a frame origin at the last update (or at ``q``) [m]."""
-        return np.array(self._placement(name, q).translation)
+        if q is not None:
+            self.update(q)
+        return self._frame(self.frame_id(name))[1].copy()
 
     def frame_jacobian(self, name: str, q: ArrayLike | None = None) -> FloatArray:
         """Frame Jacobian at the last update (or at ``q``), ``LOCAL_WORLD_ALIGNED``.
@@ -426,10 +433,25 @@ class Robot:
         """
         if q is not None:
             self.update(q)
-        frame_id = self.frame_id(name)
-        return np.asarray(
-            pin.getFrameJacobian(self.model, self.data, frame_id, pin.LOCAL_WORLD_ALIGNED)
-        )
+        return self._frame(self.frame_id(name))[2].copy()
+
+    def _frame(self, frame_id: int) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(R, p, J)`` of a frame at the last update, read-only, computed once per update.
+
+        The rotation (3, 3), the position (3,) and the ``LOCAL_WORLD_ALIGNED`` Jacobian
+        (6, nv) that :meth:`frame_pose` and :meth:`frame_jacobian` return copies of: every
+        task and constraint of a tick reads the same frames, Pinocchio is asked once.
+        """
+        frame = self._frames.get(frame_id)
+        if frame is None:
+            H = np.array(self.data.oMf[frame_id].homogeneous)
+            J = np.asarray(
+                pin.getFrameJacobian(self.model, self.data, frame_id, pin.LOCAL_WORLD_ALIGNED)
+            )
+            H.setflags(write=False)
+            J.setflags(write=False)
+            frame = self._frames[frame_id] = (H[:3, :3], H[:3, 3], J)
+        return frame
 
     def finger_position_jacobian(
         self, tip: str, rows: Sequence[int] = (0, 1, 2), q: ArrayLike | None = None
@@ -448,7 +470,7 @@ class Robot:
         if q is not None:
             self.update(q)
         plan = self._plan(tip, rows)
-        J = self.frame_jacobian(tip)
+        J = self._frame(self.frame_id(tip))[2]
         return J[plan.rows[:, None], plan.chain[None, :]]
 
     def manipulability(
@@ -514,7 +536,7 @@ class Robot:
                 f"the exact Jacobian derivative needs 1-DOF joints; {plan.multi_dof_joint!r} "
                 f"on the chain of {tip!r} is not"
             )
-        chain_columns = self.frame_jacobian(tip)[:, plan.chain]  # (6, n): [Jp; omega]
+        chain_columns = self._frame(self.frame_id(tip))[2][:, plan.chain]  # (6, n): [Jp; omega]
         J = chain_columns[plan.rows]
         det, A_inv = _det_and_inverse(J @ J.T, invert=True)
         w = float(np.sqrt(max(det, 0.0)))
@@ -558,13 +580,7 @@ class Robot:
         bp = self._batch_plan(tuple(tips), rows)
         F = len(bp.plans)
         cols = np.concatenate(
-            [
-                np.asarray(
-                    pin.getFrameJacobian(self.model, self.data, fid, pin.LOCAL_WORLD_ALIGNED)
-                )[:, c]
-                for fid, c in zip(bp.frame_ids, bp.columns)
-            ],
-            axis=1,
+            [self._frame(fid)[2][:, c] for fid, c in zip(bp.frame_ids, bp.columns)], axis=1
         )  # (6, N): [Jp; omega] of every chain
         J = cols[bp.rows]  # (m, N)
         m = bp.rows.size
@@ -710,11 +726,6 @@ class Robot:
 
     # ---------------------------------------------------------------------------- internal
 
-    def _placement(self, name: str, q: ArrayLike | None) -> pin.SE3:
-        if q is not None:
-            self.update(q)
-        return self.data.oMf[self.frame_id(name)]
-
     def _joint_name_of_v(self, index: int) -> str:
         for jid in range(1, self.model.njoints):
             joint = self.model.joints[jid]
@@ -767,7 +778,7 @@ class Robot:
             )
         twists = self.data.J[:, plan.chain]  # world-frame joint twists (6, n), Pinocchio WORLD
         angular = twists[3:]  # (3, n); twists[:3] is the velocity of the point at the origin
-        origin = self.data.oMf[self.frame_id(tip)].translation
+        origin = self._frame(self.frame_id(tip))[1]
         point = twists[:3] + _cross3(angular, np.asarray(origin)[:, None])  # v_j + w_j x p
         return point, angular
 

@@ -3,14 +3,17 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from .._validate import FloatArray, as_matrix, as_vector
 from ..errors import InvalidInput
+
+T = TypeVar("T")
 
 
 @dataclass
@@ -81,3 +84,22 @@ class SystemState:
     def replace(self, **changes: Any) -> SystemState:
         """A copy with some fields replaced and an empty cache."""
         return dataclasses.replace(self, cache={}, **changes)
+
+    def memo(self, key: str, owner: object, compute: Callable[[], T]) -> T:
+        """``compute()`` once per state and ``owner``: the cached value on later calls.
+
+        The value is stored in :attr:`cache` under ``key`` with ``owner`` (a grasp, a robot,
+        a constraint): a different owner asking for the same key recomputes and takes the
+        entry over, so quantities of one grasp are never served to another.
+
+        Args:
+            key: Name of the quantity in the cache.
+            owner: The object the value belongs to (compared by identity).
+            compute: Computes the value (called at most once per state and owner).
+        """
+        hit = self.cache.get(key)
+        if hit is not None and hit[0] is owner:
+            return hit[1]
+        value = compute()
+        self.cache[key] = (owner, value)
+        return value

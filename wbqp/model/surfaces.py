@@ -143,15 +143,25 @@ class _Geometry(NamedTuple):
     dy: tuple[list[float], list[float]]
     dn: tuple[list[float], list[float]]
 
-    def frame_angular_jacobian(self) -> list[list[float]]:
-        """:attr:`SurfacePoint.frame_angular_jacobian` as rows of a (3, 2) list."""
-        R = ([self.x[i], self.y[i], self.n[i]] for i in range(3))
-        R0, R1, R2 = R
-        columns = []
-        for k in range(2):
-            dR = [[self.dx[k][i], self.dy[k][i], self.dn[k][i]] for i in range(3)]
-            columns.append((_dot3(dR[2], R1), _dot3(dR[0], R2), _dot3(dR[1], R0)))
-        return [[columns[0][i], columns[1][i]] for i in range(3)]
+    omega: list[list[float]]
+    """:attr:`SurfacePoint.frame_angular_jacobian` as rows of a (3, 2) list."""
+
+
+def _frame_angular_jacobian(
+    x: list[float],
+    y: list[float],
+    n: list[float],
+    dx: tuple[list[float], list[float]],
+    dy: tuple[list[float], list[float]],
+    dn: tuple[list[float], list[float]],
+) -> list[list[float]]:
+    """``Omega`` (3, 2) of eq. 9 from the Gauss frame ``[x y n]`` and its derivatives."""
+    R0, R1, R2 = ([x[i], y[i], n[i]] for i in range(3))
+    columns = []
+    for k in range(2):
+        dR = [[dx[k][i], dy[k][i], dn[k][i]] for i in range(3)]
+        columns.append((_dot3(dR[2], R1), _dot3(dR[0], R2), _dot3(dR[1], R0)))
+    return [[columns[0][i], columns[1][i]] for i in range(3)]
 
 
 class Surface(ABC):
@@ -272,6 +282,9 @@ class Surface(ABC):
         n = [c / len_m for c in m]
         dm_u = _add3(_cross3(c_uu, c_v), _cross3(c_u, c_uv))
         dm_v = _add3(_cross3(c_uv, c_v), _cross3(c_u, c_vv))
+        dx = (_unit_derivative(x, len_u, c_uu), _unit_derivative(x, len_u, c_uv))
+        dy = (_unit_derivative(y, len_v, c_uv), _unit_derivative(y, len_v, c_vv))
+        dn = (_unit_derivative(n, len_m, dm_u), _unit_derivative(n, len_m, dm_v))
         return _Geometry(
             point=c,
             c_u=c_u,
@@ -281,9 +294,10 @@ class Surface(ABC):
             x=x,
             y=y,
             n=n,
-            dx=(_unit_derivative(x, len_u, c_uu), _unit_derivative(x, len_u, c_uv)),
-            dy=(_unit_derivative(y, len_v, c_uv), _unit_derivative(y, len_v, c_vv)),
-            dn=(_unit_derivative(n, len_m, dm_u), _unit_derivative(n, len_m, dm_v)),
+            dx=dx,
+            dy=dy,
+            dn=dn,
+            omega=_frame_angular_jacobian(x, y, n, dx, dy, dn),
         )
 
     def _geometry_memo(self, xi: FloatArray) -> _Geometry:

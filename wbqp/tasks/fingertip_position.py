@@ -62,12 +62,13 @@ class FingertipPositionTask(Task):
             return super().compute_rows(grasp, state)  # a subclass changed the formulas
         robot = grasp.robot
         robot.update(state.q)
-        position = robot.data.oMf[robot.frame_id(self.tip)].translation.tolist()
+        _, p, J_tip = robot._frame(robot.frame_id(self.tip))
+        position = p.tolist()
         target = self.target.tolist()
         gain = self.gain
         rows = self.rows
         # the float operations of gain * (target - position)[rows]
         values = np.array([gain * (target[r] - position[r]) for r in rows], dtype=float)
         J = np.zeros((len(rows), grasp.n))
-        J[:, : robot.nv] = robot.frame_jacobian(self.tip)[rows]
+        J[:, : robot.nv] = J_tip[rows]
         return TaskRows(J, values, values)

@@ -8,6 +8,7 @@ import numpy as np
 
 from .._validate import as_scalar
 from ..model.grasp import Grasp
+from ..model.robot import Robot
 from ..model.state import SystemState
 from .base import FloatArray, Task, TaskRows
 
@@ -49,16 +50,19 @@ class ManipulabilityTask(Task):
         self.threshold = as_scalar("threshold_m2", threshold_m2, nonnegative=True)
         self.rows = tuple(rows)
         self.margin = as_scalar("margin", margin, nonnegative=True)
+        self._value_key = f"manipulability:{tip}:{self.rows}"  # cached per state and robot
+        self._gradient_key = f"manipulability-gradient:{tip}:{self.rows}"
+        self._batch_key = f"manipulability-batch:{self.rows}"
 
     def value(self, grasp: Grasp, state: SystemState) -> float:
         """``w_i`` at the state (m^2 for two rows)."""
-        key = f"manipulability:{id(grasp.robot)}:{self.tip}:{self.rows}"
-        cached = state.cache.get(key)
-        if cached is None:
-            grasp.robot.update(state.q)
-            cached = grasp.robot.manipulability(self.tip, self.rows)
-            state.cache[key] = cached
-        return float(cached)
+        robot = grasp.robot
+
+        def compute() -> float:
+            robot.update(state.q)
+            return robot.manipulability(self.tip, self.rows)
+
+        return float(state.memo(self._value_key, robot, compute))
 
     def _gradient(self, grasp: Grasp, state: SystemState) -> FloatArray:
         """``grad w`` over ``q`` (nv,), cached in the state with ``w``.
@@ -68,26 +72,23 @@ class ManipulabilityTask(Task):
         tasks; a singular finger still raises through the single-finger path.
         """
         robot = grasp.robot
-        key = f"manipulability-gradient:{id(robot)}:{self.tip}:{self.rows}"
-        cached = state.cache.get(key)
-        if cached is None:
-            robot.update(state.q)
-            tips = robot.fingertips
-            if self.tip in tips:
-                batch_key = f"manipulability-batch:{id(robot)}:{self.rows}"
-                batch = state.cache.get(batch_key)
-                if batch is None:
-                    batch = robot._manipulability_batch(tips, self.rows)
-                    state.cache[batch_key] = batch
-                ws, gradients, valid = batch
-                f = tips.index(self.tip)
-                if valid[f]:
-                    w, cached = ws[f], gradients[f].copy()
-            if cached is None:  # not a fingertip, or singular: the path that raises
-                w, cached = robot._manipulability_and_gradient(self.tip, self.rows)
-            state.cache[key] = cached
-            state.cache.setdefault(f"manipulability:{id(robot)}:{self.tip}:{self.rows}", w)
-        return cached
+        return state.memo(self._gradient_key, robot, lambda: self._compute_gradient(robot, state))
+
+    def _compute_gradient(self, robot: Robot, state: SystemState) -> FloatArray:
+        robot.update(state.q)
+        tips = robot.fingertips
+        if self.tip in tips:
+            ws, gradients, valid = state.memo(
+                self._batch_key, robot, lambda: robot._manipulability_batch(tips, self.rows)
+            )
+            f = tips.index(self.tip)
+            if valid[f]:
+                state.memo(self._value_key, robot, lambda: ws[f])
+                return gradients[f].copy()
+        # not a fingertip, or singular: the path that raises
+        w, gradient = robot._manipulability_and_gradient(self.tip, self.rows)
+        state.memo(self._value_key, robot, lambda: w)
+        return gradient
 
     def compute_error(self, grasp: Grasp, state: SystemState) -> FloatArray:
         """``[w_bar - w]``: positive when the finger is below the threshold."""

@@ -43,17 +43,19 @@ class PalmDistanceTask(Task):
             raise InvalidInput(f"semi_axes must be three positive lengths, got {semi_axes!r}")
         self.palm = palm
         self.inverse_squares = 1.0 / axes**2
+        self._key = f"palm_local:{palm}"  # a function of the state and the robot alone
 
     def _local(self, grasp: Grasp, state: SystemState) -> FloatArray:
-        key = f"palm_local:{id(grasp.robot)}:{self.palm}"  # a function of the state alone
-        cached = state.cache.get(key)
-        if cached is None:
-            grasp.robot.update(state.q)
-            p = grasp.robot.frame_position(self.palm)
-            cached = state.object_rotation.T @ (p - state.object_position)
-            cached.setflags(write=False)
-            state.cache[key] = cached
-        return cached
+        """``p = R_o^T (p_palm - o_o)`` (3,), read-only, cached in the state."""
+        return state.memo(self._key, grasp.robot, lambda: self._compute_local(grasp, state))
+
+    def _compute_local(self, grasp: Grasp, state: SystemState) -> FloatArray:
+        robot = grasp.robot
+        robot.update(state.q)
+        p = robot._frame(robot.frame_id(self.palm))[1]
+        local = state.object_rotation.T @ (p - state.object_position)
+        local.setflags(write=False)
+        return local
 
     def value(self, grasp: Grasp, state: SystemState) -> float:
         """``F(p)``: negative inside ``S``."""
@@ -69,9 +71,10 @@ class PalmDistanceTask(Task):
         p = self._local(grasp, state)
         gradient = 2.0 * self.inverse_squares * p
         J = np.zeros((1, grasp.n))
-        grasp.robot.update(state.q)
-        J_palm = grasp.robot.frame_jacobian(self.palm)[:3]
-        J[0, : grasp.robot.nv] = gradient @ state.object_rotation.T @ J_palm
+        robot = grasp.robot
+        robot.update(state.q)
+        J_palm = robot._frame(robot.frame_id(self.palm))[2][:3]
+        J[0, : robot.nv] = gradient @ state.object_rotation.T @ J_palm
         return J
 
     def compute_rows(self, grasp: Grasp, state: SystemState) -> TaskRows:

@@ -28,16 +28,16 @@ class _ResidualTask(Task):
             raise InvalidInput(f"{name}: unknown form {form!r} (known: {', '.join(FORMS)})")
         self.form = form
         self.moment_scale = as_scalar(f"{name}.moment_scale", moment_scale, positive=True)
+        self._key = f"residuals@{self.moment_scale!r}"  # shared by the tasks of one scale
 
     def _rows(self, grasp: Grasp) -> list[int]:
         offset = 3 if self._moment else 0
         return [r - offset for r in grasp.twist_rows if offset <= r < offset + 3]
 
     def _vector(self, grasp: Grasp, state: SystemState) -> tuple[FloatArray, FloatArray]:
-        key = f"residuals@{self.moment_scale!r}"
-        if key not in state.cache:
-            state.cache[key] = grasp.residual_vectors(state, self.moment_scale)
-        f, J_f, m, J_m = state.cache[key]
+        f, J_f, m, J_m = state.memo(
+            self._key, grasp, lambda: grasp.residual_vectors(state, self.moment_scale)
+        )
         return (m, J_m) if self._moment else (f, J_f)
 
     def value(self, grasp: Grasp, state: SystemState) -> float:
