@@ -116,3 +116,7 @@ class RecordError(WbqpError, ValueError):
 
 class SimulationDiverged(WbqpError):
     """The plant's state became non-finite or physically impossible."""
+
+
+class ObjectLost(WbqpError):
+    """The plant's object is farther from its desired pose than the grasp can explain."""

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import sys
+import time
 from collections.abc import Callable
 from importlib import metadata
 from typing import Any, Protocol
@@ -63,10 +64,11 @@ def simulate(
     method (:class:`~wbqp.plants.BulletPlant`: friction and holding tips from the grasp) is
     synced after stage 1's step, before it applies the command.
 
-    If the plant raises a :class:`~wbqp.errors.WbqpError` mid-run (e.g.
-    :class:`~wbqp.errors.SimulationDiverged`), the run stops there: the record keeps every
-    tick up to the last good one, and ``record.meta["error"]`` holds
-    ``{"type", "message", "time"}`` of the failure (``time``: the end of the failed tick).
+    If the plant or ``on_measurement`` raises a :class:`~wbqp.errors.WbqpError` mid-run
+    (e.g. :class:`~wbqp.errors.SimulationDiverged`, :class:`~wbqp.errors.ObjectLost`), the
+    run stops there: the record keeps every tick up to the last good one, and
+    ``record.meta["error"]`` holds ``{"type", "message", "time"}`` of the failure (``time``:
+    the end of the failed tick).
     Errors of the controller itself still propagate.
 
     Args:
@@ -112,6 +114,7 @@ def simulate(
         iterator = tqdm(iterator, desc=f"{controller.solver} run", unit="tick", leave=False)
     solver_events: list[tuple[float, str]] = []
     sync = getattr(plant, "sync", None)
+    started = time.perf_counter()
     for _ in iterator:
         t = controller.state.time
         if controller.phases is not None:
@@ -125,6 +128,8 @@ def simulate(
                 sync(controller)
             plant.apply(command)
             measured = plant.measure()
+            if on_measurement is not None:
+                on_measurement(measured, controller)
         except WbqpError as exc:
             record.meta["error"] = {
                 "type": type(exc).__name__,
@@ -132,8 +137,6 @@ def simulate(
                 "time": command.time,
             }
             break
-        if on_measurement is not None:
-            on_measurement(measured, controller)
         row = observer.row(command, measured)
         record.append(**row)
         if on_record is not None:
@@ -141,6 +144,7 @@ def simulate(
     if show:
         iterator.close()
     record.meta["solver_events"] = solver_events
+    record.meta["wall_time"] = time.perf_counter() - started
     if controller.phases is not None:
         record.meta["events"] = [(e.time, e.what) for e in controller.phases.events]
     return record

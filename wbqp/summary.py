@@ -25,6 +25,12 @@ class RunSummary:
         link_clearance_m: Smallest finger-link to object distance.
         tick_median_s, tick_p95_s: Stage-1 wall time per tick.
         removals: Task removals by the paper's supervisor (0 for the hierarchy).
+        object_motion_m, object_motion_rad: Largest distance and rotation angle of the
+            plant's object from its first recorded pose (0 on the ideal plant).
+        force_rms_n: Largest per-tip RMS normal-force error ``force - force_ref`` over the
+            ticks where that tip is active with a force demand.
+        wall_per_simulated_s: Wall time of the whole run (control and plant) per
+            simulated second (< 1: faster than real time; NaN if not recorded).
     """
 
     eps_f: float
@@ -41,6 +47,10 @@ class RunSummary:
     tick_median_s: float
     tick_p95_s: float
     removals: int
+    object_motion_m: float
+    object_motion_rad: float
+    force_rms_n: float
+    wall_per_simulated_s: float
 
 
 def summarize(record: Record) -> RunSummary:
@@ -52,6 +62,8 @@ def summarize(record: Record) -> RunSummary:
     w_bar = float(limits.get("manipulability_threshold_m2", np.nan))
     pose = record["pose_error"]
     events = record.meta.get("solver_events", [])
+    pose_meas = record["object_pose"]
+    cos_half = np.abs(pose_meas[:, 3:] @ pose_meas[0, 3:])
     return RunSummary(
         eps_f=float(record["eps_f"][every].min()) if every.any() else float("nan"),
         eps_m=float(record["eps_m"][every].min()) if every.any() else float("nan"),
@@ -67,7 +79,19 @@ def summarize(record: Record) -> RunSummary:
         tick_median_s=float(np.median(record["tick_time"])),
         tick_p95_s=float(np.percentile(record["tick_time"], 95)),
         removals=sum(1 for _, text in events if " removed " in str(text)),
+        object_motion_m=float(np.linalg.norm(pose_meas[:, :3] - pose_meas[0, :3], axis=1).max()),
+        object_motion_rad=float(2.0 * np.arccos(np.clip(cos_half, 0.0, 1.0)).max()),
+        force_rms_n=_force_rms(record),
+        wall_per_simulated_s=float(record.meta.get("wall_time", np.nan))
+        / max(float(record["t"][-1]), 1e-12),
     )
+
+
+def _force_rms(record: Record) -> float:
+    error = record["force"] - record["force_ref"]
+    demanded = record["contact_active"] & (record["force_ref"] > 0.0)
+    rms = [np.sqrt(np.mean(error[demanded[:, i], i] ** 2)) for i in range(error.shape[1])]
+    return float(max((r for r in rms if np.isfinite(r)), default=np.nan))
 
 
 def format_summary(summary: RunSummary, title: str) -> str:
@@ -85,6 +109,9 @@ def format_summary(summary: RunSummary, title: str) -> str:
         ("finger link clearance (min)", f"{s.link_clearance_m * 1e3:.3g} mm"),
         ("stage-1 tick median / p95", f"{s.tick_median_s * 1e3:.3g} / {s.tick_p95_s * 1e3:.3g} ms"),
         ("task removals (supervisor)", str(s.removals)),
+        ("object motion (max)", f"{s.object_motion_m * 1e3:.3g} mm, {s.object_motion_rad:.3g} rad"),
+        ("normal-force error RMS (worst tip)", f"{s.force_rms_n:.3g} N"),
+        ("wall time per simulated s", f"{s.wall_per_simulated_s:.3g} s"),
     ]
     width = max(len(r[0]) for r in rows)
     lines = [title, "-" * len(title)]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from wbqp.control.object_feedback import ObjectPoseFeedback, object_feedback_from_scenario
-from wbqp.errors import InvalidInput
+from wbqp.errors import InvalidInput, ObjectLost
 from wbqp.model.rotations import exp3, log3, quaternion_from_matrix, rot_z
 
 
@@ -69,3 +69,14 @@ def test_from_scenario_gain_and_off():
     off = {"bullet": {"object_feedback": 0.0}}
     assert object_feedback_from_scenario(off, _Controller()) is None
     assert object_feedback_from_scenario({}, _Controller()) is not None  # the default is on
+
+
+def test_a_lost_object_raises_and_leaves_the_correction():
+    fb = ObjectPoseFeedback(5.0, np.eye(3), np.zeros(3), 0.002, lost_distance=0.01)
+    fb.update([0.001, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0])
+    before = fb.correction.copy()
+    with pytest.raises(ObjectLost, match=r"object lost: 12\.0 mm .*bounds 10\.0 mm"):
+        fb.update([0.012, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0])
+    assert np.array_equal(fb.correction, before)
+    with pytest.raises(ObjectLost, match="0.400 rad"):
+        fb.update(np.zeros(3), quaternion_from_matrix(rot_z(0.4)))

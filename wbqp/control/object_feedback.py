@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .._validate import as_scalar, as_vector
-from ..errors import InvalidInput
+from ..errors import InvalidInput, ObjectLost
 from ..model.rotations import exp3, log3, matrix_from_quaternion
 
 FloatArray = NDArray[np.float64]
@@ -46,16 +46,27 @@ class ObjectPoseFeedback:
         desired_rotation: ``R_d`` (3, 3).
         desired_position: ``p_d`` (3,) (m).
         dt: Period of the calls (s), the controller's tick.
+        lost_distance: Position error (m) beyond which the object counts as lost.
+        lost_angle: Orientation error (rad) beyond which the object counts as lost.
 
     Raises:
-        InvalidInput: for a negative or non-finite gain, a non-positive ``dt`` or wrong shapes.
+        InvalidInput: for a negative or non-finite gain, a non-positive ``dt`` or bound, or
+            wrong shapes.
     """
 
     def __init__(
-        self, gain: float, desired_rotation: ArrayLike, desired_position: ArrayLike, dt: float
+        self,
+        gain: float,
+        desired_rotation: ArrayLike,
+        desired_position: ArrayLike,
+        dt: float,
+        lost_distance: float = 0.02,
+        lost_angle: float = 0.35,
     ):
         self.gain = as_scalar("gain", gain, nonnegative=True)
         self.dt = as_scalar("dt", dt, positive=True)
+        self.lost_distance = as_scalar("lost_distance", lost_distance, positive=True)
+        self.lost_angle = as_scalar("lost_angle", lost_angle, positive=True)
         R = np.asarray(desired_rotation, dtype=float)
         if R.shape != (3, 3) or not np.isfinite(R).all():
             raise InvalidInput(f"desired_rotation must be a finite (3, 3) matrix, got {R!r}")
@@ -79,12 +90,22 @@ class ObjectPoseFeedback:
         return R, p, self.gain * self.error
 
     def update(self, position: ArrayLike, quaternion: ArrayLike) -> None:
-        """Advance the integral with a measured pose (position, quaternion x, y, z, w)."""
+        """Advance the integral with a measured pose (position, quaternion x, y, z, w).
+
+        Raises:
+            ObjectLost: if the error exceeds ``lost_distance`` or ``lost_angle`` (the
+                correction is then left as it was: no reference chases a lost object).
+        """
         p_m = as_vector("position", position, 3)
         R_m = matrix_from_quaternion(as_vector("quaternion", quaternion, 4))
-        self.error = np.concatenate(
-            [self.desired_position - p_m, log3(self.desired_rotation @ R_m.T)]
-        )
+        error = np.concatenate([self.desired_position - p_m, log3(self.desired_rotation @ R_m.T)])
+        distance, angle = float(np.linalg.norm(error[:3])), float(np.linalg.norm(error[3:]))
+        if distance > self.lost_distance or angle > self.lost_angle:
+            raise ObjectLost(
+                f"object lost: {distance * 1e3:.1f} mm and {angle:.3f} rad from its desired "
+                f"pose (bounds {self.lost_distance * 1e3:.1f} mm, {self.lost_angle:.3f} rad)"
+            )
+        self.error = error
         self.correction = self.correction + self.gain * self.dt * self.error
 
     def __call__(self, measurement: Any, controller: Any) -> None:
