@@ -334,7 +334,11 @@ def internal_force_error(
     if index.size == 0:
         return out
     n, p = normals[index], positions[index]
-    G = np.vstack([n.T, np.cross(p, n).T / moment_scale])
+    G = np.empty((6, index.size))
+    G[:3] = n.T
+    G[3] = (p[:, 1] * n[:, 2] - p[:, 2] * n[:, 1]) / moment_scale  # (p x n) / s, no np.cross:
+    G[4] = (p[:, 2] * n[:, 0] - p[:, 0] * n[:, 2]) / moment_scale  # it costs 40 us here
+    G[5] = (p[:, 0] * n[:, 1] - p[:, 1] * n[:, 0]) / moment_scale
     _, sigma, Vt = np.linalg.svd(G)
     rank = int(np.count_nonzero(sigma > rank_tolerance * sigma[0])) if sigma[0] > 0 else 0
     null = Vt[rank:]
