@@ -78,5 +78,5 @@ def test_a_lost_object_raises_and_leaves_the_correction():
     with pytest.raises(ObjectLost, match=r"object lost: 12\.0 mm .*bounds 10\.0 mm"):
         fb.update([0.012, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0])
     assert np.array_equal(fb.correction, before)
-    with pytest.raises(ObjectLost, match="0.400 rad"):
+    with pytest.raises(ObjectLost, match=r"0\.400 rad"):
         fb.update(np.zeros(3), quaternion_from_matrix(rot_z(0.4)))

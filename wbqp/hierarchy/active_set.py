@@ -79,6 +79,24 @@ class ActiveSet:
         """Per held row: 0 if held at its lower bound, 1 at its upper one."""
         return np.repeat(np.array([0, 1], dtype=np.intp), (self.lower.size, self.upper.size))
 
+    @cached_property
+    def bound_index(self) -> IndexArray:
+        """Per held row, the position of its held bound in ``(k, 2)`` bounds, flattened.
+
+        ``2 * held + side`` (the bounds array holds a lower, upper pair per row).
+        """
+        return 2 * self.held + self.side
+
+    @cached_property
+    def violated(self) -> IndexArray:
+        """``below`` then ``above`` (the level rows held violated, in the order of the cost)."""
+        return np.concatenate((self.below, self.above))
+
+    @cached_property
+    def violated_side(self) -> IndexArray:
+        """Per level row held violated: 0 if below its lower bound, 1 if above its upper one."""
+        return np.repeat(np.array([0, 1], dtype=np.intp), (self.below.size, self.above.size))
+
     @property
     def empty(self) -> bool:
         """Nothing binds and no level row is violated."""

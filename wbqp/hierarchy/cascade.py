@@ -38,7 +38,7 @@ solved raises :class:`~wbqp.errors.SolverFailure`. A returned ``x`` is always fi
 
 from __future__ import annotations
 
-import itertools
+import math
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -60,6 +60,8 @@ _REFINE_STEPS = 12
 LevelsArg = Sequence[Level]
 ConstraintsArg = Level | Sequence[Level] | None
 _QPArrays = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
+_BoundsMemo = tuple[tuple[bytes, bytes, float], FloatArray, FloatArray, bool]
+"""Raw-bounds key, widened bounds, check bounds, and whether ``x = 0`` meets the rows."""
 
 
 class HierarchySolver:
@@ -136,13 +138,16 @@ class HierarchySolver:
         # further by PRIMAL_TOLERANCE (to first order in the tolerances, which are far below
         # the round-off allowance they model).
         self._fix_widening = self.fix_tolerance
-        self._check_widening = self.fix_tolerance + PRIMAL_TOLERANCE
+        self._fix_steps = np.array([[-1.0], [1.0]]) * self._fix_widening
+        self._check_steps = np.array([[-1.0], [1.0]]) * (self.fix_tolerance + PRIMAL_TOLERANCE)
         self._active_sets: dict[int, tuple[tuple[int, ...], ActiveSet]] = {}
         self._eye_cache: dict[int, FloatArray] = {}
         self._buffer_cache: dict[int, tuple[tuple[int, ...], _QPArrays]] = {}
+        # Rows in force of a run (C, LU, check bounds), reused while the sizes are the same.
+        self._run_buffers: tuple[FloatArray, FloatArray, FloatArray] | None = None
         # Widened bounds of the last hard inequality block, keyed by its raw bounds (hard
         # boxes are often the same from one tick to the next).
-        self._bounds_memo: tuple[tuple[bytes, bytes, float], FloatArray, FloatArray] | None = None
+        self._bounds_memo: _BoundsMemo | None = None
 
     # ------------------------------------------------------------------ public API
     def reset(self) -> None:
@@ -170,10 +175,9 @@ class HierarchySolver:
         start = time.perf_counter()
         if not self.warm_start:
             self.reset()
-        run = _Run(self, list(levels), _as_level_list(constraints))
+        run = _Run(self, levels, constraints)
         x = run.execute()
-        violations = _violation_norms(run.levels, x)
-        hard = max((_worst_violation(c, x) for c in run.constraints), default=0.0)
+        violations, hard = _violations(run.levels, run.constraints, x)
         if run.fallback_used:
             status = SOLVED_BY_FALLBACK
         elif run.retried:
@@ -252,38 +256,49 @@ def solve(
     return HierarchySolver(backend, **settings).solve(levels, constraints)
 
 
-def _violation_norms(levels: Sequence[Level], x: FloatArray) -> FloatArray:
-    """``||v_k(x)||`` for every level with one stacked product (cheaper than per level)."""
-    if not levels:
-        return np.zeros(0)
-    if len(levels) == 1:
-        return np.array([levels[0].violation_norm(x)])
-    sizes = [lv.A.shape[0] for lv in levels]
-    ax = np.dot(np.concatenate([lv.A for lv in levels]), x)
-    bounds = np.concatenate([lv.lower for lv in levels] + [lv.upper for lv in levels])
-    v = bounds[: ax.shape[0]]  # the lower bounds, then the upper ones
+def _violations(
+    levels: Sequence[Level], constraints: Sequence[Level], x: FloatArray
+) -> tuple[FloatArray, float]:
+    """``||v_k(x)||`` of every level and the largest violation of a hard row.
+
+    One stacked product; the largest violation is 0 when every hard row is met.
+    """
+    rows: list[FloatArray] = []
+    lower: list[FloatArray] = []
+    upper: list[FloatArray] = []
+    starts: list[int] = []
+    m = 0
+    empty = False  # some level has no rows
+    for block in levels:
+        rows.append(block.A)
+        lower.append(block.lower)
+        upper.append(block.upper)
+        starts.append(m)
+        size = block.A.shape[0]
+        empty = empty or not size
+        m += size
+    for block in constraints:
+        rows.append(block.A)
+        lower.append(block.lower)
+        upper.append(block.upper)
+    if not rows:
+        return np.zeros(0), 0.0
+    ax = np.concatenate(rows).dot(x)
+    v = np.concatenate(lower)
     v -= ax
-    ax -= bounds[ax.shape[0] :]
+    ax -= np.concatenate(upper)
     np.maximum(v, ax, out=v)
     np.maximum(v, 0.0, out=v)
+    hard = max(v[m:].tolist(), default=0.0)
+    v = v[:m]
     v *= v
-    if all(sizes):
-        return np.sqrt(np.add.reduceat(v, list(itertools.accumulate(sizes, initial=0))[:-1]))
-    squares = [0.0] * len(levels)
-    start = 0
-    for i, m in enumerate(sizes):
-        if m:
-            squares[i] = float(v[start : start + m].sum())
-        start += m
-    return np.sqrt(squares)
-
-
-def _worst_violation(level: Level, x: FloatArray) -> float:
-    """Largest violation ``max_i dist(a_i x, [lower_i, upper_i])`` (0 when met)."""
-    if not level.A.shape[0]:
-        return 0.0
-    ax = np.dot(level.A, x)
-    return max(max((level.lower - ax).tolist()), max((ax - level.upper).tolist()), 0.0)
+    if not starts:
+        return np.zeros(0), hard
+    if not empty:
+        return np.sqrt(np.add.reduceat(v, starts)), hard
+    # An empty level: reduceat would give it the next level's first entry.
+    ends = [*starts[1:], m]
+    return np.sqrt([float(v[a:b].sum()) for a, b in zip(starts, ends)]), hard
 
 
 def _level_rows(
@@ -296,7 +311,7 @@ def _level_rows(
     scale *= PRIMAL_TOLERANCE
     narrow = bounds - scale
     wide = bounds + scale
-    return fast.LevelRows(A_I, l_I, u_I, ax0, (narrow[0], wide[0]), (narrow[1], wide[1]))
+    return fast.LevelRows(A_I, ax0, bounds - ax0, (narrow[0], wide[0]), (narrow[1], wide[1]))
 
 
 def _as_level_list(constraints: ConstraintsArg) -> list[Level]:
@@ -314,23 +329,29 @@ def _as_level_list(constraints: ConstraintsArg) -> list[Level]:
 class _Run:
     """State of one cascade solve: the inequality rows in force, counters and notes."""
 
-    def __init__(self, solver: HierarchySolver, levels: list[Level], constraints: list[Level]):
+    def __init__(self, solver: HierarchySolver, levels: LevelsArg, constraints: ConstraintsArg):
+        levels = list(levels)
+        hard = _as_level_list(constraints)
         for item in levels:
             if not isinstance(item, Level):
                 raise InvalidInput(f"levels must be Level objects, got {type(item).__name__}")
-        every = constraints + levels
+        every = hard + levels
         if not every:
             raise InvalidInput("solve() needs at least one level or constraint")
         n = every[0].A.shape[1]
+        # Inequality rows in force (hard ones, then the fixed ones of solved levels), with
+        # their bounds widened by the round-off allowance (what the QPs and checks see).
+        capacity = 0
         for item in every:
             if item.A.shape[1] != n:
                 raise InvalidInput(
                     f"all levels must have the same number of variables: {every[0]!r} has "
                     f"{n}, {item!r} has {item.n}"
                 )
+            capacity += item.inequality_rows.size
         self.solver = solver
         self.levels = levels
-        self.constraints = constraints
+        self.constraints = hard
         self.n = n
         self.iterations = 0
         self.qp_solves = 0
@@ -342,23 +363,27 @@ class _Run:
         # True once the current x is known to meet every inequality in force (up to the
         # round-off allowance); from then on y = 0 is kept feasible in every QP.
         self.feasible_point_known = False
-        # Inequality rows in force (hard ones, then the fixed ones of solved levels), with
-        # their bounds widened by the round-off allowance (what the QPs and checks see).
-        capacity = sum(c.inequality_rows.size for c in constraints) + sum(
-            lv.inequality_rows.size for lv in levels
-        )
-        self.C = np.empty((capacity, n))
-        self.LU = np.empty((2, capacity))
-        self.l = self.LU[0]
-        self.u = self.LU[1]
-        # The same bounds widened once more by PRIMAL_TOLERANCE (checks of the fast path),
-        # signed: -lower, upper.
-        self.chk = np.empty((2, capacity))
+        # Arrays of the solver's previous run of the same sizes are reused (overwritten).
+        buffers = solver._run_buffers
+        if buffers is None or buffers[0].shape != (capacity, n):
+            buffers = (np.empty((capacity, n)), np.empty((capacity, 2)), np.empty((2, capacity)))
+            solver._run_buffers = buffers
+        self.C = buffers[0]
+        self.LU = buffers[1]  # per row: lower, upper
+        self.l = self.LU[:, 0]
+        self.u = self.LU[:, 1]
+        # The same bounds widened once more by PRIMAL_TOLERANCE (checks of the fast path).
+        self.chk = buffers[2]
         self.k = 0
         # C[:k] @ x for the x it was computed at (None: not known).
         self._cx: FloatArray | None = None
         self._cx_for: FloatArray | None = None
         self._in_force: fast.InForce | None = None
+        # The starting x = 0 (when no hard equality moves it): A x0 = 0 exactly.
+        self._origin: FloatArray | None = None
+        # A_I x of the last level with inequality rows solved by the lean path, and that x.
+        self._ax: FloatArray | None = None
+        self._ax_for: FloatArray | None = None
 
     # ------------------------------------------------------------------ main loop
     def execute(self) -> FloatArray:
@@ -382,22 +407,28 @@ class _Run:
                     f"hard equality constraints are inconsistent (least-squares residual "
                     f"{residual:.3g})"
                 )
-        for c in self.constraints:
-            rows = c.inequality_rows
-            if rows.size == c.m:
-                self._push(c.A, c.lower, c.upper, memo=len(self.constraints) == 1)
-            elif rows.size:
-                self._push(c.A[rows], c.lower[rows], c.upper[rows])
+        origin_feasible = None  # x = 0 meets the hard inequalities (None: not known)
+        if len(self.constraints) == 1 and not self.constraints[0].equality_rows.size:
+            origin_feasible = self._push_hard(self.constraints[0])
+        else:
+            for c in self.constraints:
+                rows = c.inequality_rows
+                if rows.size:
+                    self._push(c.A[rows], np.array((c.lower[rows], c.upper[rows])))
+        k = self.k
         if eq_blocks:
             self.feasible_point_known = self._meets_inequalities(x0)
         else:  # x0 = 0: C x0 = 0
-            k = self.k
-            self.feasible_point_known = k == 0 or not (
-                np.count_nonzero(self.l[:k] > 0.0) or np.count_nonzero(self.u[:k] < 0.0)
-            )
+            if origin_feasible is None:
+                origin_feasible = k == 0 or not (
+                    np.count_nonzero(self.l[:k] > 0.0) or np.count_nonzero(self.u[:k] < 0.0)
+                )
+            self.feasible_point_known = origin_feasible
+            self._cx, self._cx_for = np.zeros(k), x0
+            self._origin = x0
 
         for index, level in enumerate(self.levels):
-            if level.m == 0 or Z.shape[1] == 0:
+            if not level.A.shape[0] or not Z.shape[1]:
                 continue
             if level.inequality_rows.size:
                 x0, Z = self._inequality_level(index, level, x0, Z)
@@ -406,7 +437,8 @@ class _Run:
 
         if solver.regularization > 0.0 and Z.shape[1] > 0:
             x0 = self._regularize(len(self.levels), x0, Z)
-        if not np.isfinite(x0).all():  # defensive: every accepted step is checked
+        # Defensive (every accepted step is checked); the dot product is the cheap test.
+        if not math.isfinite(x0.dot(x0)) and not np.isfinite(x0).all():
             raise SolverFailure("the cascade produced a non-finite x")
         return x0
 
@@ -416,20 +448,23 @@ class _Run:
     ) -> tuple[FloatArray, FloatArray]:
         """Equality rows only: least squares on the level's active set (QP if it fails)."""
         eye = Z is self.solver._eye_cache.get(self.n)  # Z = I (A I == A exactly)
-        M = A if eye else np.dot(A, Z)
-        rhs = b - np.dot(A, x0)
+        M = A if eye else A.dot(Z)
+        rhs = b if x0 is self._origin else b - A.dot(x0)
         space = RowSpace(M, self.solver.sv_tolerance, null_needed=True)
+        p = space.rank
+        # Z Q = [Z Q_1, Z Q_0]: the new basis is Z Q_0 (None when the level fixes all of y).
+        # Fortran order: column blocks are contiguous.
+        rotated = None if p == Z.shape[1] else space.Q if eye else space.rotate(Z)
         if self.k == 0:
-            x_new = x0 + np.dot(Z, space.lstsq(rhs))
+            x_new = x0 + Z.dot(space.lstsq(rhs))
         elif self.solver.fast_path:
-            x_new = self._fast_level(index, M, rhs, space, None, x0, Z)
+            x_new = self._fast_level(index, M, rhs, space, None, x0, Z, rotated)
         else:
-            x_new = x0 + np.dot(Z, self._level(index, M, rhs, space, None, None, None, x0, Z))
+            x_new = x0 + Z.dot(self._level(index, M, rhs, space, None, None, None, x0, Z))
         self.feasible_point_known = True
-        null = space.null()
-        if not null.shape[1]:
+        if rotated is None:
             return x_new, np.zeros((self.n, 0))
-        return x_new, np.ascontiguousarray(null) if eye else np.dot(Z, null)
+        return x_new, rotated[:, p:]
 
     def _inequality_level(
         self, index: int, level: Level, x0: FloatArray, Z: FloatArray
@@ -440,7 +475,7 @@ class _Run:
         A_I = level.A[in_rows] if mixed else level.A
         l_I = level.lower[in_rows] if mixed else level.lower
         u_I = level.upper[in_rows] if mixed else level.upper
-        ax0 = np.dot(A_I, x0)
+        ax0 = A_I.dot(x0)
         M: FloatArray | None = None
         rhs: FloatArray | None = None
         space: RowSpace | None = None
@@ -462,17 +497,17 @@ class _Run:
                 y = self._level(index, M, rhs, space, A_I, l_I - ax0, u_I - ax0, x0, Z)
                 x_new = x0 + Z @ y
             self.feasible_point_known = True
-            ax = np.dot(A_I, x_new)
+            ax = self._ax if self._ax_for is x_new else A_I.dot(x_new)
         if space is not None:
             Z = Z @ space.null()
-        self._push(A_I, np.minimum(l_I, ax), np.maximum(u_I, ax), x_new, ax)
+        self._push(A_I, np.array((np.minimum(l_I, ax), np.maximum(u_I, ax))), x_new, ax)
         return x_new, Z
 
     def _regularize(self, slot: int, x0: FloatArray, Z: FloatArray) -> FloatArray:
         """Final step ``min |x0 + Z y|^2``, i.e. ``min |y + Z^T x0|^2`` (``Z`` orthonormal)."""
-        target = -np.dot(x0, Z)
+        target = -x0.dot(Z)
         if self.k == 0:
-            return x0 + np.dot(Z, target)
+            return x0 + Z.dot(target)
         if self.solver.fast_path:
             return self._fast_level(slot, None, target, None, None, x0, Z)
         return x0 + Z @ self._level(slot, None, target, None, None, None, None, x0, Z)
@@ -486,6 +521,7 @@ class _Run:
         rows: fast.LevelRows | None,
         x0: FloatArray,
         Z: FloatArray,
+        rotated: FloatArray | None = None,
     ) -> FloatArray:
         """The level's new ``x`` by :func:`.fast.solve_level`, else by :meth:`_level`."""
         solver = self.solver
@@ -497,10 +533,10 @@ class _Run:
         start = stored[1] if stored is not None and stored[0] == signature else EMPTY
         cx = self._cx if self._cx_for is x0 else None
         if cx is None:
-            cx = np.dot(self.C[:k], x0)
+            cx = self.C[:k].dot(x0)
         in_force = self._in_force
         if in_force is None or in_force.C.shape[0] != k:
-            in_force = fast.InForce(self.C[:k], self.LU[:, :k], self.chk[:, :k])
+            in_force = fast.InForce(self.C[:k], self.LU[:k], self.chk[0, :k], self.chk[1, :k])
             self._in_force = in_force
         found = fast.solve_level(
             in_force,
@@ -511,6 +547,7 @@ class _Run:
             rows,
             x0,
             Z,
+            rotated,
             start,
             solver.sv_tolerance,
             solver.active_set_steps,
@@ -519,13 +556,13 @@ class _Run:
             solver._active_sets[slot] = (signature, found.guess)
             self.closed_form += 1
             self._cx, self._cx_for = found.cx, found.x
+            if found.ax is not None:
+                self._ax, self._ax_for = found.ax, found.x
             return found.x
         if rows is None:
             y = self._level(slot, M, rhs, space, None, None, None, x0, Z)
         else:
-            y = self._level(
-                slot, M, rhs, space, rows.A, rows.l_I - rows.ax0, rows.u_I - rows.ax0, x0, Z
-            )
+            y = self._level(slot, M, rhs, space, rows.A, rows.shifted[0], rows.shifted[1], x0, Z)
         return x0 + Z @ y
 
     def _level(
@@ -685,68 +722,63 @@ class _Run:
         space = RowSpace(M, self.solver.sv_tolerance, null_needed=True)
         return space.lstsq(rhs), space.null()
 
+    def _push_hard(self, hard: Level) -> bool:
+        """Push the rows of the only hard block (all inequalities); True if ``x = 0`` meets them.
+
+        The widened bounds (and that answer) of the solver's previous call are reused when
+        the block's bounds are byte-identical (same results): hard boxes rarely change.
+        """
+        key = (hard.lower.tobytes(), hard.upper.tobytes(), self.solver._fix_widening)
+        kept = self.solver._bounds_memo
+        k = self.k
+        e = k + hard.A.shape[0]
+        if kept is not None and kept[0] == key:
+            self.C[k:e] = hard.A
+            self.LU[k:e] = kept[1]
+            self.chk[:, k:e] = kept[2]
+            self._cx = self._cx_for = None
+            self.k = e
+            return kept[3]
+        self._push(hard.A, np.array((hard.lower, hard.upper)))
+        LU = self.LU[k : self.k]
+        origin = not (np.count_nonzero(LU[:, 0] > 0.0) or np.count_nonzero(LU[:, 1] < 0.0))
+        if self.k == e:  # no free row dropped: the memo stands for the whole block
+            self.solver._bounds_memo = (key, LU.copy(), self.chk[:, k:e].copy(), origin)
+        return origin
+
     def _push(
         self,
         A: FloatArray,
-        lower: FloatArray,
-        upper: FloatArray,
+        bounds: FloatArray,
         x: FloatArray | None = None,
         ax: FloatArray | None = None,
-        memo: bool = False,
     ) -> None:
-        """Add rows ``lower <= A x <= upper`` (widened by ``fix_tolerance``) to those in force.
+        """Add rows ``bounds[0] <= A x <= bounds[1]`` (widened by ``fix_tolerance``).
 
         ``ax = A x`` (optional) extends the kept ``C x`` when it was computed at that ``x``.
-        ``memo``: reuse (and keep) the widened bounds of the solver's previous call with the
-        same ``lower`` and ``upper`` (byte-identical: same results).
         """
-        key = None
-        if memo:
-            key = (lower.tobytes(), upper.tobytes(), self.solver._fix_widening)
-            kept = self.solver._bounds_memo
-            if kept is not None and kept[0] == key:
-                k, e = self.k, self.k + A.shape[0]
-                self.C[k:e] = A
-                self.LU[:, k:e] = kept[1]
-                self.chk[:, k:e] = kept[2]
-                self._cx = self._cx_for = None
-                self.k = e
-                return
-        finite = np.isfinite(lower)
+        finite = np.isfinite(bounds[0])
         if np.count_nonzero(finite) < finite.size:  # an infinite lower bound
-            keep = finite | np.isfinite(upper)
+            keep = finite | np.isfinite(bounds[1])
             if not keep.all():
-                A, lower, upper = A[keep], lower[keep], upper[keep]
+                A, bounds = A[keep], bounds[:, keep]
                 ax = None if ax is None else ax[keep]
-                key = None
-        m = A.shape[0]
         k = self.k
-        self.C[k : k + m] = A
+        e = k + A.shape[0]
+        self.C[k:e] = A
         # lower - tol (1 + |lower|), upper + tol (1 + |upper|), and the check bounds (a further
         # PRIMAL_TOLERANCE (1 + |bound|)); infinite sides stay infinite.
-        e = k + m
-        tol = self.solver._fix_widening
-        wide = self.solver._check_widening
-        LU, chk = self.LU, self.chk
-        for side, bound in enumerate((lower, upper)):
-            scale = np.abs(bound)
-            scale += 1.0
-            step = scale * tol
-            if side:
-                np.add(bound, step, out=LU[1, k:e])
-                scale *= wide
-                np.add(bound, scale, out=chk[1, k:e])
-            else:
-                np.subtract(bound, step, out=LU[0, k:e])
-                scale *= wide
-                np.subtract(scale, bound, out=chk[0, k:e])
-        if key is not None:
-            self.solver._bounds_memo = (key, LU[:, k:e].copy(), chk[:, k:e].copy())
+        scale = np.abs(bounds)
+        scale += 1.0
+        LU = self.LU[k:e].T
+        chk = self.chk[:, k:e]
+        np.add(bounds, scale * self.solver._fix_steps, out=LU)
+        np.add(bounds, scale * self.solver._check_steps, out=chk)
         if self._cx is not None and self._cx_for is x and ax is not None and self._cx.size == k:
             self._cx = np.concatenate((self._cx, ax))
         else:
             self._cx = self._cx_for = None
-        self.k = k + m
+        self.k = e
 
     def _meets_inequalities(self, x: FloatArray) -> bool:
         k = self.k

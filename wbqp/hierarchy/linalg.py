@@ -16,9 +16,9 @@ from scipy.linalg import lapack
 
 FloatArray = NDArray[np.float64]
 
-_dot = np.dot
 _dgeqp3 = lapack.dgeqp3
 _dorgqr = lapack.dorgqr
+_dormqr = lapack.dormqr
 _dtrtrs = lapack.dtrtrs
 
 _AMBIGUITY = 1e3
@@ -45,43 +45,40 @@ class RowSpace:
         m, r = M.shape
         self._r = r
         self._full = null_needed
-        self._qr: FloatArray | None = None
-        self._tau: FloatArray | None = None
-        self._perm: NDArray[np.intc] | None = None
         self._L: FloatArray | None = None
         self._Q: FloatArray | None = None
         # Smallest kept diagonal entry of the pivoted QR (None: SVD or no kept direction).
         self.min_pivot: float | None = None
+        self._qr: FloatArray | None = None
+        self._tau: FloatArray | None = None
+        self._perm: NDArray[np.intc] | None = None
         if m == 0 or r == 0:
             self.rank = 0
             self._Q = np.eye(r)
             self._L = np.zeros((m, 0))
             return
-        if not self._from_pivoted_qr(M, tol):
-            self._from_svd(M, tol)
-
-    def _from_pivoted_qr(self, M: FloatArray, tol: float) -> bool:
-        m, r = M.shape
         # An explicit copy is cheaper than f2py's defensive one (M is kept for the SVD).
-        qr, jpvt, tau, _, info = _dgeqp3(M.T.copy(order="F"), overwrite_a=1)
-        if info != 0:
-            return False
-        k = min(m, r)
-        low, high = tol / _AMBIGUITY, tol * _AMBIGUITY
-        p = 0
-        kept = None
-        for d in np.abs(qr.diagonal()).tolist():
-            if low < d < high:
-                return False
-            if d > tol:
-                p += 1
-                kept = d if kept is None or d < kept else kept
-        self.rank = p
-        self.min_pivot = kept
-        self._qr = qr
-        self._tau = tau if tau.shape[0] == k else tau[:k]
-        self._perm = jpvt  # 1-based (LAPACK); see _solve_L
-        return True
+        # Positional arguments (f2py parses keywords slowly): lwork, overwrite_a.
+        qr, jpvt, tau, _, info = _dgeqp3(M.T.copy(order="F"), 3 * (m + 1), 1)
+        if info == 0:
+            low, high = tol / _AMBIGUITY, tol * _AMBIGUITY
+            p = 0
+            kept = None
+            for d in np.abs(qr.diagonal()).tolist():
+                if low < d < high:  # ambiguous rank: the SVD decides
+                    break
+                if d > tol:
+                    p += 1
+                    kept = d if kept is None or d < kept else kept
+            else:
+                k = min(m, r)
+                self.rank = p
+                self.min_pivot = kept
+                self._qr = qr
+                self._tau = tau if tau.shape[0] == k else tau[:k]
+                self._perm = jpvt  # 1-based (LAPACK); see solve_L
+                return
+        self._from_svd(M, tol)
 
     def _from_svd(self, M: FloatArray, tol: float) -> None:
         U, s, Vt = np.linalg.svd(M, full_matrices=True)
@@ -103,11 +100,21 @@ class RowSpace:
                 full[:, :m] = qr
             else:
                 full = qr[:, :r].copy(order="F")
-            Q, _, info = _dorgqr(full, tau, overwrite_a=1)
+            Q, _, info = _dorgqr(full, tau, 3 * r, 1)  # lwork, overwrite_a
             if info != 0:  # pragma: no cover - LAPACK argument errors only
                 raise np.linalg.LinAlgError(f"dorgqr failed (info {info})")
             self._Q = Q
         return Q
+
+    def rotate(self, Z: FloatArray) -> FloatArray:
+        """``Z Q`` in Fortran order (one ``dormqr`` when ``Q`` is not formed), ``Z``: ``(n, r)``."""
+        qr, tau = self._qr, self._tau
+        if self._Q is not None or qr is None or tau is None:
+            return self.Q.T.dot(Z.T).T
+        ZQ, _, info = _dormqr("R", "N", qr[:, : tau.shape[0]], tau, Z, max(1, Z.shape[0]))
+        if info != 0:  # pragma: no cover - LAPACK argument errors only
+            raise np.linalg.LinAlgError(f"dormqr failed (info {info})")
+        return np.asarray(ZQ)
 
     def null(self) -> FloatArray:
         """Orthonormal basis of ``null(M)``, shape ``(r, r - p)``."""
@@ -126,29 +133,26 @@ class RowSpace:
         else:  # only the first p columns: H_1 ... H_p applied to them (H_j, j > p, fix them)
             qr, tau = self._qr, self._tau
             assert qr is not None and tau is not None
-            Q1, _, info = _dorgqr(qr[:, :p].copy(order="F"), tau[:p], overwrite_a=1)
+            Q1, _, info = _dorgqr(qr[:, :p].copy(order="F"), tau[:p], 3 * p, 1)
             if info != 0:  # pragma: no cover - LAPACK argument errors only
-                return _dot(self.Q[:, :p], self._solve_L(rhs))
-        return _dot(Q1, self._solve_L(rhs))
+                return self.Q[:, :p].dot(self.solve_L(rhs))
+        return Q1.dot(self.solve_L(rhs))
 
     def solve_L(self, rhs: FloatArray) -> FloatArray:
         """``argmin_a |L a - rhs|`` (``M = L Q_1^T``, ``L`` of full column rank)."""
-        return self._solve_L(rhs)
-
-    def _solve_L(self, rhs: FloatArray) -> FloatArray:
-        """``argmin_a |L a - rhs|`` (``L`` has full column rank)."""
         p = self.rank
         qr, perm = self._qr, self._perm
         if qr is not None and perm is not None:
             if p == qr.shape[1]:  # M of full row rank: L = P R^T, R upper triangular
-                a, _ = _dtrtrs(qr, rhs.take(perm - 1), trans=1, overwrite_b=1)
-                return np.asarray(a)
+                # lower, trans, unitdiag, lda, overwrite_b
+                return _dtrtrs(qr, rhs.take(perm - 1), 0, 1, 0, qr.shape[0], 1)[0]
             L = (qr[:p] * _upper_mask(p, qr.shape[1])).T  # temporaries: LAPACK may overwrite
-            _, x, _ = lapack.dgels(L, rhs.take(perm - 1), overwrite_a=1, overwrite_b=1)[:3]
+            # trans, lwork, overwrite_a, overwrite_b
+            x = lapack.dgels(L, rhs.take(perm - 1), "N", 2 * p, 1, 1)[1]
         else:
             assert self._L is not None
-            _, x, _ = lapack.dgels(self._L, rhs)[:3]
-        return np.asarray(x[:p])
+            x = lapack.dgels(self._L, rhs)[1]
+        return x[:p]
 
 
 _MASKS: dict[tuple[int, int], FloatArray] = {}
