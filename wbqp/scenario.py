@@ -105,7 +105,7 @@ OPTIONAL_SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
         "position": (Number, 200.0),  # k_P, fingertip position stiffness, N/m
         "force": (Number, 0.5),  # k_F, proportional normal-force gain
         "integral": (Number, 40.0),  # k_I, integral normal-force gain, 1/s
-        "damping": (Number, 0.01),  # k_d, finger joint damping, N m s/rad
+        "damping": (Number, 0.06),  # k_d, finger joint damping, N m s/rad
         "integral_limit": (Number, 5.0),  # bound on |k_I int df_n|, N
         "arm_stiffness": (Number, 1600.0),  # arm computed torque, 1/s^2
         "arm_damping": (Number, 80.0),  # 1/s

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import math
 import sys
 import time
 from collections.abc import Callable
@@ -164,26 +165,36 @@ class Observer:
         )
 
     def row(self, command: Command, measured: Measurement) -> dict[str, Any]:
-        """The record fields of one tick."""
+        """The record fields of one tick.
+
+        The quantities of the measured configuration come first: those of the reference
+        state (``command.state``, whose configuration is the next tick's) then leave the
+        robot there, and the state's cached grasp kinematics give the contact points.
+        """
         grasp, state = self.controller.grasp, command.state
         robot = grasp.robot
+        robot.update(measured.q)
+        tips = np.array([robot.frame_position(t) for t in robot.fingertips])
+        rows = [r for r in grasp.twist_rows if r < 3]
+        manipulability = [robot.manipulability(t, rows) for t in robot.fingertips]
+        finger_distance = min(math.dist(a, b) for a, b in itertools.combinations(tips.tolist(), 2))
         n = len(grasp.contacts)
         eta = np.full((n, 5), np.nan)
+        if grasp.eta_layout:
+            free = tuple(np.array(grasp.eta_layout).T)
+            eta[free] = state.eta[free]
         contact_pos, contact_normal = np.full((n, 3), np.nan), np.full((n, 3), np.nan)
         pose_error = np.full((n, 2), np.nan)
-        R_obj = matrix_from_quaternion(measured.object_quaternion)
-        errors = grasp.object_pose_errors(state).reshape(-1, 6)
-        for r, i in enumerate(grasp.active_indices):
-            contact = grasp.contacts[i]
-            eta[i, list(contact.free)] = state.eta[i, list(contact.free)]
-            sp = contact.surface.evaluate(state.eta[i, :2])
-            contact_pos[i] = measured.object_position + R_obj @ sp.point
-            contact_normal[i] = R_obj @ sp.normal
-            pose_error[i] = (np.linalg.norm(errors[r, :3]), np.linalg.norm(errors[r, 3:]))
+        active = list(grasp.active_indices)
+        if active:
+            contacts = grasp.evaluate(state).contacts
+            R_obj = matrix_from_quaternion(measured.object_quaternion)
+            points = np.array([ck.point_object_frame for ck in contacts])
+            contact_pos[active] = measured.object_position + points @ R_obj.T
+            contact_normal[active] = np.array([ck.normal_object_frame for ck in contacts]) @ R_obj.T
+            errors = grasp.object_pose_errors(state).reshape(-1, 2, 3)  # [position; orientation]
+            pose_error[active] = np.sqrt(np.einsum("rij,rij->ri", errors, errors))
         eps_f, eps_m = grasp.residuals(state)
-        robot.update(measured.q)
-        tips = [robot.frame_position(t) for t in robot.fingertips]
-        rows = [r for r in grasp.twist_rows if r < 3]
         activity = command.diagnostics.task_activity
         return {
             "t": command.time,
@@ -195,7 +206,7 @@ class Observer:
                 [state.object_position, quaternion_from_matrix(state.object_rotation)]
             ),
             "contact_active": np.array(grasp.active),
-            "tip_pos": np.array(tips),
+            "tip_pos": tips,
             "contact_pos": contact_pos,
             "contact_normal": contact_normal,
             "pose_error": pose_error,
@@ -203,12 +214,10 @@ class Observer:
             "force_ref": command.forces,
             "eps_f": eps_f,
             "eps_m": eps_m,
-            "manipulability": [robot.manipulability(t, rows) for t in robot.fingertips],
+            "manipulability": manipulability,
             "palm_sigma": [task.value(grasp, state) for task in self.palm_tasks],
             "task_active": [activity.get(name, np.nan) for name in self.task_names],
-            "finger_distance_min": min(
-                np.linalg.norm(a - b) for a, b in itertools.combinations(tips, 2)
-            ),
+            "finger_distance_min": finger_distance,
             "link_clearance_min": self._clearance(state),
             "joint_band_margin": self._band_margin(measured.q),
             "tick_time": command.diagnostics.solve_time,

@@ -45,13 +45,16 @@ def test_eq13_force_error_terms_integral_and_damping(robot, one_finger):
     f_d, f_m = np.array([F_D, 0.0, 0.0, 0.0]), np.array([1.5, 0.0, 0.0, 0.0])
     qdot = np.zeros(14)
     qdot[TIP_1_FINGER] = [0.1, -0.2]
+    qdot_ref = np.zeros(14)
+    qdot_ref[TIP_1_FINGER] = [0.05, 0.0]
     dt = 0.002
-    ctrl.torques(q, qdot, q, qdot, f_d, f_m, n, dt)
-    tau = ctrl.torques(q, qdot, q, qdot, f_d, f_m, n, dt)
+    ctrl.torques(q, qdot, q, qdot_ref, f_d, f_m, n, dt)
+    tau = ctrl.torques(q, qdot, q, qdot_ref, f_d, f_m, n, dt)
     assert np.allclose(ctrl.integral, [2 * 0.5 * dt, 0.0, 0.0, 0.0])
     push = F_D + 0.5 * 0.5 + 40.0 * 2 * 0.5 * dt
     J = robot.frame_jacobian("tip_1", q)[:3]
-    finger = J[:, TIP_1_FINGER].T @ (-push * n[0]) - 0.02 * qdot[TIP_1_FINGER]
+    damping = 0.02 * (qdot - qdot_ref)[TIP_1_FINGER]  # on the velocity error
+    finger = J[:, TIP_1_FINGER].T @ (-push * n[0]) - damping
     assert np.allclose(tau[TIP_1_FINGER], finger, atol=1e-12)
     arm = [0, 1, 2]  # the feedforward of the force terms on gripper A's arm
     assert np.allclose(tau[arm], J[:, arm].T @ (-push * n[0]), atol=1e-12)

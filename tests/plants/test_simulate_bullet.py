@@ -150,8 +150,8 @@ def test_cli_run_on_bullet(solver, tmp_path, capsys):
     assert record["object_pose"].shape == (20, 7)
 
 
-OBJECT_YAW_BOUND = 0.03
-"""rad. Issue 6 asks for 0.02; measured 0.023 (the two-tip hold after the release creeps)."""
+OBJECT_YAW_BOUND = 0.02
+"""rad (issue 6). Measured 0.017 with the scenario's gains (k_d = 0.045-0.08 all pass)."""
 
 
 def _object_motion(record):

@@ -4,7 +4,8 @@ Stage 1 (:mod:`wbqp.control.clik`) produces joint references ``q_d``, ``qdot_d``
 desired normal forces ``f_d``; stage 2 turns them into joint torques. On the joints of
 finger ``i`` (the joints between its palm and its fingertip) it applies eq. 13:
 
-``tau_i = J_i^T (k_P dp_i + f_di + k_F df_ni + k_I int df_ni) - k_d qdot_i + g_i(q_i)``
+``tau_i = J_i^T (k_P dp_i + f_di + k_F df_ni + k_I int df_ni) - k_d (qdot_i - qdot_di)
++ g_i(q_i)``
 
 with ``J_i`` the positional Jacobian of fingertip ``i`` over the finger's joints,
 ``dp_i = p_i(q_d) - p_i(q)`` the fingertip position error between the reference and the
@@ -14,6 +15,14 @@ the normal force error as a vector along the normal, ``k_d`` a joint damping and
 gravity torques (Pinocchio, for generality: zero for the planar robot, whose joint axes are
 vertical). The integral is reset whenever the tip has no force demand (``f_d <= 0``) and is
 clamped (anti-windup).
+
+The damping acts on the velocity error (the paper writes ``- k_d qdot_i``: the same while
+the reference is at rest, as in every holding phase; on the error it does not brake the
+fingers when the reference moves). It damps the slow mode of the object held between two
+soft-position fingertips (measured on PyBullet: yaw swings of 0.01 rad at ~3 Hz after the
+hand-over with ``k_d = 0.01``, none with 0.045-0.08). The torques are applied explicitly once
+per physics step ``h``: keep ``k_d h / I`` below about 1 for the lightest finger link of
+inertia ``I`` (at ``h = 0.25`` ms, ``k_d = 0.1`` already destabilises the planar fingers).
 
 By default (``ForceGains.internal_integral``) the integral accumulates only the *internal*
 part of the force errors of the touching tips (not in the paper). On a free object the net
@@ -42,6 +51,7 @@ zero (a small ProxSuite QP with a minimum normal force).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, fields
 from typing import Any
@@ -77,7 +87,7 @@ class ForceGains:
     position: float = 200.0
     force: float = 0.5
     integral: float = 40.0
-    damping: float = 0.01
+    damping: float = 0.06
     integral_limit: float = 5.0
     arm_stiffness: float = 1600.0
     arm_damping: float = 80.0
@@ -172,8 +182,9 @@ class ParallelForceController:
         for k, columns in enumerate(fingers):
             self._finger_mask[k, columns] = 1.0
         self._finger_columns = in_finger.astype(float)
-        self._arm_block = np.ix_(self.arm_joints, self.arm_joints)
-        self._arm_lower = np.tril_indices(self.arm_joints.size, -1)
+        self._finger_rows = np.repeat(self._finger_mask, 3, axis=0)  # per row x, y, z of a tip
+        rows, cols = np.meshgrid(self.arm_joints, self.arm_joints, indexing="ij")
+        self._arm_upper = (np.minimum(rows, cols), np.maximum(rows, cols))
         self._integral = np.zeros(len(self.fingertips))
         self._ref_key = b""
         self._ref_positions = np.zeros((len(self.fingertips), 3))
@@ -190,20 +201,19 @@ class ParallelForceController:
     def kinematics(self, q: ArrayLike, qdot: ArrayLike) -> TipKinematics:
         """Fingertip positions, velocities and Jacobians at a measured state.
 
-        Leaves the controller's Pinocchio data at ``q`` (the next :meth:`torques` call with
-        ``tips=`` this result reuses it).
+        Leaves the joint placements and Jacobians of the controller's Pinocchio data at ``q``
+        (the next :meth:`torques` call with ``tips=`` this result reuses it); of the frames,
+        only the fingertips' placements are updated.
         """
         q_arr = np.asarray(q, dtype=float)
         v_arr = np.asarray(qdot, dtype=float)
         model, data = self._model, self._data
         pin.computeJointJacobians(model, data, q_arr)
-        pin.updateFramePlacements(model, data)
-        n = len(self._frame_ids)
-        positions = np.empty((n, 3))
-        jacobians = np.empty((n, 6, model.nv))
-        for k, fid in enumerate(self._frame_ids):
-            positions[k] = data.oMf[fid].translation
-            jacobians[k] = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
+        frames = self._frame_ids
+        positions = np.array([pin.updateFramePlacement(model, data, f).translation for f in frames])
+        jacobians = np.array(
+            [pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED) for f in frames]
+        )
         velocities = jacobians[:, :3, :] @ v_arr
         return TipKinematics(positions, velocities, jacobians)
 
@@ -272,36 +282,48 @@ class ParallelForceController:
         dt: float,
         tips: TipKinematics | None,
     ) -> FloatArray:
-        """:meth:`torques` on validated arrays (the plant's per-substep path)."""
+        """:meth:`torques` on validated arrays (the plant's per-substep path).
+
+        The force law runs per tip on Python floats (a numpy operation on N = 4 values costs
+        as much as the whole law), the Jacobian products on arrays.
+        """
         g = self.gains
         if tips is None:
             tips = self.kinematics(q, qdot)
         model, data = self._model, self._data
-        active = f_d > 0.0
-        error = np.where(active, f_d - f_m, 0.0)
+        demand, sensed = f_d.tolist(), f_m.tolist()
+        error = [d - m if d > 0.0 else 0.0 for d, m in zip(demand, sensed)]
+        positions, directions = tips.positions.tolist(), normals.tolist()
         integrand = error
         if g.internal_integral:
-            integrand = internal_force_error(error, tips.positions, normals, active & (f_m > 0.0))
-        integral = np.where(active, self._integral + integrand * dt, 0.0)
-        if g.integral > 0.0:
-            bound = g.integral_limit / g.integral
-            np.clip(integral, -bound, bound, out=integral)
-        self._integral = integral
-        push = np.where(active, f_d + g.force * error + g.integral * integral, 0.0)
-        normal_force = -push[:, None] * normals  # the fingers push against the outward normal
-        force = g.position * (self.reference_positions(q_ref) - tips.positions) + normal_force
-        J = tips.jacobians[:, :3, :]
-        tau = np.einsum("kij,ki->j", J * self._finger_mask[:, None, :], force)
-        tau -= g.damping * self._finger_columns * qdot
+            touching = [d > 0.0 and m > 0.0 for d, m in zip(demand, sensed)]
+            integrand = _internal_part(error, positions, directions, touching)
+        bound = g.integral_limit / g.integral if g.integral > 0.0 else math.inf
+        integral = [
+            min(max(i + x * dt, -bound), bound) if d > 0.0 else 0.0
+            for d, i, x in zip(demand, self._integral.tolist(), integrand)
+        ]
+        self._integral = np.array(integral)
+        force: list[float] = []  # k_P dp_i + f_n n_i: rows x, y, z of every tip
+        normal_force: list[float] = []  # the fingers push against the outward normal
+        references, k_p = self.reference_positions(q_ref).tolist(), g.position
+        for d, e, i, (x, y, z), (x_d, y_d, z_d), (nx, ny, nz) in zip(
+            demand, error, integral, positions, references, directions
+        ):
+            push = d + g.force * e + g.integral * i if d > 0.0 else 0.0
+            fx, fy, fz = -push * nx, -push * ny, -push * nz
+            normal_force += (fx, fy, fz)
+            force += (k_p * (x_d - x) + fx, k_p * (y_d - y) + fy, k_p * (z_d - z) + fz)
+        J = tips.jacobians[:, :3, :].reshape(-1, self.robot.nv)  # (3N, nv), rows as in force
+        tau = np.array(force) @ (J * self._finger_rows)  # J_i^T (...) on finger i's joints
+        tau -= g.damping * self._finger_columns * (qdot - qdot_ref)
         arm = self.arm_joints
-        if g.arm_force_feedforward:
-            tau[arm] += np.einsum("kij,ki->j", J[:, :, arm], normal_force)
         pin.crba(model, data, q)
-        mass = data.M[self._arm_block]
-        mass[self._arm_lower] = mass.T[self._arm_lower]  # crba fills the upper triangle only
-        tau[arm] += mass @ (
-            g.arm_stiffness * (q_ref[arm] - q[arm]) + g.arm_damping * (qdot_ref[arm] - qdot[arm])
-        )
+        mass = data.M[self._arm_upper]  # the arm block, symmetric (crba fills the upper triangle)
+        arm_tau = mass @ (g.arm_stiffness * (q_ref - q) + g.arm_damping * (qdot_ref - qdot))[arm]
+        if g.arm_force_feedforward:
+            arm_tau += np.array(normal_force) @ J[:, arm]
+        tau[arm] += arm_tau
         return tau + pin.computeGeneralizedGravity(model, data, q)
 
 
@@ -330,19 +352,44 @@ def internal_force_error(
         rank_tolerance: Relative singular-value threshold.
     """
     out = np.array(error, dtype=float)
-    index = np.flatnonzero(touching)
-    if index.size == 0:
-        return out
-    n, p = normals[index], positions[index]
-    G = np.empty((6, index.size))
-    G[:3] = n.T
-    G[3] = (p[:, 1] * n[:, 2] - p[:, 2] * n[:, 1]) / moment_scale  # (p x n) / s, no np.cross:
-    G[4] = (p[:, 2] * n[:, 0] - p[:, 0] * n[:, 2]) / moment_scale  # it costs 40 us here
-    G[5] = (p[:, 0] * n[:, 1] - p[:, 1] * n[:, 0]) / moment_scale
-    _, sigma, Vt = np.linalg.svd(G)
-    rank = int(np.count_nonzero(sigma > rank_tolerance * sigma[0])) if sigma[0] > 0 else 0
-    null = Vt[rank:]
-    out[index] = null.T @ (null @ out[index])
+    out[:] = _internal_part(
+        out.tolist(),
+        np.asarray(positions, dtype=float).tolist(),
+        np.asarray(normals, dtype=float).tolist(),
+        np.asarray(touching, dtype=bool).tolist(),
+        moment_scale,
+        rank_tolerance,
+    )
+    return out
+
+
+def _internal_part(
+    error: list[float],
+    positions: list[list[float]],
+    normals: list[list[float]],
+    touching: list[bool],
+    moment_scale: float = 0.05,
+    rank_tolerance: float = 1e-9,
+) -> list[float]:
+    """:func:`internal_force_error` on lists (N tips; the SVD is the only array operation)."""
+    index = [k for k, t in enumerate(touching) if t]
+    if not index:
+        return list(error)
+    s = moment_scale
+    rows: list[float] = []  # G^T (k, 6), row-major
+    for k in index:
+        (p0, p1, p2), (n0, n1, n2) = positions[k], normals[k]
+        rows += (n0, n1, n2, (p1 * n2 - p2 * n1) / s, (p2 * n0 - p0 * n2) / s,
+                 (p0 * n1 - p1 * n0) / s)  # fmt: skip
+    _, sigma, Vt = np.linalg.svd(np.array(rows).reshape(-1, 6).T, full_matrices=False)
+    values = sigma.tolist()
+    rank = sum(v > rank_tolerance * values[0] for v in values) if values[0] > 0 else 0
+    null = Vt.tolist()[rank:]  # orthonormal rows spanning null(G)
+    e = [error[k] for k in index]
+    weights = [sum([v * x for v, x in zip(row, e)], 0.0) for row in null]
+    out = list(error)
+    for j, k in enumerate(index):
+        out[k] = sum([w * row[j] for w, row in zip(weights, null)], 0.0)
     return out
 
 

@@ -575,25 +575,25 @@ class BulletPlant:
     def _read_state(self) -> None:
         p, cid = self._p, self._cid
         states = p.getJointStates(self._robot_id, self._joints, physicsClientId=cid)
-        self._q = np.array([s[0] for s in states])
-        self._qdot = np.array([s[1] for s in states])
+        q, qdot = [s[0] for s in states], [s[1] for s in states]
+        self._q, self._qdot = np.array(q), np.array(qdot)
+        values = q + qdot
         if self._object_joints:
             obj = p.getJointStates(self._object_id, self._object_joints, physicsClientId=cid)
             self._object_state = np.array([s[0] for s in obj])
             self._object_rate = np.array([s[1] for s in obj])
-        finite = np.isfinite(self._q).all() and np.isfinite(self._qdot).all()
-        if not (finite and np.isfinite(self._object_state).all()):
+            values += [s[0] for s in obj]
+        if not all(map(math.isfinite, values)):
             raise SimulationDiverged(f"non-finite plant state at t = {self._time:.4f} s")
 
     def _check(self, pad: _PadState) -> None:
         rest = self.pads.rest_length
-        beyond = np.flatnonzero(~(pad.compression <= rest))  # NaN counts as beyond
-        if beyond.size:
-            k = int(beyond[0])
-            raise SimulationDiverged(
-                f"pad of {self.fingertips[k]} compressed by {pad.compression[k] * 1e3:.2f} mm, "
-                f"beyond its rest length {rest * 1e3:.2f} mm, at t = {self._time:.4f} s"
-            )
+        for tip, dl in zip(self.fingertips, pad.compression.tolist()):
+            if not dl <= rest:  # NaN counts as beyond
+                raise SimulationDiverged(
+                    f"pad of {tip} compressed by {dl * 1e3:.2f} mm, beyond its rest length "
+                    f"{rest * 1e3:.2f} mm, at t = {self._time:.4f} s"
+                )
 
     def _sense(self, pad: _PadState) -> FloatArray:
         forces = pad.normal_force + self.force_bias
@@ -644,9 +644,10 @@ class BulletPlant:
         rest, k_pad, d_pad, v_eps = (
             pads.rest_length, pads.stiffness, pads.damping, pads.friction_velocity
         )  # fmt: skip
+        friction = pads.friction
         c, s = math.cos(yaw), math.sin(yaw)
-        ox, oy, oz = (float(v) for v in origin)
-        vx, vy, wz = (float(v) for v in self._object_rate)
+        ox, oy, oz = origin.tolist()
+        vx, vy, wz = self._object_rate.tolist()
         gaps, dls, rates, forces, touch = [], [], [], [], []
         normals, points, frictions = [], [], []
         for k, (p, v) in enumerate(zip(positions.tolist(), velocities.tolist())):
@@ -662,7 +663,7 @@ class BulletPlant:
             touching = dl > 0.0
             f_n = max(0.0, k_pad * dl - d_pad * normal_rate) if touching else 0.0
             fx = fy = fz = 0.0
-            mu = self.pads.friction[k]
+            mu = friction[k]
             if touching and mu > 0.0 and f_n > 0.0:
                 tx, ty, tz = rx - normal_rate * wnx, ry - normal_rate * wny, rz
                 speed = math.sqrt(tx * tx + ty * ty + tz * tz)
@@ -691,26 +692,32 @@ class BulletPlant:
     def _pad_generalized_forces(
         self, pad: _PadState, jacobians: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
-        """Generalized forces of the pad forces on the robot (nv,) and the object chain (3,)."""
-        on_tip = pad.normal_force[:, None] * pad.normal + pad.friction
-        robot_force = np.einsum("kij,ki->j", jacobians[:, :3, :], on_tip)
-        if self._friction.any():  # friction acts at the surface point, -gap n from the centre
-            arm = -pad.gap[:, None] * pad.normal
-            moment = np.empty_like(on_tip)
-            moment[:, 0] = arm[:, 1] * pad.friction[:, 2] - arm[:, 2] * pad.friction[:, 1]
-            moment[:, 1] = arm[:, 2] * pad.friction[:, 0] - arm[:, 0] * pad.friction[:, 2]
-            moment[:, 2] = arm[:, 0] * pad.friction[:, 1] - arm[:, 1] * pad.friction[:, 0]
-            robot_force += np.einsum("kij,ki->j", jacobians[:, 3:, :], moment)
-        origin, _ = self.object_pose()
-        lever = pad.point - origin
-        object_force = np.array(
-            [
-                -on_tip[:, 0].sum(),
-                -on_tip[:, 1].sum(),
-                -(lever[:, 0] * on_tip[:, 1] - lever[:, 1] * on_tip[:, 0]).sum(),
-            ]
-        )
-        return robot_force, object_force
+        """Generalized forces of the pad forces on the robot (nv,) and the object chain (3,).
+
+        On each fingertip the force ``f_n n + f_t`` and the moment of the friction about the
+        pad centre (friction acts at the surface point, ``-gap n`` from the centre); on the
+        object the opposite force at the surface point. Per tip on Python floats, then one
+        product with the stacked twist Jacobians.
+        """
+        x, y, _ = self._object_state.tolist()
+        ox, oy = float(self._object_origin[0]) + x, float(self._object_origin[1]) + y
+        wrenches: list[float] = []  # [force; moment] on every fingertip, (6 N,)
+        fx_sum = fy_sum = mz_sum = 0.0
+        for f_n, gap, (nx, ny, nz), (tx, ty, tz), (px, py, _) in zip(
+            pad.normal_force.tolist(),
+            pad.gap.tolist(),
+            pad.normal.tolist(),
+            pad.friction.tolist(),
+            pad.point.tolist(),
+        ):
+            fx, fy, fz = f_n * nx + tx, f_n * ny + ty, f_n * nz + tz
+            ax, ay, az = -gap * nx, -gap * ny, -gap * nz
+            wrenches += (fx, fy, fz, ay * tz - az * ty, az * tx - ax * tz, ax * ty - ay * tx)
+            fx_sum += fx
+            fy_sum += fy
+            mz_sum += (px - ox) * fy - (py - oy) * fx
+        robot_force = np.array(wrenches) @ jacobians.reshape(-1, jacobians.shape[-1])
+        return robot_force, np.array([-fx_sum, -fy_sum, -mz_sum])
 
 
 @dataclass(frozen=True)
