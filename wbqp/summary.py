@@ -62,8 +62,7 @@ def summarize(record: Record) -> RunSummary:
     w_bar = float(limits.get("manipulability_threshold_m2", np.nan))
     pose = record["pose_error"]
     events = record.meta.get("solver_events", [])
-    pose_meas = record["object_pose"]
-    cos_half = np.abs(pose_meas[:, 3:] @ pose_meas[0, 3:])
+    motion_m, motion_rad = object_motion(record["object_pose"])
     return RunSummary(
         eps_f=float(record["eps_f"][every].min()) if every.any() else float("nan"),
         eps_m=float(record["eps_m"][every].min()) if every.any() else float("nan"),
@@ -79,19 +78,33 @@ def summarize(record: Record) -> RunSummary:
         tick_median_s=float(np.median(record["tick_time"])),
         tick_p95_s=float(np.percentile(record["tick_time"], 95)),
         removals=sum(1 for _, text in events if " removed " in str(text)),
-        object_motion_m=float(np.linalg.norm(pose_meas[:, :3] - pose_meas[0, :3], axis=1).max()),
-        object_motion_rad=float(2.0 * np.arccos(np.clip(cos_half, 0.0, 1.0)).max()),
+        object_motion_m=motion_m,
+        object_motion_rad=motion_rad,
         force_rms_n=_force_rms(record),
         wall_per_simulated_s=float(record.meta.get("wall_time", np.nan))
         / max(float(record["t"][-1]), 1e-12),
     )
 
 
+def object_motion(pose: np.ndarray) -> tuple[float, float]:
+    """Largest distance (m) and rotation angle (rad) of poses ``(T, 7)`` from the first.
+
+    The angle between unit quaternions ``q_0`` and ``q`` is ``2 acos(|q_0 . q|)``.
+    """
+    distance = np.linalg.norm(pose[:, :3] - pose[0, :3], axis=1).max()
+    cos_half = np.clip(np.abs(pose[:, 3:] @ pose[0, 3:]), 0.0, 1.0)
+    return float(distance), float(2.0 * np.arccos(cos_half).max())
+
+
 def _force_rms(record: Record) -> float:
     error = record["force"] - record["force_ref"]
     demanded = record["contact_active"] & (record["force_ref"] > 0.0)
-    rms = [np.sqrt(np.mean(error[demanded[:, i], i] ** 2)) for i in range(error.shape[1])]
-    return float(max((r for r in rms if np.isfinite(r)), default=np.nan))
+    rms = [
+        np.sqrt(np.mean(error[demanded[:, i], i] ** 2))
+        for i in range(error.shape[1])
+        if demanded[:, i].any()
+    ]
+    return float(max(rms, default=np.nan))
 
 
 def format_summary(summary: RunSummary, title: str) -> str:

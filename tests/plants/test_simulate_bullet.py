@@ -12,6 +12,7 @@ from wbqp.plants import KinematicPlant
 from wbqp.plants.bullet import BulletPlant, bullet_options, make_plant
 from wbqp.record import Record
 from wbqp.simulation import simulate
+from wbqp.summary import object_motion
 
 
 class DivergingPlant(KinematicPlant):
@@ -150,17 +151,6 @@ def test_cli_run_on_bullet(solver, tmp_path, capsys):
     assert record["object_pose"].shape == (20, 7)
 
 
-OBJECT_YAW_BOUND = 0.02
-"""rad (issue 6). Measured 0.017 with the scenario's gains (k_d = 0.045-0.08 all pass)."""
-
-
-def _object_motion(record):
-    """Largest distance (m) and yaw (rad) of the simulated object from its start."""
-    pose = record["object_pose"]
-    yaw = 2.0 * np.arctan2(pose[:, 5], pose[:, 6])
-    return np.linalg.norm(pose[:, :3] - pose[0, :3], axis=1).max(), np.abs(yaw - yaw[0]).max()
-
-
 def test_bullet_exchange_acceptance(scenario):
     """The whole exchange on PyBullet with HQP, as ``wbqp run --plant bullet`` runs it."""
     from wbqp.control.object_feedback import object_feedback_from_scenario
@@ -178,6 +168,5 @@ def test_bullet_exchange_acceptance(scenario):
     four = active.all(axis=1) & (record["t"] > 0.2)
     error = record["force"][four, :2] - record["force_ref"][four, :2]
     assert np.sqrt(np.mean(error**2, axis=0)).max() <= 0.1
-    distance, yaw = _object_motion(record)
-    assert distance < 2e-3
-    assert yaw < OBJECT_YAW_BOUND
+    distance, yaw = object_motion(record["object_pose"])
+    assert distance < 2e-3 and yaw < 0.02  # measured: 1.7 mm, 0.016 rad

@@ -83,3 +83,34 @@ def test_cli_errors_are_reported(capsys):
 def test_cli_lists_scenarios(capsys):
     assert main(["scenarios"]) == 0
     assert "object_exchange_tight" in capsys.readouterr().out
+
+
+def test_summary_plant_rows_on_the_ideal_plant(recwarn):
+    """Object motion, force RMS and wall time: zero, zero, finite on the ideal plant (tips 3,
+    4 have no force demand at the very start: no mean of an empty selection)."""
+    scenario = load_scenario("object_exchange")
+    controller = Controller.from_scenario(scenario)
+    record = simulate(scenario, controller, KinematicPlant(scenario), duration=0.02, progress=False)
+    summary = summarize(record)
+    assert summary.object_motion_m == 0.0 and summary.object_motion_rad == 0.0
+    assert summary.force_rms_n == 0.0
+    assert 0.0 < summary.wall_per_simulated_s < 1e3
+    assert record.meta["wall_time"] > 0.0
+    assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]
+
+
+def test_summary_plant_rows_by_formula():
+    from wbqp.record import Record
+
+    record = Record({"wall_time": 0.5}, {"task_names": np.array(["a"])})
+    for k, (dx, yaw) in enumerate([(0.0, 0.0), (0.003, 0.02), (0.001, -0.01)]):
+        record.append(
+            t=0.002 * (k + 1),
+            object_pose=[dx, 0.0, 0.0, 0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)],
+            force=[2.1, 0.0, 1.0, 0.0], force_ref=[2.0, 0.0, 1.2, 0.0],
+            contact_active=[True, False, True, True],
+        )  # fmt: skip
+    from wbqp.summary import _force_rms, object_motion
+
+    assert _force_rms(record) == pytest.approx(0.2)  # tip 3; 2 inactive, 4 without demand
+    assert object_motion(record["object_pose"]) == pytest.approx((0.003, 0.02))
