@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 import qpsolvers
 import scipy.linalg
+import scipy.sparse
 
 from wbqp.errors import (
     InfeasibleConstraints,
@@ -37,6 +38,11 @@ def lexls_reference(levels, n):
     return x, np.array([np.linalg.norm(lv.A @ x - lv.lower) for lv in levels])
 
 
+def csc(M):
+    """clarabel takes CSC matrices (qpsolvers warns when it converts dense ones)."""
+    return scipy.sparse.csc_matrix(M)
+
+
 def slack_cascade_reference(levels, constraints, n, tol=1e-8):
     """Lexicographic cascade in the full space with explicit slacks, solved by clarabel.
 
@@ -65,7 +71,7 @@ def slack_cascade_reference(levels, constraints, n, tol=1e-8):
         ups += [level.upper[fin_u], -level.lower[fin_l]]
         P = scipy.linalg.block_diag(np.zeros((n, n)), np.eye(m))
         sol = qpsolvers.solve_problem(
-            qpsolvers.Problem(P, np.zeros(n + m), np.vstack(rows), np.concatenate(ups)),
+            qpsolvers.Problem(csc(P), np.zeros(n + m), csc(np.vstack(rows)), np.concatenate(ups)),
             solver="clarabel",
             **settings,
         )
@@ -78,10 +84,10 @@ def slack_cascade_reference(levels, constraints, n, tol=1e-8):
         fin_u, fin_l = np.isfinite(up), np.isfinite(lo)
         rows += [A[fin_u], -A[fin_l]]
         ups += [up[fin_u] + tol, -lo[fin_l] + tol]
-    G = np.vstack(rows) if rows else None
+    G = csc(np.vstack(rows)) if rows else None
     h = np.concatenate(ups) if ups else None
     sol = qpsolvers.solve_problem(
-        qpsolvers.Problem(np.eye(n), np.zeros(n), G, h), solver="clarabel", **settings
+        qpsolvers.Problem(csc(np.eye(n)), np.zeros(n), G, h), solver="clarabel", **settings
     )
     assert sol.found
     return sol.x, np.array(norms)
