@@ -67,9 +67,10 @@ def simulate(
 
     If the plant or ``on_measurement`` raises a :class:`~wbqp.errors.WbqpError` mid-run
     (e.g. :class:`~wbqp.errors.SimulationDiverged`, :class:`~wbqp.errors.ObjectLost`), the
-    run stops there: the record keeps every tick up to the last good one, and
-    ``record.meta["error"]`` holds ``{"type", "message", "time"}`` of the failure (``time``:
-    the end of the failed tick).
+    run stops there, and ``record.meta["error"]`` holds ``{"type", "message", "time"}`` of
+    the failure (``time``: the end of the failed tick). The record keeps every tick before
+    a plant failure; ``on_measurement`` runs after the tick's row is recorded, so a
+    measurement it rejects is in the record (the row that shows, say, the lost object).
     Errors of the controller itself still propagate.
 
     Args:
@@ -81,8 +82,8 @@ def simulate(
         progress: Show a progress bar (default: when stderr is a terminal).
         on_record: Callback with each tick's finished record row (a dict of the record's
             fields), e.g. a live viewer.
-        on_measurement: Callback ``(measurement, controller)`` after each plant step,
-            before the next tick, e.g. an
+        on_measurement: Callback ``(measurement, controller)`` after each plant step and
+            its record row, before the next tick, e.g. an
             :class:`~wbqp.control.object_feedback.ObjectPoseFeedback`.
 
     Returns:
@@ -129,19 +130,19 @@ def simulate(
                 sync(controller)
             plant.apply(command)
             measured = plant.measure()
-            if on_measurement is not None:
-                on_measurement(measured, controller)
         except WbqpError as exc:
-            record.meta["error"] = {
-                "type": type(exc).__name__,
-                "message": str(exc),
-                "time": command.time,
-            }
+            record.meta["error"] = _error(exc, command.time)
             break
-        row = observer.row(command, measured)
+        row = observer.row(command, measured)  # first: it fills the state's caches
         record.append(**row)
         if on_record is not None:
             on_record(row)
+        if on_measurement is not None:
+            try:
+                on_measurement(measured, controller)
+            except WbqpError as exc:  # the tick's row is kept: it shows what went wrong
+                record.meta["error"] = _error(exc, command.time)
+                break
     if show:
         iterator.close()
     record.meta["solver_events"] = solver_events
@@ -149,6 +150,11 @@ def simulate(
     if controller.phases is not None:
         record.meta["events"] = [(e.time, e.what) for e in controller.phases.events]
     return record
+
+
+def _error(exc: WbqpError, time: float) -> dict[str, Any]:
+    """The record's ``meta["error"]`` of a run stopped by ``exc`` at the tick of ``time``."""
+    return {"type": type(exc).__name__, "message": str(exc), "time": time}
 
 
 class Observer:

@@ -128,3 +128,79 @@ def test_solver_levels_are_checked_views_that_fall_back_to_the_validating_constr
     ints = TaskStack([ObjectPoseTask(50.0), Broken(np.ones((1, n), dtype=int), [0], [1])])
     levels, _ = ints.solver_levels(grasp, state.replace())
     assert levels[1].A.dtype == np.float64
+
+
+def moving_reference_run(robot, ticks, carry=True):
+    """Ticks with a new object reference before each (as the PyBullet object feedback does)."""
+    grasp = case_grasp(robot, holding=("tip_1", "tip_2"), sliding=("tip_3", "tip_4"))
+    ctrl = Controller(grasp, case_stack(robot), solver="hqp")
+    ctrl.reset(case_start_configuration(), forces=FORCES)
+    if not carry:  # every cache entry dropped with the reference, as before
+        ctrl.set_object_reference = lambda R, p, v=None: setattr(
+            ctrl, "_state", ctrl.state.replace(object_rotation=R, object_position=p,
+                                               object_velocity=np.zeros(6) if v is None else v)
+        )  # fmt: skip
+    R0, p0 = ctrl.state.object_rotation.copy(), ctrl.state.object_position.copy()
+    qs = []
+    for k in range(ticks):
+        ctrl.step()
+        ctrl.stack.solver_levels(ctrl.grasp, ctrl.state)  # fills the caches, as a record row does
+        yaw = 2e-3 * (k + 1)  # a reference that moves enough to change every object-pose row
+        c, s = np.cos(yaw), np.sin(yaw)
+        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ R0
+        p = p0 + (k + 1) * np.array([1e-4, -5e-5, 0.0])
+        ctrl.set_object_reference(R, p, np.array([1e-3, 0.0, 0.0, 0.0, 0.0, 0.02]))
+        qs.append(np.concatenate([ctrl.state.q, ctrl.state.eta.ravel()]))
+    return np.array(qs)
+
+
+def test_object_reference_changes_keep_only_object_free_caches(planar_robot):
+    carried = moving_reference_run(planar_robot, 12)
+    fresh = moving_reference_run(planar_robot, 12, carry=False)
+    assert np.ptp(carried[:, 0]) > 1e-4  # the robot follows the moving reference
+    np.testing.assert_allclose(carried, fresh, rtol=0, atol=1e-12)
+
+
+def test_with_object_reference_carries_what_a_fresh_state_recomputes(planar_robot):
+    grasp = case_grasp(planar_robot, holding=("tip_1", "tip_2"), sliding=("tip_3", "tip_4"))
+    stack = case_stack(planar_robot)
+    state = make_state(grasp, case_start_configuration())
+    stack.solver_levels(grasp, state)  # fills every cache of a tick
+    R = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    p, v = np.array([0.01, -0.02, 0.0]), np.full(6, 0.1)
+    moved = state.with_object_reference(R, p, v)
+    carried = dict(moved.cache)
+    assert {"grasp", "residual_vectors"} <= carried.keys()
+    assert "object_pose_errors" not in carried  # depends on the reference: dropped
+    assert len(carried) < len(state.cache)
+    fresh = state.replace(object_rotation=R, object_position=p, object_velocity=v)
+    stack.solver_levels(grasp, fresh)
+    for key, (owner, value, object_free) in carried.items():
+        assert object_free and fresh.cache[key][0] is owner
+        assert_same(value, fresh.cache[key][1], key)
+    np.testing.assert_array_equal(moved.object_rotation, R)
+    assert moved.time == state.time and moved.q is state.q
+
+
+def assert_same(a, b, where):
+    """Equal values, recursively through containers, dataclasses and objects' attributes."""
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        np.testing.assert_array_equal(a, b, err_msg=where)
+    elif isinstance(a, (list, tuple)):
+        assert type(a) is type(b) and len(a) == len(b), where
+        for k, (x, y) in enumerate(zip(a, b)):
+            assert_same(x, y, f"{where}[{k}]")
+    elif isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for k in a:
+            assert_same(a[k], b[k], f"{where}[{k!r}]")
+    elif hasattr(a, "__dict__") or hasattr(a, "__slots__"):
+        assert type(a) is type(b), where
+        names = set(getattr(a, "__dict__", {})) | set(getattr(type(a), "__slots__", ()))
+        assert names, where
+        for name in names:
+            if name.startswith("__"):
+                continue
+            assert_same(getattr(a, name), getattr(b, name), f"{where}.{name}")
+    else:
+        assert a == b or (a != a and b != b), where

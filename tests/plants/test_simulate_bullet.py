@@ -7,7 +7,7 @@ import pytest
 
 from wbqp.cli import main
 from wbqp.control import Controller
-from wbqp.errors import SimulationDiverged, SolverFailure
+from wbqp.errors import ObjectLost, SimulationDiverged, SolverFailure
 from wbqp.plants import KinematicPlant
 from wbqp.plants.bullet import BulletPlant, bullet_options, make_plant
 from wbqp.record import Record
@@ -48,6 +48,23 @@ def test_simulate_stops_cleanly_and_keeps_the_record_up_to_the_last_good_tick(sc
     clean = simulate(scenario, Controller.from_scenario(scenario), KinematicPlant(scenario),
                      0.01, progress=False)  # fmt: skip
     assert "error" not in clean.meta and len(clean) == 5
+
+
+def test_a_measurement_hook_failure_keeps_the_rejected_tick_in_the_record(scenario):
+    controller = Controller.from_scenario(scenario)
+    seen = []
+
+    def hook(measured, ctrl):
+        seen.append(measured.object_position.copy())
+        if len(seen) == 4:
+            raise ObjectLost("scripted loss at tick 4")
+
+    record = simulate(scenario, controller, KinematicPlant(scenario), 0.04, progress=False,
+                      on_measurement=hook)  # fmt: skip
+    assert len(record) == 4 == len(seen)  # the row of the rejected measurement is kept
+    np.testing.assert_array_equal(record["object_pose"][-1, :3], seen[-1])
+    error = record.meta["error"]
+    assert error["type"] == "ObjectLost" and error["time"] == pytest.approx(4 * controller.dt)
 
 
 def test_simulate_failure_at_the_first_tick_gives_an_empty_record(scenario):

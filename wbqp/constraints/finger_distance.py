@@ -171,7 +171,12 @@ class FingerDistance(Constraint):
 
     def distances(self, grasp: Grasp, state: SystemState) -> tuple[PairDistance, ...]:
         """Distances and their gradients over ``q~`` of every pair (cached in ``state``)."""
-        return state.memo(f"constraint:{id(self)}", grasp, lambda: self._distances(grasp, state))
+        return state.memo(
+            f"constraint:{id(self)}",
+            grasp,
+            lambda: self._distances(grasp, state),
+            object_free=True,
+        )
 
     def _distances(self, grasp: Grasp, state: SystemState) -> tuple[PairDistance, ...]:
         robot = grasp.robot

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._validate import FloatArray, as_scalar, as_vector
+from .._validate import FloatArray, as_matrix, as_scalar, as_vector
 from ..errors import InvalidInput, SolverFailure, UnknownSolver, WbqpError
 from ..hierarchy import AugmentedProjection, HierarchySolver, SupervisedTask, TaskSequencer
 from ..model.grasp import Grasp
@@ -244,10 +244,10 @@ class Controller:
         self, rotation: ArrayLike, position: ArrayLike, velocity: ArrayLike | None = None
     ) -> None:
         """Desired object pose (and twist) tracked by the main task."""
-        self._state = self.state.replace(
-            object_rotation=np.asarray(rotation, dtype=float),
-            object_position=as_vector("position", position, 3),
-            object_velocity=np.zeros(6) if velocity is None else as_vector("velocity", velocity, 6),
+        self._state = self.state.with_object_reference(
+            as_matrix("rotation", rotation, (3, 3)),
+            as_vector("position", position, 3),
+            np.zeros(6) if velocity is None else as_vector("velocity", velocity, 6),
         )
 
     def set_grasp(self, grasp: Grasp) -> None:

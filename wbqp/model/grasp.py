@@ -239,7 +239,7 @@ class Grasp:
 
     def evaluate(self, state: SystemState) -> GraspKinematics:
         """Contact kinematics, ``J~`` and ``G^T`` of every active contact (cached in ``state``)."""
-        return state.memo("grasp", self, lambda: self._evaluate(state))
+        return state.memo("grasp", self, lambda: self._evaluate(state), object_free=True)
 
     def _evaluate(self, state: SystemState) -> GraspKinematics:
         self.check_state(state)
@@ -342,7 +342,9 @@ class Grasp:
         The Jacobians (3, n) are non-zero only in the free ``xi`` columns:
         ``df/dxi_i = dn_i/dxi``, ``dm/dxi_i = (S(c_i) dn_i/dxi - S(n_i) dc_i/dxi) / L``.
         """
-        f, J_f, m, J_m = state.memo("residual_vectors", self, lambda: self._residual_sums(state))
+        f, J_f, m, J_m = state.memo(
+            "residual_vectors", self, lambda: self._residual_sums(state), object_free=True
+        )
         if moment_scale != 1.0:
             m = [v / moment_scale for v in m]
             J_m = [[v / moment_scale for v in row] for row in J_m]

@@ -85,7 +85,28 @@ class SystemState:
         """A copy with some fields replaced and an empty cache."""
         return dataclasses.replace(self, cache={}, **changes)
 
-    def memo(self, key: str, owner: object, compute: Callable[[], T]) -> T:
+    def with_object_reference(
+        self, rotation: FloatArray, position: FloatArray, velocity: FloatArray
+    ) -> SystemState:
+        """A copy with a new desired object motion that keeps the object-free cache entries.
+
+        The entries cached with ``object_free=True`` (see :meth:`memo`: the contact kinematics,
+        residuals, manipulabilities and finger distances, functions of ``q``, ``eta`` and
+        ``compression`` alone) stay valid and are carried over; every other entry is dropped.
+        The arrays are used as given (the caller validates them).
+        """
+        kept = {key: entry for key, entry in self.cache.items() if entry[2]}
+        return dataclasses.replace(
+            self,
+            object_rotation=rotation,
+            object_position=position,
+            object_velocity=velocity,
+            cache=kept,
+        )
+
+    def memo(
+        self, key: str, owner: object, compute: Callable[[], T], *, object_free: bool = False
+    ) -> T:
         """``compute()`` once per state and ``owner``: the cached value on later calls.
 
         The value is stored in :attr:`cache` under ``key`` with ``owner`` (a grasp, a robot,
@@ -96,10 +117,15 @@ class SystemState:
             key: Name of the quantity in the cache.
             owner: The object the value belongs to (compared by identity).
             compute: Computes the value (called at most once per state and owner).
+            object_free: The value does not depend on the desired object motion
+                (``object_rotation``, ``object_position``, ``object_velocity``), so
+                :meth:`with_object_reference` keeps it. Only declare what is true:
+                ``tests/control/test_tick_caches.py`` checks every such entry of a tick
+                against a fresh computation at a moved reference.
         """
         hit = self.cache.get(key)
         if hit is not None and hit[0] is owner:
             return hit[1]
         value = compute()
-        self.cache[key] = (owner, value)
+        self.cache[key] = (owner, value, object_free)
         return value

@@ -62,7 +62,7 @@ class ManipulabilityTask(Task):
             robot.update(state.q)
             return robot.manipulability(self.tip, self.rows)
 
-        return float(state.memo(self._value_key, robot, compute))
+        return float(state.memo(self._value_key, robot, compute, object_free=True))
 
     def _gradient(self, grasp: Grasp, state: SystemState) -> FloatArray:
         """``grad w`` over ``q`` (nv,), cached in the state with ``w``.
@@ -72,22 +72,30 @@ class ManipulabilityTask(Task):
         tasks; a singular finger still raises through the single-finger path.
         """
         robot = grasp.robot
-        return state.memo(self._gradient_key, robot, lambda: self._compute_gradient(robot, state))
+        return state.memo(
+            self._gradient_key,
+            robot,
+            lambda: self._compute_gradient(robot, state),
+            object_free=True,
+        )
 
     def _compute_gradient(self, robot: Robot, state: SystemState) -> FloatArray:
         robot.update(state.q)
         tips = robot.fingertips
         if self.tip in tips:
             ws, gradients, valid = state.memo(
-                self._batch_key, robot, lambda: robot._manipulability_batch(tips, self.rows)
+                self._batch_key,
+                robot,
+                lambda: robot._manipulability_batch(tips, self.rows),
+                object_free=True,
             )
             f = tips.index(self.tip)
             if valid[f]:
-                state.memo(self._value_key, robot, lambda: ws[f])
+                state.memo(self._value_key, robot, lambda: ws[f], object_free=True)
                 return gradients[f].copy()
         # not a fingertip, or singular: the path that raises
         w, gradient = robot._manipulability_and_gradient(self.tip, self.rows)
-        state.memo(self._value_key, robot, lambda: w)
+        state.memo(self._value_key, robot, lambda: w, object_free=True)
         return gradient
 
     def compute_error(self, grasp: Grasp, state: SystemState) -> FloatArray:

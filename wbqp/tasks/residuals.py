@@ -36,7 +36,10 @@ class _ResidualTask(Task):
 
     def _vector(self, grasp: Grasp, state: SystemState) -> tuple[FloatArray, FloatArray]:
         f, J_f, m, J_m = state.memo(
-            self._key, grasp, lambda: grasp.residual_vectors(state, self.moment_scale)
+            self._key,
+            grasp,
+            lambda: grasp.residual_vectors(state, self.moment_scale),
+            object_free=True,
         )
         return (m, J_m) if self._moment else (f, J_f)
 
