@@ -185,18 +185,18 @@ class ParallelForceController:
         self._finger_rows = np.repeat(self._finger_mask, 3, axis=0)  # per row x, y, z of a tip
         rows, cols = np.meshgrid(self.arm_joints, self.arm_joints, indexing="ij")
         self._arm_upper = (np.minimum(rows, cols), np.maximum(rows, cols))
-        self._integral = np.zeros(len(self.fingertips))
+        self._integral = [0.0] * len(self.fingertips)
         self._ref_key = b""
         self._ref_positions = np.zeros((len(self.fingertips), 3))
 
     def reset(self) -> None:
         """Clear the force integrators."""
-        self._integral[:] = 0.0
+        self._integral = [0.0] * len(self.fingertips)
 
     @property
     def integral(self) -> FloatArray:
         """The force-error integrals ``int df_n`` (N s), one per fingertip (a copy)."""
-        return self._integral.copy()
+        return np.array(self._integral)
 
     def kinematics(self, q: ArrayLike, qdot: ArrayLike) -> TipKinematics:
         """Fingertip positions, velocities and Jacobians at a measured state.
@@ -258,69 +258,109 @@ class ParallelForceController:
             Joint torques (nv,) (N m).
         """
         n_tips = len(self.fingertips)
-        return self._torques(
-            as_vector("q", q, self.robot.nq),
-            as_vector("qdot", qdot, self.robot.nv),
-            as_vector("q_ref", q_ref, self.robot.nq),
-            as_vector("qdot_ref", qdot_ref, self.robot.nv),
-            as_vector("desired_forces", desired_forces, n_tips),
-            as_vector("measured_forces", measured_forces, n_tips),
-            np.asarray(normals, dtype=float).reshape(n_tips, 3),
-            as_scalar("dt", dt, positive=True),
-            tips,
-        )
+        q_arr = as_vector("q", q, self.robot.nq)
+        qdot_arr = as_vector("qdot", qdot, self.robot.nv)
+        q_ref_arr = as_vector("q_ref", q_ref, self.robot.nq)
+        qdot_ref_arr = as_vector("qdot_ref", qdot_ref, self.robot.nv)
+        f_d = as_vector("desired_forces", desired_forces, n_tips)
+        f_m = as_vector("measured_forces", measured_forces, n_tips)
+        n = np.asarray(normals, dtype=float).reshape(n_tips, 3)
+        law = self._law(q_ref_arr, qdot_ref_arr, f_d, as_scalar("dt", dt, positive=True))
+        if tips is None:
+            tips = self.kinematics(q_arr, qdot_arr)
+        return law(q_arr, qdot_arr, f_m.tolist(), n.tolist(), tips, tips.positions.tolist())
 
-    def _torques(
+    def _law(
+        self, q_ref: FloatArray, qdot_ref: FloatArray, desired_forces: FloatArray, dt: float
+    ) -> _TickLaw:
+        """:meth:`torques` with fixed, validated references: the plant's per-substep path."""
+        return _TickLaw(self, q_ref, qdot_ref, desired_forces, dt)
+
+
+class _TickLaw:
+    """Eq. 13 with one tick's references: what stays fixed over a plant's substeps.
+
+    Built by ``ParallelForceController._law``. The references, desired forces, gains and
+    the fingertip positions at ``q_d`` are read once; each call evaluates the law at a
+    measured state and advances the controller's integrals. The force law (per tip) and the
+    arm's motion error run on Python floats (a numpy operation on N = 4 values costs as much
+    as the whole law), the Jacobian and mass-matrix products on arrays: the same operations,
+    in the same order, as the array formulas.
+    """
+
+    def __init__(
+        self,
+        controller: ParallelForceController,
+        q_ref: FloatArray,
+        qdot_ref: FloatArray,
+        desired_forces: FloatArray,
+        dt: float,
+    ):
+        g = controller.gains
+        self._controller = controller
+        self._gains = g
+        self._qdot_ref = qdot_ref
+        self._demand: list[float] = desired_forces.tolist()
+        self._references: list[list[float]] = controller.reference_positions(q_ref).tolist()
+        self._dt = dt
+        self._bound = g.integral_limit / g.integral if g.integral > 0.0 else math.inf
+        self._damping = g.damping * controller._finger_columns
+        arm = controller.arm_joints  # (v index, q_d, qdot_d) of every arm joint
+        self._arm_references = list(zip(arm.tolist(), q_ref[arm].tolist(), qdot_ref[arm].tolist()))
+
+    def __call__(
         self,
         q: FloatArray,
         qdot: FloatArray,
-        q_ref: FloatArray,
-        qdot_ref: FloatArray,
-        f_d: FloatArray,
-        f_m: FloatArray,
-        normals: FloatArray,
-        dt: float,
-        tips: TipKinematics | None,
+        sensed: Sequence[float],
+        normals: Sequence[Sequence[float]],
+        tips: TipKinematics,
+        positions: Sequence[Sequence[float]],
     ) -> FloatArray:
-        """:meth:`torques` on validated arrays (the plant's per-substep path).
+        """Joint torques (nv,) (N m) at a measured state, advancing the integrals.
 
-        The force law runs per tip on Python floats (a numpy operation on N = 4 values costs
-        as much as the whole law), the Jacobian products on arrays.
+        Args:
+            q: Measured joint positions (nq,).
+            qdot: Measured joint velocities (nv,).
+            sensed: Sensed normal forces ``f_m``, one per fingertip.
+            normals: Outward unit contact normals, one (x, y, z) per fingertip.
+            tips: :meth:`ParallelForceController.kinematics` at ``(q, qdot)``.
+            positions: ``tips.positions`` as nested lists.
         """
-        g = self.gains
-        if tips is None:
-            tips = self.kinematics(q, qdot)
-        model, data = self._model, self._data
-        demand, sensed = f_d.tolist(), f_m.tolist()
+        ctrl, g = self._controller, self._gains
+        demand, dt, bound = self._demand, self._dt, self._bound
         error = [d - m if d > 0.0 else 0.0 for d, m in zip(demand, sensed)]
-        positions, directions = tips.positions.tolist(), normals.tolist()
         integrand = error
         if g.internal_integral:
             touching = [d > 0.0 and m > 0.0 for d, m in zip(demand, sensed)]
-            integrand = _internal_part(error, positions, directions, touching)
-        bound = g.integral_limit / g.integral if g.integral > 0.0 else math.inf
+            integrand = _internal_part(error, positions, normals, touching)
         integral = [
             min(max(i + x * dt, -bound), bound) if d > 0.0 else 0.0
-            for d, i, x in zip(demand, self._integral.tolist(), integrand)
+            for d, i, x in zip(demand, ctrl._integral, integrand)
         ]
-        self._integral = np.array(integral)
+        ctrl._integral = integral
         force: list[float] = []  # k_P dp_i + f_n n_i: rows x, y, z of every tip
         normal_force: list[float] = []  # the fingers push against the outward normal
-        references, k_p = self.reference_positions(q_ref).tolist(), g.position
+        k_p, k_f, k_i = g.position, g.force, g.integral
         for d, e, i, (x, y, z), (x_d, y_d, z_d), (nx, ny, nz) in zip(
-            demand, error, integral, positions, references, directions
+            demand, error, integral, positions, self._references, normals
         ):
-            push = d + g.force * e + g.integral * i if d > 0.0 else 0.0
+            push = d + k_f * e + k_i * i if d > 0.0 else 0.0
             fx, fy, fz = -push * nx, -push * ny, -push * nz
             normal_force += (fx, fy, fz)
             force += (k_p * (x_d - x) + fx, k_p * (y_d - y) + fy, k_p * (z_d - z) + fz)
-        J = tips.jacobians[:, :3, :].reshape(-1, self.robot.nv)  # (3N, nv), rows as in force
-        tau = np.array(force) @ (J * self._finger_rows)  # J_i^T (...) on finger i's joints
-        tau -= g.damping * self._finger_columns * (qdot - qdot_ref)
-        arm = self.arm_joints
+        model, data, arm = ctrl._model, ctrl._data, ctrl.arm_joints
+        J = tips.jacobians[:, :3, :].reshape(-1, ctrl.robot.nv)  # (3N, nv), rows as in force
+        tau = np.array(force) @ (J * ctrl._finger_rows)  # J_i^T (...) on finger i's joints
+        tau -= self._damping * (qdot - self._qdot_ref)
         pin.crba(model, data, q)
-        mass = data.M[self._arm_upper]  # the arm block, symmetric (crba fills the upper triangle)
-        arm_tau = mass @ (g.arm_stiffness * (q_ref - q) + g.arm_damping * (qdot_ref - qdot))[arm]
+        mass = data.M[ctrl._arm_upper]  # the arm block, symmetric (crba fills the upper triangle)
+        k_a, d_a, q_list, qdot_list = g.arm_stiffness, g.arm_damping, q.tolist(), qdot.tolist()
+        error_arm = [
+            k_a * (r - q_list[j]) + d_a * (r_dot - qdot_list[j])
+            for j, r, r_dot in self._arm_references
+        ]
+        arm_tau = mass @ np.array(error_arm)
         if g.arm_force_feedforward:
             arm_tau += np.array(normal_force) @ J[:, arm]
         tau[arm] += arm_tau
@@ -365,8 +405,8 @@ def internal_force_error(
 
 def _internal_part(
     error: list[float],
-    positions: list[list[float]],
-    normals: list[list[float]],
+    positions: Sequence[Sequence[float]],
+    normals: Sequence[Sequence[float]],
     touching: list[bool],
     moment_scale: float = 0.05,
     rank_tolerance: float = 1e-9,
@@ -383,7 +423,8 @@ def _internal_part(
                  (p0 * n1 - p1 * n0) / s)  # fmt: skip
     _, sigma, Vt = np.linalg.svd(np.array(rows).reshape(-1, 6).T, full_matrices=False)
     values = sigma.tolist()
-    rank = sum(v > rank_tolerance * values[0] for v in values) if values[0] > 0 else 0
+    threshold = rank_tolerance * values[0]
+    rank = len([v for v in values if v > threshold]) if values[0] > 0 else 0
     null = Vt.tolist()[rank:]  # orthonormal rows spanning null(G)
     e = [error[k] for k in index]
     weights = [sum([v * x for v, x in zip(row, e)], 0.0) for row in null]

@@ -36,13 +36,13 @@ import tempfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from .._validate import FloatArray, as_scalar, as_vector
-from ..control.force import ForceGains, GraspForcePlanner, ParallelForceController
+from ..control.force import ForceGains, GraspForcePlanner, ParallelForceController, TipKinematics
 from ..errors import InvalidInput, ModelFileError, SimulationDiverged, UnknownPlant
 from ..model.robot import Robot
 from ..model.surfaces import RoundedRectangle, Surface
@@ -278,6 +278,7 @@ class BulletPlant:
         )
         obj = scenario["object"]
         self._object_origin = as_vector("object.position", obj["position"], 3)
+        self._origin: list[float] = self._object_origin.tolist()
         self._object_yaw0 = float(obj["yaw"])
 
         urdf = Path(urdf_path) if urdf_path is not None else self.robot.urdf_path
@@ -295,12 +296,13 @@ class BulletPlant:
 
         self._q = np.zeros(self.robot.nq)
         self._qdot = np.zeros(self.robot.nv)
-        self._object_state = np.zeros(3)  # x, y, yaw offsets of the chain
-        self._object_rate = np.zeros(3)
+        self._object_state = [0.0, 0.0, 0.0]  # x, y, yaw offsets of the chain
+        self._object_rate = [0.0, 0.0, 0.0]
         self._time = 0.0
         self._tau = np.zeros(self.robot.nv)
         self._pad: _PadState | None = None
-        self._sensed = np.zeros(n_tips)
+        self._evaluation: _Evaluation | None = None  # of the current state, None when stale
+        self._sensed = [0.0] * n_tips
         self.reset(self.scenario.start_q if q0 is None else q0)
 
     # ------------------------------------------------------------------------------ set-up
@@ -429,11 +431,9 @@ class BulletPlant:
         self.controller.reset()
         self._time = float(time)
         self._tau = np.zeros(self.robot.nv)
+        self._evaluation = None
         self._read_state()
-        tips = self.controller.kinematics(self._q, self._qdot)
-        self._pad = self._pad_contacts(tips.positions, tips.velocities)
-        self._check(self._pad)
-        self._sensed = self._sense(self._pad)
+        self._sensed = self._sense(self._evaluate().pad)
         return self.measure()
 
     @property
@@ -453,10 +453,10 @@ class BulletPlant:
                 float(pad.gap[k]),
                 float(pad.compression[k]),
                 float(pad.compression_rate[k]),
-                pad.normal[k].copy(),
-                pad.point[k].copy(),
+                np.array(pad.normal[k], dtype=float),
+                np.array(pad.point[k], dtype=float),
                 float(pad.normal_force[k]),
-                pad.friction[k].copy(),
+                np.array(pad.friction[k], dtype=float),
                 bool(pad.touching[k]),
             )
             for k, tip in enumerate(self.fingertips)
@@ -479,7 +479,7 @@ class BulletPlant:
             self._time,
             self._q.copy(),
             self._qdot.copy(),
-            self._sensed.copy(),
+            np.array(self._sensed),
             position,
             np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]),
         )
@@ -516,6 +516,11 @@ class BulletPlant:
     def apply(self, command: References) -> None:
         """Run stage 2 on the command's references for one tick (``substeps`` steps).
 
+        The references, desired forces and gains are read once per tick (the controller's
+        per-tick law); the fingertip kinematics and pads are evaluated once per state, after
+        each step, and the first substep reuses those of the state the tick starts from
+        (unless the pad model or the surface changed since, e.g. :meth:`set_friction`).
+
         Args:
             command: A stage-1 :class:`~wbqp.control.clik.Command` (or anything with ``q``,
                 ``qdot`` and ``forces``).
@@ -536,34 +541,32 @@ class BulletPlant:
                 active=pad.touching, object_position=origin, object_yaw=yaw,
             )  # fmt: skip
         self.planned_forces = f_d.copy()
-        torque_mode = p.TORQUE_CONTROL
-        h = self.time_step
+        law = self.controller._law(q_ref, qdot_ref, f_d, self.time_step)
+        torque_mode, h = p.TORQUE_CONTROL, self.time_step
+        robot, joints = self._robot_id, self._joints
+        body, body_joints = self._object_id, self._object_joints
+        evaluation = self._current()
         for _ in range(self.substeps):
-            tips = self.controller.kinematics(self._q, self._qdot)
-            pad = self._pad = self._pad_contacts(tips.positions, tips.velocities)
-            self._check(pad)
+            tips, pad = evaluation.tips, evaluation.pad
             self._sensed = self._sense(pad)
-            self._tau = self.controller._torques(
-                self._q, self._qdot, q_ref, qdot_ref, f_d, self._sensed, pad.normal, h, tips=tips
+            self._tau = law(
+                self._q, self._qdot, self._sensed, pad.normal, tips, evaluation.positions
             )
             robot_force, object_force = self._pad_generalized_forces(pad, tips.jacobians)
             total = self._tau + robot_force
             p.setJointMotorControlArray(
-                self._robot_id, self._joints, torque_mode, forces=total.tolist(),
-                physicsClientId=cid,
-            )  # fmt: skip
-            if self._object_joints:
+                robot, joints, torque_mode, forces=total.tolist(), physicsClientId=cid
+            )
+            if body_joints:
                 p.setJointMotorControlArray(
-                    self._object_id, self._object_joints, torque_mode,
-                    forces=object_force.tolist(), physicsClientId=cid,
-                )  # fmt: skip
+                    body, body_joints, torque_mode, forces=object_force, physicsClientId=cid
+                )
             p.stepSimulation(physicsClientId=cid)
             self._time += h
+            self._evaluation = None
             self._read_state()
-        tips = self.controller.kinematics(self._q, self._qdot)
-        self._pad = self._pad_contacts(tips.positions, tips.velocities)
-        self._check(self._pad)
-        self._sensed = self._sense(self._pad)
+            evaluation = self._evaluate()
+        self._sensed = self._sense(evaluation.pad)
 
     # ----------------------------------------------------------------------------- internals
 
@@ -580,41 +583,64 @@ class BulletPlant:
         values = q + qdot
         if self._object_joints:
             obj = p.getJointStates(self._object_id, self._object_joints, physicsClientId=cid)
-            self._object_state = np.array([s[0] for s in obj])
-            self._object_rate = np.array([s[1] for s in obj])
-            values += [s[0] for s in obj]
+            self._object_state = [s[0] for s in obj]
+            self._object_rate = [s[1] for s in obj]
+            values += self._object_state
         if not all(map(math.isfinite, values)):
             raise SimulationDiverged(f"non-finite plant state at t = {self._time:.4f} s")
 
+    def _evaluate(self) -> _Evaluation:
+        """Fingertip kinematics and pads at the state just read, checked; kept until a step."""
+        tips = self.controller.kinematics(self._q, self._qdot)
+        positions = tips.positions.tolist()
+        pad = self._pad = self._pad_contacts(positions, tips.velocities.tolist())
+        self._check(pad)
+        self._evaluation = _Evaluation(tips, positions, pad, self.pads, self.surface)
+        return self._evaluation
+
+    def _current(self) -> _Evaluation:
+        """:meth:`_evaluate` of the current state, reused while its pads and surface hold."""
+        kept = self._evaluation
+        if (
+            kept is None
+            or kept.surface is not self.surface
+            or (kept.pads is not self.pads and kept.pads != self.pads)
+        ):
+            return self._evaluate()
+        return kept
+
     def _check(self, pad: _PadState) -> None:
         rest = self.pads.rest_length
-        for tip, dl in zip(self.fingertips, pad.compression.tolist()):
+        for tip, dl in zip(self.fingertips, pad.compression):
             if not dl <= rest:  # NaN counts as beyond
                 raise SimulationDiverged(
                     f"pad of {tip} compressed by {dl * 1e3:.2f} mm, beyond its rest length "
                     f"{rest * 1e3:.2f} mm, at t = {self._time:.4f} s"
                 )
 
-    def _sense(self, pad: _PadState) -> FloatArray:
-        forces = pad.normal_force + self.force_bias
+    def _sense(self, pad: _PadState) -> list[float]:
+        forces = [f + b for f, b in zip(pad.normal_force, self.force_bias.tolist())]
         if self.force_noise > 0.0:
-            forces = forces + self._rng.normal(0.0, self.force_noise, forces.shape)
+            noise = self._rng.normal(0.0, self.force_noise, len(forces)).tolist()
+            forces = [f + x for f, x in zip(forces, noise)]
         return forces
 
-    def _pad_contacts(self, positions: FloatArray, velocities: FloatArray) -> _PadState:
+    def _pad_contacts(
+        self, positions: list[list[float]], velocities: list[list[float]]
+    ) -> _PadState:
         """Evaluate every pad against the object surface (world frame, all tips at once)."""
+        if isinstance(self.surface, RoundedRectangle):
+            return self._pad_contacts_planar(positions, velocities)
         pads = self.pads
         origin, yaw = self.object_pose()
-        if isinstance(self.surface, RoundedRectangle):
-            return self._pad_contacts_planar(positions, velocities, origin, yaw)
         c, s = math.cos(yaw), math.sin(yaw)
         R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        offset = positions - origin
+        offset = np.array(positions) - origin
         gap, n_local, c_local = _surface_query_batch(self.surface, offset @ R)
         normal = n_local @ R.T
         point = origin + c_local @ R.T
         vx, vy, wz = self._object_rate
-        relative = velocities.copy()  # tip velocity minus the object's material velocity there
+        relative = np.array(velocities)  # tip velocity minus the object's material velocity there
         relative[:, 0] -= vx - wz * offset[:, 1]
         relative[:, 1] -= vy + wz * offset[:, 0]
         normal_rate = np.einsum("ij,ij->i", normal, relative)
@@ -630,10 +656,12 @@ class BulletPlant:
             safe = np.where(speed > 1e-12, speed, 1.0)
             scale = mu * f_n * np.tanh(speed / pads.friction_velocity) / safe
             friction = -np.where(speed > 1e-12, scale, 0.0)[:, None] * tangential
-        return _PadState(gap, dl, dl_dot, normal, point, f_n, friction, touching)
+        return _PadState(
+            *(a.tolist() for a in (gap, dl, dl_dot, normal, point, f_n, friction, touching))
+        )
 
     def _pad_contacts_planar(
-        self, positions: FloatArray, velocities: FloatArray, origin: FloatArray, yaw: float
+        self, positions: list[list[float]], velocities: list[list[float]]
     ) -> _PadState:
         """:meth:`_pad_contacts` for a rounded rectangle, in scalar arithmetic (4 tips: faster)."""
         pads = self.pads
@@ -645,12 +673,14 @@ class BulletPlant:
             pads.rest_length, pads.stiffness, pads.damping, pads.friction_velocity
         )  # fmt: skip
         friction = pads.friction
+        x0, y0, yaw = self._object_state
+        yaw = self._object_yaw0 + yaw
         c, s = math.cos(yaw), math.sin(yaw)
-        ox, oy, oz = origin.tolist()
-        vx, vy, wz = self._object_rate.tolist()
+        ox, oy, oz = self._origin[0] + x0, self._origin[1] + y0, self._origin[2]
+        vx, vy, wz = self._object_rate
         gaps, dls, rates, forces, touch = [], [], [], [], []
         normals, points, frictions = [], [], []
-        for k, (p, v) in enumerate(zip(positions.tolist(), velocities.tolist())):
+        for p, v, mu in zip(positions, velocities, friction):
             dx, dy = p[0] - ox, p[1] - oy
             x, y = c * dx + s * dy, -s * dx + c * dy  # object frame
             gap, nx, ny = nearest(x, y)
@@ -663,7 +693,6 @@ class BulletPlant:
             touching = dl > 0.0
             f_n = max(0.0, k_pad * dl - d_pad * normal_rate) if touching else 0.0
             fx = fy = fz = 0.0
-            mu = friction[k]
             if touching and mu > 0.0 and f_n > 0.0:
                 tx, ty, tz = rx - normal_rate * wnx, ry - normal_rate * wny, rz
                 speed = math.sqrt(tx * tx + ty * ty + tz * tz)
@@ -678,20 +707,11 @@ class BulletPlant:
             normals.append((wnx, wny, 0.0))
             points.append((ox + c * px - s * py, oy + s * px + c * py, oz + pz))
             frictions.append((fx, fy, fz))
-        return _PadState(
-            np.array(gaps),
-            np.array(dls),
-            np.array(rates),
-            np.array(normals),
-            np.array(points),
-            np.array(forces),
-            np.array(frictions),
-            np.array(touch),
-        )
+        return _PadState(gaps, dls, rates, normals, points, forces, frictions, touch)
 
     def _pad_generalized_forces(
         self, pad: _PadState, jacobians: FloatArray
-    ) -> tuple[FloatArray, FloatArray]:
+    ) -> tuple[FloatArray, list[float]]:
         """Generalized forces of the pad forces on the robot (nv,) and the object chain (3,).
 
         On each fingertip the force ``f_n n + f_t`` and the moment of the friction about the
@@ -699,16 +719,12 @@ class BulletPlant:
         object the opposite force at the surface point. Per tip on Python floats, then one
         product with the stacked twist Jacobians.
         """
-        x, y, _ = self._object_state.tolist()
-        ox, oy = float(self._object_origin[0]) + x, float(self._object_origin[1]) + y
+        x, y, _ = self._object_state
+        ox, oy = self._origin[0] + x, self._origin[1] + y
         wrenches: list[float] = []  # [force; moment] on every fingertip, (6 N,)
         fx_sum = fy_sum = mz_sum = 0.0
         for f_n, gap, (nx, ny, nz), (tx, ty, tz), (px, py, _) in zip(
-            pad.normal_force.tolist(),
-            pad.gap.tolist(),
-            pad.normal.tolist(),
-            pad.friction.tolist(),
-            pad.point.tolist(),
+            pad.normal_force, pad.gap, pad.normal, pad.friction, pad.point
         ):
             fx, fy, fz = f_n * nx + tx, f_n * ny + ty, f_n * nz + tz
             ax, ay, az = -gap * nx, -gap * ny, -gap * nz
@@ -717,21 +733,31 @@ class BulletPlant:
             fy_sum += fy
             mz_sum += (px - ox) * fy - (py - oy) * fx
         robot_force = np.array(wrenches) @ jacobians.reshape(-1, jacobians.shape[-1])
-        return robot_force, np.array([-fx_sum, -fy_sum, -mz_sum])
+        return robot_force, [-fx_sum, -fy_sum, -mz_sum]
 
 
 @dataclass(frozen=True)
 class _PadState:
-    """All pads at once (arrays over the fingertips); see :class:`PadContact`."""
+    """All pads at once: lists over the fingertips (vectors as x, y, z); see :class:`PadContact`."""
 
-    gap: FloatArray
-    compression: FloatArray
-    compression_rate: FloatArray
-    normal: FloatArray
-    point: FloatArray
-    normal_force: FloatArray
-    friction: FloatArray
-    touching: np.ndarray
+    gap: list[float]
+    compression: list[float]
+    compression_rate: list[float]
+    normal: Sequence[Sequence[float]]
+    point: Sequence[Sequence[float]]
+    normal_force: list[float]
+    friction: Sequence[Sequence[float]]
+    touching: list[bool]
+
+
+class _Evaluation(NamedTuple):
+    """Fingertip kinematics and pads at the plant's current state, and what they assumed."""
+
+    tips: TipKinematics
+    positions: list[list[float]]  # tips.positions as lists
+    pad: _PadState
+    pads: PadModel
+    surface: Surface
 
 
 # ---------------------------------------------------------------------------------- helpers
