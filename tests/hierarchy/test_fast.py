@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.linalg import lapack
 
 from wbqp.hierarchy import HierarchySolver, Level, fast
 from wbqp.hierarchy.cascade import _violations
@@ -43,6 +44,32 @@ def test_rotate_is_Z_times_the_orthogonal_factor(m, r, rank):
     assert rotated.flags.f_contiguous
     np.testing.assert_allclose(rotated, Z @ space.Q, atol=1e-13)
     np.testing.assert_allclose(space.rotate(Z), Z @ space.Q, atol=1e-13)  # Q formed
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_row_space_rank_decision_is_the_pivot_rule(seed):
+    """Rank and smallest kept pivot of the pivoted QR, or the SVD when a pivot is within the
+    ambiguity factor of the cutoff, as the straightforward rule on its diagonal says."""
+    rng = np.random.default_rng(seed)
+    tol = 1e-9
+    factors = [1e-7, 1e-3, 0.5, 2.0, 1e3, 1e5, 1e9]
+    for _ in range(30):
+        m, r = int(rng.integers(1, 7)), int(rng.integers(4, 10))
+        k = min(m, r)
+        s = tol * rng.choice(factors, k)
+        s[: int(rng.integers(0, k + 1))] = 1.0 + rng.random()
+        U = np.linalg.qr(rng.standard_normal((m, m)))[0][:, :k]
+        V = np.linalg.qr(rng.standard_normal((r, r)))[0][:, :k]
+        M = (U * s) @ V.T
+        diag = np.abs(np.diag(lapack.dgeqp3(M.T.copy(order="F"), 3 * (m + 1), 1)[0]))  # as RowSpace
+        space = RowSpace(M, tol)
+        if np.any((diag > tol / 1e3) & (diag < tol * 1e3)):
+            assert space.min_pivot is None  # the SVD decided
+            assert space.rank == np.count_nonzero(np.linalg.svd(M, compute_uv=False) > tol)
+        else:
+            kept = diag[diag > tol]
+            assert space.rank == kept.size
+            assert space.min_pivot == (kept.min() if kept.size else None)
 
 
 def test_min_norm_solution_and_its_rank_test():

@@ -11,8 +11,10 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import accumulate
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .._validate import FloatArray, as_scalar
 from ..constraints.base import Constraint
@@ -40,6 +42,31 @@ class ProjectionInputs:
     tasks: tuple[SecondaryTask, ...]
     gradient: FloatArray
     cost: float
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """The enabled part of a stack at one :attr:`TaskStack.revision` (what every tick reads).
+
+    Attributes:
+        revision: The stack's revision it describes.
+        tasks: The enabled tasks in priority order.
+        names: Per priority level, its name (its tasks' names joined by ``+``).
+        cuts: Per priority level, the number of tasks up to and including it.
+        constraints: The enabled constraints.
+        hard_name: Name of the level of every hard row (the constraints' names joined).
+    """
+
+    revision: int
+    tasks: tuple[Task, ...]
+    names: tuple[str, ...]
+    cuts: tuple[int, ...]
+    constraints: tuple[Constraint, ...]
+    hard_name: str
+
+
+_RowClasses = tuple[NDArray[np.bool_], NDArray[np.intp], NDArray[np.intp]]
+"""A level's ``is_equality``, ``equality_rows`` and ``inequality_rows``."""
 
 
 class TaskStack:
@@ -77,6 +104,9 @@ class TaskStack:
         self._enabled = {n: True for n in names}
         self.revision = 0
         """Incremented whenever a task or constraint is switched: solvers rebuild on change."""
+        self._layout_memo: _Layout | None = None
+        # Level row ends and equality mask of the last trusted levels, and their classes.
+        self._classes_memo: tuple[tuple[list[int], bytes], list[_RowClasses]] | None = None
 
     # -- names and switches -------------------------------------------------------------------
 
@@ -127,6 +157,23 @@ class TaskStack:
     def _active_constraints(self) -> list[Constraint]:
         return [c for c in self.constraints if self._enabled[c.name]]
 
+    def _layout(self) -> _Layout:
+        """The enabled tasks and constraints and the level names, kept until a switch."""
+        layout = self._layout_memo
+        if layout is None or layout.revision != self.revision:
+            groups = self.active_groups()
+            constraints = tuple(self._active_constraints())
+            layout = _Layout(
+                self.revision,
+                tuple(t for g in groups for t in g),
+                tuple("+".join(t.name for t in g) for g in groups),
+                tuple(accumulate(len(g) for g in groups)),
+                constraints,
+                "+".join(c.name for c in constraints),
+            )
+            self._layout_memo = layout
+        return layout
+
     # -- building -------------------------------------------------------------------------------
 
     def build_levels(self, grasp: Grasp, state: SystemState) -> tuple[list[Level], list[Level]]:
@@ -151,27 +198,56 @@ class TaskStack:
         rebuilt with the validating constructor, which raises its usual message.
         """
         n = grasp.n
-        blocks: list[TaskRows] = []
-        spans: list[tuple[str, int]] = []  # (name, number of row blocks) per level
-        for group in self.active_groups():
-            for t in group:
-                blocks.append(t.compute_rows(grasp, state))
-            spans.append(("+".join(t.name for t in group), len(group)))
-        constraints = self._active_constraints()
-        hard = [c.compute_rows(grasp, state, self.dt) for c in constraints]
+        layout = self._layout()
+        blocks = [t.compute_rows(grasp, state) for t in layout.tasks]
+        names, cuts = list(layout.names), list(layout.cuts)
+        hard = [c.compute_rows(grasp, state, self.dt) for c in layout.constraints]
         hard = [h for h in hard if h.A.shape[0] > 0]
         if hard:
             blocks.extend(hard)
-            spans.append(("+".join(c.name for c in constraints), len(hard)))
-        levels = _trusted_levels(blocks, spans, n)
+            names.append(layout.hard_name)
+            cuts.append(len(blocks))
+        levels = self._trusted_levels(blocks, names, cuts, n)
         if levels is None:  # a check failed: the validating path raises the right message
             levels, start = [], 0
-            for name, count in spans:
-                levels.append(_level(blocks[start : start + count], name, n))
-                start += count
+            for name, cut in zip(names, cuts):
+                levels.append(_level(blocks[start:cut], name, n))
+                start = cut
         if hard:
             return levels[:-1], levels[-1:]
         return levels, []
+
+    def _trusted_levels(
+        self, blocks: Sequence[TaskRows], names: Sequence[str], cuts: Sequence[int], n: int
+    ) -> list[Level] | None:
+        """Levels as views of the stacked ``blocks`` after one check of them all (None: failed).
+
+        Level ``k`` is called ``names[k]`` and has the blocks ``cuts[k - 1]:cuts[k]``
+        (``cuts[-1] == len(blocks)``). The checks are those of :func:`_stack_rows`. The rows
+        are classified (equality or not) for every level at once, and the classes of the
+        previous call are reused when the levels have the same sizes and equality rows.
+        """
+        stacked = _stack_rows(blocks, n)
+        if stacked is None:
+            return None
+        A_all, lo_all, up_all, sizes = stacked
+        block_ends = [0, *accumulate(sizes)]
+        ends = [block_ends[cut] for cut in cuts]
+        eq = lo_all == up_all
+        key = (ends, eq.tobytes())
+        memo = self._classes_memo
+        if memo is None or memo[0] != key:
+            memo = (key, _row_classes(eq, ends))
+            self._classes_memo = memo
+        levels, start = [], 0
+        for name, end, classes in zip(names, ends, memo[1]):
+            levels.append(
+                Level._trusted(
+                    A_all[start:end], lo_all[start:end], up_all[start:end], name, *classes
+                )
+            )
+            start = end
+        return levels
 
     def total_cost(self, grasp: Grasp, state: SystemState) -> float:
         """``C_Sigma = sum_c gamma_c C_c`` over the enabled constraints (eq. 15)."""
@@ -246,35 +322,33 @@ def _level(rows: Sequence[TaskRows], name: str, n: int) -> Level:
     )
 
 
-def _trusted_levels(
-    blocks: Sequence[TaskRows], spans: Sequence[tuple[str, int]], n: int
-) -> list[Level] | None:
-    """Levels as views of the stacked ``blocks`` after one check of them all (None: failed).
+def _stack_rows(
+    blocks: Sequence[TaskRows], n: int
+) -> tuple[FloatArray, FloatArray, FloatArray, list[int]] | None:
+    """``blocks`` stacked into read-only ``A``, ``lower``, ``upper`` (and rows per block).
 
-    The checks are those of :class:`~wbqp.hierarchy.Level`: float64 rows of ``n`` columns,
-    bounds of one entry per row, a finite ``A``, no NaN bound, ``lower < +inf``,
-    ``upper > -inf`` and ``lower <= upper``. A sum that overflows only sends the rows to the
-    validating constructor.
+    None unless every row passes the checks of :class:`~wbqp.hierarchy.Level`: float64
+    rows of ``n`` columns, bounds of one entry per row, a finite ``A``, no NaN bound,
+    ``lower < +inf``, ``upper > -inf`` and ``lower <= upper``. A sum of ``A`` that overflows
+    only sends the rows to the validating constructor.
     """
-    sizes = []
-    for r in blocks:
-        A, lo, up = r.A, r.lower, r.upper
-        if (
-            type(A) is not np.ndarray
-            or type(lo) is not np.ndarray
-            or type(up) is not np.ndarray
-            or A.ndim != 2
-            or A.shape[1] != n
-            or lo.shape != (A.shape[0],)
-            or up.shape != lo.shape
-        ):
-            return None
-        sizes.append(A.shape[0])
     if not blocks:
         return None
-    A_all = np.concatenate([r.A for r in blocks])
-    lo_all = np.concatenate([r.lower for r in blocks])
-    up_all = np.concatenate([r.upper for r in blocks])
+    rows, lowers, uppers, sizes = [], [], [], []
+    for r in blocks:
+        A, lo, up = r.A, r.lower, r.upper
+        if type(A) is not np.ndarray or type(lo) is not np.ndarray or type(up) is not np.ndarray:
+            return None
+        shape = A.shape
+        if len(shape) != 2 or shape[1] != n or lo.shape != shape[:1] or up.shape != shape[:1]:
+            return None
+        rows.append(A)
+        lowers.append(lo)
+        uppers.append(up)
+        sizes.append(shape[0])
+    A_all = np.concatenate(rows)
+    lo_all = np.concatenate(lowers)
+    up_all = np.concatenate(uppers)
     if A_all.dtype != np.float64 or lo_all.dtype != np.float64 or up_all.dtype != np.float64:
         return None
     if lo_all.size:
@@ -286,12 +360,31 @@ def _trusted_levels(
             and bool((lo_all <= up_all).all())
         ):
             return None
-    levels, block, row = [], 0, 0
-    for name, count in spans:
-        m = sum(sizes[block : block + count])
-        levels.append(
-            Level._trusted(A_all[row : row + m], lo_all[row : row + m], up_all[row : row + m], name)
-        )
-        block += count
-        row += m
-    return levels
+    for array in (A_all, lo_all, up_all):
+        array.setflags(write=False)
+    return A_all, lo_all, up_all, sizes
+
+
+def _row_classes(eq: NDArray[np.bool_], ends: Sequence[int]) -> list[_RowClasses]:
+    """Every level's ``is_equality``, ``equality_rows`` and ``inequality_rows`` at once.
+
+    ``eq`` is the stacked ``lower == upper``, level ``k`` its rows ``ends[k - 1]:ends[k]``.
+    Per level: its part of ``eq`` and the (read-only) indices of its true and false entries,
+    as :class:`~wbqp.hierarchy.Level` computes them, from one ``flatnonzero`` of ``eq`` and
+    one of its negation.
+    """
+    eq.setflags(write=False)
+    eq_rows = np.flatnonzero(eq)
+    in_rows = np.flatnonzero(~eq)
+    starts = [0, *ends]
+    eq_cuts = np.searchsorted(eq_rows, starts).tolist()
+    in_cuts = [s - c for s, c in zip(starts, eq_cuts)]  # rows before s that are not equalities
+    classes = []
+    for k, end in enumerate(ends):
+        start = starts[k]
+        level_eq = eq_rows[eq_cuts[k] : eq_cuts[k + 1]] - start
+        level_in = in_rows[in_cuts[k] : in_cuts[k + 1]] - start
+        level_eq.setflags(write=False)
+        level_in.setflags(write=False)
+        classes.append((eq[start:end], level_eq, level_in))
+    return classes

@@ -143,8 +143,8 @@ class HierarchySolver:
         self._active_sets: dict[int, tuple[tuple[int, ...], ActiveSet]] = {}
         self._eye_cache: dict[int, FloatArray] = {}
         self._buffer_cache: dict[int, tuple[tuple[int, ...], _QPArrays]] = {}
-        # Rows in force of a run (C, LU, check bounds), reused while the sizes are the same.
-        self._run_buffers: tuple[FloatArray, FloatArray, FloatArray] | None = None
+        # Rows in force of a run, reused while the sizes are the same.
+        self._run_buffers: _RunBuffers | None = None
         # Widened bounds of the last hard inequality block, keyed by its raw bounds (hard
         # boxes are often the same from one tick to the next).
         self._bounds_memo: _BoundsMemo | None = None
@@ -326,6 +326,35 @@ def _as_level_list(constraints: ConstraintsArg) -> list[Level]:
     return result
 
 
+class _RunBuffers:
+    """Arrays of the rows in force of a run, kept by the solver for its next run of the same sizes.
+
+    Attributes:
+        C: Rows, shape ``(capacity, n)``.
+        LU: Their widened bounds, shape ``(capacity, 2)``: lower, upper per row.
+        l, u: The columns of ``LU``.
+        chk: The bounds widened once more (checks of the fast path), shape ``(2, capacity)``.
+    """
+
+    __slots__ = ("C", "LU", "_views", "chk", "l", "u")
+
+    def __init__(self, capacity: int, n: int) -> None:
+        self.C = np.empty((capacity, n))
+        self.LU = np.empty((capacity, 2))
+        self.l = self.LU[:, 0]
+        self.u = self.LU[:, 1]
+        self.chk = np.empty((2, capacity))
+        self._views: dict[int, fast.InForce] = {}
+
+    def in_force(self, k: int) -> fast.InForce:
+        """The first ``k`` rows as :class:`.fast.InForce` (views, made once per ``k``)."""
+        views = self._views.get(k)
+        if views is None:
+            views = fast.InForce(self.C[:k], self.LU[:k], self.chk[0, :k], self.chk[1, :k])
+            self._views[k] = views
+        return views
+
+
 class _Run:
     """State of one cascade solve: the inequality rows in force, counters and notes."""
 
@@ -365,20 +394,20 @@ class _Run:
         self.feasible_point_known = False
         # Arrays of the solver's previous run of the same sizes are reused (overwritten).
         buffers = solver._run_buffers
-        if buffers is None or buffers[0].shape != (capacity, n):
-            buffers = (np.empty((capacity, n)), np.empty((capacity, 2)), np.empty((2, capacity)))
+        if buffers is None or buffers.C.shape != (capacity, n):
+            buffers = _RunBuffers(capacity, n)
             solver._run_buffers = buffers
-        self.C = buffers[0]
-        self.LU = buffers[1]  # per row: lower, upper
-        self.l = self.LU[:, 0]
-        self.u = self.LU[:, 1]
+        self._buffers = buffers
+        self.C = buffers.C
+        self.LU = buffers.LU  # per row: lower, upper
+        self.l = buffers.l
+        self.u = buffers.u
         # The same bounds widened once more by PRIMAL_TOLERANCE (checks of the fast path).
-        self.chk = buffers[2]
+        self.chk = buffers.chk
         self.k = 0
         # C[:k] @ x for the x it was computed at (None: not known).
         self._cx: FloatArray | None = None
         self._cx_for: FloatArray | None = None
-        self._in_force: fast.InForce | None = None
         # The starting x = 0 (when no hard equality moves it): A x0 = 0 exactly.
         self._origin: FloatArray | None = None
         # A_I x of the last level with inequality rows solved by the lean path, and that x.
@@ -486,9 +515,10 @@ class _Run:
             rhs = level.lower[eq_rows] - A_E @ x0
             space = RowSpace(M, self.solver.sv_tolerance, null_needed=True)
             met = met and bool((np.abs(rhs) <= self.solver.fix_tolerance).all())
-        if met:
+        if met:  # l_I <= A_I x0 <= u_I: the level's own bounds are the fixed ones
             x_new = x0
             ax = ax0
+            bounds = np.array((l_I, u_I))
         else:
             if self.solver.fast_path:
                 rows = _level_rows(A_I, l_I, u_I, ax0)
@@ -497,10 +527,12 @@ class _Run:
                 y = self._level(index, M, rhs, space, A_I, l_I - ax0, u_I - ax0, x0, Z)
                 x_new = x0 + Z @ y
             self.feasible_point_known = True
-            ax = self._ax if self._ax_for is x_new else A_I.dot(x_new)
+            kept = self._ax if self._ax_for is x_new else None
+            ax = A_I.dot(x_new) if kept is None else kept
+            bounds = np.array((np.minimum(l_I, ax), np.maximum(u_I, ax)))
         if space is not None:
             Z = Z @ space.null()
-        self._push(A_I, np.array((np.minimum(l_I, ax), np.maximum(u_I, ax))), x_new, ax)
+        self._push(A_I, bounds, x_new, ax)
         return x_new, Z
 
     def _regularize(self, slot: int, x0: FloatArray, Z: FloatArray) -> FloatArray:
@@ -534,12 +566,8 @@ class _Run:
         cx = self._cx if self._cx_for is x0 else None
         if cx is None:
             cx = self.C[:k].dot(x0)
-        in_force = self._in_force
-        if in_force is None or in_force.C.shape[0] != k:
-            in_force = fast.InForce(self.C[:k], self.LU[:k], self.chk[0, :k], self.chk[1, :k])
-            self._in_force = in_force
         found = fast.solve_level(
-            in_force,
+            self._buffers.in_force(k),
             cx,
             M,
             rhs,
@@ -772,8 +800,10 @@ class _Run:
         scale += 1.0
         LU = self.LU[k:e].T
         chk = self.chk[:, k:e]
-        np.add(bounds, scale * self.solver._fix_steps, out=LU)
-        np.add(bounds, scale * self.solver._check_steps, out=chk)
+        np.multiply(scale, self.solver._fix_steps, out=LU)
+        LU += bounds
+        np.multiply(scale, self.solver._check_steps, out=chk)
+        chk += bounds
         if self._cx is not None and self._cx_for is x and ax is not None and self._cx.size == k:
             self._cx = np.concatenate((self._cx, ax))
         else:

@@ -455,30 +455,12 @@ def _check(
     ``lam``: multipliers of the held rows in force, in the order of :attr:`ActiveSet.held`.
     """
     below, above = guess.below, guess.above
-    # Dual feasibility: a wrong-sign multiplier means the set holds too much.
-    drop_lower = drop_upper = drop_below = drop_above = _NONE
-    if lam:
-        n_lo = guess.lower.size
-        tol = DUAL_TOLERANCE * (1.0 + max(map(abs, lam)))
-        if min(lam[:n_lo], default=0.0) < -tol:
-            drop_lower = guess.lower[np.array(lam[:n_lo]) < -tol]
-        if max(lam[n_lo:], default=0.0) > tol:
-            drop_upper = guess.upper[np.array(lam[n_lo:]) > tol]
-    ax = None
-    held_level = level is not None and (below.size or above.size)
-    if level is not None:
-        ax = level.A.dot(x)
-        if below.size:
-            drop_below = below[ax.take(below) > level.l_chk[1].take(below)]
-        if above.size:
-            drop_above = above[ax.take(above) < level.u_chk[0].take(above)]
-    if drop_lower.size or drop_upper.size or drop_below.size or drop_above.size:
-        return ActiveSet(
-            np.setdiff1d(guess.lower, drop_lower, assume_unique=True),
-            np.setdiff1d(guess.upper, drop_upper, assume_unique=True),
-            np.setdiff1d(below, drop_below, assume_unique=True),
-            np.setdiff1d(above, drop_above, assume_unique=True),
-        )
+    held_level = level is not None and bool(below.size or above.size)
+    ax = None if level is None else level.A.dot(x)
+    if lam or held_level:
+        dropped = _drop(level, guess, ax, lam)
+        if dropped is not None:
+            return dropped
     # Primal feasibility in x: every row in force, every free level row.
     cx = rows.C.dot(x)
     low_force = cx < rows.lower
@@ -488,7 +470,7 @@ def _check(
     if level is not None and ax is not None:
         low_level = ax < level.l_chk[0]
         high_level = ax > level.u_chk[1]
-        if held_level:  # rows held violated were checked above
+        if held_level:  # rows held violated were checked by _drop
             low_level[below] = False
             high_level[above] = False
         bad_level = bool(np.count_nonzero(low_level) or np.count_nonzero(high_level))
@@ -506,4 +488,36 @@ def _check(
         np.union1d(guess.upper, add_upper),
         np.union1d(below, add_below),
         np.union1d(above, add_above),
+    )
+
+
+def _drop(
+    level: LevelRows | None, guess: ActiveSet, ax: FloatArray | None, lam: list[float]
+) -> ActiveSet | None:
+    """The set without the rows that hold too much (None: none does).
+
+    Dual feasibility: a held row in force whose multiplier in ``lam`` has the wrong sign; a
+    level row held violated (``ax = A_I x``) that is no longer on its side of the bounds.
+    """
+    below, above = guess.below, guess.above
+    drop_lower = drop_upper = drop_below = drop_above = _NONE
+    if lam:
+        n_lo = guess.lower.size
+        tol = DUAL_TOLERANCE * (1.0 + max(map(abs, lam)))
+        if min(lam[:n_lo], default=0.0) < -tol:
+            drop_lower = guess.lower[np.array(lam[:n_lo]) < -tol]
+        if max(lam[n_lo:], default=0.0) > tol:
+            drop_upper = guess.upper[np.array(lam[n_lo:]) > tol]
+    if level is not None and ax is not None:
+        if below.size:
+            drop_below = below[ax.take(below) > level.l_chk[1].take(below)]
+        if above.size:
+            drop_above = above[ax.take(above) < level.u_chk[0].take(above)]
+    if not (drop_lower.size or drop_upper.size or drop_below.size or drop_above.size):
+        return None
+    return ActiveSet(
+        np.setdiff1d(guess.lower, drop_lower, assume_unique=True),
+        np.setdiff1d(guess.upper, drop_upper, assume_unique=True),
+        np.setdiff1d(below, drop_below, assume_unique=True),
+        np.setdiff1d(above, drop_above, assume_unique=True),
     )

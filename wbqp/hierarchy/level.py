@@ -88,28 +88,38 @@ class Level:
 
     # ----------------------------------------------------------------- constructors
     @classmethod
-    def _trusted(cls, A: FloatArray, lower: FloatArray, upper: FloatArray, name: str = "") -> Level:
-        """Internal: a level from arrays the caller has already validated (no copy, no check).
+    def _trusted(
+        cls,
+        A: FloatArray,
+        lower: FloatArray,
+        upper: FloatArray,
+        name: str,
+        is_equality: NDArray[np.bool_],
+        equality_rows: NDArray[np.intp],
+        inequality_rows: NDArray[np.intp],
+    ) -> Level:
+        """Internal: a level from arrays the caller has already validated and classified.
 
         For :class:`wbqp.control.TaskStack`, which checks its stacked rows once per tick
         (shapes, finite ``A``, bounds as :meth:`__init__` requires) and falls back to the
         validating constructor, and so to its :class:`InvalidLevel` message, when a check
-        fails. ``A`` (m, n), ``lower`` and ``upper`` (m,) must be float64 and are used as
-        given (made read-only, so pass arrays, or views of arrays, that nothing else writes).
-        Not public API: every other caller should use ``Level(...)``.
+        fails; it classifies the rows of all its levels at once (``is_equality`` is
+        ``lower == upper``, ``equality_rows`` and ``inequality_rows`` the indices of its true
+        and false entries). Nothing is copied or checked: ``A`` (m, n), ``lower`` and
+        ``upper`` (m,) must be float64, and every array read-only (views of read-only
+        arrays are). Not public API: every other caller should use ``Level(...)``.
         """
         self = object.__new__(cls)
-        for array in (A, lower, upper):
-            array.setflags(write=False)
-        eq = lower == upper
-        eq.setflags(write=False)
-        object.__setattr__(self, "A", A)
-        object.__setattr__(self, "lower", lower)
-        object.__setattr__(self, "upper", upper)
-        object.__setattr__(self, "name", name)
-        object.__setattr__(self, "is_equality", eq)
-        object.__setattr__(self, "equality_rows", np.flatnonzero(eq))
-        object.__setattr__(self, "inequality_rows", np.flatnonzero(~eq))
+        # Frozen dataclass: the fields go straight into the instance dictionary.
+        vars(self).update(
+            A=A,
+            lower=lower,
+            upper=upper,
+            name=name,
+            is_equality=is_equality,
+            equality_rows=equality_rows,
+            inequality_rows=inequality_rows,
+        )
         return self
 
     @classmethod

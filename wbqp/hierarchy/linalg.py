@@ -61,15 +61,19 @@ class RowSpace:
         # Positional arguments (f2py parses keywords slowly): lwork, overwrite_a.
         qr, jpvt, tau, _, info = _dgeqp3(M.T.copy(order="F"), 3 * (m + 1), 1)
         if info == 0:
-            low, high = tol / _AMBIGUITY, tol * _AMBIGUITY
             p = 0
             kept = None
             for d in np.abs(qr.diagonal()).tolist():
-                if low < d < high:  # ambiguous rank: the SVD decides
-                    break
+                # A diagonal within the factor _AMBIGUITY of tol (either side): the rank is
+                # ambiguous and the SVD decides.
                 if d > tol:
+                    if d < tol * _AMBIGUITY:
+                        break
                     p += 1
-                    kept = d if kept is None or d < kept else kept
+                    if kept is None or d < kept:
+                        kept = d
+                elif d > tol / _AMBIGUITY:
+                    break
             else:
                 k = min(m, r)
                 self.rank = p

@@ -1,0 +1,137 @@
+"""The stack's one-pass level building equals the straightforward per-level formulas."""
+
+import itertools
+
+import numpy as np
+import pytest
+
+from tests.helpers import exchange_start
+from wbqp.control import TaskStack
+from wbqp.control.exchange import build_stack
+from wbqp.control.stack import _row_classes, _stack_rows
+from wbqp.errors import InvalidLevel
+from wbqp.hierarchy import Level
+from wbqp.scenario import load_scenario
+from wbqp.tasks import ObjectPoseTask
+from wbqp.tasks.base import Task, TaskRows
+
+SPECIAL = [-np.inf, -1e308, -1.0, -0.0, 0.0, 1.0, 1e308, np.inf, np.nan]
+
+
+class Rows(Task):
+    """A task returning the rows it is given (changed between calls by the tests)."""
+
+    def __init__(self, name, A, lower, upper):
+        super().__init__(name)
+        self.rows = TaskRows(A, lower, upper)
+
+    def compute_error(self, grasp, state):
+        raise NotImplementedError
+
+    def compute_jacobian(self, grasp, state):
+        raise NotImplementedError
+
+    def compute_rows(self, grasp, state):
+        return self.rows
+
+
+def assert_same_levels(levels, reference):
+    """Same rows, names and classes as ``Level(...)`` (the validating constructor) gives."""
+    assert len(levels) == len(reference)
+    for lv, ref in zip(levels, reference):
+        assert lv.name == ref.name
+        np.testing.assert_array_equal(lv.A, ref.A)
+        np.testing.assert_array_equal(lv.lower, ref.lower)
+        np.testing.assert_array_equal(lv.upper, ref.upper)
+        np.testing.assert_array_equal(lv.is_equality, ref.is_equality)
+        np.testing.assert_array_equal(lv.equality_rows, ref.equality_rows)
+        np.testing.assert_array_equal(lv.inequality_rows, ref.inequality_rows)
+        assert lv.equality_rows.dtype == ref.equality_rows.dtype == np.intp
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_row_classes_match_the_per_level_flatnonzero(seed):
+    """Empty levels, all-equality and all-inequality levels, mixed ones."""
+    rng = np.random.default_rng(seed)
+    for _ in range(50):
+        sizes = rng.integers(0, 5, int(rng.integers(1, 7)))
+        ends = np.cumsum(sizes).tolist()
+        eq = rng.random(ends[-1]) < rng.random()
+        starts = [0, *ends]
+        for k, (is_eq, eq_rows, in_rows) in enumerate(_row_classes(eq, ends)):
+            part = eq[starts[k] : starts[k + 1]]
+            np.testing.assert_array_equal(is_eq, part)
+            np.testing.assert_array_equal(eq_rows, np.flatnonzero(part))
+            np.testing.assert_array_equal(in_rows, np.flatnonzero(~part))
+            assert not (is_eq.flags.writeable or eq_rows.flags.writeable)
+            assert not in_rows.flags.writeable
+
+
+def test_stacked_checks_accept_exactly_the_rows_level_accepts():
+    """Every pair of special bounds, and non-finite entries of ``A``."""
+    n = 3
+    for lo, up in itertools.product(SPECIAL, repeat=2):
+        A, lower, upper = np.ones((1, n)), np.array([lo]), np.array([up])
+        try:
+            Level(A, lower, upper)
+        except InvalidLevel:
+            valid = False
+        else:
+            valid = True
+        assert (_stack_rows([TaskRows(A, lower, upper)], n) is not None) == valid, (lo, up)
+    for bad in (np.nan, np.inf, -np.inf):
+        A = np.ones((2, n))
+        A[1, 2] = bad
+        assert _stack_rows([TaskRows(A, np.zeros(2), np.ones(2))], n) is None
+
+
+def test_stacked_rows_are_read_only_copies():
+    A, lower = np.ones((2, 3)), np.zeros(2)
+    stacked = _stack_rows([TaskRows(A, lower, lower), TaskRows(A[:1], lower[:1], lower[:1])], 3)
+    assert stacked is not None
+    A_all, lo_all, up_all, sizes = stacked
+    assert sizes == [2, 1] and A_all.shape == (3, 3)
+    assert not (A_all.flags.writeable or lo_all.flags.writeable or up_all.flags.writeable)
+    assert A.flags.writeable  # the task's own arrays are left alone
+
+
+def test_classes_are_reused_only_while_the_equality_rows_are_the_same(planar_robot):
+    grasp, state = exchange_start(planar_robot)
+    n = grasp.n
+    rows = Rows("rows", np.ones((3, n)), np.zeros(3), np.zeros(3))
+    stack = TaskStack([ObjectPoseTask(50.0), rows])
+    patterns = [
+        (np.zeros(3), np.zeros(3)),  # equalities
+        (np.zeros(3), np.array([0.0, 1.0, np.inf])),  # one equality, two inequalities
+        (np.array([-1.0, 0.0, 2.0]), np.array([0.0, 1.0, np.inf])),  # no equality
+        (np.zeros(2), np.zeros(2)),  # fewer rows
+    ]
+    for lower, upper in patterns:
+        rows.rows = TaskRows(np.ones((lower.size, n)), lower, upper)
+        levels, hard = stack.solver_levels(grasp, state.replace())
+        classes = stack._classes_memo
+        rows.rows = TaskRows(np.full((lower.size, n), 2.0), lower + 1.0, upper + 1.0)
+        again, _ = stack.solver_levels(grasp, state.replace())
+        assert stack._classes_memo is classes  # same pattern: the classes are reused
+        assert again[1].equality_rows is levels[1].equality_rows
+        reference = [Level(lv.A, lv.lower, lv.upper, name=lv.name) for lv in again]
+        assert_same_levels(again, reference)
+        assert hard == []
+
+
+def test_switches_rebuild_the_level_layout(planar_robot):
+    """Disabled tasks and constraints leave the levels (names and rows) as build_levels has them."""
+    grasp, state = exchange_start(planar_robot)
+    stack = build_stack(load_scenario("object_exchange"), planar_robot)
+    switches = [("posture", False), ("joint_limits", False), ("posture", True), (None, None)]
+    for name, enabled in switches:
+        if name is not None:
+            stack.enable(name, enabled)
+        merged, merged_hard = stack.solver_levels(grasp, state.replace())
+        levels, hard = stack.build_levels(grasp, state.replace())
+        assert [lv.name for lv in merged] == [lv.name for lv in levels]
+        assert_same_levels(merged, levels)
+        assert len(merged_hard) == 1
+        np.testing.assert_array_equal(merged_hard[0].A, np.vstack([h.A for h in hard]))
+        names = "+".join(c.name for c in stack.constraints if stack.is_enabled(c.name))
+        assert merged_hard[0].name == names
