@@ -4,6 +4,7 @@ import numpy as np
 
 from wbqp.model.case_study import case_grasp, case_start_configuration
 from wbqp.model.state import SystemState
+from wbqp.tasks.base import Task, TaskRows
 
 
 def make_state(grasp, q, R_o=None, p_o=None, dl=2e-5):
@@ -40,3 +41,20 @@ def finite_difference(fun, grasp, state, h=1e-6):
             / (2 * h)
         )
     return np.column_stack(columns)
+
+
+class FixedRows(Task):
+    """A task whose rows are the ones it is given (tests change ``rows`` between calls)."""
+
+    def __init__(self, name, A, lower, upper):
+        super().__init__(name)
+        self.rows = TaskRows(np.asarray(A), np.asarray(lower), np.asarray(upper))
+
+    def compute_error(self, grasp, state):
+        raise NotImplementedError
+
+    def compute_jacobian(self, grasp, state):
+        raise NotImplementedError
+
+    def compute_rows(self, grasp, state):
+        return self.rows

@@ -5,7 +5,7 @@ import itertools
 import numpy as np
 import pytest
 
-from tests.helpers import exchange_start
+from tests.helpers import FixedRows, exchange_start
 from wbqp.control import TaskStack
 from wbqp.control.exchange import build_stack
 from wbqp.control.stack import _row_classes, _stack_rows
@@ -13,26 +13,9 @@ from wbqp.errors import InvalidLevel
 from wbqp.hierarchy import Level
 from wbqp.scenario import load_scenario
 from wbqp.tasks import ObjectPoseTask
-from wbqp.tasks.base import Task, TaskRows
+from wbqp.tasks.base import TaskRows
 
 SPECIAL = [-np.inf, -1e308, -1.0, -0.0, 0.0, 1.0, 1e308, np.inf, np.nan]
-
-
-class Rows(Task):
-    """A task returning the rows it is given (changed between calls by the tests)."""
-
-    def __init__(self, name, A, lower, upper):
-        super().__init__(name)
-        self.rows = TaskRows(A, lower, upper)
-
-    def compute_error(self, grasp, state):
-        raise NotImplementedError
-
-    def compute_jacobian(self, grasp, state):
-        raise NotImplementedError
-
-    def compute_rows(self, grasp, state):
-        return self.rows
 
 
 def assert_same_levels(levels, reference):
@@ -98,7 +81,7 @@ def test_stacked_rows_are_read_only_copies():
 def test_classes_are_reused_only_while_the_equality_rows_are_the_same(planar_robot):
     grasp, state = exchange_start(planar_robot)
     n = grasp.n
-    rows = Rows("rows", np.ones((3, n)), np.zeros(3), np.zeros(3))
+    rows = FixedRows("rows", np.ones((3, n)), np.zeros(3), np.zeros(3))
     stack = TaskStack([ObjectPoseTask(50.0), rows])
     patterns = [
         (np.zeros(3), np.zeros(3)),  # equalities

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from tests.helpers import make_state
+from tests.helpers import FixedRows, make_state
 from wbqp.control import Controller, TaskStack
 from wbqp.control.exchange import build_stack
 from wbqp.model.case_study import case_grasp, case_start_configuration
@@ -82,7 +82,6 @@ def test_solver_levels_are_checked_views_that_fall_back_to_the_validating_constr
 ):
     from wbqp.errors import InvalidLevel
     from wbqp.hierarchy import Level
-    from wbqp.tasks.base import Task, TaskRows
 
     grasp = case_grasp(planar_robot, holding=("tip_1", "tip_2"), sliding=("tip_3", "tip_4"))
     stack = case_stack(planar_robot)
@@ -96,20 +95,6 @@ def test_solver_levels_are_checked_views_that_fall_back_to_the_validating_constr
         np.testing.assert_array_equal(lv.inequality_rows, ref.inequality_rows)
         assert (lv.m, lv.n, lv.name) == (ref.m, ref.n, ref.name)
 
-    class Broken(Task):
-        def __init__(self, A, lower, upper):
-            super().__init__("broken")
-            self.rows = TaskRows(np.asarray(A), np.asarray(lower), np.asarray(upper))
-
-        def compute_error(self, grasp, state):
-            raise NotImplementedError
-
-        def compute_jacobian(self, grasp, state):
-            raise NotImplementedError
-
-        def compute_rows(self, grasp, state):
-            return self.rows
-
     n = grasp.n
     bad_rows = [
         (np.full((1, n), np.nan), np.zeros(1), np.zeros(1), "not finite"),
@@ -121,11 +106,13 @@ def test_solver_levels_are_checked_views_that_fall_back_to_the_validating_constr
         (np.ones((1, n)), np.zeros(2), np.zeros(2), "rows"),
     ]
     for A, lower, upper, message in bad_rows:
-        broken = TaskStack([ObjectPoseTask(50.0), Broken(A, lower, upper)])
+        broken = TaskStack([ObjectPoseTask(50.0), FixedRows("broken", A, lower, upper)])
         with pytest.raises(InvalidLevel, match=message):
             broken.solver_levels(grasp, state.replace())
     # integer rows are not trusted as they are: the validating constructor converts them
-    ints = TaskStack([ObjectPoseTask(50.0), Broken(np.ones((1, n), dtype=int), [0], [1])])
+    ints = TaskStack(
+        [ObjectPoseTask(50.0), FixedRows("ints", np.ones((1, n), dtype=int), [0], [1])]
+    )
     levels, _ = ints.solver_levels(grasp, state.replace())
     assert levels[1].A.dtype == np.float64
 
