@@ -118,3 +118,30 @@ def test_switches_rebuild_the_level_layout(planar_robot):
         np.testing.assert_array_equal(merged_hard[0].A, np.vstack([h.A for h in hard]))
         names = "+".join(c.name for c in stack.constraints if stack.is_enabled(c.name))
         assert merged_hard[0].name == names
+
+
+def test_new_tasks_or_constraints_assigned_to_the_stack_rebuild_the_layout(planar_robot):
+    grasp, state = exchange_start(planar_robot)
+    stack = build_stack(load_scenario("object_exchange"), planar_robot)
+    stack.solver_levels(grasp, state.replace())
+    n = grasp.n
+    replaced = FixedRows("posture", np.full((1, n), 7.0), np.zeros(1), np.zeros(1))
+    stack.groups = tuple(
+        tuple(replaced if t.name == "posture" else t for t in g) for g in stack.groups
+    )
+    stack.constraints = ()
+    merged, merged_hard = stack.solver_levels(grasp, state.replace())
+    levels, hard = stack.build_levels(grasp, state.replace())
+    assert merged_hard == hard == []
+    assert_same_levels(merged, levels)
+    assert any(np.all(lv.A == 7.0) for lv in merged)
+
+
+def test_shared_row_classes_cannot_be_made_writeable(planar_robot):
+    grasp, state = exchange_start(planar_robot)
+    stack = build_stack(load_scenario("object_exchange"), planar_robot)
+    levels, hard = stack.solver_levels(grasp, state.replace())
+    for level in [*levels, *hard]:
+        for rows in (level.is_equality, level.equality_rows, level.inequality_rows):
+            with pytest.raises(ValueError):
+                rows.setflags(write=True)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 import pybullet
@@ -17,7 +18,7 @@ from wbqp.errors import (
     WbqpError,
 )
 from wbqp.plants import KinematicPlant
-from wbqp.plants.bullet import BulletPlant, make_plant
+from wbqp.plants.bullet import BulletPlant, PadModel, make_plant
 
 from .conftest import F_D, K, L, Refs, place, tip_gap
 
@@ -118,6 +119,37 @@ def test_pad_force_is_k_dl_plus_d_dl_dot_and_sensor_bias(scenario, robot, one_fi
         assert abs(c.compression_rate - dl_dot) < 1e-12
         assert abs(c.normal_force - (K * c.compression + 5.0 * dl_dot)) < 1e-9
         assert np.allclose(m.forces, [c.normal_force + 0.1, 0.1, 0.1, 0.1])
+
+
+def test_sensor_bias_can_change_between_ticks(scenario, robot, one_finger):
+    _, q_ref = one_finger
+    with BulletPlant(scenario, robot=robot, fixed_object=True) as plant:
+        plant.reset(q_ref)
+        refs = Refs(q_ref, np.zeros(14), np.array([F_D, 0.0, 0.0, 0.0]))
+        plant.force_bias = 0.05  # one value for every tip: sensed from the next substep on
+        plant.apply(refs)
+        pads = [c.normal_force for c in plant.contacts]
+        np.testing.assert_allclose(plant.measure().forces, np.add(pads, 0.05), atol=1e-15)
+        plant.force_bias = [0.1, 0.0, 0.0, -0.1]  # one per tip
+        plant.apply(refs)
+        m = plant.measure()
+        pads = [c.normal_force for c in plant.contacts]
+        np.testing.assert_allclose(m.forces, np.add(pads, [0.1, 0.0, 0.0, -0.1]), atol=1e-15)
+        np.testing.assert_array_equal(plant.force_bias, [0.1, 0.0, 0.0, -0.1])
+        with pytest.raises(InvalidInput, match="force_bias"):
+            plant.force_bias = [0.1, 0.2]
+
+
+def test_pad_model_keeps_any_friction_sequence_as_floats(scenario, robot, one_finger):
+    _, q_ref = one_finger
+    pads = PadModel(0.005, 5e4, 5.0, np.array([0.5, 0.5, 0.0, 0.0]))
+    assert pads.friction == (0.5, 0.5, 0.0, 0.0) and pads == replace(
+        pads, friction=[0.5] * 2 + [0.0] * 2
+    )
+    with BulletPlant(scenario, robot=robot, fixed_object=True) as plant:
+        plant.reset(q_ref)
+        plant.pads = replace(plant.pads, friction=np.array(plant.pads.friction))
+        plant.apply(Refs(q_ref, np.zeros(14), np.array([F_D, 0.0, 0.0, 0.0])))  # no error
 
 
 def test_sensor_noise_is_seeded(scenario, robot, one_finger):

@@ -50,6 +50,9 @@ class _Layout:
 
     Attributes:
         revision: The stack's revision it describes.
+        groups: The stack's ``groups`` it was built from (a new tuple assigned to the
+            attribute rebuilds the layout, as a switch does).
+        all_constraints: The stack's ``constraints`` it was built from (likewise).
         tasks: The enabled tasks in priority order.
         names: Per priority level, its name (its tasks' names joined by ``+``).
         cuts: Per priority level, the number of tasks up to and including it.
@@ -58,6 +61,8 @@ class _Layout:
     """
 
     revision: int
+    groups: tuple[tuple[Task, ...], ...]
+    all_constraints: tuple[Constraint, ...]
     tasks: tuple[Task, ...]
     names: tuple[str, ...]
     cuts: tuple[int, ...]
@@ -160,11 +165,18 @@ class TaskStack:
     def _layout(self) -> _Layout:
         """The enabled tasks and constraints and the level names, kept until a switch."""
         layout = self._layout_memo
-        if layout is None or layout.revision != self.revision:
+        if (
+            layout is None
+            or layout.revision != self.revision
+            or layout.groups is not self.groups
+            or layout.all_constraints is not self.constraints
+        ):
             groups = self.active_groups()
             constraints = tuple(self._active_constraints())
             layout = _Layout(
                 self.revision,
+                self.groups,
+                self.constraints,
                 tuple(t for g in groups for t in g),
                 tuple("+".join(t.name for t in g) for g in groups),
                 tuple(accumulate(len(g) for g in groups)),
@@ -369,22 +381,28 @@ def _row_classes(eq: NDArray[np.bool_], ends: Sequence[int]) -> list[_RowClasses
     """Every level's ``is_equality``, ``equality_rows`` and ``inequality_rows`` at once.
 
     ``eq`` is the stacked ``lower == upper``, level ``k`` its rows ``ends[k - 1]:ends[k]``.
-    Per level: its part of ``eq`` and the (read-only) indices of its true and false entries,
-    as :class:`~wbqp.hierarchy.Level` computes them, from one ``flatnonzero`` of ``eq`` and
-    one of its negation.
+    Per level: its part of ``eq`` and the indices (within the level) of its true and false
+    entries, as :class:`~wbqp.hierarchy.Level` computes them, from one ``flatnonzero`` of
+    ``eq`` and one of its negation. Every array is a view of a read-only array, so no
+    caller can make it writeable (the classes are reused from tick to tick).
     """
     eq.setflags(write=False)
+    starts = [0, *ends]
+    sizes = [end - start for start, end in zip(starts, ends)]
+    # each stacked row's index within its level
+    within = np.arange(eq.size) - np.repeat(np.array(starts[:-1], dtype=np.intp), sizes)
     eq_rows = np.flatnonzero(eq)
     in_rows = np.flatnonzero(~eq)
-    starts = [0, *ends]
+    eq_within, in_within = within[eq_rows], within[in_rows]
+    eq_within.setflags(write=False)
+    in_within.setflags(write=False)
     eq_cuts = np.searchsorted(eq_rows, starts).tolist()
     in_cuts = [s - c for s, c in zip(starts, eq_cuts)]  # rows before s that are not equalities
-    classes = []
-    for k, end in enumerate(ends):
-        start = starts[k]
-        level_eq = eq_rows[eq_cuts[k] : eq_cuts[k + 1]] - start
-        level_in = in_rows[in_cuts[k] : in_cuts[k + 1]] - start
-        level_eq.setflags(write=False)
-        level_in.setflags(write=False)
-        classes.append((eq[start:end], level_eq, level_in))
-    return classes
+    return [
+        (
+            eq[start:end],
+            eq_within[eq_cuts[k] : eq_cuts[k + 1]],
+            in_within[in_cuts[k] : in_cuts[k + 1]],
+        )
+        for k, (start, end) in enumerate(zip(starts, ends))
+    ]

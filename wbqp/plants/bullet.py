@@ -92,6 +92,11 @@ class PadModel:
     friction: tuple[float, ...]
     friction_velocity: float = 1e-3
 
+    def __post_init__(self) -> None:
+        # any sequence of coefficients (a numpy array too) is kept as a tuple of floats, so
+        # models compare by value (the plant reuses an evaluation while its model is equal)
+        object.__setattr__(self, "friction", tuple(float(mu) for mu in self.friction))
+
 
 @dataclass(frozen=True)
 class PadContact:
@@ -251,7 +256,7 @@ class BulletPlant:
             as_scalar("friction_velocity", friction_velocity, positive=True),
         )
         self.force_noise = as_scalar("force_noise", force_noise, nonnegative=True)
-        self.force_bias = _per_tip("force_bias", force_bias, n_tips)
+        self.force_bias = force_bias
         self._friction = np.array(self.pads.friction)
         self._friction_by_type = (
             None
@@ -402,6 +407,20 @@ class BulletPlant:
             self.close()
         except Exception:  # pragma: no cover - interpreter shutdown
             pass
+
+    @property
+    def force_bias(self) -> FloatArray:
+        """Bias of the force sensors (N), one per fingertip (a copy)."""
+        return np.array(self._force_bias)
+
+    @force_bias.setter
+    def force_bias(self, value: float | Sequence[float]) -> None:
+        """One value for every fingertip, or one per fingertip.
+
+        Raises:
+            InvalidInput: for a wrong length or a non-finite value.
+        """
+        self._force_bias: list[float] = _per_tip("force_bias", value, len(self.fingertips)).tolist()
 
     # ------------------------------------------------------------------------------- state
 
@@ -619,7 +638,7 @@ class BulletPlant:
                 )
 
     def _sense(self, pad: _PadState) -> list[float]:
-        forces = [f + b for f, b in zip(pad.normal_force, self.force_bias.tolist())]
+        forces = [f + b for f, b in zip(pad.normal_force, self._force_bias)]
         if self.force_noise > 0.0:
             noise = self._rng.normal(0.0, self.force_noise, len(forces)).tolist()
             forces = [f + x for f, x in zip(forces, noise)]
