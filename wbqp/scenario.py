@@ -114,7 +114,8 @@ OPTIONAL_SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
     },
     # the PyBullet plant (wbqp.plants.bullet.BulletPlant)
     "bullet": {
-        "substeps": (int, 8),  # physics steps per control tick (dt / substeps <= 0.25 ms)
+        "integration": (("implicit", "explicit"), "implicit"),  # of the stiff forces
+        "substeps": (int, 1),  # physics steps per control tick (explicit: dt / substeps <= 0.25 ms)
         "friction_holding": (Number, 0.5),  # pad Coulomb coefficient of fixed contacts
         "friction_sliding": (Number, 0.0),  # ... of sliding (and inactive) contacts
         "friction_velocity": (Number, 5e-3),  # m/s, tanh regularisation (1e-3 chatters)

@@ -38,9 +38,19 @@ def bullet_tip_position(plant: BulletPlant, link: int) -> np.ndarray:
 # ----------------------------------------------------------------------- acceptance (a)
 
 
-def test_one_finger_force_converges_and_equals_k_dl(scenario, robot, one_finger):
+@pytest.mark.parametrize(
+    ("integration", "substeps", "settled"),
+    # one 2 ms implicit step resolves the first impact coarsely (5.4 N for a moment): the
+    # force integral it winds up takes longer to unwind than at 0.25 ms (2.25 N)
+    [("implicit", 1, 0.2), ("explicit", 8, 0.1)],
+)
+def test_one_finger_force_converges_and_equals_k_dl(
+    scenario, robot, one_finger, integration, substeps, settled
+):
     q_start, q_ref = one_finger
-    with BulletPlant(scenario, robot=robot, fixed_object=True) as plant:
+    with BulletPlant(
+        scenario, robot=robot, fixed_object=True, integration=integration, substeps=substeps
+    ) as plant:
         plant.reset(q_start)
         assert plant.measure().forces[0] == 0.0  # starts 1 mm short
         n_ticks = int(0.4 / plant.dt)
@@ -52,8 +62,8 @@ def test_one_finger_force_converges_and_equals_k_dl(scenario, robot, one_finger)
         wall = time.perf_counter() - start
         print(f"one-finger: {wall / (n_ticks * plant.dt):.2f} s wall per simulated s")
 
-        # converges: within 1 % of f_d after 0.1 s, and settled
-        after = forces[int(0.1 / plant.dt) :]
+        # converges: within 1 % of f_d after `settled` s, and settled
+        after = forces[int(settled / plant.dt) :]
         assert np.abs(after - F_D).max() < 0.01 * F_D
         assert abs(forces[-1] - F_D) < 1e-3
         assert np.all(forces[-50:] > 0.0)
@@ -206,7 +216,7 @@ def test_penetration_beyond_the_pad_diverges(scenario, robot, one_finger):
 
 def test_non_finite_state_diverges(scenario, robot, one_finger):
     q_start, q_ref = one_finger
-    with BulletPlant(scenario, robot=robot, fixed_object=True) as plant:
+    with BulletPlant(scenario, robot=robot, fixed_object=True, integration="explicit") as plant:
         plant.reset(q_start)
         # far too stiff for the time step: explicit integration blows up on purpose
         plant.controller.gains = ForceGains(arm_stiffness=1e12, arm_damping=0.0)

@@ -104,7 +104,8 @@ def test_cli_reports_a_plant_failure_with_status_2(monkeypatch, tmp_path, capsys
 
 def test_bullet_options_come_from_the_scenario(scenario):
     options = bullet_options(scenario)
-    assert options["substeps"] == 8 and options["friction"] == (0.5, 0.5, 0.0, 0.0)
+    assert options["substeps"] == 1 and options["friction"] == (0.5, 0.5, 0.0, 0.0)
+    assert options["integration"] == "implicit"
     assert options["friction_velocity"] == 5e-3
     assert options["gains"] == options["gains"].__class__()  # the scenario lists the defaults
     assert options["grasp_force_planner"] is None
@@ -144,7 +145,10 @@ def test_bullet_exchange_start_with_the_planner(scenario):
         # tips 1, 2 hold, 3, 4 touch: the planned forces differ from the command's only
         # on the holding tips, and stay above f_min
         assert record["contact_active"][-1].all()
-        assert np.all(plant.planned_forces[:2] >= 0.1)
+        planner = plant.planner
+        assert planner is not None
+        assert np.all(plant.planned_forces[:2] >= planner.min_force)
+        assert np.all(plant.planned_forces[:2] <= planner.max_force)
         assert np.allclose(plant.planned_forces[2:], record["force_ref"][-1][2:])
         # the sensed forces are the plant's, not the references
         assert not np.allclose(record["force"], record["force_ref"])
@@ -168,11 +172,12 @@ def test_cli_run_on_bullet(solver, tmp_path, capsys):
     assert record["object_pose"].shape == (20, 7)
 
 
-def test_bullet_exchange_acceptance(scenario):
-    """The whole exchange on PyBullet with HQP, as ``wbqp run --plant bullet`` runs it."""
+@pytest.mark.parametrize("solver", ["hqp", "projection"])
+def test_bullet_exchange_acceptance(scenario, solver):
+    """The whole exchange on PyBullet, as ``wbqp run --plant bullet --solver S`` runs it."""
     from wbqp.control.object_feedback import object_feedback_from_scenario
 
-    controller = Controller.from_scenario(scenario)
+    controller = Controller.from_scenario(scenario, solver=solver)
     with make_plant("bullet", scenario) as plant:
         plant.reset(controller.state.q)
         feedback = object_feedback_from_scenario(scenario, controller)
@@ -184,6 +189,6 @@ def test_bullet_exchange_acceptance(scenario):
     assert (record["force"][-1, 2:] > 1.0).all()
     four = active.all(axis=1) & (record["t"] > 0.2)
     error = record["force"][four, :2] - record["force_ref"][four, :2]
-    assert np.sqrt(np.mean(error**2, axis=0)).max() <= 0.1
+    assert np.sqrt(np.mean(error**2, axis=0)).max() <= 0.1  # measured: 0.006 N
     distance, yaw = object_motion(record["object_pose"])
-    assert distance < 2e-3 and yaw < 0.02  # measured: 1.7 mm, 0.016 rad
+    assert distance < 2e-3 and yaw < 0.02  # measured: 0.2-0.3 mm, 0.002 rad

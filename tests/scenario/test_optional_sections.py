@@ -71,7 +71,12 @@ def test_missing_keys_take_their_defaults(tmp_path):
 @pytest.mark.parametrize(
     ("section", "line", "message"),
     [
-        ("bullet", "substep = 4", r"unknown key bullet\.substep \(known: substeps"),
+        ("bullet", "substep = 4", r"unknown key bullet\.substep \(known: integration, substeps"),
+        (
+            "bullet",
+            'integration = "rk4"',
+            r"bullet\.integration = 'rk4' \(allowed: implicit, explicit\)",
+        ),
         ("force_control", "k_z = 1.0", r"unknown key force_control\.k_z"),
         ("bullet", "substeps = 4.0", r"bullet\.substeps must be an int, got 4\.0"),
         ("bullet", "substeps = true", r"bullet\.substeps must be an int, got True"),

@@ -20,6 +20,13 @@ In each substep the plant
    with the sensed normal forces;
 4. applies the motor torques plus the generalized forces of the pad forces (``J^T f`` on the
    robot, the opposite wrench on the object's chain joints) with ``TORQUE_CONTROL`` and steps.
+   With ``integration="implicit"`` (the default) these forces are first made linearly
+   implicit in the stiff terms (:mod:`wbqp.plants.implicit`): one step per 2 ms tick is then
+   stable, where explicit steps must stay at or below 0.25 ms.
+
+URDFs are loaded with their own inertias and exact cylinders (``URDF_USE_IMPLICIT_CYLINDER``):
+PyBullet's default convex hulls put the object's rounded corners up to 1 mm beyond the
+model's surface, enough for a finger link the controller keeps clear to push the object.
 
 The force sensors report the pad model's normal force (optionally with a bias and Gaussian
 noise). A non-finite state, or a pad compressed beyond its rest length (the rigid fingertip
@@ -39,6 +46,7 @@ from pathlib import Path
 from typing import Any, NamedTuple, Protocol
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import ArrayLike
 
 from .._validate import FloatArray, as_scalar, as_vector
@@ -46,6 +54,7 @@ from ..control.force import ForceGains, GraspForcePlanner, ParallelForceControll
 from ..errors import InvalidInput, ModelFileError, SimulationDiverged, UnknownPlant
 from ..model.robot import Robot
 from ..model.surfaces import RoundedRectangle, Surface
+from .implicit import StiffForceJacobians, implicit_torques
 from .kinematic import KinematicPlant, Measurement
 
 __all__ = ["PLANTS", "BulletPlant", "PadContact", "PadModel", "bullet_options", "make_plant"]
@@ -53,9 +62,20 @@ __all__ = ["PLANTS", "BulletPlant", "PadContact", "PadModel", "bullet_options", 
 PLANTS = ("kinematic", "bullet")
 """The plant names :func:`make_plant` knows."""
 
+INTEGRATIONS = ("implicit", "explicit")
+"""How :class:`BulletPlant` steps its stiff forces."""
+
 _GRAVITY = (0.0, 0.0, -9.81)
 _CHAIN_MASS = 1e-4  # kg, each of the two massless-in-spirit links of the planar chain
 _CHAIN_INERTIA = 1e-9  # kg m^2
+
+
+def _urdf_flags(p: Any) -> int:
+    """``loadURDF`` flags: the URDF's inertias (as Pinocchio reads them), exact cylinders.
+
+    PyBullet's default turns each cylinder into a convex hull that bulges up to 1 mm.
+    """
+    return int(p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER)
 
 
 class References(Protocol):
@@ -147,6 +167,7 @@ def bullet_options(scenario: Any) -> dict[str, Any]:
     friction = (b["friction_holding"],) * 2 + (b["friction_sliding"],) * 2
     return {
         "substeps": int(b["substeps"]),
+        "integration": str(b["integration"]),
         "gains": ForceGains.from_mapping(section("force_control")),
         "friction": friction,
         "friction_holding": float(b["friction_holding"]),
@@ -190,8 +211,11 @@ class BulletPlant:
         urdf_path: The robot URDF PyBullet loads (default ``robot.urdf_path``).
         q0: Initial joint positions (default the scenario's ``start_q``).
         substeps: Physics steps per control tick (PyBullet's time step is ``dt/substeps``).
-            The pads are stiff (``sqrt(k / m_tip)`` ~ 2e3 rad/s): keep ``dt/substeps`` at
-            0.25 ms or below.
+        integration: ``"implicit"``: each step is linearly implicit in the stiff forces
+            (pads, friction, stage 2's force feedback and damping;
+            :mod:`wbqp.plants.implicit`), stable at the 2 ms tick. ``"explicit"``: the forces
+            are held over each step; the pads are stiff (``sqrt(k / m_tip)`` ~ 2e3 rad/s),
+            so keep ``dt/substeps`` at 0.25 ms or below.
         gains: Stage-2 gains (default :class:`~wbqp.control.force.ForceGains`).
         friction: Pad Coulomb coefficient, one value or one per fingertip.
         friction_velocity: ``v_eps`` of the friction regularisation (m/s).
@@ -222,7 +246,8 @@ class BulletPlant:
         robot: Robot | None = None,
         urdf_path: str | Path | None = None,
         q0: ArrayLike | None = None,
-        substeps: int = 8,
+        substeps: int = 1,
+        integration: str = "implicit",
         gains: ForceGains | None = None,
         friction: float | Sequence[float] = 0.0,
         friction_velocity: float = 1e-3,
@@ -245,6 +270,11 @@ class BulletPlant:
         if int(substeps) < 1:
             raise InvalidInput(f"substeps must be >= 1, got {substeps!r}")
         self.substeps = int(substeps)
+        if integration not in INTEGRATIONS:
+            raise InvalidInput(
+                f"integration must be one of {', '.join(INTEGRATIONS)}, got {integration!r}"
+            )
+        self.integration = integration
         self.dt = float(scenario.dt)
         self.time_step = self.dt / self.substeps
         pads = scenario["pads"]
@@ -323,7 +353,7 @@ class BulletPlant:
                 p.loadURDF(
                     str(urdf),
                     useFixedBase=True,
-                    flags=p.URDF_USE_INERTIA_FROM_FILE,
+                    flags=_urdf_flags(p),
                     physicsClientId=cid,
                 )
             )
@@ -361,7 +391,7 @@ class BulletPlant:
                     self._object_file,
                     basePosition=self._object_origin.tolist(),
                     useFixedBase=True,
-                    flags=p.URDF_USE_INERTIA_FROM_FILE,
+                    flags=_urdf_flags(p),
                     physicsClientId=cid,
                 )
             )
@@ -374,6 +404,23 @@ class BulletPlant:
             if p.getJointInfo(self._object_id, j, physicsClientId=cid)[2] != p.JOINT_FIXED
         ]
         _disable_motors_and_damping(p, cid, self._object_id, self._object_joints)
+        n_chain = len(self._object_joints)
+        self._object_mass_matrix = (
+            np.array(p.calculateMassMatrix(self._object_id, [0.0] * n_chain, physicsClientId=cid))
+            if n_chain
+            else np.zeros((0, 0))
+        )
+        self._stiff = (
+            StiffForceJacobians(
+                self.controller,
+                self.pads.stiffness,
+                self.pads.damping,
+                self.pads.friction_velocity,
+                n_chain,
+            )
+            if self.integration == "implicit"
+            else None
+        )
         # The pads are ours: no PyBullet contact between a pad sphere and the object.
         for tip_link in self._tip_links:
             for obj_link in range(-1, n_obj):
@@ -573,6 +620,8 @@ class BulletPlant:
             )
             robot_force, object_force = self._pad_generalized_forces(pad, tips.jacobians)
             total = self._tau + robot_force
+            if self._stiff is not None:
+                total, object_force = self._implicit(total, object_force, evaluation, f_d, h)
             p.setJointMotorControlArray(
                 robot, joints, torque_mode, forces=total.tolist(), physicsClientId=cid
             )
@@ -588,6 +637,45 @@ class BulletPlant:
         self._sensed = self._sense(evaluation.pad)
 
     # ----------------------------------------------------------------------------- internals
+
+    def _implicit(
+        self,
+        robot_force: FloatArray,
+        object_force: list[float],
+        evaluation: _Evaluation,
+        desired_forces: FloatArray,
+        h: float,
+    ) -> tuple[FloatArray, list[float]]:
+        """The step's generalized forces made linearly implicit in the stiff forces.
+
+        Stage 2 has just run at this state (its Pinocchio data holds ``M(q)`` from ``crba``);
+        see :func:`~wbqp.plants.implicit.implicit_torques`.
+        """
+        assert self._stiff is not None
+        model, data, nv = self.controller._model, self.controller._data, self.robot.nv
+        upper = np.triu(data.M)
+        robot_mass = upper + np.triu(upper, 1).T
+        pad = evaluation.pad
+        K, D = self._stiff(
+            robot_mass,
+            evaluation.tips.jacobians,
+            pad.normal,
+            pad.normal_force,
+            self.pads.friction,
+            pad.relative_velocity,
+            pad.offset,
+            (desired_forces > 0.0).tolist(),
+        )
+        n = self._stiff.size
+        mass = np.zeros((n, n))
+        mass[:nv, :nv] = robot_mass
+        mass[nv:, nv:] = self._object_mass_matrix
+        bias = np.zeros(n)
+        bias[:nv] = pin.nonLinearEffects(model, data, self._q, self._qdot)
+        velocity = np.concatenate([self._qdot, self._object_rate[: n - nv]])
+        forces = np.concatenate([robot_force, object_force[: n - nv]])
+        out = implicit_torques(h, mass, bias, forces, K, D, velocity)
+        return out[:nv], out[nv:].tolist()
 
     def _require(self) -> int:
         if self._cid < 0:
@@ -676,7 +764,10 @@ class BulletPlant:
             scale = mu * f_n * np.tanh(speed / pads.friction_velocity) / safe
             friction = -np.where(speed > 1e-12, scale, 0.0)[:, None] * tangential
         return _PadState(
-            *(a.tolist() for a in (gap, dl, dl_dot, normal, point, f_n, friction, touching))
+            *(
+                a.tolist()
+                for a in (gap, dl, dl_dot, normal, point, f_n, friction, touching, relative, offset)
+            )
         )
 
     def _pad_contacts_planar(
@@ -698,7 +789,7 @@ class BulletPlant:
         ox, oy, oz = self._origin[0] + x0, self._origin[1] + y0, self._origin[2]
         vx, vy, wz = self._object_rate
         gaps, dls, rates, forces, touch = [], [], [], [], []
-        normals, points, frictions = [], [], []
+        normals, points, frictions, relatives, offsets = [], [], [], [], []
         for p, v, mu in zip(positions, velocities, friction):
             dx, dy = p[0] - ox, p[1] - oy
             x, y = c * dx + s * dy, -s * dx + c * dy  # object frame
@@ -726,7 +817,11 @@ class BulletPlant:
             normals.append((wnx, wny, 0.0))
             points.append((ox + c * px - s * py, oy + s * px + c * py, oz + pz))
             frictions.append((fx, fy, fz))
-        return _PadState(gaps, dls, rates, normals, points, forces, frictions, touch)
+            relatives.append((rx, ry, rz))
+            offsets.append((dx, dy, p[2] - oz))
+        return _PadState(
+            gaps, dls, rates, normals, points, forces, frictions, touch, relatives, offsets
+        )
 
     def _pad_generalized_forces(
         self, pad: _PadState, jacobians: FloatArray
@@ -767,6 +862,8 @@ class _PadState:
     normal_force: list[float]
     friction: Sequence[Sequence[float]]
     touching: list[bool]
+    relative_velocity: Sequence[Sequence[float]]  # tip minus object material velocity there
+    offset: Sequence[Sequence[float]]  # pad centre minus the object origin
 
 
 class _Evaluation(NamedTuple):
