@@ -57,11 +57,11 @@ def _run(args: argparse.Namespace) -> int:
     from .simulation import simulate
     from .summary import format_summary, summarize
 
-    scenario = load_scenario(args.scenario)
     if args.plant not in PLANT_NAMES:
         from .errors import UnknownPlant
 
         raise UnknownPlant(args.plant, PLANT_NAMES)
+    scenario = load_scenario(args.scenario).for_plant(args.plant)
     controller = Controller.from_scenario(scenario, solver=args.solver, backend=args.backend)
     progress = False if args.quiet else None
     from .plants import make_plant

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import sys
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -115,7 +115,8 @@ OPTIONAL_SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
     # the PyBullet plant (wbqp.plants.bullet.BulletPlant)
     "bullet": {
         "integration": (("implicit", "explicit"), "implicit"),  # of the stiff forces
-        "substeps": (int, 1),  # physics steps per control tick (explicit: dt / substeps <= 0.25 ms)
+        "stage1_period": (Number, 0.01),  # s, stage 1's period on PyBullet (0: the scenario's dt)
+        "substeps": (int, 5),  # physics steps per stage-1 tick (explicit: step <= 0.25 ms)
         "friction_holding": (Number, 0.5),  # pad Coulomb coefficient of fixed contacts
         "friction_sliding": (Number, 0.0),  # ... of sliding (and inactive) contacts
         "friction_velocity": (Number, 5e-3),  # m/s, tanh regularisation (1e-3 chatters)
@@ -156,6 +157,24 @@ class Scenario:
     def dt(self) -> float:
         """Control period (s)."""
         return float(self.data["scenario"]["dt"])
+
+    def for_plant(self, plant: str) -> Scenario:
+        """The scenario as a run on ``plant`` uses it.
+
+        On ``"bullet"`` stage 1 runs every ``[bullet] stage1_period`` seconds when that is
+        set (> 0): the copy's ``dt`` is that period (the physics and stage 2 step
+        ``stage1_period / substeps``). Otherwise, and for other plants, ``self``.
+        """
+        period = (
+            float(self.data.get("bullet", {}).get("stage1_period", 0.0))
+            if plant == "bullet"
+            else 0.0
+        )
+        if period <= 0.0 or period == self.dt:
+            return self
+        data = {section: dict(values) for section, values in self.data.items()}
+        data["scenario"]["dt"] = period
+        return replace(self, data=data)
 
     @property
     def start_q(self) -> np.ndarray:
@@ -308,6 +327,7 @@ def _check_optional_ranges(path: Path, data: Mapping[str, Any]) -> None:
         "force_noise": (0, ">= 0"),
         "seed": (0, ">= 0"),
         "object_feedback": (0, ">= 0"),
+        "stage1_period": (0, ">= 0"),
     }
     for key, (bound, text) in lower.items():
         if key in bullet and bullet[key] < bound:

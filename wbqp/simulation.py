@@ -15,7 +15,7 @@ import numpy as np
 from ._validate import as_scalar
 from .constraints import JointLimits, ObjectClearance
 from .control.clik import Command, Controller
-from .errors import WbqpError
+from .errors import InvalidInput, WbqpError
 from .model.rotations import matrix_from_quaternion, quaternion_from_matrix
 from .plants.kinematic import Measurement
 from .record import Record
@@ -94,6 +94,12 @@ def simulate(
             raise TypeError("simulate needs a duration when no scenario is given")
         duration = scenario.duration
     duration = as_scalar("duration", duration, positive=True)
+    tick = getattr(plant, "dt", controller.dt)
+    if not math.isclose(tick, controller.dt, rel_tol=1e-9):
+        raise InvalidInput(
+            f"the {plant.name} plant's tick is {tick * 1e3:g} ms, the controller's dt "
+            f"{controller.dt * 1e3:g} ms: build both from scenario.for_plant({plant.name!r})"
+        )
     ticks = round(duration / controller.dt)
     observer = Observer(controller)
     meta = {

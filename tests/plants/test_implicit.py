@@ -35,6 +35,7 @@ def test_implicit_torques_make_the_explicit_step_backward_euler():
 @pytest.fixture(scope="module")
 def loaded(scenario):
     """A plant 0.4 s into the exchange: four contacts, tips 1, 2 holding with friction."""
+    scenario = scenario.for_plant("bullet")
     controller = Controller.from_scenario(scenario)
     plant = make_plant("bullet", scenario)
     assert isinstance(plant, BulletPlant)
@@ -82,7 +83,7 @@ def test_stiff_force_jacobians_match_finite_differences(loaded):
             plant.pads.friction,
             pad.relative_velocity,
             pad.offset,
-            (command.forces > 0).tolist(),
+            command.forces > 0,
         )
         n, eps = x0.size, 1e-7
         K_fd, D_fd = np.zeros((n, n)), np.zeros((n, n))

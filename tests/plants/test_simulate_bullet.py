@@ -7,7 +7,7 @@ import pytest
 
 from wbqp.cli import main
 from wbqp.control import Controller
-from wbqp.errors import ObjectLost, SimulationDiverged, SolverFailure
+from wbqp.errors import InvalidInput, ObjectLost, SimulationDiverged, SolverFailure
 from wbqp.plants import KinematicPlant
 from wbqp.plants.bullet import BulletPlant, bullet_options, make_plant
 from wbqp.record import Record
@@ -104,7 +104,7 @@ def test_cli_reports_a_plant_failure_with_status_2(monkeypatch, tmp_path, capsys
 
 def test_bullet_options_come_from_the_scenario(scenario):
     options = bullet_options(scenario)
-    assert options["substeps"] == 1 and options["friction"] == (0.5, 0.5, 0.0, 0.0)
+    assert options["substeps"] == 5 and options["friction"] == (0.5, 0.5, 0.0, 0.0)
     assert options["integration"] == "implicit"
     assert options["friction_velocity"] == 5e-3
     assert options["gains"] == options["gains"].__class__()  # the scenario lists the defaults
@@ -163,13 +163,14 @@ def test_cli_run_on_bullet(solver, tmp_path, capsys):
     assert code == 0
     assert f"object_exchange: {solver}" in text and "on bullet" in text
     record = Record.load(out)
-    assert record.meta["plant"] == "bullet" and len(record) == 20
+    assert record.meta["plant"] == "bullet" and len(record) == 4  # stage 1 every 10 ms
+    assert record.meta["dt"] == 0.01 and record.meta["parameters"]["scenario"]["dt"] == 0.01
     controller = Controller.from_scenario("object_exchange", solver=solver)
     # the plant started at the controller's exact start (not start_q): the first measured
     # q is within one tick of motion of it
     assert np.abs(record["q"][0] - controller.state.q).max() < 5e-3
     assert np.abs(controller.state.q - controller.phases.scenario.start_q).max() > 1e-4
-    assert record["object_pose"].shape == (20, 7)
+    assert record["object_pose"].shape == (4, 7)
 
 
 @pytest.mark.parametrize("solver", ["hqp", "projection"])
@@ -177,8 +178,11 @@ def test_bullet_exchange_acceptance(scenario, solver):
     """The whole exchange on PyBullet, as ``wbqp run --plant bullet --solver S`` runs it."""
     from wbqp.control.object_feedback import object_feedback_from_scenario
 
+    scenario = scenario.for_plant("bullet")  # stage 1 every 10 ms, stage 2 every 2 ms
+    assert scenario.dt == 0.01
     controller = Controller.from_scenario(scenario, solver=solver)
     with make_plant("bullet", scenario) as plant:
+        assert plant.dt == 0.01 and plant.time_step == pytest.approx(0.002)
         plant.reset(controller.state.q)
         feedback = object_feedback_from_scenario(scenario, controller)
         record = simulate(scenario, controller, plant, progress=False, on_measurement=feedback)
@@ -192,3 +196,50 @@ def test_bullet_exchange_acceptance(scenario, solver):
     assert np.sqrt(np.mean(error**2, axis=0)).max() <= 0.1  # measured: 0.006 N
     distance, yaw = object_motion(record["object_pose"])
     assert distance < 2e-3 and yaw < 0.02  # measured: 0.2-0.3 mm, 0.002 rad
+
+
+# ------------------------------------------------------------------------- stage-1 rate
+
+
+def test_for_plant_sets_stage_1_period_on_bullet_only(scenario):
+    bullet = scenario.for_plant("bullet")
+    assert bullet.dt == scenario["bullet"]["stage1_period"] == 0.01
+    assert scenario.dt == 0.002 and bullet["bullet"] == scenario["bullet"]
+    assert scenario.for_plant("kinematic") is scenario
+    assert bullet.for_plant("bullet") is bullet  # idempotent
+    data = {k: dict(v) for k, v in scenario.data.items()}
+    data["bullet"]["stage1_period"] = 0.0  # stage 1 every dt, as on the ideal plant
+    every_dt = type(scenario)(scenario.name, scenario.path, data)
+    assert every_dt.for_plant("bullet") is every_dt
+
+
+def test_simulate_refuses_a_controller_at_another_rate(scenario):
+    controller = Controller.from_scenario(scenario)  # 2 ms, not the bullet plant's 10 ms
+    with make_plant("bullet", scenario) as plant:
+        with pytest.raises(InvalidInput, match=r"tick is 10 ms.*dt 2 ms.*for_plant\('bullet'\)"):
+            simulate(scenario, controller, plant, 0.02, progress=False)
+
+
+def test_stage_2_interpolates_q_d_over_the_tick(scenario, monkeypatch):
+    """Each of the tick's steps tracks q_d on the line from the last command's to this one."""
+    controller = Controller.from_scenario(scenario)
+    with BulletPlant(scenario, substeps=4) as plant:
+        plant.reset(controller.state.q)
+        seen: list[np.ndarray] = []
+        law = plant.controller._law
+
+        def spy(q_ref, *args, **kwargs):
+            seen.append(np.array(q_ref))
+            return law(q_ref, *args, **kwargs)
+
+        monkeypatch.setattr(plant.controller, "_law", spy)
+        start = controller.state.q.copy()
+        first = controller.step()
+        plant.apply(first)
+        assert len(seen) == 4
+        for j, q in enumerate(seen, start=1):
+            assert np.allclose(q, start + j / 4 * (first.q - start), atol=1e-15)
+        assert np.array_equal(seen[-1], first.q)  # the tick ends on the command
+        second = controller.step()
+        plant.apply(second)
+        assert np.allclose(seen[4], first.q + (second.q - first.q) / 4, atol=1e-15)

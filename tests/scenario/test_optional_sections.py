@@ -71,7 +71,11 @@ def test_missing_keys_take_their_defaults(tmp_path):
 @pytest.mark.parametrize(
     ("section", "line", "message"),
     [
-        ("bullet", "substep = 4", r"unknown key bullet\.substep \(known: integration, substeps"),
+        (
+            "bullet",
+            "substep = 4",
+            r"unknown key bullet\.substep \(known: integration, stage1_period, substeps",
+        ),
         (
             "bullet",
             'integration = "rk4"',

@@ -183,6 +183,10 @@ def bullet_options(scenario: Any) -> dict[str, Any]:
 def make_plant(name: str, scenario: Any, **options: Any) -> KinematicPlant | BulletPlant:
     """Build a plant by name for a scenario.
 
+    The bullet plant is built for ``scenario.for_plant("bullet")``: its tick is the
+    scenario's ``[bullet] stage1_period``. Build the controller from the same scenario
+    (:func:`~wbqp.simulate` checks that the two ticks agree).
+
     Args:
         name: ``"kinematic"`` or ``"bullet"``.
         scenario: A loaded :class:`~wbqp.scenario.Scenario`.
@@ -198,6 +202,7 @@ def make_plant(name: str, scenario: Any, **options: Any) -> KinematicPlant | Bul
             raise InvalidInput(f"the kinematic plant takes no options, got {sorted(options)}")
         return KinematicPlant(scenario)
     if name == "bullet":
+        scenario = scenario.for_plant("bullet")
         return BulletPlant(scenario, **{**bullet_options(scenario), **options})
     raise UnknownPlant(name, PLANTS)
 
@@ -276,7 +281,9 @@ class BulletPlant:
             )
         self.integration = integration
         self.dt = float(scenario.dt)
+        """Stage 1's period, one :meth:`apply` (s): the scenario's ``dt``."""
         self.time_step = self.dt / self.substeps
+        """Physics and stage-2 step (s)."""
         pads = scenario["pads"]
         self.pads = PadModel(
             as_scalar("pads.rest_length", pads["rest_length"], positive=True),
@@ -421,6 +428,11 @@ class BulletPlant:
             if self.integration == "implicit"
             else None
         )
+        nv = self.robot.nv
+        self._mass = np.zeros((nv + n_chain, nv + n_chain))  # robot, object chain: no coupling
+        self._mass[nv:, nv:] = self._object_mass_matrix
+        self._bias = np.zeros(nv + n_chain)  # c(q, v); the planar chain's is zero
+        self._lower = np.tri(nv, k=-1, dtype=bool)
         # The pads are ours: no PyBullet contact between a pad sphere and the object.
         for tip_link in self._tip_links:
             for obj_link in range(-1, n_obj):
@@ -495,6 +507,7 @@ class BulletPlant:
         for joint in self._object_joints:
             p.resetJointState(self._object_id, joint, 0.0, 0.0, physicsClientId=cid)
         self.controller.reset()
+        self._last_q_ref = q_arr.copy()  # stage 2 interpolates from here to the next q_d
         self._time = float(time)
         self._tau = np.zeros(self.robot.nv)
         self._evaluation = None
@@ -582,6 +595,8 @@ class BulletPlant:
     def apply(self, command: References) -> None:
         """Run stage 2 on the command's references for one tick (``substeps`` steps).
 
+        Stage 2's ``q_d`` moves linearly over the tick's steps from the last command's (or
+        the reset's) to this one's, as stage 1's Euler step does; ``qdot_d`` and ``f_d`` hold.
         The references, desired forces and gains are read once per tick (the controller's
         per-tick law); the fingertip kinematics and pads are evaluated once per state, after
         each step, and the first substep reuses those of the state the tick starts from
@@ -607,12 +622,15 @@ class BulletPlant:
                 active=pad.touching, object_position=origin, object_yaw=yaw,
             )  # fmt: skip
         self.planned_forces = f_d.copy()
-        law = self.controller._law(q_ref, qdot_ref, f_d, self.time_step)
         torque_mode, h = p.TORQUE_CONTROL, self.time_step
         robot, joints = self._robot_id, self._joints
         body, body_joints = self._object_id, self._object_joints
         evaluation = self._current()
-        for _ in range(self.substeps):
+        start, steps = self._last_q_ref, self.substeps
+        for step in range(1, steps + 1):
+            # q_d along the tick, from the last reference to this one (exact for Euler)
+            q_step = q_ref if step == steps else start + (step / steps) * (q_ref - start)
+            law = self.controller._law(q_step, qdot_ref, f_d, h)
             tips, pad = evaluation.tips, evaluation.pad
             self._sensed = self._sense(pad)
             self._tau = law(
@@ -635,6 +653,7 @@ class BulletPlant:
             self._read_state()
             evaluation = self._evaluate()
         self._sensed = self._sense(evaluation.pad)
+        self._last_q_ref = q_ref.copy()
 
     # ----------------------------------------------------------------------------- internals
 
@@ -651,29 +670,27 @@ class BulletPlant:
         Stage 2 has just run at this state (its Pinocchio data holds ``M(q)`` from ``crba``);
         see :func:`~wbqp.plants.implicit.implicit_torques`.
         """
-        assert self._stiff is not None
+        stiff = self._stiff
+        assert stiff is not None
         model, data, nv = self.controller._model, self.controller._data, self.robot.nv
-        upper = np.triu(data.M)
-        robot_mass = upper + np.triu(upper, 1).T
+        mass = self._mass
+        mass[:nv, :nv] = np.where(self._lower, data.M.T, data.M)  # crba fills the upper half
         pad = evaluation.pad
-        K, D = self._stiff(
-            robot_mass,
+        K, D = stiff(
+            mass[:nv, :nv],
             evaluation.tips.jacobians,
             pad.normal,
             pad.normal_force,
             self.pads.friction,
             pad.relative_velocity,
             pad.offset,
-            (desired_forces > 0.0).tolist(),
+            desired_forces > 0.0,
         )
-        n = self._stiff.size
-        mass = np.zeros((n, n))
-        mass[:nv, :nv] = robot_mass
-        mass[nv:, nv:] = self._object_mass_matrix
-        bias = np.zeros(n)
+        bias = self._bias
         bias[:nv] = pin.nonLinearEffects(model, data, self._q, self._qdot)
-        velocity = np.concatenate([self._qdot, self._object_rate[: n - nv]])
-        forces = np.concatenate([robot_force, object_force[: n - nv]])
+        n_chain = stiff.object_dofs
+        velocity = np.concatenate([self._qdot, self._object_rate[:n_chain]])
+        forces = np.concatenate([robot_force, object_force[:n_chain]])
         out = implicit_torques(h, mass, bias, forces, K, D, velocity)
         return out[:nv], out[nv:].tolist()
 

@@ -101,9 +101,10 @@ class StiffForceJacobians:
         self.object_dofs = int(object_dofs)
         self.size = nv + self.object_dofs
         self._finger_masks = controller._finger_mask  # (N, nv): tip k's finger joints
+        self._finger_rows = controller._finger_rows  # (3N, nv): the same per row x, y, z
         self._arm_columns = np.zeros(nv)
         self._arm_columns[controller.arm_joints] = 1.0
-        self._arm_block = np.ix_(controller.arm_joints, controller.arm_joints)
+        self._arm_pairs = np.outer(self._arm_columns, self._arm_columns)  # arm-arm entries
         self._gains: object = None  # the gains the next two were made from
         self._push_masks = self._finger_damping = np.zeros(0)
 
@@ -126,7 +127,7 @@ class StiffForceJacobians:
         friction: Sequence[float],
         relative_velocities: Sequence[Sequence[float]],
         offsets: Sequence[Sequence[float]],
-        force_controlled: Sequence[bool],
+        force_controlled: np.ndarray,
     ) -> tuple[FloatArray, FloatArray]:
         """``(K, D)``, each (n, n), at one state.
 
@@ -139,12 +140,13 @@ class StiffForceJacobians:
             relative_velocities: Fingertip velocity minus the object's material velocity at
                 the pad centre (N, 3).
             offsets: Pad centre minus the object origin (N, 3).
-            force_controlled: Tips whose stage-2 law feeds back the sensed force (N,).
+            force_controlled: Tips whose stage-2 law feeds back the sensed force (N,) bool.
         """
         self._follow_gains()
         gains, nv, n = self.controller.gains, self.controller.robot.nv, self.size
+        n_tips = len(normals)
         J = jacobians[:, :3, :]  # (N, 3, nv)
-        A = np.zeros((len(normals), 3, n))  # d(relative motion)/d(coordinates), per tip
+        A = np.zeros((n_tips, 3, n))  # d(relative motion)/d(coordinates), per tip
         A[:, :, :nv] = J
         if self.object_dofs:
             offset = np.asarray(offsets, dtype=float)
@@ -155,29 +157,30 @@ class StiffForceJacobians:
         on = np.asarray(normal_forces, dtype=float) > 0.0
         u = np.einsum("kij,ki->kj", A, normal)  # A_k^T n_k
         # stage 2's feedback of the sensed force acts on the robot only
-        feedback = gains.force * (on & np.asarray(force_controlled, dtype=bool))
+        feedback = gains.force * (on & force_controlled)
         left = u * on[:, None]
         left[:, :nv] += (feedback[:, None] * self._push_masks) * u[:, :nv]
         normal_part = left.T @ u
         K = -self.pad_stiffness * normal_part
         D = -self.pad_damping * normal_part
-        sliding = [
+        terms = [
             self._friction_terms(mu * f_n, r, n_k)
             for mu, f_n, r, n_k in zip(friction, normal_forces, relative_velocities, normals)
         ]
-        across = np.array([a for a, _, _ in sliding])  # D -= A^T (a P + b t t^T) A per tip
-        if across.any():
-            along = np.array([b for _, b, _ in sliding])
-            t = np.einsum("kij,ki->kj", A, np.array([d for _, _, d in sliding]))
-            D -= np.einsum("kij,kil->jl", A * across[:, None, None], A)
+        if any(a > 0.0 for a, _, _ in terms):  # D -= A^T (a P + b t t^T) A per tip
+            across = np.array([a for a, _, _ in terms])
+            along = np.array([b for _, b, _ in terms])
+            t = np.einsum("kij,ki->kj", A, np.array([d for _, _, d in terms]))
+            rows = A.reshape(3 * n_tips, n)
+            D -= (rows * np.repeat(across, 3)[:, None]).T @ rows
             D += (u * across[:, None]).T @ u
             D -= (t * along[:, None]).T @ t
-        finger_J = J * self._finger_masks[:, None, :]  # (N, 3, nv)
-        K[:nv, :nv] -= gains.position * np.einsum("kij,kil->jl", finger_J, J)
+        J_rows = J.reshape(3 * n_tips, nv)
+        K[:nv, :nv] -= gains.position * ((J_rows * self._finger_rows).T @ J_rows)
         D[:nv, :nv] -= self._finger_damping
-        arm_mass = mass[self._arm_block]
-        K[self._arm_block] -= gains.arm_stiffness * arm_mass
-        D[self._arm_block] -= gains.arm_damping * arm_mass
+        arm_mass = mass * self._arm_pairs
+        K[:nv, :nv] -= gains.arm_stiffness * arm_mass
+        D[:nv, :nv] -= gains.arm_damping * arm_mass
         return K, D
 
     def _friction_terms(
