@@ -153,34 +153,35 @@ class StiffForceJacobians:
             A[:, 0, nv] = A[:, 1, nv + 1] = -1.0
             A[:, 0, nv + 2] = offset[:, 1]
             A[:, 1, nv + 2] = -offset[:, 0]
-        normal = np.asarray(normals, dtype=float)
         on = np.asarray(normal_forces, dtype=float) > 0.0
-        u = np.einsum("kij,ki->kj", A, normal)  # A_k^T n_k
-        # stage 2's feedback of the sensed force acts on the robot only
-        feedback = gains.force * (on & force_controlled)
+        u = np.einsum("kij,ki->kj", A, np.asarray(normals, dtype=float))  # A_k^T n_k
+        # the pad on both bodies, stage 2's feedback of the sensed force on the robot only
         left = u * on[:, None]
+        feedback = gains.force * (on & force_controlled)
         left[:, :nv] += (feedback[:, None] * self._push_masks) * u[:, :nv]
         normal_part = left.T @ u
-        K = -self.pad_stiffness * normal_part
-        D = -self.pad_damping * normal_part
+        K = normal_part * -self.pad_stiffness
+        D = normal_part * -self.pad_damping
         terms = [
             self._friction_terms(mu * f_n, r, n_k)
             for mu, f_n, r, n_k in zip(friction, normal_forces, relative_velocities, normals)
         ]
-        if any(a > 0.0 for a, _, _ in terms):  # D -= A^T (a P + b t t^T) A per tip
+        if any(a > 0.0 for a, _, _ in terms):
+            # D -= sum_k A_k^T (a_k P_k + b_k t_k t_k^T) A_k, P_k A_k = A_k - n_k u_k^T
             across = np.array([a for a, _, _ in terms])
             along = np.array([b for _, b, _ in terms])
             t = np.einsum("kij,ki->kj", A, np.array([d for _, _, d in terms]))
             rows = A.reshape(3 * n_tips, n)
-            D -= (rows * np.repeat(across, 3)[:, None]).T @ rows
-            D += (u * across[:, None]).T @ u
-            D -= (t * along[:, None]).T @ t
+            weighted = np.concatenate(
+                [rows * np.repeat(across, 3)[:, None], u * -across[:, None], t * along[:, None]]
+            )
+            D -= weighted.T @ np.concatenate([rows, u, t])
         J_rows = J.reshape(3 * n_tips, nv)
-        K[:nv, :nv] -= gains.position * ((J_rows * self._finger_rows).T @ J_rows)
-        D[:nv, :nv] -= self._finger_damping
         arm_mass = mass * self._arm_pairs
-        K[:nv, :nv] -= gains.arm_stiffness * arm_mass
-        D[:nv, :nv] -= gains.arm_damping * arm_mass
+        K[:nv, :nv] -= gains.position * ((J_rows * self._finger_rows).T @ J_rows) + (
+            gains.arm_stiffness * arm_mass
+        )
+        D[:nv, :nv] -= self._finger_damping + gains.arm_damping * arm_mass
         return K, D
 
     def _friction_terms(
