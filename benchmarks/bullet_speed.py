@@ -8,7 +8,7 @@ Per stage-1 tick it times ``Controller.step`` (stage 1), ``BulletPlant.apply`` (
 PyBullet, all the tick's physics steps) and the rest of the loop (the record row, the phase
 supervisor, the object feedback), and checks the issue's acceptance: tips 1, 2 force RMS
 while all four touch (after 0.2 s), the object's motion, tips 3, 4 holding at the end.
-``--profile N`` adds cProfile's N most expensive functions (own time) of the default run.
+``--profile N`` then profiles one more default run: cProfile's N top functions (own time).
 Times are medians of one run each, on a machine shared with other jobs: compare the rows
 of one report, not absolute times across reports.
 """
@@ -18,6 +18,8 @@ from __future__ import annotations
 import argparse
 import cProfile
 import io
+import os
+import platform
 import pstats
 import time
 from collections.abc import Callable
@@ -137,23 +139,38 @@ def main() -> None:
     parser.add_argument("--report", type=Path, help="also write the table (markdown) here")
     args = parser.parse_args()
     results = []
-    profile_text = ""
-    for index, config in enumerate(CONFIGS[:1] if args.quick else CONFIGS):
-        profile = cProfile.Profile() if args.profile and index == 0 else None
-        results.append(run(config, profile))
+    for config in CONFIGS[:1] if args.quick else CONFIGS:
+        results.append(run(config))
         print(table(results[-1:]).splitlines()[-1], flush=True)
-        if profile is not None:
-            stream = io.StringIO()
-            pstats.Stats(profile, stream=stream).sort_stats("tottime").print_stats(args.profile)
-            profile_text = stream.getvalue()
     text = table(results)
     print()
     print(text)
-    if profile_text:
-        print("\ncProfile of the default run (own time; profiling slows it down):")
-        print(profile_text)
+    if args.profile:  # a run of its own: profiling slows it down
+        profile = cProfile.Profile()
+        run(CONFIGS[0], profile)
+        stream = io.StringIO()
+        pstats.Stats(profile, stream=stream).sort_stats("tottime").print_stats(args.profile)
+        print("\ncProfile of the default configuration (own time):")
+        print(stream.getvalue())
     if args.report:
-        args.report.write_text(text + "\n")
+        header = (
+            "# The PyBullet exchange: wall time and where it goes\n\n"
+            f"`python benchmarks/bullet_speed.py`, one run per row, {_cpu()}. Medians per "
+            "stage-1 tick; *rest* is the record row, the phase supervisor and the object "
+            "feedback. Acceptance (issue 6): force RMS <= 0.1 N, motion < 2 mm and 0.02 rad, "
+            "wall <= 0.5 s per simulated s.\n\n"
+        )
+        args.report.write_text(header + text + "\n")
+
+
+def _cpu() -> str:
+    """The processor's model name and the number of cores, as Linux tells them."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+        model = next(line.split(":", 1)[1].strip() for line in lines if "model name" in line)
+    except (OSError, StopIteration):
+        model = platform.processor() or platform.machine()
+    return f"{model}, {os.cpu_count()} cores"
 
 
 if __name__ == "__main__":

@@ -6,7 +6,9 @@ body on a planar chain (prismatic x, prismatic y, revolute z) with the scenario'
 rounded-box collision shape. PyBullet's default velocity motors are disabled and every joint
 is torque controlled.
 
-Each control tick (``dt``, the scenario's period) is split into ``substeps`` physics steps.
+Each control tick (``dt``, the scenario's period: stage 1's, which :func:`make_plant` sets
+to ``[bullet] stage1_period``) is split into ``substeps`` physics steps, and stage 2 runs
+in each on a ``q_d`` interpolated along the tick.
 In each substep the plant
 
 1. reads the joint and object states from PyBullet;
@@ -21,8 +23,8 @@ In each substep the plant
 4. applies the motor torques plus the generalized forces of the pad forces (``J^T f`` on the
    robot, the opposite wrench on the object's chain joints) with ``TORQUE_CONTROL`` and steps.
    With ``integration="implicit"`` (the default) these forces are first made linearly
-   implicit in the stiff terms (:mod:`wbqp.plants.implicit`): one step per 2 ms tick is then
-   stable, where explicit steps must stay at or below 0.25 ms.
+   implicit in the stiff terms (:mod:`wbqp.plants.implicit`): steps of 2 ms are then
+   stable, where explicit ones must stay at or below 0.25 ms.
 
 URDFs are loaded with their own inertias and exact cylinders (``URDF_USE_IMPLICIT_CYLINDER``):
 PyBullet's default convex hulls put the object's rounded corners up to 1 mm beyond the
@@ -597,8 +599,8 @@ class BulletPlant:
 
         Stage 2's ``q_d`` moves linearly over the tick's steps from the last command's (or
         the reset's) to this one's, as stage 1's Euler step does; ``qdot_d`` and ``f_d`` hold.
-        The references, desired forces and gains are read once per tick (the controller's
-        per-tick law); the fingertip kinematics and pads are evaluated once per state, after
+        The references, desired forces and gains are read once per step (the controller's
+        per-step law); the fingertip kinematics and pads are evaluated once per state, after
         each step, and the first substep reuses those of the state the tick starts from
         (unless the pad model or the surface changed since, e.g. :meth:`set_friction`).
 
