@@ -57,7 +57,7 @@ def test_case_study_imbalance_of_the_other_tips_is_cancelled():
     # tips sit at different x (one slid): their force difference balances fy and mz
     points = POINTS.copy()
     points[1, 0] = 0.0
-    planner = GraspForcePlanner(min_force=0.1)
+    planner = GraspForcePlanner(min_force=0.1, max_change=5.0)  # the balance is 2.1 N away
     measured = np.array([0.0, 0.0, 0.4, 0.1])
     f = planner.plan(points, NORMALS, measured, [2.0, 2.0, 0.4, 0.1], HOLDING)
     total = np.concatenate([f[:2], measured[2:]])
@@ -94,7 +94,7 @@ def test_infeasible_case_study_gives_the_bounded_least_squares_wrench():
 
 def test_random_feasible_grasps_reach_zero_wrench_and_warm_start():
     rng = np.random.default_rng(7)
-    planner = GraspForcePlanner(min_force=0.1)
+    planner = GraspForcePlanner(min_force=0.1, max_change=5.0)  # f_true is up to 1 N away
     for trial in range(20):
         angles = rng.uniform(0, 2 * np.pi, 4)
         normals = np.zeros((5, 3))
@@ -120,6 +120,27 @@ def test_random_feasible_grasps_reach_zero_wrench_and_warm_start():
         assert planner.iterations <= 4, trial
 
 
+def test_the_trust_region_bounds_an_unbalanceable_demand():
+    """The exchange's start on PyBullet: tip 4 touching with 5.8 N on an arc, which holding
+    tips 1, 2 (normals along y, nearly antipodal) can balance in fy and mz only by a huge
+    squeeze; unbounded the planner asked 72 N, with the trust region it stays near 2 N."""
+    points = np.array(
+        [[-0.035, 0.04, 0], [-0.0351, -0.04, 0], [0.064, 0.0342, 0], [0.0673, -0.03, 0]]
+    )
+    normals = np.array([[0, 1.0, 0], [0, -1.0, 0], [0.7021, 0.712, 0], [0.8674, -0.4977, 0]])
+    measured = np.array([2.0, 2.0, 0.0, 5.83])
+    nominal = np.array([2.0, 2.0, 0.0, 0.05])
+    active = np.array([True, True, False, True])
+    for delta in (0.5, 1.0):
+        planner = GraspForcePlanner(max_change=delta)
+        f = planner.plan(points, normals, measured, nominal, HOLDING, active=active)
+        assert np.all(np.abs(f[:2] - 2.0) <= delta + 1e-12)
+        assert np.abs(f[:2] - 2.0).max() > delta - 1e-6  # it does use the region
+    wide = GraspForcePlanner(max_change=1e3).plan(points, normals, measured, nominal, HOLDING,
+                                                  active=active)  # fmt: skip
+    assert wide[:2].max() > 50.0  # what the trust region prevents
+
+
 def test_no_holding_tip_and_bad_inputs():
     planner = GraspForcePlanner()
     nominal = np.array([1.0, 1.0, 0.1, 0.1])
@@ -135,5 +156,7 @@ def test_no_holding_tip_and_bad_inputs():
         planner.plan(bad, NORMALS, np.zeros(4), nominal, HOLDING)
     with pytest.raises(InvalidInput):
         GraspForcePlanner(min_force=-1.0)
+    with pytest.raises(InvalidInput, match="max_change"):
+        GraspForcePlanner(max_change=0.0)
     with pytest.raises(InvalidInput):
         planner.plan(POINTS, NORMALS, np.zeros(3), nominal, HOLDING)

@@ -7,6 +7,7 @@ import pytest
 
 from wbqp.cli import main
 from wbqp.control import Controller
+from wbqp.control.force import GraspForcePlanner
 from wbqp.errors import InvalidInput, ObjectLost, SimulationDiverged, SolverFailure
 from wbqp.plants import KinematicPlant
 from wbqp.plants.bullet import BulletPlant, bullet_options, make_plant
@@ -134,9 +135,7 @@ def test_bullet_exchange_start_with_the_planner(scenario):
     """A short exchange on PyBullet: the planner sets tips 1, 2 from the sensed forces."""
     controller = Controller.from_scenario(scenario)
     options = bullet_options(scenario)
-    options["grasp_force_planner"] = __import__(
-        "wbqp.control.force", fromlist=["GraspForcePlanner"]
-    ).GraspForcePlanner()
+    options["grasp_force_planner"] = GraspForcePlanner()
     with BulletPlant(scenario, **options) as plant:
         plant.reset(controller.state.q)
         record = simulate(scenario, controller, plant, 0.06, progress=False)
@@ -147,8 +146,9 @@ def test_bullet_exchange_start_with_the_planner(scenario):
         assert record["contact_active"][-1].all()
         planner = plant.planner
         assert planner is not None
+        nominal = record["force_ref"][-1][:2]
         assert np.all(plant.planned_forces[:2] >= planner.min_force)
-        assert np.all(plant.planned_forces[:2] <= planner.max_force)
+        assert np.all(np.abs(plant.planned_forces[:2] - nominal) <= planner.max_change)
         assert np.allclose(plant.planned_forces[2:], record["force_ref"][-1][2:])
         # the sensed forces are the plant's, not the references
         assert not np.allclose(record["force"], record["force_ref"])
@@ -243,3 +243,25 @@ def test_stage_2_interpolates_q_d_over_the_tick(scenario, monkeypatch):
         second = controller.step()
         plant.apply(second)
         assert np.allclose(seen[4], first.q + (second.q - first.q) / 4, atol=1e-15)
+
+
+def test_bullet_exchange_with_the_grasp_force_planner(scenario):
+    """The whole exchange with the planner choosing the holding tips' forces."""
+    from wbqp.control.object_feedback import object_feedback_from_scenario
+
+    scenario = scenario.for_plant("bullet")
+    controller = Controller.from_scenario(scenario)
+    with make_plant("bullet", scenario, grasp_force_planner=GraspForcePlanner()) as plant:
+        plant.reset(controller.state.q)
+        planned: list[np.ndarray] = []
+        record = simulate(
+            scenario, controller, plant, progress=False,
+            on_record=lambda row: planned.append(plant.planned_forces.copy()),
+            on_measurement=object_feedback_from_scenario(scenario, controller),
+        )  # fmt: skip
+    assert "error" not in record.meta
+    assert record["contact_active"][-1].tolist() == [False, False, True, True]
+    change = np.abs(np.array(planned) - record["force_ref"])
+    assert change.max() <= GraspForcePlanner().max_change + 1e-9
+    distance, yaw = object_motion(record["object_pose"])
+    assert distance < 2e-3 and yaw < 0.02  # measured: 0.8 mm, 0.009 rad

@@ -444,46 +444,45 @@ class GraspForcePlanner:
     ``W_h`` the columns of the holding tips and ``w_o = sum w_j f_j`` over the measured
     forces of the other tips, each call solves
 
-    ``min_f |W_h f + w_o|^2 + lambda |f - f_nominal|^2   s.t.   f_min <= f <= f_max``
+    ``min_f |W_h f + w_o|^2 + lambda |f - f_nominal|^2``
+    ``s.t.   max(f_min, f_nominal - delta) <= f <= f_nominal + delta``
 
     with ProxSuite's dense ProxQP (box constraints): one QP object, rebuilt only when the
     number of holding tips changes, warm-started from the previous solution. Then
     ``refinements`` proximal passes solve it again with ``f_nominal`` replaced by the last
     solution: the wrench that ``lambda`` leaves shrinks by ``lambda / sigma^2`` per pass
     while the component of ``f`` that does not change the wrench (the squeeze of antipodal
-    tips) stays the nominal one. When some ``f >= f_min`` zeroes the net wrench the result
-    does so (to ~1e-9 with the defaults), nearest the nominal forces.
+    tips) stays the nominal one. When some ``f`` within the bounds zeroes the net wrench the
+    result does so (to ~1e-9), nearest the nominal forces.
     Otherwise the result is the least-squares wrench within the bounds (e.g. a force along
-    the object's x that tips with normals along y cannot balance: friction must). ``f_max``
-    keeps that case finite: two nearly antipodal tips balance a small stray moment only
-    with a large squeeze (at the exchange's start, tip 4 touching with 5.8 N asked 72 N).
+    the object's x that tips with normals along y cannot balance: friction must). The trust
+    region ``delta`` keeps that case near the nominal forces: two nearly antipodal tips
+    balance a small stray moment only with a large squeeze (unbounded, the exchange's start,
+    tip 4 touching with 5.8 N, asked 72 N, and on PyBullet that loop lost the object).
 
     Args:
         min_force: ``f_min`` (N), lower bound of every holding tip's normal force.
-        max_force: ``f_max`` (N), upper bound, ``> f_min``.
+        max_change: ``delta`` (N), largest change of a holding tip's force from its
+            nominal one, ``> 0``.
         regularization: ``lambda`` (dimensionless, on the wrench rows' scale).
         moment_scale: ``s`` (m), scale of the moment row.
         refinements: Proximal passes after the first solve.
 
     Raises:
-        InvalidInput: for a negative or non-finite parameter, a non-positive scale, or
-            ``max_force <= min_force``.
+        InvalidInput: for a negative or non-finite parameter, or a non-positive scale or
+            ``max_change``.
     """
 
     def __init__(
         self,
         min_force: float = 0.1,
-        max_force: float = 10.0,
+        max_change: float = 0.5,
         regularization: float = 1e-6,
         moment_scale: float = 0.05,
         refinements: int = 1,
     ):
         self.min_force = as_scalar("min_force", min_force, nonnegative=True)
-        self.max_force = as_scalar("max_force", max_force, positive=True)
-        if not self.max_force > self.min_force:
-            raise InvalidInput(
-                f"max_force must be > min_force = {self.min_force}, got {self.max_force}"
-            )
+        self.max_change = as_scalar("max_change", max_change, positive=True)
         self.regularization = as_scalar("regularization", regularization, positive=True)
         self.moment_scale = as_scalar("moment_scale", moment_scale, positive=True)
         if isinstance(refinements, bool) or not isinstance(refinements, int) or refinements < 0:
@@ -575,22 +574,24 @@ class GraspForcePlanner:
         w_o = W[:, others] @ f_meas[others]
         lam = self.regularization
         H = 2.0 * (W_h.T @ W_h + lam * np.eye(k))
-        lower = np.full(k, self.min_force)
         target = f_nom[hold]
+        lower = np.maximum(self.min_force, target - self.max_change)
+        upper = np.maximum(target + self.max_change, lower)
         iterations = 0
         for _ in range(1 + self.refinements):
-            x = self._solve(H, 2.0 * (W_h.T @ w_o - lam * target), lower)
+            x = self._solve(H, 2.0 * (W_h.T @ w_o - lam * target), lower, upper)
             iterations += int(self._qp.results.info.iter)
             target = x  # proximal pass: the wrench left by lambda shrinks by lambda / sigma^2
         self.iterations = iterations
-        out[hold] = np.clip(x, self.min_force, self.max_force)  # the solver's round-off
+        out[hold] = np.clip(x, lower, upper)  # the solver's round-off
         return out
 
-    def _solve(self, H: FloatArray, g: FloatArray, lower: FloatArray) -> FloatArray:
+    def _solve(
+        self, H: FloatArray, g: FloatArray, lower: FloatArray, upper: FloatArray
+    ) -> FloatArray:
         from proxsuite import proxqp
 
         k = g.size
-        upper = np.full(k, self.max_force)
         if self._qp is None or self._n != k:
             qp = proxqp.dense.QP(k, 0, 0, True)  # box constraints only
             qp.settings.eps_abs = 1e-12
