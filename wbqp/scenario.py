@@ -165,11 +165,9 @@ class Scenario:
         set (> 0): the copy's ``dt`` is that period (the physics and stage 2 step
         ``stage1_period / substeps``). Otherwise, and for other plants, ``self``.
         """
-        period = (
-            float(self.data.get("bullet", {}).get("stage1_period", 0.0))
-            if plant == "bullet"
-            else 0.0
-        )
+        default = OPTIONAL_SCHEMA["bullet"]["stage1_period"][1]
+        bullet = self.data.get("bullet", {})
+        period = float(bullet.get("stage1_period", default)) if plant == "bullet" else 0.0
         if period <= 0.0 or period == self.dt:
             return self
         data = {section: dict(values) for section, values in self.data.items()}

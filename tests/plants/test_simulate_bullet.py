@@ -211,6 +211,9 @@ def test_for_plant_sets_stage_1_period_on_bullet_only(scenario):
     data["bullet"]["stage1_period"] = 0.0  # stage 1 every dt, as on the ideal plant
     every_dt = type(scenario)(scenario.name, scenario.path, data)
     assert every_dt.for_plant("bullet") is every_dt
+    # a scenario built without the optional sections takes their defaults, as bullet_options
+    bare = {k: v for k, v in data.items() if k not in ("bullet", "force_control")}
+    assert type(scenario)(scenario.name, scenario.path, bare).for_plant("bullet").dt == 0.01
 
 
 def test_simulate_refuses_a_controller_at_another_rate(scenario):
