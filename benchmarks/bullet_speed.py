@@ -52,6 +52,8 @@ CONFIGS = (
     Config("stage 1 every 6 ms, 3 steps of 2 ms", 0.006, 3),
     Config("stage 1 every 2 ms (the paper's), 1 step", 0.002, 1),
     Config("stage 1 every 2 ms, 8 explicit steps of 0.25 ms", 0.002, 8, "explicit"),
+    Config("stage 1 every 2 ms, 8 implicit steps of 0.25 ms", 0.002, 8),
+    Config("stage 1 every 2 ms, 32 explicit steps of 62.5 us (converged)", 0.002, 32, "explicit"),
 )
 
 

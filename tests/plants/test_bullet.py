@@ -216,7 +216,9 @@ def test_penetration_beyond_the_pad_diverges(scenario, robot, one_finger):
 
 def test_non_finite_state_diverges(scenario, robot, one_finger):
     q_start, q_ref = one_finger
-    with BulletPlant(scenario, robot=robot, fixed_object=True, integration="explicit") as plant:
+    with BulletPlant(
+        scenario, robot=robot, fixed_object=True, integration="explicit", substeps=8
+    ) as plant:
         plant.reset(q_start)
         # far too stiff for the time step: explicit integration blows up on purpose
         plant.controller.gains = ForceGains(arm_stiffness=1e12, arm_damping=0.0)

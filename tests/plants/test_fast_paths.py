@@ -115,7 +115,7 @@ def test_scalar_pads_match_the_generic_array_pads(scenario, robot, one_finger):
         generic = plant._current().pad  # a new surface: evaluated again, on arrays
         for name in ("gap", "compression", "compression_rate", "normal_force"):
             assert np.allclose(getattr(scalar, name), getattr(generic, name), atol=1e-9), name
-        for name in ("normal", "point", "friction"):
+        for name in ("normal", "point", "friction", "relative_velocity", "offset"):
             assert np.allclose(getattr(scalar, name), getattr(generic, name), atol=1e-9), name
         assert scalar.touching == generic.touching
 

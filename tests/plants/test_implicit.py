@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -47,10 +49,12 @@ def loaded(scenario):
 
 
 def _forces(plant: BulletPlant, command, x: np.ndarray, v: np.ndarray):
-    """Stage 2's torques plus the pads' generalized forces at a robot-and-object state."""
+    """All the step's generalized forces but PyBullet's own: stage 2's torques, the pads'
+    generalized forces and the URDF's joint damping, at a robot-and-object state."""
     nv = plant.robot.nv
     plant._q, plant._qdot = x[:nv].copy(), v[:nv].copy()
-    plant._object_state, plant._object_rate = x[nv:].tolist(), v[nv:].tolist()
+    if x.size > nv:  # the object chain's coordinates (a fixed object has none)
+        plant._object_state, plant._object_rate = x[nv:].tolist(), v[nv:].tolist()
     evaluation = plant._evaluate()
     law = plant.controller._law(command.q, command.qdot, command.forces, plant.time_step)
     kept = list(plant.controller._integral)
@@ -59,18 +63,19 @@ def _forces(plant: BulletPlant, command, x: np.ndarray, v: np.ndarray):
               evaluation.positions)  # fmt: skip
     plant.controller._integral = kept
     robot, obj = plant._pad_generalized_forces(evaluation.pad, evaluation.tips.jacobians)
-    return np.concatenate([tau + robot, obj]), evaluation
+    robot -= plant._joint_damping * plant._qdot
+    return np.concatenate([tau + robot, obj[: x.size - nv]]), evaluation
 
 
-def test_stiff_force_jacobians_match_finite_differences(loaded):
-    plant, command = loaded
+def _jacobians(plant: BulletPlant, command):
+    """``(K, D)`` of the plant and by central differences, at the plant's state (kept)."""
     saved = (plant._q, plant._qdot, plant._object_state, plant._object_rate)
-    x0 = np.concatenate([plant._q, plant._object_state])
-    v0 = np.concatenate([plant._qdot, plant._object_rate])
+    n_chain = len(plant._object_joints)
+    x0 = np.concatenate([plant._q, plant._object_state[:n_chain]])
+    v0 = np.concatenate([plant._qdot, plant._object_rate[:n_chain]])
     try:
         _, evaluation = _forces(plant, command, x0, v0)
         pad = evaluation.pad
-        assert all(pad.touching) and min(pad.normal_force) > 0.01
         assert plant._stiff is not None
         data = plant.controller._data
         pin.crba(plant.robot.model, data, x0[: plant.robot.nv])
@@ -78,12 +83,13 @@ def test_stiff_force_jacobians_match_finite_differences(loaded):
         K, D = plant._stiff(
             upper + np.triu(upper, 1).T,
             evaluation.tips.jacobians,
+            plant.pads,
             pad.normal,
             pad.normal_force,
-            plant.pads.friction,
             pad.relative_velocity,
             pad.offset,
-            command.forces > 0,
+            pad.gap,
+            np.asarray(command.forces) > 0,
         )
         n, eps = x0.size, 1e-7
         K_fd, D_fd = np.zeros((n, n)), np.zeros((n, n))
@@ -97,24 +103,68 @@ def test_stiff_force_jacobians_match_finite_differences(loaded):
     finally:
         plant._q, plant._qdot, plant._object_state, plant._object_rate = saved
         plant._evaluation = None
-    # what is left out (the normals turning, f_n times dn/dq; the friction moment about the
-    # pad centre) is of the order of the forces, not of the stiffnesses: 0.2 % here
-    assert np.abs(K - K_fd).max() < 2e-3 * np.abs(K_fd).max()
-    assert np.abs(D - D_fd).max() < 5e-3 * np.abs(D_fd).max()
+    return pad, K, D, K_fd, D_fd
+
+
+def test_stiff_force_jacobians_match_finite_differences_in_contact(loaded):
+    """Four contacts, tips 1, 2 holding with friction: each block against its own scale."""
+    plant, command = loaded
+    pad, K, D, K_fd, D_fd = _jacobians(plant, command)
+    assert all(pad.touching) and min(pad.normal_force) > 0.01
+    nv = plant.robot.nv
+    blocks = {"robot": np.s_[:nv, :nv], "robot-object": np.s_[:nv, nv:],
+              "object-robot": np.s_[nv:, :nv], "object": np.s_[nv:, nv:]}  # fmt: skip
+    # left out: the normals turning (f_n dn/dq), the friction moment about the pad centre
+    # (both of the order of the forces, not of the stiffnesses) and the force integral's
+    # step (k_I h = 0.08 against k_F = 0.5, between the touching tips of one finger pair)
+    tolerance = {"robot": 0.03, "robot-object": 2e-3, "object-robot": 2e-3, "object": 2e-3}
+    for name, block in blocks.items():
+        for ours, reference in ((K, K_fd), (D, D_fd)):
+            scale = np.abs(reference[block]).max()
+            assert np.abs(ours[block] - reference[block]).max() < tolerance[name] * scale, name
     assert np.abs(K_fd).max() > 1e4 and np.abs(D_fd).max() > 100  # stiff pads and friction
 
 
-def test_the_jacobians_follow_new_gains(loaded):
-    plant, _ = loaded
-    assert plant._stiff is not None
+def test_gain_jacobians_are_exact_without_contact(scenario, robot, one_finger):
+    """No pad touches, stage 2 on its references: K and D are stage 2's gains (k_P, finger
+    damping, the arm's computed torque) and the joint damping, to round-off."""
+    q_start, _ = one_finger
+    with BulletPlant(scenario, robot=robot, fixed_object=True) as plant:
+        qdot = np.linspace(-0.2, 0.2, robot.nv)
+        plant.reset(q_start, qdot)
+        command = Refs(q_start, qdot, np.zeros(4))  # no force demand: nothing pushes
+        pad, K, D, K_fd, D_fd = _jacobians(plant, command)
+        assert not any(pad.touching)
+        assert np.abs(K - K_fd).max() < 1e-6 * np.abs(K_fd).max()
+        assert np.abs(D - D_fd).max() < 1e-6 * np.abs(D_fd).max()
+        finger = plant.controller.finger_joints[0]
+        expected = plant.controller.gains.damping + plant._joint_damping[finger]
+        assert np.allclose(-np.diag(D)[finger], expected, rtol=1e-9)
+        assert np.abs(K[np.ix_(finger, finger)]).min() > 1.0  # k_P J^T J on the finger
+
+
+def test_the_jacobians_follow_new_gains(scenario, robot, one_finger, loaded):
+    q_start, _ = one_finger
+    with BulletPlant(scenario, robot=robot, fixed_object=True) as plant:
+        plant.reset(q_start)
+        command = Refs(q_start, np.zeros(robot.nv), np.zeros(4))
+        finger = plant.controller.finger_joints[0]
+        before = _jacobians(plant, command)[2]
+        plant.controller.gains = ForceGains(damping=0.5)
+        after = _jacobians(plant, command)[2]
+        change = np.diag(after - before)[finger]
+        assert np.allclose(change, -(0.5 - ForceGains().damping), rtol=1e-12)
+    plant, command = loaded  # in contact: the arm feedforward of the pads' force feedback
+    arm = plant.controller.arm_joints
     old = plant.controller.gains
     try:
-        plant.controller.gains = ForceGains(damping=0.5)
-        plant._stiff._follow_gains()
-        finger = plant.controller.finger_joints[0]
-        assert np.allclose(np.diag(plant._stiff._finger_damping)[finger], 0.5)
+        with_feedforward = _jacobians(plant, command)[1]
+        plant.controller.gains = replace(old, arm_force_feedforward=False)
+        without = _jacobians(plant, command)
     finally:
         plant.controller.gains = old
+    assert np.abs(with_feedforward[arm] - without[1][arm]).max() > 10.0
+    assert np.abs(without[1] - without[3]).max() < 0.03 * np.abs(without[3]).max()
 
 
 def test_one_step_per_tick_is_stable_only_implicit(scenario, robot, one_finger):
@@ -126,9 +176,11 @@ def test_one_step_per_tick_is_stable_only_implicit(scenario, robot, one_finger):
         for _ in range(100):
             plant.apply(command)
         assert abs(plant.measure().forces[0] - F_D) < 0.05 * F_D
-    with BulletPlant(
-        scenario, robot=robot, fixed_object=True, substeps=1, integration="explicit"
-    ) as plant:
+    with pytest.warns(UserWarning, match=r"explicit physics steps of 2 ms.*substeps to 8"):
+        plant = BulletPlant(
+            scenario, robot=robot, fixed_object=True, substeps=1, integration="explicit"
+        )
+    with plant:
         plant.reset(q_start)
         with pytest.raises(SimulationDiverged):
             for _ in range(100):
@@ -155,13 +207,24 @@ def test_implicit_converges_to_explicit_as_the_step_shrinks(scenario, robot, one
     assert np.abs(traces[0][-10:] - F_D).max() < 0.01 * F_D
 
 
-def test_pybullet_object_is_the_models_surface(loaded, scenario):
+@pytest.fixture(scope="module")
+def at_start(scenario):
+    """A plant at the controller's start, and the controller."""
+    scenario = scenario.for_plant("bullet")
+    controller = Controller.from_scenario(scenario)
+    plant = make_plant("bullet", scenario)
+    assert isinstance(plant, BulletPlant)
+    plant.reset(controller.state.q)
+    yield plant, controller
+    plant.close()
+
+
+def test_pybullet_object_is_the_models_surface(at_start):
     """Distances to PyBullet's object are the surface's (exact cylinders at the corners:
     PyBullet's default convex hulls bulge by up to 1 mm, and once let a finger link push
     the object)."""
-    plant, _ = loaded
+    plant, _ = at_start
     p, cid = plant._p, plant._cid
-    plant.reset(plant.measure().q)  # the object back at its start pose
     origin, yaw = plant.object_pose()
     assert yaw == 0.0  # the surface's frame is the world's, shifted to the origin
     probe = p.createCollisionShape(p.GEOM_SPHERE, radius=4e-3, physicsClientId=cid)
@@ -190,20 +253,18 @@ def test_pybullet_object_is_the_models_surface(loaded, scenario):
         p.removeBody(body, physicsClientId=cid)
 
 
-def test_pybullet_never_sees_a_finger_link_closer_than_the_model(loaded):
+def test_pybullet_never_sees_a_finger_link_closer_than_the_model(at_start):
     """PyBullet's finger-link distances to the object are coal's, or larger (Bullet rounds
     a cylinder's rim by its margin: up to 0.4 mm here), so a link the model keeps clear
     does not touch in PyBullet."""
-    plant, _ = loaded
+    plant, controller = at_start
     p, cid = plant._p, plant._cid
-    controller = Controller.from_scenario(plant.scenario)
     clearance = next(c for c in controller.stack.constraints if isinstance(c, ObjectClearance))
     state = controller.state
     links = {
         p.getJointInfo(plant._robot_id, j, physicsClientId=cid)[12].decode(): j
         for j in range(p.getNumJoints(plant._robot_id, physicsClientId=cid))
     }
-    plant.reset(state.q)  # the object at its start pose, the robot at the controller's start
     found = clearance.clearances(controller.grasp, state)
     assert len(found) == 8
     for item in found:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -136,8 +138,8 @@ def test_the_trust_region_bounds_an_unbalanceable_demand():
         f = planner.plan(points, normals, measured, nominal, HOLDING, active=active)
         assert np.all(np.abs(f[:2] - 2.0) <= delta + 1e-12)
         assert np.abs(f[:2] - 2.0).max() > delta - 1e-6  # it does use the region
-    wide = GraspForcePlanner(max_change=1e3).plan(points, normals, measured, nominal, HOLDING,
-                                                  active=active)  # fmt: skip
+    unbounded = GraspForcePlanner(max_change=math.inf)
+    wide = unbounded.plan(points, normals, measured, nominal, HOLDING, active=active)
     assert wide[:2].max() > 50.0  # what the trust region prevents
 
 
@@ -156,7 +158,8 @@ def test_no_holding_tip_and_bad_inputs():
         planner.plan(bad, NORMALS, np.zeros(4), nominal, HOLDING)
     with pytest.raises(InvalidInput):
         GraspForcePlanner(min_force=-1.0)
-    with pytest.raises(InvalidInput, match="max_change"):
-        GraspForcePlanner(max_change=0.0)
+    for bad_change in (0.0, -1.0, math.nan, True, "1"):
+        with pytest.raises(InvalidInput, match="max_change"):
+            GraspForcePlanner(max_change=bad_change)  # type: ignore[arg-type]
     with pytest.raises(InvalidInput):
         planner.plan(POINTS, NORMALS, np.zeros(3), nominal, HOLDING)

@@ -133,22 +133,27 @@ def test_make_plant_bullet_follows_the_scenario_and_the_grasp(scenario):
 
 def test_bullet_exchange_start_with_the_planner(scenario):
     """A short exchange on PyBullet: the planner sets tips 1, 2 from the sensed forces."""
+    scenario = scenario.for_plant("bullet")
     controller = Controller.from_scenario(scenario)
     options = bullet_options(scenario)
     options["grasp_force_planner"] = GraspForcePlanner()
     with BulletPlant(scenario, **options) as plant:
         plant.reset(controller.state.q)
-        record = simulate(scenario, controller, plant, 0.06, progress=False)
-        assert "error" not in record.meta and len(record) == 30
+        planned: list[np.ndarray] = []
+        record = simulate(
+            scenario, controller, plant, 0.06, progress=False,
+            on_record=lambda row: planned.append(plant.planned_forces.copy()),
+        )  # fmt: skip
+        assert "error" not in record.meta and len(record) == 6
         assert record.meta["plant"] == "bullet"
         # tips 1, 2 hold, 3, 4 touch: the planned forces differ from the command's only
         # on the holding tips, and stay above f_min
         assert record["contact_active"][-1].all()
         planner = plant.planner
         assert planner is not None
-        nominal = record["force_ref"][-1][:2]
-        assert np.all(plant.planned_forces[:2] >= planner.min_force)
-        assert np.all(np.abs(plant.planned_forces[:2] - nominal) <= planner.max_change)
+        assert np.all(np.array(planned)[:, :2] >= planner.min_force)
+        # tip 4 starts pressed in: the planner uses its trust region on the first tick
+        assert np.abs(planned[0][:2] - record["force_ref"][0][:2]).max() > 0.4
         assert np.allclose(plant.planned_forces[2:], record["force_ref"][-1][2:])
         # the sensed forces are the plant's, not the references
         assert not np.allclose(record["force"], record["force_ref"])
@@ -264,7 +269,11 @@ def test_bullet_exchange_with_the_grasp_force_planner(scenario):
         )  # fmt: skip
     assert "error" not in record.meta
     assert record["contact_active"][-1].tolist() == [False, False, True, True]
-    change = np.abs(np.array(planned) - record["force_ref"])
-    assert change.max() <= GraspForcePlanner().max_change + 1e-9
+    demand = np.array(planned)
+    assert np.abs(demand - record["force_ref"]).max() > 0.4  # the planner changes forces
+    # and stage 2 follows its demands (measured: 0.012 N RMS)
+    four = record["contact_active"].all(axis=1) & (record["t"] > 0.2)
+    error = record["force"][four, :2] - demand[four, :2]
+    assert np.sqrt(np.mean(error**2, axis=0)).max() < 0.05
     distance, yaw = object_motion(record["object_pose"])
     assert distance < 2e-3 and yaw < 0.02  # measured: 0.8 mm, 0.009 rad

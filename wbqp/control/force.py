@@ -19,10 +19,12 @@ clamped (anti-windup).
 The damping acts on the velocity error (the paper writes ``- k_d qdot_i``: the same while
 the reference is at rest, as in every holding phase; on the error it does not brake the
 fingers when the reference moves). It damps the slow mode of the object held between two
-soft-position fingertips (measured on PyBullet: yaw swings of 0.01 rad at ~3 Hz after the
-hand-over with ``k_d = 0.01``, none with 0.045-0.08). The torques are applied explicitly once
-per physics step ``h``: keep ``k_d h / I`` below about 1 for the lightest finger link of
-inertia ``I`` (at ``h = 0.25`` ms, ``k_d = 0.1`` already destabilises the planar fingers).
+soft-position fingertips (measured on PyBullet, 2 ms implicit steps: with ``k_d = 0.01`` the
+force RMS of the holding tips is 0.2 N and the object moves 1.5 mm, with 0.06 0.006 N and
+0.22 mm, with 0.2 0.005 N and 0.4 mm). Held explicitly over a physics step ``h``, the damping
+needs ``k_d h / I`` below about 1 for the lightest finger link of inertia ``I`` (at
+``h = 0.25`` ms, ``k_d = 0.1`` already destabilises the planar fingers); the PyBullet plant's
+implicit steps (:mod:`wbqp.plants.implicit`) take it at the step's end instead.
 
 By default (``ForceGains.internal_integral``) the integral accumulates only the *internal*
 part of the force errors of the touching tips (not in the paper). On a free object the net
@@ -278,9 +280,10 @@ class ParallelForceController:
 
 
 class _TickLaw:
-    """Eq. 13 with one tick's references: what stays fixed over a plant's substeps.
+    """Eq. 13 with one step's references: what stays fixed while the law is evaluated.
 
-    Built by ``ParallelForceController._law``. The references, desired forces, gains and
+    Built by ``ParallelForceController._law`` (the PyBullet plant builds one per physics
+    step, on ``q_d`` interpolated along the tick). The references, desired forces, gains and
     the fingertip positions at ``q_d`` are read once; each call evaluates the law at a
     measured state and advances the controller's integrals. The force law (per tip) and the
     arm's motion error run on Python floats (a numpy operation on N = 4 values costs as much
@@ -445,7 +448,7 @@ class GraspForcePlanner:
     forces of the other tips, each call solves
 
     ``min_f |W_h f + w_o|^2 + lambda |f - f_nominal|^2``
-    ``s.t.   max(f_min, f_nominal - delta) <= f <= f_nominal + delta``
+    ``s.t.   l <= f <= max(l, f_nominal + delta)``,  ``l = max(f_min, f_nominal - delta)``
 
     with ProxSuite's dense ProxQP (box constraints): one QP object, rebuilt only when the
     number of holding tips changes, warm-started from the previous solution. Then
@@ -462,11 +465,11 @@ class GraspForcePlanner:
 
     Args:
         min_force: ``f_min`` (N), lower bound of every holding tip's normal force.
-        max_change: ``delta`` (N), largest change of a holding tip's force from its
-            nominal one, ``> 0``.
         regularization: ``lambda`` (dimensionless, on the wrench rows' scale).
         moment_scale: ``s`` (m), scale of the moment row.
         refinements: Proximal passes after the first solve.
+        max_change: ``delta`` (N), largest change of a holding tip's force from its
+            nominal one, ``> 0`` (``math.inf``: no trust region).
 
     Raises:
         InvalidInput: for a negative or non-finite parameter, or a non-positive scale or
@@ -476,13 +479,17 @@ class GraspForcePlanner:
     def __init__(
         self,
         min_force: float = 0.1,
-        max_change: float = 0.5,
         regularization: float = 1e-6,
         moment_scale: float = 0.05,
         refinements: int = 1,
+        *,
+        max_change: float = 0.5,
     ):
         self.min_force = as_scalar("min_force", min_force, nonnegative=True)
-        self.max_change = as_scalar("max_change", max_change, positive=True)
+        number = isinstance(max_change, int | float) and not isinstance(max_change, bool)
+        if not (number and max_change > 0.0):  # inf: unbounded
+            raise InvalidInput(f"max_change must be a number > 0 (inf: none), got {max_change!r}")
+        self.max_change = float(max_change)
         self.regularization = as_scalar("regularization", regularization, positive=True)
         self.moment_scale = as_scalar("moment_scale", moment_scale, positive=True)
         if isinstance(refinements, bool) or not isinstance(refinements, int) or refinements < 0:
@@ -576,7 +583,7 @@ class GraspForcePlanner:
         H = 2.0 * (W_h.T @ W_h + lam * np.eye(k))
         target = f_nom[hold]
         lower = np.maximum(self.min_force, target - self.max_change)
-        upper = np.maximum(target + self.max_change, lower)
+        upper = np.minimum(np.maximum(target + self.max_change, lower), 1e20)  # ProxQP: finite
         iterations = 0
         for _ in range(1 + self.refinements):
             x = self._solve(H, 2.0 * (W_h.T @ w_o - lam * target), lower, upper)

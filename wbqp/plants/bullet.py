@@ -42,6 +42,7 @@ from __future__ import annotations
 import math
 import os
 import tempfile
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -56,6 +57,7 @@ from ..control.force import ForceGains, GraspForcePlanner, ParallelForceControll
 from ..errors import InvalidInput, ModelFileError, SimulationDiverged, UnknownPlant
 from ..model.robot import Robot
 from ..model.surfaces import RoundedRectangle, Surface
+from ..scenario import OPTIONAL_SCHEMA
 from .implicit import StiffForceJacobians, implicit_torques
 from .kinematic import KinematicPlant, Measurement
 
@@ -64,8 +66,11 @@ __all__ = ["PLANTS", "BulletPlant", "PadContact", "PadModel", "bullet_options", 
 PLANTS = ("kinematic", "bullet")
 """The plant names :func:`make_plant` knows."""
 
-INTEGRATIONS = ("implicit", "explicit")
-"""How :class:`BulletPlant` steps its stiff forces."""
+INTEGRATIONS: tuple[str, ...] = OPTIONAL_SCHEMA["bullet"]["integration"][0]
+"""How :class:`BulletPlant` steps its stiff forces (``[bullet] integration``)."""
+
+EXPLICIT_STEP_LIMIT = 2.5e-4
+"""s: the longest explicit physics step the stiff pads and finger damping tolerate."""
 
 _GRAVITY = (0.0, 0.0, -9.81)
 _CHAIN_MASS = 1e-4  # kg, each of the two massless-in-spirit links of the planar chain
@@ -150,6 +155,8 @@ class PadContact:
 def bullet_options(scenario: Any) -> dict[str, Any]:
     """Keyword arguments of :class:`BulletPlant` from a scenario's optional sections.
 
+    ``substeps`` divides the stage-1 tick of ``scenario.for_plant("bullet")`` (what
+    :func:`make_plant` builds for); with another scenario's ``dt`` the physics step differs.
     ``[force_control]`` gives the stage-2 :class:`~wbqp.control.force.ForceGains`,
     ``[bullet]`` the substeps, friction (``friction_holding`` for tips 1, 2 that hold at the
     start, ``friction_sliding`` for the others; :meth:`BulletPlant.sync` switches them with
@@ -157,8 +164,6 @@ def bullet_options(scenario: Any) -> dict[str, Any]:
     :class:`~wbqp.control.force.GraspForcePlanner` runs. Missing keys take the defaults of
     :data:`wbqp.scenario.OPTIONAL_SCHEMA` (also for a scenario built by hand without them).
     """
-    from ..scenario import OPTIONAL_SCHEMA
-
     data = getattr(scenario, "data", scenario)
 
     def section(name: str) -> dict[str, Any]:
@@ -286,6 +291,13 @@ class BulletPlant:
         """Stage 1's period, one :meth:`apply` (s): the scenario's ``dt``."""
         self.time_step = self.dt / self.substeps
         """Physics and stage-2 step (s)."""
+        if self.integration == "explicit" and self.time_step > EXPLICIT_STEP_LIMIT * (1 + 1e-9):
+            warnings.warn(
+                f"explicit physics steps of {self.time_step * 1e3:g} ms: the stiff pads and "
+                f"finger damping need <= {EXPLICIT_STEP_LIMIT * 1e3:g} ms (raise substeps to "
+                f"{math.ceil(self.dt / EXPLICIT_STEP_LIMIT - 1e-9)}, or integrate implicitly)",
+                stacklevel=2,
+            )
         pads = scenario["pads"]
         self.pads = PadModel(
             as_scalar("pads.rest_length", pads["rest_length"], positive=True),
@@ -419,14 +431,12 @@ class BulletPlant:
             if n_chain
             else np.zeros((0, 0))
         )
+        # the URDF's joint damping, which PyBullet applies itself (-d qdot in each step)
+        self._joint_damping = np.array(
+            [p.getJointInfo(self._robot_id, j, physicsClientId=cid)[6] for j in self._joints]
+        )
         self._stiff = (
-            StiffForceJacobians(
-                self.controller,
-                self.pads.stiffness,
-                self.pads.damping,
-                self.pads.friction_velocity,
-                n_chain,
-            )
+            StiffForceJacobians(self.controller, n_chain, self._joint_damping)
             if self.integration == "implicit"
             else None
         )
@@ -545,7 +555,11 @@ class BulletPlant:
 
     @property
     def torques(self) -> FloatArray:
-        """Stage-2 motor torques of the last substep (nv,) (N m), pad forces excluded."""
+        """Stage-2 motor torques of the last substep (nv,) (N m), eq. 13 as evaluated.
+
+        Excluded: the pad forces and the implicit step's correction, which the plant adds
+        before handing the torques to PyBullet.
+        """
         return self._tau.copy()
 
     def object_pose(self) -> tuple[FloatArray, float]:
@@ -681,15 +695,17 @@ class BulletPlant:
         K, D = stiff(
             mass[:nv, :nv],
             evaluation.tips.jacobians,
+            self.pads,
             pad.normal,
             pad.normal_force,
-            self.pads.friction,
             pad.relative_velocity,
             pad.offset,
+            pad.gap,
             desired_forces > 0.0,
         )
-        bias = self._bias
+        bias = self._bias  # c(q, v) and the joint damping: what PyBullet adds to the torques
         bias[:nv] = pin.nonLinearEffects(model, data, self._q, self._qdot)
+        bias[:nv] += self._joint_damping * self._qdot
         n_chain = stiff.object_dofs
         velocity = np.concatenate([self._qdot, self._object_rate[:n_chain]])
         forces = np.concatenate([robot_force, object_force[:n_chain]])

@@ -4,8 +4,8 @@ PyBullet integrates a torque-controlled multibody with semi-implicit Euler,
 ``M (v+ - v) = h (tau - c(q, v))``, ``q+ = q + h v+``, and the torques it is given are held
 over the step. The forces this plant applies itself are stiff: the pads (``k = 5e4`` N/m on
 fingertips of a few grams), their regularised friction (``mu f_n / v_eps`` N s/m), stage 2's
-force feedback (``k_F`` times the pad) and its finger damping (``k_d`` on joints of
-``1e-6`` kg m^2). Taken explicitly they need steps of 0.25 ms or less.
+force feedback (``k_F`` times the pad) and its finger damping (``k_d``; the mass matrix's
+smallest eigenvalue is 4e-5 kg m^2). Taken explicitly they need steps of 0.25 ms or less.
 
 A linearly implicit (backward) Euler step evaluates those forces at the end of the step,
 ``F(q + h v+, v+) ~ F + K h v+ + D (v+ - v)`` with ``K = dF/dq``, ``D = dF/dv``:
@@ -14,28 +14,51 @@ A linearly implicit (backward) Euler step evaluates those forces at the end of t
 
 which is stable for any step on a passive spring-damper. Giving PyBullet the torques
 ``tau + h K (v + dv) + D dv`` makes its explicit step this implicit one (the same URDF gives
-PyBullet and Pinocchio the same ``M`` and ``c``): :func:`implicit_torques`.
+PyBullet and Pinocchio the same ``M`` and ``c``; ``c`` includes the URDF's joint damping,
+which PyBullet applies itself): :func:`implicit_torques`.
 
 :class:`StiffForceJacobians` builds ``K`` and ``D`` of the plant's forces over the robot's
 and the object chain's velocities: pads along the contact normal (``-k n n^T``,
-``-d n n^T`` on the relative motion of fingertip and object), the friction's viscous part,
-stage 2's ``k_F`` feedback of the sensed force, its ``k_P`` fingertip stiffness, finger
-damping and the arm's computed-torque gains. Omitted, as they are not stiff: the turning
-of the contact normal with the motion (terms ``f_n dn/dq``), gravity's and the friction
-magnitude's dependence on the configuration, and the force integral's step.
+``-d n n^T`` on the relative motion of fingertip and object), the friction (its viscous
+part, and its magnitude following the normal force), stage 2's ``k_F`` feedback of the
+sensed force, its ``k_P`` fingertip stiffness, finger damping, the arm's computed-torque
+gains and the URDF's joint damping. Omitted, as they are not stiff: the turning of the
+contact normal with the motion (terms ``f_n dn/dq``), gravity's dependence on the
+configuration, and the force integral's step (``k_I h``, a sixth of ``k_F``).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Protocol
 
 import numpy as np
 
 from .._validate import FloatArray
 from ..control.force import ParallelForceController
 
-__all__ = ["StiffForceJacobians", "implicit_torques"]
+__all__ = ["PadParameters", "StiffForceJacobians", "implicit_torques"]
+
+
+class PadParameters(Protocol):
+    """What the Jacobians read of the pad model (:class:`~wbqp.plants.bullet.PadModel`)."""
+
+    @property
+    def stiffness(self) -> float:
+        """``k`` (N/m)."""
+
+    @property
+    def damping(self) -> float:
+        """``d`` (N s/m)."""
+
+    @property
+    def friction(self) -> Sequence[float]:
+        """Coulomb coefficients, one per fingertip."""
+
+    @property
+    def friction_velocity(self) -> float:
+        """``v_eps`` of the friction's ``tanh`` (m/s)."""
 
 
 def implicit_torques(
@@ -79,27 +102,22 @@ class StiffForceJacobians:
 
     Args:
         controller: Stage 2 (its gains, finger and arm columns).
-        stiffness: Pad stiffness ``k`` (N/m).
-        damping: Pad damping ``d`` (N s/m).
-        friction_velocity: ``v_eps`` of the friction's ``tanh`` (m/s).
         object_dofs: 3 for the planar object chain, 0 for a fixed object.
+        joint_damping: The robot's joint damping (nv,) (N m s/rad) that the simulator
+            applies itself (the URDF's ``<dynamics damping>``); default none.
     """
 
     def __init__(
         self,
         controller: ParallelForceController,
-        stiffness: float,
-        damping: float,
-        friction_velocity: float,
         object_dofs: int,
+        joint_damping: FloatArray | None = None,
     ):
         self.controller = controller
-        self.pad_stiffness = float(stiffness)
-        self.pad_damping = float(damping)
-        self.friction_velocity = float(friction_velocity)
         nv = controller.robot.nv
         self.object_dofs = int(object_dofs)
         self.size = nv + self.object_dofs
+        self.joint_damping = np.zeros(nv) if joint_damping is None else np.array(joint_damping)
         self._finger_masks = controller._finger_mask  # (N, nv): tip k's finger joints
         self._finger_rows = controller._finger_rows  # (3N, nv): the same per row x, y, z
         self._arm_columns = np.zeros(nv)
@@ -122,11 +140,12 @@ class StiffForceJacobians:
         self,
         mass: FloatArray,
         jacobians: FloatArray,
+        pads: PadParameters,
         normals: Sequence[Sequence[float]],
         normal_forces: Sequence[float],
-        friction: Sequence[float],
         relative_velocities: Sequence[Sequence[float]],
         offsets: Sequence[Sequence[float]],
+        gaps: Sequence[float],
         force_controlled: np.ndarray,
     ) -> tuple[FloatArray, FloatArray]:
         """``(K, D)``, each (n, n), at one state.
@@ -134,12 +153,13 @@ class StiffForceJacobians:
         Args:
             mass: The robot's joint-space mass matrix (nv, nv), for the arm's gains.
             jacobians: Fingertip twist Jacobians (N, 6, nv) (linear rows used).
+            pads: The pad model: stiffness, damping, friction coefficients (N,), ``v_eps``.
             normals: Outward unit contact normals (N, 3).
             normal_forces: Pad normal forces ``f_n`` (N,); a pad with ``f_n <= 0`` is off.
-            friction: Coulomb coefficients (N,).
             relative_velocities: Fingertip velocity minus the object's material velocity at
                 the pad centre (N, 3).
             offsets: Pad centre minus the object origin (N, 3).
+            gaps: Pad centre to the surface (N,): the friction acts at the surface point.
             force_controlled: Tips whose stage-2 law feeds back the sensed force (N,) bool.
         """
         self._follow_gains()
@@ -160,46 +180,98 @@ class StiffForceJacobians:
         feedback = gains.force * (on & force_controlled)
         left[:, :nv] += (feedback[:, None] * self._push_masks) * u[:, :nv]
         normal_part = left.T @ u
-        K = normal_part * -self.pad_stiffness
-        D = normal_part * -self.pad_damping
+        K = normal_part * -pads.stiffness
+        D = normal_part * -pads.damping
         terms = [
-            self._friction_terms(mu * f_n, r, n_k)
-            for mu, f_n, r, n_k in zip(friction, normal_forces, relative_velocities, normals)
+            self._friction_terms(mu, f_n, r, n_k, pads.friction_velocity)
+            for mu, f_n, r, n_k in zip(pads.friction, normal_forces, relative_velocities, normals)
         ]
-        if any(a > 0.0 for a, _, _ in terms):
-            # D -= sum_k A_k^T (a_k P_k + b_k t_k t_k^T) A_k, P_k A_k = A_k - n_k u_k^T
-            across = np.array([a for a, _, _ in terms])
-            along = np.array([b for _, b, _ in terms])
-            t = np.einsum("kij,ki->kj", A, np.array([d for _, _, d in terms]))
-            rows = A.reshape(3 * n_tips, n)
+        if any(a > 0.0 for a, _, _, _ in terms):
+            # the viscous part: D -= sum_k A_k^T (a_k P_k + b_k t_k t_k^T) A_k, with
+            # P_k A_k = A_k - n_k u_k^T; the magnitude mu f_n tanh(s / v_eps) follows f_n:
+            # K, D += (k, d) sum_k c_k (A_k^T t_k) u_k^T
+            across = np.array([a for a, _, _, _ in terms])
+            along = np.array([b for _, b, _, _ in terms])
+            magnitude = np.array([c for _, _, c, _ in terms])
+            direction = np.array([d for _, _, _, d in terms])
+            t = np.einsum("kij,ki->kj", A, direction)
+            # the friction is measured at the pad centre (A) and acts at the surface point,
+            # gap along -n from it, on both bodies (applied)
+            applied = self._at_surface(A, jacobians, offsets, normals, gaps)
+            t_applied = np.einsum("kij,ki->kj", applied, direction)
+            u_applied = np.einsum("kij,ki->kj", applied, np.asarray(normals, dtype=float))
             weighted = np.concatenate(
-                [rows * np.repeat(across, 3)[:, None], u * -across[:, None], t * along[:, None]]
+                [
+                    applied.reshape(3 * n_tips, n) * np.repeat(across, 3)[:, None],
+                    u_applied * -across[:, None],
+                    t_applied * along[:, None],
+                ]
             )
-            D -= weighted.T @ np.concatenate([rows, u, t])
+            D -= weighted.T @ np.concatenate([A.reshape(3 * n_tips, n), u, t])
+            follows = (t_applied * magnitude[:, None]).T @ u
+            K += pads.stiffness * follows
+            D += pads.damping * follows
         J_rows = J.reshape(3 * n_tips, nv)
         arm_mass = mass * self._arm_pairs
         K[:nv, :nv] -= gains.position * ((J_rows * self._finger_rows).T @ J_rows) + (
             gains.arm_stiffness * arm_mass
         )
         D[:nv, :nv] -= self._finger_damping + gains.arm_damping * arm_mass
+        D[range(nv), range(nv)] -= self.joint_damping
         return K, D
 
-    def _friction_terms(
-        self, scale: float, velocity: Sequence[float], normal: Sequence[float]
-    ) -> tuple[float, float, tuple[float, float, float]]:
-        """``a, b, t`` with ``-d f_t / d v_rel = a P + b t t^T`` at fixed ``f_n``.
+    def _at_surface(
+        self,
+        A: FloatArray,
+        jacobians: FloatArray,
+        offsets: Sequence[Sequence[float]],
+        normals: Sequence[Sequence[float]],
+        gaps: Sequence[float],
+    ) -> FloatArray:
+        """:math:`A` for the surface points (pad centre + ``a``, ``a = -gap n``), (N, 3, n).
 
-        For ``f_t = -scale tanh(s / v_eps) v_t / s``: ``P = I - n n^T``, ``v_t = P v_rel``,
-        ``s = |v_t|``, ``t`` the unit slip direction; ``a = b = 0`` without friction.
+        The fingertip's point: ``J_p - [a]x J_w``; the object's: its planar chain's
+        columns at the shifted offset.
         """
+        nv = self.controller.robot.nv
+        a = -np.asarray(gaps, dtype=float)[:, None] * np.asarray(normals, dtype=float)
+        J_w = jacobians[:, 3:, :]
+        out = A.copy()
+        # [a]x J_w, row by row: (a x w) for each column's angular velocity w
+        out[:, 0, :nv] -= a[:, 1, None] * J_w[:, 2] - a[:, 2, None] * J_w[:, 1]
+        out[:, 1, :nv] -= a[:, 2, None] * J_w[:, 0] - a[:, 0, None] * J_w[:, 2]
+        out[:, 2, :nv] -= a[:, 0, None] * J_w[:, 1] - a[:, 1, None] * J_w[:, 0]
+        if self.object_dofs:
+            surface = np.asarray(offsets, dtype=float) + a
+            out[:, 0, nv + 2] = surface[:, 1]
+            out[:, 1, nv + 2] = -surface[:, 0]
+        return out
+
+    @staticmethod
+    def _friction_terms(
+        mu: float,
+        normal_force: float,
+        velocity: Sequence[float],
+        normal: Sequence[float],
+        v_eps: float,
+    ) -> tuple[float, float, float, tuple[float, float, float]]:
+        """``a, b, c, t`` of the friction ``f_t = -mu f_n tanh(s / v_eps) v_t / s``.
+
+        ``-d f_t / d v_rel = a P + b t t^T`` at fixed ``f_n`` (``P = I - n n^T``,
+        ``v_t = P v_rel``, ``s = |v_t|``, ``t`` the unit slip direction) and
+        ``d f_t / d f_n = -c t`` with ``c = mu tanh(s / v_eps)``; all zero without friction
+        or normal force.
+        """
+        scale = mu * normal_force
         if scale <= 0.0:
-            return 0.0, 0.0, (0.0, 0.0, 0.0)
-        (vx, vy, vz), (nx, ny, nz), v_eps = velocity, normal, self.friction_velocity
+            return 0.0, 0.0, 0.0, (0.0, 0.0, 0.0)
+        (vx, vy, vz), (nx, ny, nz) = velocity, normal
         rate = vx * nx + vy * ny + vz * nz
         tx, ty, tz = vx - rate * nx, vy - rate * ny, vz - rate * nz
         s = math.sqrt(tx * tx + ty * ty + tz * tz)
         if s < 1e-9 * v_eps:
-            return scale / v_eps, 0.0, (0.0, 0.0, 0.0)
-        across = scale * math.tanh(s / v_eps) / s
+            return scale / v_eps, 0.0, 0.0, (0.0, 0.0, 0.0)
+        ratio = math.tanh(s / v_eps)
+        across = scale * ratio / s
         slope = scale / (v_eps * math.cosh(s / v_eps) ** 2)
-        return across, slope - across, (tx / s, ty / s, tz / s)
+        return across, slope - across, mu * ratio, (tx / s, ty / s, tz / s)
