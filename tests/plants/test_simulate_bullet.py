@@ -198,9 +198,9 @@ def test_bullet_exchange_acceptance(scenario, solver):
     assert (record["force"][-1, 2:] > 1.0).all()
     four = active.all(axis=1) & (record["t"] > 0.2)
     error = record["force"][four, :2] - record["force_ref"][four, :2]
-    assert np.sqrt(np.mean(error**2, axis=0)).max() <= 0.1  # measured: 0.006 N
+    assert np.sqrt(np.mean(error**2, axis=0)).max() <= 0.1  # measured: 0.0035 N
     distance, yaw = object_motion(record["object_pose"])
-    assert distance < 2e-3 and yaw < 0.02  # measured: 0.2-0.3 mm, 0.002 rad
+    assert distance < 2e-3 and yaw < 0.02  # measured: 0.19-0.26 mm, 0.0017 rad
 
 
 # ------------------------------------------------------------------------- stage-1 rate
@@ -276,4 +276,4 @@ def test_bullet_exchange_with_the_grasp_force_planner(scenario):
     error = record["force"][four, :2] - demand[four, :2]
     assert np.sqrt(np.mean(error**2, axis=0)).max() < 0.05
     distance, yaw = object_motion(record["object_pose"])
-    assert distance < 2e-3 and yaw < 0.02  # measured: 0.8 mm, 0.009 rad
+    assert distance < 2e-3 and yaw < 0.02  # measured: 1.06 mm, 0.0077 rad
