@@ -77,7 +77,8 @@ def simulate(
         scenario: The :class:`~wbqp.scenario.Scenario` (for the record's metadata), or None.
         controller: A reset :class:`Controller`.
         plant: The plant (e.g. :class:`~wbqp.plants.KinematicPlant`).
-        duration: Simulated time (s); default: the scenario's duration.
+        duration: Simulated time (s); default: the scenario's duration. Rounded up to
+            whole ticks (``meta["duration"]`` is the time run).
         on_tick: Extra callback ``(t, controller)`` before each tick.
         progress: Show a progress bar (default: when stderr is a terminal).
         on_record: Callback with each tick's finished record row (a dict of the record's
@@ -100,7 +101,8 @@ def simulate(
             f"the {plant.name} plant's tick is {tick * 1e3:g} ms, the controller's dt "
             f"{controller.dt * 1e3:g} ms: build both from scenario.for_plant({plant.name!r})"
         )
-    ticks = round(duration / controller.dt)
+    ticks = max(1, math.ceil(duration / controller.dt - 1e-9))  # whole ticks, none cut short
+    duration = ticks * controller.dt
     observer = Observer(controller)
     meta = {
         "scenario": getattr(scenario, "name", None),

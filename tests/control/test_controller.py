@@ -123,6 +123,16 @@ def test_simulate_records_every_tick(planar_robot):
     assert np.all(np.isnan(record["pose_error"][:, 2:]))  # inactive contacts
 
 
+def test_simulate_runs_whole_ticks_at_least_the_duration(planar_robot):
+    grasp = case_grasp(planar_robot)
+    ctrl = Controller(grasp, TaskStack([ObjectPoseTask(50.0)]))
+    ctrl.reset(case_start_configuration(), forces=FORCES)
+    plant = KinematicPlant(case_start_configuration(), 4)
+    record = simulate(None, ctrl, plant, duration=0.005, progress=False)  # 2.5 ticks
+    assert len(record) == 3 and record["t"][-1] == pytest.approx(0.006)
+    assert record.meta["duration"] == pytest.approx(0.006)
+
+
 def test_contact_change_keeps_pose_error_continuous(planar_robot):
     grasp = case_grasp(planar_robot, holding=("tip_1", "tip_2"), sliding=("tip_3", "tip_4"))
     stack = TaskStack([ObjectPoseTask(50.0), ForceResidualTask(), MomentResidualTask()])
