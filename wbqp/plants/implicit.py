@@ -35,7 +35,7 @@ from typing import Protocol
 
 import numpy as np
 
-from .._validate import FloatArray
+from .._validate import FloatArray, as_vector
 from ..control.force import ParallelForceController
 
 __all__ = ["PadParameters", "StiffForceJacobians", "implicit_torques"]
@@ -98,7 +98,9 @@ class StiffForceJacobians:
     """``K = dF/dq`` and ``D = dF/dv`` of the plant's stiff forces (see the module).
 
     Coordinates: the robot's ``nv`` velocities, then the object chain's (x, y, yaw) if the
-    object is free. ``F`` is stage 2's torques plus the pads' generalized forces.
+    object is free. ``F`` is stage 2's torques, the pads' generalized forces and the joint
+    damping ``-d qdot`` the simulator applies (eq. 13 and the pad model of
+    :mod:`wbqp.plants.bullet`; MATH.md section 6).
 
     Args:
         controller: Stage 2 (its gains, finger and arm columns).
@@ -117,7 +119,11 @@ class StiffForceJacobians:
         nv = controller.robot.nv
         self.object_dofs = int(object_dofs)
         self.size = nv + self.object_dofs
-        self.joint_damping = np.zeros(nv) if joint_damping is None else np.array(joint_damping)
+        self.joint_damping = (
+            np.zeros(nv)
+            if joint_damping is None
+            else as_vector("joint_damping", joint_damping, nv).copy()
+        )
         self._finger_masks = controller._finger_mask  # (N, nv): tip k's finger joints
         self._finger_rows = controller._finger_rows  # (3N, nv): the same per row x, y, z
         self._arm_columns = np.zeros(nv)
