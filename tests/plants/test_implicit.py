@@ -34,14 +34,20 @@ def test_implicit_torques_make_the_explicit_step_backward_euler():
     assert np.abs(backward).max() < 1e-12 * np.abs(F).max() / h
 
 
-@pytest.fixture(scope="module")
-def loaded(scenario):
-    """A plant 0.4 s into the exchange: four contacts, tips 1, 2 holding with friction."""
+def _exchange_start(scenario):
+    """The exchange's bullet scenario, its controller, and a plant at the controller's start."""
     scenario = scenario.for_plant("bullet")
     controller = Controller.from_scenario(scenario)
     plant = make_plant("bullet", scenario)
     assert isinstance(plant, BulletPlant)
     plant.reset(controller.state.q)
+    return scenario, controller, plant
+
+
+@pytest.fixture(scope="module")
+def loaded(scenario):
+    """A plant 0.4 s into the exchange: four contacts, tips 1, 2 holding with friction."""
+    scenario, controller, plant = _exchange_start(scenario)
     simulate(scenario, controller, plant, 0.4, progress=False)
     command = controller.step()
     yield plant, command
@@ -210,11 +216,7 @@ def test_implicit_converges_to_explicit_as_the_step_shrinks(scenario, robot, one
 @pytest.fixture(scope="module")
 def at_start(scenario):
     """A plant at the controller's start, and the controller."""
-    scenario = scenario.for_plant("bullet")
-    controller = Controller.from_scenario(scenario)
-    plant = make_plant("bullet", scenario)
-    assert isinstance(plant, BulletPlant)
-    plant.reset(controller.state.q)
+    _, controller, plant = _exchange_start(scenario)
     yield plant, controller
     plant.close()
 

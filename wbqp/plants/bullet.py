@@ -426,11 +426,6 @@ class BulletPlant:
         ]
         _disable_motors_and_damping(p, cid, self._object_id, self._object_joints)
         n_chain = len(self._object_joints)
-        self._object_mass_matrix = (
-            np.array(p.calculateMassMatrix(self._object_id, [0.0] * n_chain, physicsClientId=cid))
-            if n_chain
-            else np.zeros((0, 0))
-        )
         # the URDF's joint damping, which PyBullet applies itself (-d qdot in each step)
         self._joint_damping = np.array(
             [p.getJointInfo(self._robot_id, j, physicsClientId=cid)[6] for j in self._joints]
@@ -442,7 +437,11 @@ class BulletPlant:
         )
         nv = self.robot.nv
         self._mass = np.zeros((nv + n_chain, nv + n_chain))  # robot, object chain: no coupling
-        self._mass[nv:, nv:] = self._object_mass_matrix
+        if n_chain:  # constant: the body's centre of mass is on the yaw axis
+            chain = [0.0] * n_chain
+            self._mass[nv:, nv:] = p.calculateMassMatrix(
+                self._object_id, chain, physicsClientId=cid
+            )
         self._bias = np.zeros(nv + n_chain)  # c(q, v); the planar chain's is zero
         self._lower = np.tri(nv, k=-1, dtype=bool)
         # The pads are ours: no PyBullet contact between a pad sphere and the object.
