@@ -23,6 +23,8 @@ _LAZY = {
     "simulate": "wbqp.simulation",
     "Record": "wbqp.record",
     "plot_paper_figures": "wbqp.plots",
+    "solve_ik": "wbqp.ik",
+    "IKSolver": "wbqp.ik",
 }
 _SUBPACKAGES = ("model", "tasks", "constraints", "hierarchy", "control", "plants")
 

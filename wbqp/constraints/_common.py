@@ -138,7 +138,7 @@ def robot_geometries(robot: Robot, capsules: bool = False) -> list[LinkGeometry]
             shape = coal.Capsule(float(shape.radius), 2.0 * float(shape.halfLength))
         finger = None
         if joint > 0:
-            v = int(robot.model.joints[joint].idx_v)
+            v = int(robot._v_of_model[int(robot.model.joints[joint].idx_v)])
             finger = next((tip for tip, joints in fingers.items() if v in joints), None)
         out.append(
             LinkGeometry(
@@ -187,7 +187,7 @@ def point_jacobian(robot: Robot, geometry: LinkGeometry, point: FloatArray) -> F
     """
     J = pin.getJointJacobian(robot.model, robot.data, geometry.joint, pin.LOCAL_WORLD_ALIGNED)
     r = point - robot.data.oMi[geometry.joint].translation
-    return np.asarray(J[:3] - skew3(r) @ J[3:], dtype=float)
+    return robot.actuated_columns(np.asarray(J[:3] - skew3(r) @ J[3:], dtype=float))
 
 
 def directional_point_gradient(
@@ -196,7 +196,8 @@ def directional_point_gradient(
     """``direction^T J_p(w)`` (nv,) without forming ``J_p``: ``n^T J_v + (r x n)^T J_omega``."""
     J = pin.getJointJacobian(robot.model, robot.data, geometry.joint, pin.LOCAL_WORLD_ALIGNED)
     r = point - robot.data.oMi[geometry.joint].translation
-    return np.asarray(direction @ J[:3] + cross3(r, direction) @ J[3:], dtype=float)
+    row = np.asarray(direction @ J[:3] + cross3(r, direction) @ J[3:], dtype=float)
+    return robot.actuated_columns(row[None, :])[0]
 
 
 def directional_point_gradients(
@@ -213,7 +214,9 @@ def directional_point_gradients(
     for w, d in zip(points, directions):
         (w0, w1, w2), (d0, d1, d2) = w.tolist(), d.tolist()
         rows.append((d0, d1, d2, w1 * d2 - w2 * d1, w2 * d0 - w0 * d2, w0 * d1 - w1 * d0))
-    return np.asarray((np.array(rows) @ robot.data.J) * robot._support_masks()[joints])
+    return robot.actuated_columns(
+        np.asarray((np.array(rows) @ robot.data.J) * robot._support_masks()[joints])
+    )
 
 
 def cross3(a: FloatArray, b: FloatArray) -> FloatArray:

@@ -36,11 +36,13 @@ class JointLimits(Constraint):
 
     Args:
         name: Name in the stack.
-        lower: Lower safe limits (rad), scalar or (nv,); default: the robot's limits.
-        upper: Upper safe limits (rad), scalar or (nv,); default: the robot's limits.
+        lower: Lower safe limits (rad), scalar or one per 1-DOF joint (nv on a
+            fixed-base robot); default: the robot's limits.
+        upper: Upper safe limits (rad), scalar or one per 1-DOF joint (nv on a
+            fixed-base robot); default: the robot's limits.
         horizon: ``T_h`` (s) of the position damper; None: ``dt / gain``.
-        velocity_limits: ``v_j`` (rad/s), scalar or (nv,); default: the robot's (entries
-            <= 0 or non-finite, i.e. unspecified in the URDF, mean no limit).
+        velocity_limits: ``v_j`` (rad/s), scalar or one per 1-DOF joint; default: the
+            robot's (entries <= 0 or non-finite, i.e. unspecified in the URDF, mean no limit).
         k: Cost gain ``k_j`` (dimensionless cost units), eq. 27.
         delta: Cost steepness ``delta`` (1/rad^2), eq. 27.
         weight: ``gamma_c`` in ``C_Sigma`` (eq. 15).
@@ -84,7 +86,7 @@ class JointLimits(Constraint):
         self.delta = as_scalar(f"{name}.delta", delta, positive=True)
         self.gain = check_gain(f"{name}.gain", gain)
         self._resolved: tuple[int, FloatArray, FloatArray, FloatArray] | None = None
-        self._rows_matrix: dict[int, FloatArray] = {}
+        self._rows_matrix: dict[tuple[int, int], FloatArray] = {}
 
     @classmethod
     def band(cls, robot: Robot, degrees: float = 110.0, **kwargs: Any) -> JointLimits:
@@ -98,30 +100,38 @@ class JointLimits(Constraint):
             **kwargs: Other :class:`JointLimits` arguments.
         """
         half = math.radians(as_scalar("degrees", degrees, positive=True))
-        lower = np.maximum(np.full(robot.nv, -half), robot.lower_limits)
-        upper = np.minimum(np.full(robot.nv, half), robot.upper_limits)
+        q_indices = robot.scalar_joints[0]
+        lower = np.maximum(-half, robot.lower_limits[q_indices])
+        upper = np.minimum(half, robot.upper_limits[q_indices])
         return cls(lower=lower, upper=upper, **kwargs)
 
     # ----------------------------------------------------------------------------- contract
 
     def limits(self, robot: Robot) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """``(lower, upper, velocity)`` (nv,) each for a robot (resolved once, then cached)."""
+        """``(lower, upper, velocity)`` of the 1-DOF joints, resolved once per robot.
+
+        One entry per joint of :attr:`Robot.scalar_joints` (every joint of a fixed-base
+        robot; a free-flyer root has no limits and gets no row).
+        """
         if self._resolved is not None and self._resolved[0] == id(robot):
             return self._resolved[1], self._resolved[2], self._resolved[3]
-        if robot.nq != robot.nv:
-            raise InvalidInput(
-                f"{self.name}: needs nq == nv (1-DOF joints), got nq={robot.nq}, nv={robot.nv}"
-            )
-        nv = robot.nv
+        q_indices, v_indices = robot.scalar_joints
+        nv = v_indices.size
         lower = _fit(
-            self.name, "lower", robot.lower_limits if self.lower is None else self.lower, nv
+            self.name,
+            "lower",
+            robot.lower_limits[q_indices] if self.lower is None else self.lower,
+            nv,
         )
         upper = _fit(
-            self.name, "upper", robot.upper_limits if self.upper is None else self.upper, nv
+            self.name,
+            "upper",
+            robot.upper_limits[q_indices] if self.upper is None else self.upper,
+            nv,
         )
         _check_band(self.name, lower, upper)
         if self.velocity_limits is None:
-            velocity = robot.velocity_limits.astype(float).copy()
+            velocity = robot.velocity_limits[v_indices].astype(float)
             velocity[~(np.isfinite(velocity) & (velocity > 0.0))] = np.inf
         else:
             velocity = _fit(self.name, "velocity_limits", self.velocity_limits, nv)
@@ -135,7 +145,7 @@ class JointLimits(Constraint):
         dt = check_dt(dt)
         lower, upper, velocity = self.limits(grasp.robot)
         horizon = self.horizon if self.horizon is not None else dt / self.gain
-        q = state.q
+        q = self._limited_q(grasp.robot, state.q)
         row_lower = np.clip((lower - q) / horizon, -velocity, velocity)
         row_upper = np.clip((upper - q) / horizon, -velocity, velocity)
         return TaskRows(self._matrix(grasp), row_lower, row_upper)
@@ -143,25 +153,34 @@ class JointLimits(Constraint):
     def cost(self, grasp: Grasp, state: SystemState) -> float:
         """``sum_j c_j`` of eq. 27 (corrected), zero inside the band."""
         lower, upper, _ = self.limits(grasp.robot)
-        value, _ = exponential_band_cost(band_excess(state.q, lower, upper), self.k, self.delta)
+        q = self._limited_q(grasp.robot, state.q)
+        value, _ = exponential_band_cost(band_excess(q, lower, upper), self.k, self.delta)
         return float(value.sum())
 
     def cost_gradient(self, grasp: Grasp, state: SystemState) -> FloatArray:
         """Exact gradient over ``q~`` (n,): ``dc_j/dq_j`` on the joints, 0 on ``eta``."""
         lower, upper, _ = self.limits(grasp.robot)
-        _, slope = exponential_band_cost(band_excess(state.q, lower, upper), self.k, self.delta)
+        q = self._limited_q(grasp.robot, state.q)
+        _, slope = exponential_band_cost(band_excess(q, lower, upper), self.k, self.delta)
         gradient = np.zeros(grasp.n)
-        gradient[: grasp.robot.nv] = slope
+        gradient[grasp.robot.scalar_joints[1]] = slope
         return gradient
 
+    @staticmethod
+    def _limited_q(robot: Robot, q: FloatArray) -> FloatArray:
+        """The positions of the limited (1-DOF) joints: ``q`` itself on a fixed-base robot."""
+        q_indices = robot.scalar_joints[0]
+        return q if q_indices.size == q.size else q[q_indices]
+
     def _matrix(self, grasp: Grasp) -> FloatArray:
-        matrix = self._rows_matrix.get(grasp.n)
+        key = (id(grasp.robot), grasp.n)
+        matrix = self._rows_matrix.get(key)
         if matrix is None:
-            nv = grasp.robot.nv
-            matrix = np.zeros((nv, grasp.n))
-            matrix[:, :nv] = np.eye(nv)
+            v_indices = grasp.robot.scalar_joints[1]
+            matrix = np.zeros((v_indices.size, grasp.n))
+            matrix[np.arange(v_indices.size), v_indices] = 1.0
             matrix.setflags(write=False)
-            self._rows_matrix[grasp.n] = matrix
+            self._rows_matrix[key] = matrix
         return matrix
 
 

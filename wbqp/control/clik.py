@@ -126,6 +126,12 @@ class Controller:
             raise InvalidInput(f"unknown integrator {integrator!r} (known: euler, rk4)")
         if on_failure not in FAILURE_POLICIES:
             raise InvalidInput(f"unknown on_failure {on_failure!r} (known: raise, hold)")
+        if solver == "projection" and grasp.robot.nq != grasp.robot.nv:
+            raise InvalidInput(
+                "solver='projection' integrates q~ as a vector and needs nq == nv; robot "
+                f"{grasp.robot.name!r} has nq={grasp.robot.nq}, nv={grasp.robot.nv} "
+                "(a free flyer): use solver='hqp'"
+            )
         self.grasp = grasp
         self.stack = stack
         self.solver = solver
@@ -221,6 +227,7 @@ class Controller:
         R = np.eye(3) if object_rotation is None else np.asarray(object_rotation, dtype=float)
         p = np.zeros(3) if object_position is None else np.asarray(object_position, dtype=float)
         q_arr = as_vector("q", q, self.grasp.robot.nq)
+        self.grasp.robot.check_configuration(q_arr)
         eta_arr = (
             self.grasp.initial_eta(q_arr, R, p) if eta is None else np.asarray(eta, dtype=float)
         )
@@ -288,14 +295,13 @@ class Controller:
         if t is not None:
             state = state.replace(time=float(t))
         grasp, dt = self.grasp, self.dt
-        x0 = grasp.pack(state)
         started = time.perf_counter()
         try:
             rate, diagnostics = self._rate(state, first=True)
             if self.integrator == "rk4":
-                k2, _ = self._rate(self._shift(state, x0, 0.5 * dt * rate), first=False)
-                k3, _ = self._rate(self._shift(state, x0, 0.5 * dt * k2), first=False)
-                k4, _ = self._rate(self._shift(state, x0, dt * k3), first=False)
+                k2, _ = self._rate(self._shift(state, 0.5 * dt * rate), first=False)
+                k3, _ = self._rate(self._shift(state, 0.5 * dt * k2), first=False)
+                k4, _ = self._rate(self._shift(state, dt * k3), first=False)
                 rate = (rate + 2.0 * k2 + 2.0 * k3 + k4) / 6.0
         except WbqpError as exc:
             if self.on_failure == "raise":
@@ -309,7 +315,7 @@ class Controller:
             diagnostics = self._held("held: non-finite rate")
         elapsed = time.perf_counter() - started
         diagnostics = _with_time(diagnostics, elapsed)
-        new_state = grasp.unpack(state, x0 + dt * rate).replace(time=state.time + dt)
+        new_state = grasp.integrate(state, dt * rate).replace(time=state.time + dt)
         self._state = new_state
         nv = grasp.robot.nv
         eta = new_state.eta.copy()
@@ -326,8 +332,8 @@ class Controller:
             diagnostics,
         )
 
-    def _shift(self, state: SystemState, x0: FloatArray, delta: FloatArray) -> SystemState:
-        return self.grasp.unpack(state, x0 + delta)
+    def _shift(self, state: SystemState, delta: FloatArray) -> SystemState:
+        return self.grasp.integrate(state, delta)
 
     def _rate(self, state: SystemState, first: bool) -> tuple[FloatArray, Diagnostics]:
         if self._hqp is not None:

@@ -189,6 +189,21 @@ class Grasp:
             eta[i, :2] = self.contacts[i].surface.wrap(eta[i, :2])
         return state.replace(q=np.array(q_ext[:nv]), eta=eta)
 
+    def integrate(self, state: SystemState, delta: FloatArray) -> SystemState:
+        """The state moved by ``delta`` (n,) in ``q~``: ``q (+) delta_q``, ``eta + delta_eta``.
+
+        The joints move with :meth:`Robot.integrate` (``pinocchio.integrate`` where the robot
+        has a free flyer; ``q + delta`` otherwise, the same float operations as
+        ``unpack(state, pack(state) + delta)``), the free contact variables add.
+        """
+        nv = self.robot.nv
+        eta = state.eta.copy()
+        for j, (i, k) in enumerate(self.eta_layout):
+            eta[i, k] += delta[nv + j]
+        for i in self.active_indices:
+            eta[i, :2] = self.contacts[i].surface.wrap(eta[i, :2])
+        return state.replace(q=self.robot.integrate(state.q, delta[:nv]), eta=eta)
+
     def check_state(self, state: SystemState) -> None:
         """Shapes and finiteness of a state against this grasp and robot.
 

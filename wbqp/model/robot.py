@@ -38,6 +38,7 @@ from ..errors import (
     UnknownJoint,
     UnknownRobot,
 )
+from .coupling import ActuationMap, JointCoupling
 
 __all__ = ["BUNDLED_ROBOTS", "BundledRobot", "Robot"]
 
@@ -133,36 +134,53 @@ class Robot:
         collision_model: pin.GeometryModel | None = None,
         urdf_path: Path | None = None,
         name: str = "robot",
+        *,
+        couplings: Sequence[JointCoupling] = (),
     ):
         """Wrap a Pinocchio model.
 
         Args:
-            model: A fixed-base Pinocchio model.
+            model: A Pinocchio model (fixed base, or a free-flyer root).
             fingertips: Names of the fingertip frames (the rigid fingertip points).
             palms: Names of the palm frames (the branch points of the grippers).
             collision_model: Collision geometry matching ``model``, if any.
             urdf_path: The file the model was built from, if any.
             name: A label for messages and summaries.
+            couplings: Joint couplings ``q_joint = ratio q_driver + offset``; the coupled
+                joints leave the controller's coordinates (see :mod:`wbqp.model.coupling`).
 
         Raises:
             UnknownFrame: if a fingertip or palm frame is not in the model.
+            UnknownJoint: if a coupling names a joint the model does not have.
+            InvalidInput: for a coupling of a multi-DOF joint, or a chained coupling.
         """
         self.model = model
         self.data = model.createData()
         self.collision_model = collision_model
         self.urdf_path = urdf_path
         self.name = name
-        self.nq: int = int(model.nq)
-        self.nv: int = int(model.nv)
-        self.joint_names: list[str] = [str(n) for n in list(model.names)[1:]]
-        self.lower_limits: FloatArray = np.array(model.lowerPositionLimit, dtype=float)
-        self.upper_limits: FloatArray = np.array(model.upperPositionLimit, dtype=float)
-        self.velocity_limits: FloatArray = np.array(model.velocityLimit, dtype=float)
+        self.actuation = ActuationMap(model, couplings)
+        self.couplings: tuple[JointCoupling, ...] = self.actuation.couplings
+        self.nq: int = self.actuation.nq
+        self.nv: int = self.actuation.nv
+        self.joint_names: list[str] = [str(model.names[j]) for j in self.actuation.joint_ids]
+        model_lower, model_upper = _position_limits(model)
+        self.lower_limits, self.upper_limits = self.actuation.position_limits(
+            model_lower, model_upper
+        )
+        self.velocity_limits: FloatArray = self.actuation.velocity_limits(
+            np.array(model.velocityLimit, dtype=float)
+        )
+        self._scalar_joints = self._scalar_joint_indices()
 
         self._frame_ids: dict[str, int] = {}
         for index, frame in enumerate(model.frames):
             self._frame_ids.setdefault(str(frame.name), index)  # first match, as getFrameId
-        self._joint_ids: dict[str, int] = {n: j for j, n in enumerate(self.joint_names, start=1)}
+        self._joint_ids: dict[str, int] = {str(model.names[j]): j for j in self.actuation.joint_ids}
+        self._v_of_model = np.full(int(model.nv), -1, dtype=np.intp)
+        self._v_of_model[self.actuation.selection.any(axis=1)] = np.argmax(
+            self.actuation.selection[self.actuation.selection.any(axis=1)] != 0.0, axis=1
+        )
 
         self.fingertips: tuple[str, ...] = tuple(str(t) for t in fingertips)
         self.palms: tuple[str, ...] = tuple(str(p) for p in palms)
@@ -301,16 +319,72 @@ class Robot:
             raise UnknownFrame(name, self._frame_ids) from None
 
     def joint_index(self, name: str) -> int:
-        """Index of a 1-DOF joint's coordinate in ``v`` (equal to its index in ``q`` here).
+        """Index of a controller joint's (first) coordinate in ``v``.
 
         Raises:
-            UnknownJoint: if there is no such moving joint (lists the known joints).
+            UnknownJoint: if there is no such joint among the controller's (a coupled joint
+                is not one: its driver is; the message lists the known joints).
         """
         try:
             joint_id = self._joint_ids[name]
         except (KeyError, TypeError):
             raise UnknownJoint(name, self.joint_names) from None
-        return int(self.model.joints[joint_id].idx_v)
+        return int(self._v_of_model[int(self.model.joints[joint_id].idx_v)])
+
+    def joint_q_index(self, name: str) -> int:
+        """Index of a controller joint's (first) coordinate in ``q``.
+
+        Raises:
+            UnknownJoint: as :meth:`joint_index`.
+        """
+        index = self.joint_index(name)
+        position = int(np.searchsorted(self._scalar_joints[1], index))
+        if position < self._scalar_joints[1].size and self._scalar_joints[1][position] == index:
+            return int(self._scalar_joints[0][position])
+        joint_id = self._joint_ids[name]
+        return self._q_offset_of_joint(joint_id)
+
+    @property
+    def scalar_joints(self) -> tuple[IntArray, IntArray]:
+        """``(q indices, v indices)`` of the controller's 1-DOF joints (``nq = nv = 1``).
+
+        These are the joints that have position limits and a posture; a free-flyer root (or
+        another multi-coordinate joint) is not among them. Read-only arrays.
+        """
+        return self._scalar_joints
+
+    @property
+    def has_floating_base(self) -> bool:
+        """Whether the root joint is a free flyer (``nq = 7``, ``nv = 6``)."""
+        return (
+            int(self.model.njoints) > 1
+            and self.model.joints[1].shortname() == "JointModelFreeFlyer"
+        )
+
+    def _q_offset_of_joint(self, joint_id: int) -> int:
+        offset = 0
+        for j in self.actuation.joint_ids:
+            if j == joint_id:
+                return offset
+            offset += int(self.model.joints[j].nq)
+        raise UnknownJoint(str(self.model.names[joint_id]), self.joint_names)
+
+    def _scalar_joint_indices(self) -> tuple[IntArray, IntArray]:
+        q_indices: list[int] = []
+        v_indices: list[int] = []
+        iq = iv = 0
+        for j in self.actuation.joint_ids:
+            joint = self.model.joints[j]
+            if int(joint.nq) == 1 and int(joint.nv) == 1:
+                q_indices.append(iq)
+                v_indices.append(iv)
+            iq += int(joint.nq)
+            iv += int(joint.nv)
+        q_array = np.array(q_indices, dtype=np.intp)
+        v_array = np.array(v_indices, dtype=np.intp)
+        q_array.setflags(write=False)
+        v_array.setflags(write=False)
+        return q_array, v_array
 
     def chain_indices(self, tip: str) -> IntArray:
         """Velocity indices of all joints supporting a frame (arm and finger), ascending.
@@ -324,10 +398,11 @@ class Robot:
         chain = self._chains.get(tip)
         if chain is None:
             joint_id = int(self.model.frames[self.frame_id(tip)].parentJoint)
-            columns: list[int] = []
+            columns: set[int] = set()
             for support in list(self.model.supports[joint_id])[1:]:
                 joint = self.model.joints[support]
-                columns.extend(range(int(joint.idx_v), int(joint.idx_v) + int(joint.nv)))
+                for v in range(int(joint.idx_v), int(joint.idx_v) + int(joint.nv)):
+                    columns.update(np.flatnonzero(self.actuation.selection[v]).tolist())
             chain = np.array(sorted(columns), dtype=np.intp)
             chain.setflags(write=False)
             self._chains[tip] = chain
@@ -360,7 +435,74 @@ class Robot:
 
     def neutral(self) -> FloatArray:
         """The neutral configuration (zeros for revolute joints), shape (nq,)."""
-        return np.array(pin.neutral(self.model), dtype=float)
+        return np.array(self.actuation.reduce_configuration(pin.neutral(self.model)), dtype=float)
+
+    def check_configuration(self, q: FloatArray, tolerance: float = 1e-6) -> None:
+        """Check a configuration's free-flyer quaternion (if any) is a unit quaternion.
+
+        Raises:
+            InvalidInput: naming the quaternion's entries and its norm.
+        """
+        if not self.has_floating_base:
+            return
+        quaternion = np.asarray(q[3:7], dtype=float)
+        norm = float(np.linalg.norm(quaternion))
+        if not abs(norm - 1.0) <= tolerance:
+            raise InvalidInput(
+                f"q[3:7] is the free flyer's quaternion (x, y, z, w) and must have unit norm "
+                f"(within {tolerance:g}), got norm {norm:.6g}"
+            )
+
+    def model_configuration(self, q: ArrayLike) -> FloatArray:
+        """The Pinocchio model's configuration ``S q + o`` (model nq,) of a configuration.
+
+        Raises:
+            InvalidInput: if ``q`` has the wrong shape or a non-finite entry.
+        """
+        return self.actuation.model_configuration(as_vector("q", q, self.nq))
+
+    def actuated_columns(self, J: FloatArray) -> FloatArray:
+        """A (k, model nv) Jacobian in the controller's columns, ``J S`` (chain rule).
+
+        Returns ``J`` itself when the robot has no coupling.
+        """
+        return self.actuation.actuated_columns(J)
+
+    def integrate(self, q: ArrayLike, v: ArrayLike, dt: float = 1.0) -> FloatArray:
+        """The configuration reached from ``q`` at velocity ``v`` after ``dt``: ``q (+) v dt``.
+
+        ``q + dt v`` for robots whose joints all have ``nq = nv = 1``; otherwise
+        ``pinocchio.integrate`` on the model configuration (a free flyer moves on SE(3), its
+        quaternion stays unit), mapped back to the controller's coordinates.
+
+        Args:
+            q: Configuration (nq,).
+            v: Velocity (nv,).
+            dt: Duration (s).
+        """
+        q_arr = np.asarray(q, dtype=float)
+        v_arr = np.asarray(v, dtype=float)
+        if self.nq == self.nv and self._scalar_joints[0].size == self.nq:
+            return q_arr + dt * v_arr
+        q_model = self.actuation.model_configuration(q_arr)
+        v_model = self.actuation.model_velocity(dt * v_arr)
+        return np.array(
+            self.actuation.reduce_configuration(pin.integrate(self.model, q_model, v_model)),
+            dtype=float,
+        )
+
+    def difference(self, q0: ArrayLike, q1: ArrayLike) -> FloatArray:
+        """The velocity ``v`` (nv,) with ``integrate(q0, v) = q1`` (``q1 - q0``: 1-DOF joints)."""
+        q0_arr = np.asarray(q0, dtype=float)
+        q1_arr = np.asarray(q1, dtype=float)
+        if self.nq == self.nv and self._scalar_joints[0].size == self.nq:
+            return q1_arr - q0_arr
+        v_model = pin.difference(
+            self.model,
+            self.actuation.model_configuration(q0_arr),
+            self.actuation.model_configuration(q1_arr),
+        )
+        return np.array(self.actuation.reduce_velocity(v_model), dtype=float)
 
     def update(self, q: ArrayLike) -> None:
         """Compute the kinematics every query reads: placements, frames, joint Jacobians.
@@ -387,7 +529,7 @@ class Robot:
         q = as_vector("q", q, self.nq)
         if self._q_valid and np.array_equal(q, self._q):
             return
-        pin.computeJointJacobians(self.model, self.data, q)
+        pin.computeJointJacobians(self.model, self.data, self.actuation.model_configuration(q))
         pin.updateFramePlacements(self.model, self.data)
         self._frames.clear()
         np.copyto(self._q, q)
@@ -445,8 +587,10 @@ class Robot:
         frame = self._frames.get(frame_id)
         if frame is None:
             H = np.array(self.data.oMf[frame_id].homogeneous)
-            J = np.asarray(
-                pin.getFrameJacobian(self.model, self.data, frame_id, pin.LOCAL_WORLD_ALIGNED)
+            J = self.actuation.actuated_columns(
+                np.asarray(
+                    pin.getFrameJacobian(self.model, self.data, frame_id, pin.LOCAL_WORLD_ALIGNED)
+                )
             )
             H.setflags(write=False)
             J.setflags(write=False)
@@ -625,7 +769,7 @@ class Robot:
         """
         if self._masks is None:
             model = self.model
-            masks = np.zeros((int(model.njoints), self.nv))
+            masks = np.zeros((int(model.njoints), int(model.nv)))
             for joint in range(1, int(model.njoints)):
                 for support in list(model.supports[joint])[1:]:
                     start = int(model.joints[support].idx_v)
@@ -701,9 +845,9 @@ class Robot:
         if self.urdf_path is not None:
             lines.append(f"  file: {self.urdf_path}")
         lines.append("  joints (q order): name [lower, upper] rad, |v| max rad/s")
-        for joint_id, joint_name in enumerate(self.joint_names, start=1):
-            joint = self.model.joints[joint_id]
-            iq, iv = int(joint.idx_q), int(joint.idx_v)
+        for joint_name in self.joint_names:
+            joint = self.model.joints[self._joint_ids[joint_name]]
+            iq, iv = self.joint_q_index(joint_name), self.joint_index(joint_name)
             lo = self.lower_limits[iq : iq + joint.nq]
             up = self.upper_limits[iq : iq + joint.nq]
             vel = self.velocity_limits[iv : iv + joint.nv]
@@ -711,6 +855,8 @@ class Robot:
                 f"    {iq:3d} {joint_name:<16s} [{_fmt(lo)}, {_fmt(up)}], {_fmt(vel)}"
                 f"  ({joint.shortname()})"
             )
+        for c in self.couplings:
+            lines.append(f"  coupled: {c.joint} = {c.ratio:g} {c.driver} {c.offset:+g}")
         lines.append("  fingertips: frame -> chain (joint names), palm")
         for tip in self.fingertips:
             chain_names = ", ".join(self._joint_name_of_v(int(i)) for i in self.chain_indices(tip))
@@ -727,10 +873,10 @@ class Robot:
     # ---------------------------------------------------------------------------- internal
 
     def _joint_name_of_v(self, index: int) -> str:
-        for jid in range(1, self.model.njoints):
-            joint = self.model.joints[jid]
-            if int(joint.idx_v) <= index < int(joint.idx_v) + int(joint.nv):
-                return str(self.model.names[jid])
+        for name in self.joint_names:
+            start = self.joint_index(name)
+            if start <= index < start + int(self.model.joints[self._joint_ids[name]].nv):
+                return name
         return f"v[{index}]"
 
     def _plan(self, tip: str, rows: Sequence[int]) -> _RowPlan:
@@ -803,10 +949,32 @@ class Robot:
         return dJ, J
 
     def _multi_dof_joints(self, tip: str) -> Iterable[str]:
+        """Joints on the tip's chain the exact derivative formulas do not cover.
+
+        Those with more than one degree of freedom, and coupled joints (their column is
+        folded into the driver's, which breaks the one-column-per-joint structure).
+        """
+        coupled = {c.joint for c in self.couplings}
         joint_id = int(self.model.frames[self.frame_id(tip)].parentJoint)
         for support in list(self.model.supports[joint_id])[1:]:
-            if int(self.model.joints[support].nv) != 1:
-                yield str(self.model.names[support])
+            name = str(self.model.names[support])
+            if int(self.model.joints[support].nv) != 1 or name in coupled:
+                yield name
+
+
+def _position_limits(model: pin.Model) -> tuple[FloatArray, FloatArray]:
+    """The model's position limits (nq,), with ``-inf``/``+inf`` on a free-flyer root.
+
+    (Pinocchio gives a free flyer finite placeholder bounds: it has no position limit.)
+    """
+    lower = np.array(model.lowerPositionLimit, dtype=float)
+    upper = np.array(model.upperPositionLimit, dtype=float)
+    for j in range(1, int(model.njoints)):
+        joint = model.joints[j]
+        if joint.shortname() == "JointModelFreeFlyer":
+            lower[int(joint.idx_q) : int(joint.idx_q) + 7] = -np.inf
+            upper[int(joint.idx_q) : int(joint.idx_q) + 7] = np.inf
+    return lower, upper
 
 
 def _bundled_path(relative_path: str) -> Path:

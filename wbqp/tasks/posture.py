@@ -6,16 +6,21 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .._validate import as_vector
+from ..errors import InvalidInput
 from ..model.grasp import Grasp
 from ..model.state import SystemState
 from .base import FloatArray, Task
 
 
 class PostureTask(Task):
-    """``qdot = K (q_ref - q)`` on the active joints; the contact variables are left free.
+    """``qdot_j = K (q_ref_j - q_j)`` on the 1-DOF joints; the contact variables are left free.
+
+    The task acts on the joints that have a posture: every joint of a fixed-base robot, not a
+    free-flyer root (its velocity columns are zero, as in pink). Where a robot has such a
+    joint, the error is ``difference(q, q_ref)`` restricted to the 1-DOF joints.
 
     Args:
-        target: Reference posture (nq,) (rad).
+        target: Reference posture (nq,) (rad), in the robot's (controller) coordinates.
         gain: ``K`` (1/s).
         name: Name in the stack.
     """
@@ -23,13 +28,28 @@ class PostureTask(Task):
     def __init__(self, target: ArrayLike, gain: float = 1.0, name: str = "posture"):
         super().__init__(name, gain)
         self.target = as_vector("target", target)
+        self._jacobians: dict[tuple[int, int], FloatArray] = {}
 
     def compute_error(self, grasp: Grasp, state: SystemState) -> FloatArray:
-        """``q_ref - q`` (nq,)."""
-        return self.target - state.q
+        """``q_ref - q`` on the 1-DOF joints (all of them on a fixed-base robot)."""
+        robot = grasp.robot
+        if self.target.shape != state.q.shape:
+            raise InvalidInput(
+                f"{self.name}.target has shape {self.target.shape}, the robot's q {state.q.shape}"
+            )
+        q_indices, v_indices = robot.scalar_joints
+        if q_indices.size == robot.nq:
+            return self.target - state.q
+        return robot.difference(state.q, self.target)[v_indices]
 
     def compute_jacobian(self, grasp: Grasp, state: SystemState) -> FloatArray:
-        """``[I 0]`` (nq, n)."""
-        J = np.zeros((grasp.robot.nv, grasp.n))
-        J[:, : grasp.robot.nv] = np.eye(grasp.robot.nv)
+        """Rows of ``[I 0]`` (one per 1-DOF joint, (k, n)), read-only."""
+        key = (id(grasp.robot), grasp.n)
+        J = self._jacobians.get(key)
+        if J is None:
+            v_indices = grasp.robot.scalar_joints[1]
+            J = np.zeros((v_indices.size, grasp.n))
+            J[np.arange(v_indices.size), v_indices] = 1.0
+            J.setflags(write=False)
+            self._jacobians[key] = J
         return J
