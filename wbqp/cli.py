@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 
@@ -14,11 +15,26 @@ PLANT_NAMES = ("bullet", "kinematic")  # wbqp.plants.PLANTS, without importing t
 
 
 def _model(args: argparse.Namespace) -> int:
+    import warnings
+
+    from .model.loading import describe_model, load_robot
     from .model.robot import Robot
 
-    robot = Robot.load(args.robot)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        robot, loaded = load_robot(
+            Robot,
+            args.robot,
+            profile=None if args.raw else "auto",
+            load_collision=not args.no_collision,
+            free_flyer=True if args.free_flyer else None,
+        )
+    for warning in caught:
+        print(f"wbqp: warning: {warning.message}", file=sys.stderr)
+    print(describe_model(robot, loaded))
+    print()
     print(robot.summary())
-    if args.robot == "planar_bimanual":
+    if args.robot == "planar_bimanual" and robot.fingertips:
         from .model.case_study import case_grasp, case_start_configuration
         from .model.state import SystemState
 
@@ -40,6 +56,38 @@ def _model(args: argparse.Namespace) -> int:
         print(f"  redundancy degree (n - rank J~): {J.shape[1] - rank}")
         print(f"  per-finger redundancy dim null([J_F_i J_eta_i]): {kind.finger_redundancy}")
         print(f"  classification: {kind.label}")
+    return 0
+
+
+def _robots(args: argparse.Namespace) -> int:
+    from .model import erd
+    from .model.loading import loadable_robots
+
+    entries = loadable_robots()
+    profiles = [e for e in entries if e.kind == "profile"]
+    urdfs = [e for e in entries if e.kind != "profile"]
+    width = max([len(e.name) for e in entries] + [8]) + 2
+    print("Robot profiles (robots/<name>.toml; Robot.load(name) applies the profile):")
+    for entry in profiles:
+        print(f"  {entry.name:<{width}}{entry.source}")
+        if entry.description:
+            print(f"  {'':<{width}}{entry.description}")
+    version = erd.version()
+    if version is None or not erd.is_installed():
+        print(f"example-robot-data: not installed (pip install {erd.DISTRIBUTION})")
+        return 0
+    share = erd.package_dirs()[0] if erd.package_dirs() else None
+    print()
+    print(
+        f"example-robot-data {version} URDFs ({len(urdfs)}; Robot.load(name) loads the bare "
+        f"URDF, fixed base; files under {share}):"
+    )
+    for entry in urdfs:
+        mark = " *" if entry.shadowed else ""
+        shown = entry.path.relative_to(share) if share is not None else entry.path
+        print(f"  {entry.name + mark:<{width}}{shown}")
+    if any(e.shadowed for e in urdfs):
+        print("  * also a profile: Robot.load(name, profile=None) / wbqp model NAME --raw")
     return 0
 
 
@@ -145,9 +193,20 @@ def build_parser() -> argparse.ArgumentParser:
         description="Prioritized kinematic control of redundant dual-arm/hand systems.",
     )
     sub = parser.add_subparsers(dest="command", required=True)
-    model = sub.add_parser("model", help="print a robot model summary and its start grasp")
-    model.add_argument("robot", help="bundled robot name (planar_bimanual)")
+    model = sub.add_parser(
+        "model", help="summarise a robot: joints, limits, couplings, locks, fingertips"
+    )
+    model.add_argument("robot", help="robot name (a profile or example-robot-data URDF)")
+    model.add_argument(
+        "--raw", action="store_true", help="the bare URDF, without the robot's profile"
+    )
+    model.add_argument(
+        "--no-collision", action="store_true", help="skip the collision meshes (faster)"
+    )
+    model.add_argument("--free-flyer", action="store_true", help="add a free-flyer root joint")
     model.set_defaults(func=_model)
+    robots = sub.add_parser("robots", help="list the robots that can be loaded")
+    robots.set_defaults(func=_robots)
     scenarios = sub.add_parser("scenarios", help="list the bundled scenarios")
     scenarios.set_defaults(func=_scenarios)
     run = sub.add_parser("run", help="run a scenario in closed loop and summarize it")
@@ -206,6 +265,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except WbqpError as exc:
         print(f"wbqp: error: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader went away (`wbqp robots | head`): stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":  # pragma: no cover

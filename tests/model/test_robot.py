@@ -2,16 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.metadata
-import importlib.util
 import re
-from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 import pytest
 
 from wbqp.errors import InvalidInput, ModelFileError, UnknownFrame, UnknownJoint, UnknownRobot
+from wbqp.model.erd import urdf_path
 from wbqp.model.robot import Robot
 
 JOINTS_PER_GRIPPER = ("arm_1", "arm_2", "arm_3", "finger1_1", "finger1_2", "finger2_1", "finger2_2")
@@ -32,8 +30,8 @@ def _central_difference(robot: Robot, q: np.ndarray, fun, step: float = FD_STEP)
     for k in range(robot.nv):
         dv = np.zeros(robot.nv)
         dv[k] = step
-        plus = np.array(fun(pin.integrate(robot.model, q, dv)), dtype=float)
-        minus = np.array(fun(pin.integrate(robot.model, q, -dv)), dtype=float)
+        plus = np.array(fun(robot.integrate(q, dv)), dtype=float)
+        minus = np.array(fun(robot.integrate(q, -dv)), dtype=float)
         columns.append((plus - minus) / (2.0 * step))
     robot.update(q)
     return np.stack(columns, axis=-1)
@@ -44,8 +42,8 @@ def _frame_jacobian_fd(robot: Robot, q: np.ndarray, frame: str) -> np.ndarray:
     for k in range(robot.nv):
         dv = np.zeros(robot.nv)
         dv[k] = FD_STEP
-        R_plus, p_plus = robot.frame_pose(frame, pin.integrate(robot.model, q, dv))
-        R_minus, p_minus = robot.frame_pose(frame, pin.integrate(robot.model, q, -dv))
+        R_plus, p_plus = robot.frame_pose(frame, robot.integrate(q, dv))
+        R_minus, p_minus = robot.frame_pose(frame, robot.integrate(q, -dv))
         J[:3, k] = (p_plus - p_minus) / (2 * FD_STEP)
         J[3:, k] = pin.log3(R_plus @ R_minus.T) / (2 * FD_STEP)  # world angular velocity
     robot.update(q)
@@ -278,37 +276,36 @@ def test_manipulability_gradient_singular_raises(planar_robot):
 # --------------------------------------------------------------- a 3-D robot (Panda, ERD)
 
 
-def _panda_urdf() -> Path | None:
-    try:
-        distribution = importlib.metadata.distribution("example-robot-data")
-    except importlib.metadata.PackageNotFoundError:
-        return None
-    path = Path(
-        str(
-            distribution.locate_file(
-                "cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf"
-            )
-        )
-    )
-    return path if path.is_file() else None
+PANDA_TIPS, PANDA_PALMS = ("panda_leftfinger", "panda_rightfinger"), ("panda_hand",)
 
 
 @pytest.fixture(scope="module")
 def panda() -> Robot:
-    fingertips, palms = ("panda_leftfinger", "panda_rightfinger"), ("panda_hand",)
-    if importlib.util.find_spec("example_robot_data") is not None:
-        return Robot.load("panda", fingertips=fingertips, palms=palms)
-    path = _panda_urdf()
-    if path is None:
-        pytest.skip("no example-robot-data Panda available offline")
-    # the example-robot-data wheel ships the files but (v6) no Python loader: use the file
-    return Robot.from_urdf(path, fingertips, palms, load_collision=False)
+    """example-robot-data's Panda with its mimic tag ignored: 9 independent joints."""
+    return Robot.from_urdf(
+        urdf_path("panda"), PANDA_TIPS, PANDA_PALMS, load_collision=False, use_mimic=False
+    )
 
 
 def test_panda_structure(panda):
     assert panda.nq == 9
     assert panda.palm_of("panda_leftfinger") == "panda_hand"
     assert panda.chain_indices("panda_rightfinger").tolist() == [0, 1, 2, 3, 4, 5, 6, 8]
+
+
+def test_panda_mimic_tag_couples_the_fingers():
+    """The URDF's mimic tag becomes a coupling: the right finger follows the left one."""
+    coupled = Robot.load("panda", fingertips=PANDA_TIPS, palms=PANDA_PALMS, load_collision=False)
+    assert coupled.nq == 8
+    assert [c.joint for c in coupled.couplings] == ["panda_finger_joint2"]
+    assert coupled.chain_indices("panda_rightfinger").tolist() == [0, 1, 2, 3, 4, 5, 6, 7]
+    rng = np.random.default_rng(5)
+    q = _random_q(coupled, rng)
+    np.testing.assert_allclose(
+        coupled.frame_jacobian("panda_rightfinger", q),
+        _frame_jacobian_fd(coupled, q, "panda_rightfinger"),
+        atol=1e-8,
+    )
 
 
 @pytest.mark.parametrize("frame", ["panda_leftfinger", "panda_hand"])

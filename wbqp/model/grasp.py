@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -23,6 +23,8 @@ from .state import SystemState
 
 if TYPE_CHECKING:
     from .robot import Robot
+
+IntArray = np.ndarray[Any, np.dtype[np.intp]]
 
 PLANAR_TWIST_ROWS = (0, 1, 5)
 """Rows of a world twist ``[v; omega]`` that a planar task keeps: x, y and yaw."""
@@ -305,7 +307,7 @@ class Grasp:
             errors += _log3_list(R_d @ ck.rotation_object.T)
         return np.array(errors, dtype=float)
 
-    def rows(self) -> FloatArray:
+    def rows(self) -> IntArray:
         """Indices of the rows of ``J~`` (and of the stacked errors) that tasks keep."""
         return self._rows.copy()
 

@@ -18,13 +18,11 @@ The extended finger ``i`` of the paper is the chain of all joints supporting fin
 
 from __future__ import annotations
 
-import importlib
-import importlib.resources
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import pinocchio as pin
@@ -33,42 +31,19 @@ from numpy.typing import ArrayLike
 from .._validate import FloatArray, as_vector
 from ..errors import (
     InvalidInput,
-    ModelFileError,
     UnknownFrame,
     UnknownJoint,
-    UnknownRobot,
 )
 from .coupling import ActuationMap, JointCoupling
 
-__all__ = ["BUNDLED_ROBOTS", "BundledRobot", "Robot"]
+if TYPE_CHECKING:
+    from .profile import RobotProfile
+
+__all__ = ["Robot"]
 
 IntArray = np.ndarray[Any, np.dtype[np.intp]]
 
 _TWIST_ROWS = 6
-
-
-@dataclass(frozen=True)
-class BundledRobot:
-    """A robot description shipped in ``wbqp.robots``.
-
-    Attributes:
-        relative_path: Path of the URDF inside the ``robots/`` directory.
-        fingertips: Default fingertip frame names.
-        palms: Default palm frame names.
-    """
-
-    relative_path: str
-    fingertips: tuple[str, ...]
-    palms: tuple[str, ...]
-
-
-BUNDLED_ROBOTS: dict[str, BundledRobot] = {
-    "planar_bimanual": BundledRobot(
-        "planar_bimanual/planar_bimanual.urdf",
-        ("tip_1", "tip_2", "tip_3", "tip_4"),
-        ("palm_A", "palm_B"),
-    ),
-}
 
 
 @dataclass(frozen=True)
@@ -136,6 +111,7 @@ class Robot:
         name: str = "robot",
         *,
         couplings: Sequence[JointCoupling] = (),
+        profile: RobotProfile | None = None,
     ):
         """Wrap a Pinocchio model.
 
@@ -148,6 +124,8 @@ class Robot:
             name: A label for messages and summaries.
             couplings: Joint couplings ``q_joint = ratio q_driver + offset``; the coupled
                 joints leave the controller's coordinates (see :mod:`wbqp.model.coupling`).
+            profile: The robot profile it was loaded with, if any (pad frames, default
+                posture; see :mod:`wbqp.model.profile`).
 
         Raises:
             UnknownFrame: if a fingertip or palm frame is not in the model.
@@ -159,6 +137,7 @@ class Robot:
         self.collision_model = collision_model
         self.urdf_path = urdf_path
         self.name = name
+        self.profile = profile
         self.actuation = ActuationMap(model, couplings)
         self.couplings: tuple[JointCoupling, ...] = self.actuation.couplings
         self.nq: int = self.actuation.nq
@@ -177,10 +156,10 @@ class Robot:
         for index, frame in enumerate(model.frames):
             self._frame_ids.setdefault(str(frame.name), index)  # first match, as getFrameId
         self._joint_ids: dict[str, int] = {str(model.names[j]): j for j in self.actuation.joint_ids}
+        # controller column of each model velocity coordinate (its driver's, if coupled)
         self._v_of_model = np.full(int(model.nv), -1, dtype=np.intp)
-        self._v_of_model[self.actuation.selection.any(axis=1)] = np.argmax(
-            self.actuation.selection[self.actuation.selection.any(axis=1)] != 0.0, axis=1
-        )
+        rows, columns = np.nonzero(self.actuation.selection)
+        self._v_of_model[rows] = columns
 
         self.fingertips: tuple[str, ...] = tuple(str(t) for t in fingertips)
         self.palms: tuple[str, ...] = tuple(str(p) for p in palms)
@@ -203,53 +182,60 @@ class Robot:
     def from_urdf(
         cls,
         path: str | Path,
-        fingertips: Sequence[str],
+        fingertips: Sequence[str] = (),
         palms: Sequence[str] = (),
         *,
         package_dirs: Sequence[str | Path] = (),
         load_collision: bool = True,
         name: str | None = None,
+        free_flyer: bool = False,
+        locked_joints: dict[str, float | Sequence[float]] | None = None,
+        couplings: Sequence[JointCoupling] | None = None,
+        use_mimic: bool = True,
     ) -> Robot:
-        """Build a robot from a URDF file.
+        """Build a robot from a URDF file (see :mod:`wbqp.model.loading`).
 
         Args:
             path: The URDF file.
-            fingertips: Fingertip frame names.
+            fingertips: Fingertip frame names (default none).
             palms: Palm frame names.
-            package_dirs: Directories that resolve ``package://`` mesh URIs.
-            load_collision: Also build the collision geometry (needs the meshes, if any).
+            package_dirs: Folders that resolve ``package://`` and relative mesh URIs, searched
+                before the defaults: the URDF's folder and its ancestors, then
+                example-robot-data's ``share`` folder when it is installed.
+            load_collision: Also build the collision geometry (reads every collision mesh:
+                about 0.7 s for Alex's 44; False for the kinematics only).
             name: Label; defaults to the file's stem.
+            free_flyer: Give the model a free-flyer root joint ``root_joint`` (nq 7, nv 6).
+            locked_joints: Joints removed from the model (``pinocchio.buildReducedModel``, on
+                the collision model too), each with its value: a number for a 1-DOF joint,
+                ``[x, y, z, qx, qy, qz, qw]`` for the free flyer (a fixed base there).
+            couplings: Joint couplings; each replaces the URDF mimic tag of the same joint.
+            use_mimic: Turn the URDF's ``<mimic>`` tags into couplings (tags naming joints
+                the model does not have are reported with :func:`warnings.warn` and ignored).
 
         Raises:
-            ModelFileError: if the file is missing or cannot be parsed (the message names it).
+            ModelFileError: if the file is missing or cannot be parsed, or its collision
+                meshes cannot be loaded (the message names the file and the reason).
             UnknownFrame: if a fingertip or palm frame is not in the model.
+            UnknownJoint: if a locked or coupled joint is not in the model.
+            InvalidInput: if a lock value does not fit its joint, or a coupling is invalid.
         """
-        path = Path(path)
-        if not path.is_file():
-            raise ModelFileError(f"robot description not found: {path}")
-        try:
-            model = pin.buildModelFromUrdf(str(path))
-        except (ValueError, RuntimeError) as exc:
-            raise ModelFileError(f"cannot parse robot description {path}: {exc}") from exc
-        collision_model = None
-        if load_collision:
-            try:
-                collision_model = pin.buildGeomFromUrdf(
-                    model,
-                    str(path),
-                    pin.GeometryType.COLLISION,
-                    package_dirs=[str(d) for d in package_dirs],
-                )
-            except (ValueError, RuntimeError) as exc:
-                raise ModelFileError(f"cannot load collision geometry of {path}: {exc}") from exc
-        return cls(
-            model,
+        from .loading import robot_from_urdf
+
+        robot, _ = robot_from_urdf(
+            cls,
+            path,
             fingertips,
             palms,
-            collision_model=collision_model,
-            urdf_path=path,
-            name=name if name is not None else path.stem,
+            name=name,
+            package_dirs=package_dirs,
+            load_collision=load_collision,
+            free_flyer=free_flyer,
+            locked_joints=locked_joints,
+            couplings=couplings,
+            use_mimic=use_mimic,
         )
+        return robot
 
     @classmethod
     def load(
@@ -258,52 +244,58 @@ class Robot:
         *,
         fingertips: Sequence[str] | None = None,
         palms: Sequence[str] | None = None,
+        profile: RobotProfile | str | Path | None = "auto",
+        load_collision: bool = True,
+        free_flyer: bool | None = None,
+        locked_joints: dict[str, float | Sequence[float]] | None = None,
+        couplings: Sequence[JointCoupling] | None = None,
+        package_dirs: Sequence[str | Path] = (),
     ) -> Robot:
-        """Load a bundled robot by name, or else an example-robot-data robot.
+        """Load a robot by name: a bundled profile, else an example-robot-data URDF.
 
-        Bundled robots (:data:`BUNDLED_ROBOTS`) come with default fingertip and palm frames
-        (``planar_bimanual``: ``tip_1``..``tip_4``, ``palm_A``, ``palm_B``); passing
-        ``fingertips``/``palms`` overrides them. For an ``example_robot_data`` robot the
-        fingertips must be given.
+        A bundled profile ``robots/<name>.toml`` (``planar_bimanual``, ``alex_psyonic_hands``;
+        see :mod:`wbqp.model.profile`) gives the description file, fingertips and their pad
+        frames, palms, couplings, locked joints, free flyer and default posture; the profile
+        is kept as ``robot.profile``. Any other name is an example-robot-data URDF stem
+        (``ur5_robot`` or ``ur5``, ``panda``, ``talos_reduced``; ``wbqp robots`` lists them),
+        loaded bare (``robot.profile`` None). Each argument left None takes the profile's
+        value; given, it replaces it.
 
         Args:
             name: Robot name.
-            fingertips: Fingertip frame names (required for example-robot-data robots).
-            palms: Palm frame names.
+            fingertips: Fingertip frame names (default: the profile's, else none).
+            palms: Palm frame names (default: the profile's, else none).
+            profile: ``"auto"`` (the bundled profile ``name`` if there is one), a
+                :class:`~wbqp.model.profile.RobotProfile`, a bundled profile's name or a
+                profile file, or None for the bare URDF (``Robot.load("alex_psyonic_hands",
+                profile=None)`` is the 39-joint model without couplings or locks).
+            load_collision: Also build the collision geometry (about 0.7 s for Alex).
+            free_flyer: Give the model a free-flyer root joint.
+            locked_joints: Joints to lock, as in :meth:`from_urdf`.
+            couplings: Joint couplings, as in :meth:`from_urdf`.
+            package_dirs: Extra folders that resolve mesh URIs.
 
         Raises:
-            UnknownRobot: if the name is neither bundled nor loadable by example-robot-data
-                (the message lists the bundled names).
-            InvalidInput: if an example-robot-data robot is asked for without fingertips.
-            ModelFileError: if a bundled file is missing or unparsable.
+            UnknownRobot: if the name is neither a bundled profile nor an example-robot-data
+                robot (the message lists both; it says when example-robot-data is missing).
+            ProfileError: if the profile is malformed or names what the model does not have.
+            ModelFileError: if the description file or its meshes cannot be loaded.
         """
-        bundled = BUNDLED_ROBOTS.get(name)
-        if bundled is not None:
-            return cls.from_urdf(
-                _bundled_path(bundled.relative_path),
-                bundled.fingertips if fingertips is None else fingertips,
-                bundled.palms if palms is None else palms,
-                name=name,
-            )
-        try:
-            erd = importlib.import_module("example_robot_data")
-        except ImportError:
-            raise UnknownRobot(name, BUNDLED_ROBOTS) from None
-        try:
-            wrapper = erd.load(name)
-        except Exception as exc:  # example_robot_data raises various types for unknown names
-            raise UnknownRobot(name, BUNDLED_ROBOTS) from exc
-        if fingertips is None:
-            raise InvalidInput(f"fingertips must be given for example-robot-data robot {name!r}")
-        urdf = getattr(wrapper, "urdf", None)
-        return cls(
-            wrapper.model,
-            fingertips,
-            () if palms is None else palms,
-            collision_model=getattr(wrapper, "collision_model", None),
-            urdf_path=Path(urdf) if isinstance(urdf, str) and Path(urdf).is_file() else None,
-            name=name,
+        from .loading import load_robot
+
+        robot, _ = load_robot(
+            cls,
+            name,
+            profile=profile,
+            fingertips=fingertips,
+            palms=palms,
+            load_collision=load_collision,
+            free_flyer=free_flyer,
+            locked_joints=locked_joints,
+            couplings=couplings,
+            package_dirs=package_dirs,
         )
+        return robot
 
     # ------------------------------------------------------------------------------- names
 
@@ -452,6 +444,12 @@ class Robot:
                 f"q[3:7] is the free flyer's quaternion (x, y, z, w) and must have unit norm "
                 f"(within {tolerance:g}), got norm {norm:.6g}"
             )
+
+    def default_posture(self) -> FloatArray:
+        """The profile's default posture (nq,), on the coupling curves; else :meth:`neutral`."""
+        if self.profile is None:
+            return self.neutral()
+        return self.profile.default_configuration(self)
 
     def model_configuration(self, q: ArrayLike) -> FloatArray:
         """The Pinocchio model's configuration ``S q + o`` (model nq,) of a configuration.
@@ -975,18 +973,6 @@ def _position_limits(model: pin.Model) -> tuple[FloatArray, FloatArray]:
             lower[int(joint.idx_q) : int(joint.idx_q) + 7] = -np.inf
             upper[int(joint.idx_q) : int(joint.idx_q) + 7] = np.inf
     return lower, upper
-
-
-def _bundled_path(relative_path: str) -> Path:
-    """Locate a bundled description: installed package ``wbqp.robots``, else the source tree."""
-    try:
-        resource = importlib.resources.files("wbqp.robots").joinpath(relative_path)
-        candidate = Path(str(resource))
-        if candidate.is_file():
-            return candidate
-    except (ModuleNotFoundError, TypeError):
-        pass
-    return Path(__file__).resolve().parents[2] / "robots" / relative_path
 
 
 def _cross_axes(a: FloatArray, b: FloatArray, axes: tuple[int, ...]) -> FloatArray:
