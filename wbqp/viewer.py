@@ -216,13 +216,19 @@ class _RobotDrawing:
     def __init__(self, robot: Any):
         import pinocchio as pin
 
+        from .model.loading import default_package_dirs
+
         self.pin = pin
+        self.robot = robot
         self.model = robot.model
         self.data = self.model.createData()
         if robot.urdf_path is None:
             raise ViewerError(f"robot {robot.name!r} has no URDF file: nothing to draw")
         self.visual_model = pin.buildGeomFromUrdf(
-            self.model, str(robot.urdf_path), pin.GeometryType.VISUAL
+            self.model,
+            str(robot.urdf_path),
+            pin.GeometryType.VISUAL,
+            package_dirs=[str(d) for d in default_package_dirs(robot.urdf_path)],
         )
         self.moving_joints = sorted(
             {g.parentJoint for g in self.visual_model.geometryObjects if g.parentJoint > 0}
@@ -247,8 +253,12 @@ class _RobotDrawing:
             node.set_transform(geom.placement.homogeneous @ correction)
 
     def joint_transforms(self, q: FloatArray) -> dict[str, FloatArray]:
-        """World transform of every joint node that carries geometry, at ``q``."""
-        self.pin.forwardKinematics(self.model, self.data, np.asarray(q, dtype=float))
+        """World transform of every joint node that carries geometry, at ``q``.
+
+        ``q`` is in the robot's coordinates: coupled joints follow their drivers.
+        """
+        q_model = self.robot.model_configuration(np.asarray(q, dtype=float))
+        self.pin.forwardKinematics(self.model, self.data, q_model)
         return {self.joint_path(j): self.data.oMi[j].homogeneous for j in self.moving_joints}
 
 
@@ -1134,10 +1144,8 @@ def _robot_of(record: Record) -> Any:
     name = (parameters.get("robot") or {}).get("name", "planar_bimanual")
     robot = Robot.load(name)
     q = record["q"]
-    if q.ndim != 2 or q.shape[1] != robot.model.nq:
-        raise RecordError(
-            f"the record's q has shape {q.shape}; robot {name!r} has nq = {robot.model.nq}"
-        )
+    if q.ndim != 2 or q.shape[1] != robot.nq:
+        raise RecordError(f"the record's q has shape {q.shape}; robot {name!r} has nq = {robot.nq}")
     return robot
 
 
