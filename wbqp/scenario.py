@@ -13,7 +13,6 @@ there, and unknown keys are still rejected.
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from importlib import resources
@@ -22,12 +21,8 @@ from typing import Any
 
 import numpy as np
 
+from ._toml import load_named_toml
 from .errors import ScenarioError, UnknownScenario
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 Number = (int, float)
 
@@ -206,19 +201,7 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
         UnknownScenario: if it is neither a bundled name nor an existing file.
         ScenarioError: if the file is not valid TOML or does not match :data:`SCHEMA`.
     """
-    bundled = bundled_scenarios()
-    candidate = Path(name_or_path)
-    if str(name_or_path) in bundled:
-        path = bundled[str(name_or_path)]
-    elif candidate.is_file():
-        path = candidate
-    else:
-        raise UnknownScenario(name_or_path, bundled)
-    try:
-        with path.open("rb") as handle:
-            data = tomllib.load(handle)
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: {exc}") from exc
+    path, data = load_named_toml(name_or_path, bundled_scenarios(), UnknownScenario, ScenarioError)
     _validate(path, data)
     data = dict(data)
     for section, keys in OPTIONAL_SCHEMA.items():

@@ -86,7 +86,6 @@ class JointLimits(Constraint):
         self.delta = as_scalar(f"{name}.delta", delta, positive=True)
         self.gain = check_gain(f"{name}.gain", gain)
         self._resolved: tuple[int, FloatArray, FloatArray, FloatArray] | None = None
-        self._rows_matrix: dict[tuple[int, int], FloatArray] = {}
 
     @classmethod
     def band(cls, robot: Robot, degrees: float = 110.0, **kwargs: Any) -> JointLimits:
@@ -148,7 +147,7 @@ class JointLimits(Constraint):
         q = self._limited_q(grasp.robot, state.q)
         row_lower = np.clip((lower - q) / horizon, -velocity, velocity)
         row_upper = np.clip((upper - q) / horizon, -velocity, velocity)
-        return TaskRows(self._matrix(grasp), row_lower, row_upper)
+        return TaskRows(grasp.robot.joint_selection(grasp.n), row_lower, row_upper)
 
     def cost(self, grasp: Grasp, state: SystemState) -> float:
         """``sum_j c_j`` of eq. 27 (corrected), zero inside the band."""
@@ -171,17 +170,6 @@ class JointLimits(Constraint):
         """The positions of the limited (1-DOF) joints: ``q`` itself on a fixed-base robot."""
         q_indices = robot.scalar_joints[0]
         return q if q_indices.size == q.size else q[q_indices]
-
-    def _matrix(self, grasp: Grasp) -> FloatArray:
-        key = (id(grasp.robot), grasp.n)
-        matrix = self._rows_matrix.get(key)
-        if matrix is None:
-            v_indices = grasp.robot.scalar_joints[1]
-            matrix = np.zeros((v_indices.size, grasp.n))
-            matrix[np.arange(v_indices.size), v_indices] = 1.0
-            matrix.setflags(write=False)
-            self._rows_matrix[key] = matrix
-        return matrix
 
 
 def _as_limits(name: str, value: ArrayLike) -> FloatArray:

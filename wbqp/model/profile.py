@@ -41,7 +41,6 @@ for ``-z``), so the tangent axes follow the fingertip frame's.
 from __future__ import annotations
 
 import math
-import sys
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
@@ -50,15 +49,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .._toml import load_named_toml
 from .._validate import FloatArray
 from ..errors import InvalidInput, ScenarioError, UnknownFrame, UnknownJoint, UnknownRobot
 from .coupling import JointCoupling
 from .rotations import rot_x, rot_y, rot_z
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 if TYPE_CHECKING:
     import pinocchio as pin
@@ -329,19 +324,7 @@ def load_profile(name_or_path: str | Path) -> RobotProfile:
             lists the bundled profiles).
         ProfileError: if the file is not valid TOML or does not match the schema.
     """
-    bundled = bundled_profiles()
-    candidate = Path(name_or_path)
-    if str(name_or_path) in bundled:
-        path = bundled[str(name_or_path)]
-    elif candidate.is_file():
-        path = candidate
-    else:
-        raise UnknownRobot(name_or_path, bundled)
-    try:
-        with path.open("rb") as handle:
-            data = tomllib.load(handle)
-    except tomllib.TOMLDecodeError as exc:
-        raise ProfileError(f"{path}: not valid TOML: {exc}") from exc
+    path, data = load_named_toml(name_or_path, bundled_profiles(), UnknownRobot, ProfileError)
     return profile_from_dict(data, path)
 
 

@@ -151,6 +151,7 @@ class Robot:
             np.array(model.velocityLimit, dtype=float)
         )
         self._scalar_joints = self._scalar_joint_indices()
+        self._joint_selections: dict[int, FloatArray] = {}
 
         self._frame_ids: dict[str, int] = {}
         for index, frame in enumerate(model.frames):
@@ -344,6 +345,23 @@ class Robot:
         another multi-coordinate joint) is not among them. Read-only arrays.
         """
         return self._scalar_joints
+
+    def joint_selection(self, columns: int) -> FloatArray:
+        """``[I 0]`` on the 1-DOF joints: (k, columns), row i is 1 at the i-th one's column.
+
+        The rows of the joint limits and the posture over ``q~`` (``columns >= nv``); one
+        read-only array per width, made once.
+        """
+        matrix = self._joint_selections.get(columns)
+        if matrix is None:
+            if columns < self.nv:
+                raise InvalidInput(f"columns must be >= nv = {self.nv}, got {columns}")
+            v_indices = self._scalar_joints[1]
+            matrix = np.zeros((v_indices.size, columns))
+            matrix[np.arange(v_indices.size), v_indices] = 1.0
+            matrix.setflags(write=False)
+            self._joint_selections[columns] = matrix
+        return matrix
 
     @property
     def has_floating_base(self) -> bool:

@@ -15,7 +15,7 @@ from ..model.grasp import Grasp
 from ..model.robot import Robot
 from ..model.state import SystemState
 from ._pose import as_mask, pad_columns
-from .base import Task, TaskRows
+from .base import Task
 
 _COM_ROW_NAMES = ("x", "y", "z")
 _COM_KEY = "com_task:com_and_jacobian"
@@ -109,14 +109,6 @@ class ComTask(Task):
     def compute_jacobian(self, grasp: Grasp, state: SystemState) -> FloatArray:
         """``J_c`` (kept rows, n columns)."""
         return pad_columns(self._com(grasp, state)[1][self.rows], grasp.n)
-
-    def compute_rows(self, grasp: Grasp, state: SystemState) -> TaskRows:
-        """``J_c q~dot = K (c_t - c)`` (kept rows)."""
-        target = self.gain * self.compute_error(grasp, state)
-        extra = self.feedforward(grasp, state)
-        if extra is not None:
-            target = target + extra
-        return TaskRows(self.compute_jacobian(grasp, state), target, target)
 
     def __repr__(self) -> str:
         return f"ComTask(name={self.name!r}, gain={self.gain}, mask={self.mask})"

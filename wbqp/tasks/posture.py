@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import numpy as np
 from numpy.typing import ArrayLike
 
 from .._validate import as_vector
@@ -28,7 +27,6 @@ class PostureTask(Task):
     def __init__(self, target: ArrayLike, gain: float = 1.0, name: str = "posture"):
         super().__init__(name, gain)
         self.target = as_vector("target", target)
-        self._jacobians: dict[tuple[int, int], FloatArray] = {}
 
     def compute_error(self, grasp: Grasp, state: SystemState) -> FloatArray:
         """``q_ref - q`` on the 1-DOF joints (all of them on a fixed-base robot)."""
@@ -44,12 +42,4 @@ class PostureTask(Task):
 
     def compute_jacobian(self, grasp: Grasp, state: SystemState) -> FloatArray:
         """Rows of ``[I 0]`` (one per 1-DOF joint, (k, n)), read-only."""
-        key = (id(grasp.robot), grasp.n)
-        J = self._jacobians.get(key)
-        if J is None:
-            v_indices = grasp.robot.scalar_joints[1]
-            J = np.zeros((v_indices.size, grasp.n))
-            J[np.arange(v_indices.size), v_indices] = 1.0
-            J.setflags(write=False)
-            self._jacobians[key] = J
-        return J
+        return grasp.robot.joint_selection(grasp.n)
