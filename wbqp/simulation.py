@@ -57,6 +57,7 @@ def simulate(
     progress: bool | None = None,
     on_record: Callable[[dict[str, Any]], None] | None = None,
     on_measurement: Callable[[Measurement, Controller], None] | None = None,
+    stop_when: Callable[[dict[str, Any]], bool] | None = None,
 ) -> Record:
     """Run the closed loop and record every tick.
 
@@ -73,6 +74,15 @@ def simulate(
     measurement it rejects is in the record (the row that shows, say, the lost object).
     Errors of the controller itself still propagate.
 
+    ``stop_when`` is a stopping rule: it sees each tick's finished record row (after
+    ``on_record`` and ``on_measurement``) and returning True ends the run after that tick,
+    as a success: ``record.meta["stopped_at"]`` is the tick's end time and
+    ``meta["duration"]`` the time run. For example, stop at force closure::
+
+        rec = wbqp.simulate(scn, ctrl, plant, duration=4.5,
+                            stop_when=lambda row: row["contact_active"].all()
+                            and row["eps_f"] < 1e-3)
+
     Args:
         scenario: The :class:`~wbqp.scenario.Scenario` (for the record's metadata), or None.
         controller: A reset :class:`Controller`.
@@ -86,6 +96,9 @@ def simulate(
         on_measurement: Callback ``(measurement, controller)`` after each plant step and
             its record row, before the next tick, e.g. an
             :class:`~wbqp.control.object_feedback.ObjectPoseFeedback`.
+        stop_when: Stopping rule ``row -> bool`` on each tick's record row (a dict of the
+            record's fields, e.g. ``row["t"]``, ``row["eps_f"]``, ``row["force"]``); True
+            ends the run after that tick (None: run the whole duration).
 
     Returns:
         The :class:`Record` of the run (partial, with ``meta["error"]``, if the plant failed).
@@ -151,6 +164,10 @@ def simulate(
             except WbqpError as exc:  # the tick's row is kept: it shows what went wrong
                 record.meta["error"] = _error(exc, command.time)
                 break
+        if stop_when is not None and stop_when(row):
+            record.meta["stopped_at"] = command.time
+            record.meta["duration"] = len(record) * controller.dt
+            break
     if show:
         iterator.close()
     record.meta["solver_events"] = solver_events

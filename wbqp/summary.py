@@ -2,16 +2,23 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from .record import Record
 
+IDEAL_PLANTS = ("kinematic",)
+"""Plants that measure neither object motion nor force errors: the object stays at its
+reference and the sensed forces are the desired ones (:class:`~wbqp.plants.KinematicPlant`)."""
+
 
 @dataclass(frozen=True)
 class RunSummary:
     """Headline numbers of one run (SI units; margins negative where violated).
+
+    A value that does not apply to the run is NaN (:func:`format_summary` prints ``n/a``).
 
     Attributes:
         eps_f, eps_m: Smallest residuals while all contacts were active (NaN if never).
@@ -22,13 +29,16 @@ class RunSummary:
         finger_distance_margin_m: Smallest fingertip distance minus ``d_s``.
         manipulability_ratio: Smallest ``w_i / w_bar``.
         palm_function: Smallest palm function ``F`` (>= 0: outside S).
-        link_clearance_m: Smallest finger-link to object distance.
+        link_clearance_m: Smallest finger-link to object distance (NaN without an
+            object-clearance constraint).
         tick_median_s, tick_p95_s: Stage-1 wall time per tick.
         removals: Task removals by the paper's supervisor (0 for the hierarchy).
         object_motion_m, object_motion_rad: Largest distance and rotation angle of the
-            plant's object from its first recorded pose (0 on the ideal plant).
+            plant's object from its first recorded pose (NaN on an ideal plant,
+            :data:`IDEAL_PLANTS`: its object does not move).
         force_rms_n: Largest per-tip RMS normal-force error ``force - force_ref`` over the
-            ticks where that tip is active with a force demand.
+            ticks where that tip is active with a force demand (NaN on an ideal plant, whose
+            forces are the desired ones, and when no tip had a demand).
         wall_per_simulated_s: Wall time of the whole run (control and plant) per
             simulated second (< 1: faster than real time; NaN if not recorded).
     """
@@ -62,7 +72,8 @@ def summarize(record: Record) -> RunSummary:
     w_bar = float(limits.get("manipulability_threshold_m2", np.nan))
     pose = record["pose_error"]
     events = record.meta.get("solver_events", [])
-    motion_m, motion_rad = object_motion(record["object_pose"])
+    measured = record.meta.get("plant") not in IDEAL_PLANTS
+    motion_m, motion_rad = object_motion(record["object_pose"]) if measured else (math.nan,) * 2
     return RunSummary(
         eps_f=float(record["eps_f"][every].min()) if every.any() else float("nan"),
         eps_m=float(record["eps_m"][every].min()) if every.any() else float("nan"),
@@ -80,7 +91,7 @@ def summarize(record: Record) -> RunSummary:
         removals=sum(1 for _, text in events if " removed " in str(text)),
         object_motion_m=motion_m,
         object_motion_rad=motion_rad,
-        force_rms_n=_force_rms(record),
+        force_rms_n=_force_rms(record) if measured else math.nan,
         wall_per_simulated_s=float(record.meta.get("wall_time", np.nan))
         / max(float(record["t"][-1]), 1e-12),
     )
@@ -107,24 +118,36 @@ def _force_rms(record: Record) -> float:
     return float(max(rms, default=np.nan))
 
 
+def _shown(*values: tuple[float, str]) -> str:
+    """``value unit`` pairs joined by commas (``.3g``), or ``n/a`` if any value is NaN."""
+    if any(math.isnan(v) for v, _ in values):
+        return "n/a"
+    return ", ".join(f"{v:.3g}{' ' + unit if unit else ''}" for v, unit in values)
+
+
 def format_summary(summary: RunSummary, title: str) -> str:
-    """A small text table of a summary."""
+    """A small text table of a summary; a value that does not apply to the run is ``n/a``."""
     s = summary
+    tick_ms = (s.tick_median_s * 1e3, s.tick_p95_s * 1e3)
+    tick = "n/a" if math.isnan(sum(tick_ms)) else f"{tick_ms[0]:.3g} / {tick_ms[1]:.3g} ms"
     rows = [
-        ("force closure eps_f (4 contacts, min)", f"{s.eps_f:.3g}"),
-        ("force closure eps_m (4 contacts, min, m^2)", f"{s.eps_m:.3g}"),
+        ("force closure eps_f (4 contacts, min)", _shown((s.eps_f, ""))),
+        ("force closure eps_m (4 contacts, min, m^2)", _shown((s.eps_m, ""))),
         ("contacts active at the end", ", ".join(f"tip_{i + 1}" for i in s.final_contacts)),
-        ("worst object pose error", f"{s.pose_error_m:.3g} m, {s.pose_error_rad:.3g} rad"),
-        ("joint band margin (min)", f"{np.degrees(s.joint_band_margin_rad):.3g} deg"),
-        ("fingertip distance - d_s (min)", f"{s.finger_distance_margin_m * 1e3:.3g} mm"),
-        ("manipulability / w_bar (min)", f"{s.manipulability_ratio:.3g}"),
-        ("palm function F (min, >= 0 outside S)", f"{s.palm_function:.3g}"),
-        ("finger link clearance (min)", f"{s.link_clearance_m * 1e3:.3g} mm"),
-        ("stage-1 tick median / p95", f"{s.tick_median_s * 1e3:.3g} / {s.tick_p95_s * 1e3:.3g} ms"),
+        ("worst object pose error", _shown((s.pose_error_m, "m"), (s.pose_error_rad, "rad"))),
+        ("joint band margin (min)", _shown((np.degrees(s.joint_band_margin_rad), "deg"))),
+        ("fingertip distance - d_s (min)", _shown((s.finger_distance_margin_m * 1e3, "mm"))),
+        ("manipulability / w_bar (min)", _shown((s.manipulability_ratio, ""))),
+        ("palm function F (min, >= 0 outside S)", _shown((s.palm_function, ""))),
+        ("finger link clearance (min)", _shown((s.link_clearance_m * 1e3, "mm"))),
+        ("stage-1 tick median / p95", tick),
         ("task removals (supervisor)", str(s.removals)),
-        ("object motion (max)", f"{s.object_motion_m * 1e3:.3g} mm, {s.object_motion_rad:.3g} rad"),
-        ("normal-force error RMS (worst tip)", f"{s.force_rms_n:.3g} N"),
-        ("wall time per simulated s", f"{s.wall_per_simulated_s:.3g} s"),
+        (
+            "object motion (max)",
+            _shown((s.object_motion_m * 1e3, "mm"), (s.object_motion_rad, "rad")),
+        ),
+        ("normal-force error RMS (worst tip)", _shown((s.force_rms_n, "N"))),
+        ("wall time per simulated s", _shown((s.wall_per_simulated_s, "s"))),
     ]
     width = max(len(r[0]) for r in rows)
     lines = [title, "-" * len(title)]

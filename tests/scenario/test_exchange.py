@@ -7,7 +7,7 @@ from wbqp.control.exchange import smooth_ramp
 from wbqp.plants import KinematicPlant
 from wbqp.scenario import load_scenario
 from wbqp.simulation import simulate
-from wbqp.summary import summarize
+from wbqp.summary import format_summary, summarize
 
 
 @pytest.mark.parametrize("solver", ["hqp", "projection"])
@@ -86,14 +86,17 @@ def test_cli_lists_scenarios(capsys):
 
 
 def test_summary_plant_rows_on_the_ideal_plant(recwarn):
-    """Object motion, force RMS and wall time: zero, zero, finite on the ideal plant (tips 3,
-    4 have no force demand at the very start: no mean of an empty selection)."""
+    """Object motion and force RMS do not apply to the ideal plant (NaN, printed ``n/a``, not
+    a measured 0); wall time is finite. No mean of an empty selection is taken."""
     scenario = load_scenario("object_exchange")
     controller = Controller.from_scenario(scenario)
     record = simulate(scenario, controller, KinematicPlant(scenario), duration=0.02, progress=False)
     summary = summarize(record)
-    assert summary.object_motion_m == 0.0 and summary.object_motion_rad == 0.0
-    assert summary.force_rms_n == 0.0
+    assert np.isnan([summary.object_motion_m, summary.object_motion_rad, summary.force_rms_n]).all()
+    table = dict(line.split("  ", 1) for line in format_summary(summary, "t").splitlines()[2:])
+    assert table["object motion (max)"].strip() == "n/a"
+    assert table["normal-force error RMS (worst tip)"].strip() == "n/a"
+    assert table["worst object pose error"].strip().endswith("rad")  # measured: a value
     assert 0.0 < summary.wall_per_simulated_s < 1e3
     assert record.meta["wall_time"] > 0.0
     assert not [w for w in recwarn if issubclass(w.category, RuntimeWarning)]

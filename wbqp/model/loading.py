@@ -546,7 +546,8 @@ def _parse_urdf(path: Path, free_flyer: bool) -> pin.Model:
 
     urdfdom prints why it refuses a file on the process's stderr (file descriptor 2) and
     Pinocchio raises a generic error; the parse runs with descriptor 2 sent to a temporary
-    file, whose text goes into the :class:`ModelFileError` (or back to stderr on success).
+    file, whose text goes into the :class:`ModelFileError` (or, on success, into a
+    :func:`warnings.warn`: what urdfdom says about a file it accepts is a warning).
 
     Raises:
         ModelFileError: naming the file and urdfdom's reasons.
@@ -563,8 +564,8 @@ def _parse_urdf(path: Path, free_flyer: bool) -> pin.Model:
             error = exc
     text = "".join(captured)
     if error is None and model is not None:
-        if text:
-            sys.stderr.write(text)
+        if text.strip():
+            warnings.warn(f"{path}: urdfdom: {text.strip()}", UserWarning, stacklevel=3)
         return model
     reasons = [
         line.removeprefix("Error:").strip()

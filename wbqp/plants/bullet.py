@@ -34,16 +34,21 @@ The force sensors report the pad model's normal force (optionally with a bias an
 noise). A non-finite state, or a pad compressed beyond its rest length (the rigid fingertip
 inside the object), raises :class:`~wbqp.errors.SimulationDiverged`.
 
-PyBullet is imported only in this module, and only when a :class:`BulletPlant` is built.
+PyBullet is imported only in this module, and only when a :class:`BulletPlant` is built;
+the build banner its C extension prints on import ("pybullet build time: ...") is dropped
+(:func:`import_pybullet`).
 """
 
 from __future__ import annotations
 
+import contextlib
+import ctypes
 import math
 import os
+import sys
 import tempfile
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, NamedTuple, Protocol
@@ -75,6 +80,60 @@ EXPLICIT_STEP_LIMIT = 2.5e-4
 _GRAVITY = (0.0, 0.0, -9.81)
 _CHAIN_MASS = 1e-4  # kg, each of the two massless-in-spirit links of the planar chain
 _CHAIN_INERTIA = 1e-9  # kg m^2
+
+
+def import_pybullet() -> Any:
+    """``import pybullet`` without the build banner its C extension prints.
+
+    PyBullet's extension writes "pybullet build time: ..." from C when it is first imported
+    (to file descriptor 2 in the 3.2 wheels). Descriptors 1 and 2 go to temporary files
+    around the import, at the OS level (C's own buffers are flushed first); whatever else was
+    written there is passed back to ``sys.stdout`` / ``sys.stderr``. An import that already
+    happened (``sys.modules``) is returned as is.
+    """
+    module = sys.modules.get("pybullet")
+    if module is not None:
+        return module
+    with _descriptor_captured(1) as out, _descriptor_captured(2) as err:
+        import pybullet
+    for text, stream in ((out, sys.stdout), (err, sys.stderr)):
+        kept = [line for line in text[0].splitlines(True) if not line.startswith(_BANNER)]
+        if kept:
+            stream.write("".join(kept))
+    return pybullet
+
+
+_BANNER = "pybullet build time:"
+
+
+@contextlib.contextmanager
+def _descriptor_captured(fd: int) -> Iterator[list[str]]:
+    """Send file descriptor ``fd`` to a temporary file; yield a list that receives its text."""
+    captured = [""]
+    try:
+        (sys.stdout if fd == 1 else sys.stderr).flush()
+        saved = os.dup(fd)
+    except (OSError, ValueError, AttributeError):  # no usable descriptor: nothing to capture
+        yield captured
+        return
+    with tempfile.TemporaryFile() as sink:
+        os.dup2(sink.fileno(), fd)
+        try:
+            yield captured
+        finally:
+            _flush_c_streams()  # what C buffered goes to the file, not to the restored fd
+            os.dup2(saved, fd)
+            os.close(saved)
+            sink.seek(0)
+            captured[0] = sink.read().decode("utf-8", errors="replace")
+
+
+def _flush_c_streams() -> None:
+    """``fflush(NULL)`` of the C library (a no-op where it cannot be loaded)."""
+    try:
+        ctypes.CDLL(None).fflush(None)
+    except (OSError, AttributeError, TypeError):  # pragma: no cover - platform dependent
+        pass
 
 
 def _urdf_flags(p: Any) -> int:
@@ -272,8 +331,7 @@ class BulletPlant:
         friction_sliding: float | None = None,
         grasp_force_planner: GraspForcePlanner | None = None,
     ):
-        import pybullet
-
+        pybullet = import_pybullet()
         self._p = pybullet
         self.scenario = scenario
         self.robot = robot if robot is not None else Robot.load(str(scenario["robot"]["name"]))
