@@ -157,13 +157,20 @@ def test_mixed_hierarchy_with_box_matches_slack_qp_cascade(backend, seed):
     n = 8
     levels, constraints = random_mixed_hierarchy(rng, n)
     _, v_ref = slack_cascade_reference(levels, constraints, n)
-    sol = HierarchySolver(backend).solve(levels, constraints)
-    assert_lexicographic(sol, v_ref, rtol=1e-6 if backend != "osqp" else 1e-3)
-    assert sol.constraint_violation <= 1e-7
-    assert np.all(np.abs(sol.x) <= 1.0 + 1e-7)
+    # The default path (closed forms first, the active-set search for equality levels) and the
+    # backend's QPs alone (every level through a QP) reach the same optimum.
+    # Without the closed-form refinement, DAQP's proximal iterations on the semidefinite
+    # level Hessians stop ~1e-6 short (the default path refines them to the optimum).
+    qp_only_rtol = {"osqp": 1e-3, "daqp": 1e-5}.get(backend, 1e-6)
+    for options in ({}, {"active_set": False}):
+        sol = HierarchySolver(backend, **options).solve(levels, constraints)
+        rtol = qp_only_rtol if options else (1e-6 if backend != "osqp" else 1e-3)
+        assert_lexicographic(sol, v_ref, rtol=rtol)
+        assert sol.constraint_violation <= 1e-7
+        assert np.all(np.abs(sol.x) <= 1.0 + 1e-7)
+        assert np.all(np.isfinite(sol.x))
+        assert sol.backend == backend
     assert sol.qp_solves >= 1
-    assert np.all(np.isfinite(sol.x))
-    assert sol.backend == backend
 
 
 def test_mixed_reference_really_exercises_the_box_and_inequalities():
@@ -355,6 +362,8 @@ class _FlakyBackend:
 
 
 def _problem_needing_a_qp():
+    """A mixed hierarchy; the solvers of the retry tests send every level to the QP
+    (``active_set=False``): the closed forms and the active-set search solve it without one."""
     rng = np.random.default_rng(100)
     return random_mixed_hierarchy(rng, 8)
 
@@ -362,7 +371,7 @@ def _problem_needing_a_qp():
 def test_spurious_infeasibility_is_retried_cold():
     levels, constraints = _problem_needing_a_qp()
     reference = solve(levels, constraints)
-    solver = HierarchySolver("proxqp")
+    solver = HierarchySolver("proxqp", active_set=False)
     solver._backend = _FlakyBackend(solver._backend, failures=1)
     sol = solver.solve(levels, constraints)
     assert sol.retried and not sol.fallback
@@ -375,7 +384,7 @@ def test_spurious_infeasibility_is_retried_cold():
 def test_double_failure_goes_to_the_fallback_backend():
     levels, constraints = _problem_needing_a_qp()
     reference = solve(levels, constraints)
-    solver = HierarchySolver("proxqp")
+    solver = HierarchySolver("proxqp", active_set=False)
     solver._backend = _FlakyBackend(solver._backend, failures=2)
     sol = solver.solve(levels, constraints)
     assert sol.fallback and sol.status == "solved_by_fallback"
@@ -385,7 +394,7 @@ def test_double_failure_goes_to_the_fallback_backend():
 
 def test_total_failure_raises_solver_failure_never_returns_nan():
     levels, constraints = _problem_needing_a_qp()
-    solver = HierarchySolver("proxqp", fallback=None)
+    solver = HierarchySolver("proxqp", fallback=None, active_set=False)
     solver._backend = _FlakyBackend(solver._backend, failures=10**9)
     with pytest.raises(SolverFailure, match="could not be solved"):
         solver.solve(levels, constraints)
@@ -398,7 +407,7 @@ def test_non_finite_backend_output_is_rejected():
         def solve(self, slot, H, g, C, lo, up, cold, feasible=False):
             return QPResult(np.full(H.shape[0], np.nan), True, False, 1, "PROXQP_SOLVED")
 
-    solver = HierarchySolver("proxqp")
+    solver = HierarchySolver("proxqp", active_set=False)
     solver._backend = NaNBackend(solver._backend, 0)
     sol = solver.solve(levels, constraints)
     assert sol.fallback and np.all(np.isfinite(sol.x))
@@ -406,7 +415,7 @@ def test_non_finite_backend_output_is_rejected():
 
 def test_solution_reports_metadata():
     levels, constraints = _problem_needing_a_qp()
-    sol = solve(levels, constraints)
+    sol = solve(levels, constraints, active_set=False)
     assert sol.status == "solved" and sol.backend == "proxqp"
     assert sol.backends_used == ("proxqp",)
     assert sol.iterations > 0 and sol.solve_time > 0.0

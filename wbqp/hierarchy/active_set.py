@@ -39,6 +39,8 @@ IndexArray = NDArray[np.intp]
 
 _NONE: IndexArray = np.zeros(0, dtype=np.intp)
 _NONE.setflags(write=False)
+_NO_MULTIPLIERS: FloatArray = np.zeros(0)
+_NO_MULTIPLIERS.setflags(write=False)
 
 PRIMAL_TOLERANCE = 1e-10
 """Accepted primal violation of a row, relative to ``1 + |bound|``."""
@@ -161,10 +163,13 @@ class Attempt:
     Attributes:
         y: The optimum when the KKT conditions hold, else None.
         next_guess: A corrected active set to try next (None: give up, e.g. degenerate).
+        lam: Multipliers of the held rows in force (order of :attr:`ActiveSet.held`) of
+            the optimum ``y`` (empty otherwise).
     """
 
     y: FloatArray | None
     next_guess: ActiveSet | None
+    lam: FloatArray = field(default_factory=lambda: _NO_MULTIPLIERS)
 
 
 def attempt(data: LevelData, guess: ActiveSet, sv_tol: float) -> Attempt:
@@ -188,12 +193,16 @@ def attempt(data: LevelData, guess: ActiveSet, sv_tol: float) -> Attempt:
 
 def solve_from(
     data: LevelData, guess: ActiveSet, sv_tol: float, steps: int
-) -> tuple[FloatArray, ActiveSet] | None:
-    """:func:`attempt` from ``guess``, correcting the set up to ``steps`` times."""
+) -> tuple[FloatArray, ActiveSet, FloatArray] | None:
+    """:func:`attempt` from ``guess``, correcting the set up to ``steps`` times.
+
+    Returns the optimum ``y``, its active set and the multipliers of its held rows in force
+    (order of :attr:`ActiveSet.held`), or None.
+    """
     for _ in range(steps + 1):
         outcome = attempt(data, guess, sv_tol)
         if outcome.y is not None:
-            return outcome.y, guess
+            return outcome.y, guess, outcome.lam
         if outcome.next_guess is None:
             return None
         guess = outcome.next_guess
@@ -337,7 +346,7 @@ def _check(data: LevelData, guess: ActiveSet, y: FloatArray, lam: FloatArray) ->
             u_out[guess.above] = np.inf
         bad_level = _outside(az, l_out, u_out)
     if not (bad_force or bad_level):
-        return Attempt(y, None)
+        return Attempt(y, None, lam)
     add_lower = add_upper = add_below = add_above = _NONE
     if bad_force and cz is not None:
         add_lower = np.flatnonzero(cz < data.lo_margin)

@@ -27,7 +27,22 @@ through one SVD with an *absolute* singular-value cutoff) and, for each inequali
 of the level's solve). Closed-form paths avoid the QP when possible: a level without
 inequality rows is a least-squares step (accepted when it meets the inequalities in
 force); a level already met at ``x0`` is only fixed; the final ``min |x|^2`` step is
-``y = -Z^T x0`` when that meets the inequalities.
+``y = -Z^T x0`` when that meets the inequalities. A level's rows that bind with a positive
+multiplier at its optimum (rows in force, and its own rows held violated) are implicit
+equalities of its optimal set: they are fixed with the level (``Z <- Z null(G Z)``), so
+that later levels keep a feasible set with an interior (``_Run._fix_binding``).
+
+Bounded guessing. Each level first tries the active set of its last solve; when it fails
+(the set moves: a saturated level chattering between limits), a level without inequality
+rows of its own runs a bounded, warm-started dual active-set search (:mod:`.search`) and
+is solved in closed form on the set found. The QP comes only after.
+
+Reproducibility. A level's solution comes from a closed form on an active set (LAPACK
+through scipy, a fixed sequence of calls), so the same inputs give the same bits in every
+process. ProxSuite's iterates do not (they depend on the heap addresses of its buffers): a
+QP's solution only proposes an active set and the closed form on it is kept; only when that
+refinement fails is a QP's own answer passed on (the fallback's, deterministic, if it has
+one), and the event says so.
 
 Robustness. A QP that fails (including ProxSuite's spurious ``PRIMAL_INFEASIBLE`` on
 degenerate problems) is retried cold, then solved by a fallback backend; every accepted
@@ -52,11 +67,25 @@ from .active_set import EMPTY, PRIMAL_TOLERANCE, ActiveSet, LevelData, detect, s
 from .backends import QPBackend, QPResult, available_backends, default_fallback, make_backend
 from .level import Level
 from .linalg import RowSpace
+from .search import find_active_set
 from .solution import SOLVED, SOLVED_AFTER_RETRY, SOLVED_BY_FALLBACK, Solution
 
 FloatArray = NDArray[np.float64]
 _REFINE_STEPS = 12
-"""Least number of active-set corrections tried when refining a QP's solution."""
+"""Corrections of the active set detected at a QP's solution tried when refining it (then
+the fallback polishes it, and its solution is refined once more)."""
+_NO_ROWS: NDArray[np.intp] = np.zeros(0, dtype=np.intp)
+_NO_ROWS.setflags(write=False)
+_NO_VALUES: FloatArray = np.zeros(0)
+_NO_VALUES.setflags(write=False)
+CONSTANT_ROW = 1e-8
+"""A row in force whose component in the remaining basis is below this fraction of its norm
+is dropped (see ``_Run._drop_constant_rows``); the closed forms' degeneracy test of held rows
+uses the same scale."""
+BINDING_TOLERANCE = 1e-6
+"""A row in force (or a level row held violated) is fixed as an equality for the later
+levels when its multiplier (its violation) exceeds this, relative to ``1 + the largest``
+of the level (see ``_Run._fix_binding``)."""
 LevelsArg = Sequence[Level]
 ConstraintsArg = Level | Sequence[Level] | None
 _QPArrays = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
@@ -86,8 +115,10 @@ class HierarchySolver:
             backend (relative to ``1 + |bound|``); above it the result counts as a failure.
         warm_start: Keep QP objects between calls (``False`` rebuilds them every solve).
         active_set: Solve levels in closed form on a guessed active set (KKT-checked)
-            before using a QP; ``False`` sends every constrained level to the QP backend.
-        active_set_steps: Corrections of a guessed active set tried before giving up.
+            before using a QP: the sets of the last solves, then (levels without inequality
+            rows of their own) the set found by a bounded active-set search; ``False``
+            sends every constrained level to the QP backend (and fixes no binding rows).
+        active_set_steps: Corrections of a stored active set tried before the search.
         fast_path: Use the lean closed-form implementation (:mod:`.fast`) first; ``False``
             keeps only the reference one (:mod:`.active_set`). Same results either way.
         **settings: Backend settings (ProxSuite: ``eps_abs``, ``eps_rel``, ``max_iter``, any
@@ -141,6 +172,11 @@ class HierarchySolver:
         self._fix_steps = np.array([[-1.0], [1.0]]) * self._fix_widening
         self._check_steps = np.array([[-1.0], [1.0]]) * (self.fix_tolerance + PRIMAL_TOLERANCE)
         self._active_sets: dict[int, tuple[tuple[int, ...], ActiveSet]] = {}
+        # Per slot: its last solve needed the search or the QP (its active set is moving:
+        # the next solve goes straight to the search, see _Run._fast_level).
+        self._unsettled: dict[int, bool] = {}
+        # Per slot: the set its stored set replaced (a start for the search).
+        self._older_sets: dict[int, tuple[tuple[int, ...], ActiveSet]] = {}
         self._eye_cache: dict[int, FloatArray] = {}
         self._buffer_cache: dict[int, tuple[tuple[int, ...], _QPArrays]] = {}
         # Rows in force of a run, reused while the sizes are the same.
@@ -154,6 +190,8 @@ class HierarchySolver:
         """Forget all warm-start state (the next solve is cold)."""
         self._backend.reset()
         self._active_sets.clear()
+        self._unsettled.clear()
+        self._older_sets.clear()
         if self._fallback is not None:
             self._fallback.reset()
 
@@ -301,6 +339,50 @@ def _violations(
     return np.sqrt([float(v[a:b].sum()) for a, b in zip(starts, ends)]), hard
 
 
+def _stored_set(
+    store: dict[int, tuple[tuple[int, ...], ActiveSet]], slot: int, signature: tuple[int, ...]
+) -> ActiveSet | None:
+    """The set stored for ``slot`` if it was found for the same sizes (None otherwise)."""
+    stored = store.get(slot)
+    return stored[1] if stored is not None and stored[0] == signature else None
+
+
+def _same_set(a: ActiveSet, b: ActiveSet) -> bool:
+    """Whether two active sets hold the same rows on the same sides."""
+    pairs = ((a.lower, b.lower), (a.upper, b.upper), (a.below, b.below), (a.above, b.above))
+    return all(p.size == q.size for p, q in pairs) and all(
+        p.tobytes() == q.tobytes() for p, q in pairs
+    )
+
+
+def _search_steps(k: int, r: int) -> int:
+    """Step budget of the active-set search.
+
+    Each row that binds (at most ``r`` independent ones) may join, leave and join again
+    on the way (measured on the Alex probe: up to 65 steps for 20 binding rows of 27).
+    """
+    return 3 * min(k, r) + 16
+
+
+def _scale_objective(H: FloatArray, g: FloatArray, r: int) -> None:
+    """Scale ``1/2 z^T H z + g^T z`` in place to a unit largest diagonal of ``H`` (if smaller).
+
+    ``H = [[M^T M, 0], [0, I]]`` (the slack block ``I`` from ``r`` on, written once by
+    :meth:`HierarchySolver._buffers`, is set to the scale itself). The minimiser is the same;
+    the QP's curvatures are then of the order of its unit constraint rows.
+    """
+    top = float(H[:r, :r].diagonal().max()) if r else 0.0
+    if H.shape[0] > r:
+        top = max(top, 1.0)
+    if not (0.0 < top < 1.0):  # only small curvatures are scaled up (they make it crawl)
+        return
+    scale = 1.0 / top
+    H[:r, :r] *= scale
+    g[:r] *= scale
+    if H.shape[0] > r:
+        np.fill_diagonal(H[r:, r:], scale)
+
+
 def _level_rows(
     A_I: FloatArray, l_I: FloatArray, u_I: FloatArray, ax0: FloatArray
 ) -> fast.LevelRows:
@@ -413,6 +495,12 @@ class _Run:
         # A_I x of the last level with inequality rows solved by the lean path, and that x.
         self._ax: FloatArray | None = None
         self._ax_for: FloatArray | None = None
+        # The rows that bind at the last level's optimum (positive multipliers): held rows
+        # in force (indices into C[:k]) and level inequality rows held violated (indices into
+        # the level's A_I); see _note_binding and _fix_binding.
+        self._binding_force: NDArray[np.intp] = _NO_ROWS
+        self._binding_values: FloatArray = _NO_VALUES  # their signed multipliers
+        self._binding_level: NDArray[np.intp] = _NO_ROWS
 
     # ------------------------------------------------------------------ main loop
     def execute(self) -> FloatArray:
@@ -476,6 +564,7 @@ class _Run:
         self, index: int, A: FloatArray, b: FloatArray, x0: FloatArray, Z: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
         """Equality rows only: least squares on the level's active set (QP if it fails)."""
+        self._binding_force = self._binding_level = _NO_ROWS
         eye = Z is self.solver._eye_cache.get(self.n)  # Z = I (A I == A exactly)
         M = A if eye else A.dot(Z)
         rhs = b if x0 is self._origin else b - A.dot(x0)
@@ -492,13 +581,15 @@ class _Run:
             x_new = x0 + Z.dot(self._level(index, M, rhs, space, None, None, None, x0, Z))
         self.feasible_point_known = True
         if rotated is None:
+            self._binding_force = self._binding_level = _NO_ROWS
             return x_new, np.zeros((self.n, 0))
-        return x_new, rotated[:, p:]
+        return x_new, self._fix_binding(rotated[:, p:])
 
     def _inequality_level(
         self, index: int, level: Level, x0: FloatArray, Z: FloatArray
     ) -> tuple[FloatArray, FloatArray]:
         """Rows with inequalities: solved unless already met at ``x0``; then fix the rows."""
+        self._binding_force = self._binding_level = _NO_ROWS
         eq_rows, in_rows = level.equality_rows, level.inequality_rows
         mixed = eq_rows.size > 0
         A_I = level.A[in_rows] if mixed else level.A
@@ -532,6 +623,21 @@ class _Run:
             bounds = np.array((np.minimum(l_I, ax), np.maximum(u_I, ax)))
         if space is not None:
             Z = Z @ space.null()
+        held = self._binding_level
+        if held.size:
+            violation = np.maximum(
+                np.maximum(l_I.take(held) - ax.take(held), ax.take(held) - u_I.take(held)), 0.0
+            )
+            Z = self._fix_binding(Z, A_I, violation)
+        else:
+            Z = self._fix_binding(Z)
+        fixed = self._binding_level
+        if fixed.size:  # fixed as equalities by _fix_binding: only the others are pushed
+            free = np.ones(A_I.shape[0], dtype=bool)
+            free[fixed] = False
+            A_I, bounds, ax = A_I[free], bounds[:, free], ax[free]
+            self._cx = self._cx_for = None
+            self._binding_level = _NO_ROWS
         self._push(A_I, bounds, x_new, ax)
         return x_new, Z
 
@@ -555,42 +661,90 @@ class _Run:
         Z: FloatArray,
         rotated: FloatArray | None = None,
     ) -> FloatArray:
-        """The level's new ``x`` by :func:`.fast.solve_level`, else by :meth:`_level`."""
+        """The level's new ``x`` in closed form on a guessed set, else by :meth:`_level`.
+
+        Bounded guessing (each attempt: one closed-form solve and its KKT check):
+
+        1. the set of the level's last solve, corrected up to ``active_set_steps`` times
+           (skipped when that solve needed the search: the set is moving);
+        2. for a level without inequality rows of its own, the bounded dual active-set
+           search (:func:`.search.find_active_set`), warm-started from that set, or from
+           the set before it when the set is moving (a saturated level often alternates
+           between two sets from one tick to the next), then from none; the closed form on
+           the set it finds. Other levels try the set before instead, corrected once.
+
+        Only then the QP (whose solution is refined in closed form).
+        """
         solver = self.solver
         k = self.k
         r = Z.shape[1]
         m_I = 0 if rows is None else rows.A.shape[0]
         signature = (r, k, 0 if M is None else M.shape[0], m_I)
-        stored = solver._active_sets.get(slot)
-        start = stored[1] if stored is not None and stored[0] == signature else EMPTY
+        start = _stored_set(solver._active_sets, slot, signature) or EMPTY
         cx = self._cx if self._cx_for is x0 else None
         if cx is None:
             cx = self.C[:k].dot(x0)
-        found = fast.solve_level(
-            self._buffers.in_force(k),
-            cx,
-            M,
-            rhs,
-            space,
-            rows,
-            x0,
-            Z,
-            rotated,
-            start,
-            solver.sv_tolerance,
-            solver.active_set_steps,
-        )
+        in_force = self._buffers.in_force(k)
+        moving = solver._unsettled.get(slot, False)
+        sv_tol = solver.sv_tolerance
+
+        searchable = rows is None and rhs is not None
+        found = None
+        if not (moving and searchable):
+            found = fast.solve_level(
+                in_force,
+                cx,
+                M,
+                rhs,
+                space,
+                rows,
+                x0,
+                Z,
+                rotated,
+                start,
+                sv_tol,
+                solver.active_set_steps,
+            )
+        older = None
+        if found is None:
+            older = _stored_set(solver._older_sets, slot, signature)
+        if found is None and older is not None and not searchable:
+            found = fast.solve_level(
+                in_force, cx, M, rhs, space, rows, x0, Z, rotated, older, sv_tol, 1
+            )
+        searched = False
+        if found is None and rhs is not None and rows is None:
+            searched = True
+            # A moving set alternates: the set before the last one is the nearer start.
+            warm = older if moving and older is not None else start
+            budget = _search_steps(k, r)
+            for origin in (warm, None):
+                proposed = find_active_set(in_force, cx, M, rhs, Z, origin, budget)
+                if proposed is not None:
+                    found = fast.solve_level(
+                        in_force, cx, M, rhs, space, rows, x0, Z, rotated, proposed, sv_tol, 1
+                    )
+                if found is not None or origin is None or origin.empty:
+                    break
         if found is not None:
-            solver._active_sets[slot] = (signature, found.guess)
+            # Moving while the search had to change the set; settled once it keeps it.
+            solver._unsettled[slot] = searched and not _same_set(found.guess, start)
+            if found.guess is not start:  # (the stored set passed: nothing to store)
+                self._store_set(slot, signature, found.guess)
+            self._note_binding(found.guess, found.lam)
             self.closed_form += 1
             self._cx, self._cx_for = found.cx, found.x
             if found.ax is not None:
                 self._ax, self._ax_for = found.ax, found.x
             return found.x
+        # The reference closed form would retry the same corrections from the same set: the
+        # QP decides (its solution is then refined in closed form).
         if rows is None:
-            y = self._level(slot, M, rhs, space, None, None, None, x0, Z)
+            y = self._level(slot, M, rhs, space, None, None, None, x0, Z, tried=True)
         else:
-            y = self._level(slot, M, rhs, space, rows.A, rows.shifted[0], rows.shifted[1], x0, Z)
+            y = self._level(
+                slot, M, rhs, space, rows.A, rows.shifted[0], rows.shifted[1], x0, Z, tried=True
+            )
         return x0 + Z @ y
 
     def _level(
@@ -604,6 +758,7 @@ class _Run:
         u_I: FloatArray | None,
         x0: FloatArray,
         Z: FloatArray,
+        tried: bool = False,
     ) -> FloatArray:
         """Solve level ``slot`` in ``y`` (``x = x0 + Z y``); see :mod:`.active_set`.
 
@@ -612,6 +767,12 @@ class _Run:
         slack rows ``l_I <= A_I Z y - w <= u_I``. First in closed form on the active set of
         the previous tick (or the empty one), corrected a few times; then by the QP, whose
         solution is refined in closed form on its own active set when the KKT check passes.
+        ``tried``: the lean path already tried the closed form (straight to the QP).
+
+        The QP's objective is scaled to a unit largest diagonal of ``H`` (same minimiser):
+        a level of fingertip rows has curvatures ``|J|^2 ~ 1e-2`` against unit constraint rows,
+        and ProxSuite's proximal and penalty defaults then crawl to its tolerance (hundreds
+        to thousands of iterations on a semidefinite ``H``; ~50 once scaled).
         """
         solver = self.solver
         r = Z.shape[1]
@@ -635,12 +796,12 @@ class _Run:
             data.set_level_rows(C[k:, :r], l[k:], u[k:])
         signature = (r, k, 0 if M is None else M.shape[0], m_I)
         steps = solver.active_set_steps
-        if solver.active_set:
-            guess = solver._active_sets.get(slot)
-            start = guess[1] if guess is not None and guess[0] == signature else EMPTY
+        if solver.active_set and not tried:
+            start = _stored_set(solver._active_sets, slot, signature) or EMPTY
             found = solve_from(data, start, solver.sv_tolerance, steps)
             if found is not None:
-                solver._active_sets[slot] = (signature, found[1])
+                self._store_set(slot, signature, found[1])
+                self._note_binding(found[1], found[2])
                 self.closed_form += 1
                 return found[0]
         if M is not None and rhs is not None:
@@ -653,6 +814,8 @@ class _Run:
         else:
             H[:r, :r] = 0.0
             g[:r] = 0.0
+        _scale_objective(H, g, r)
+        solver._unsettled[slot] = True
         z, _ = self._solve_qp(slot, H, g, C, l, u, x0)
         y = z[:r]
         if solver.active_set:
@@ -660,24 +823,29 @@ class _Run:
             # its active set, with corrections enough to cross a degenerate vertex (a level
             # with singular cost rows can leave ProxSuite's answer ~1e-6 off the optimum).
             guess_set = detect(data, y)
-            budget = max(steps, _REFINE_STEPS, 2 * (k + m_I))
+            budget = _REFINE_STEPS
             refined = solve_from(data, guess_set, solver.sv_tolerance, budget)
             if refined is None and solver._fallback is not None:
-                # Polish with the fallback (an active-set solver: its vertex is exact).
+                # Polish with the fallback (an active-set solver: its vertex is exact, and
+                # unlike ProxSuite's iterate it is the same in every process).
                 polished = solver._fallback.solve(slot, H, g, C, l, u, True, True)
                 self.iterations += polished.iterations
                 if self._accept(polished, C, l, u):
                     assert polished.z is not None
-                    guess_set = detect(data, polished.z[:r])
+                    y = polished.z[:r]
+                    guess_set = detect(data, y)
                     refined = solve_from(data, guess_set, solver.sv_tolerance, budget)
                     self.events.append(
                         f"level {slot}: QP solution polished by {solver._fallback.name}"
                     )
             if refined is not None:
-                y, guess_set = refined
+                y, guess_set, lam = refined
+                self._note_binding(guess_set, lam)
             else:
                 self.events.append(f"level {slot}: QP solution kept (active-set refinement failed)")
-            solver._active_sets[slot] = (signature, guess_set)
+                # detect() keeps only rows with a positive multiplier (NNLS weight).
+                self._note_binding(guess_set, None)
+            self._store_set(slot, signature, guess_set)
         return y
 
     # ------------------------------------------------------------------ QP with retries
@@ -806,6 +974,125 @@ class _Run:
         chk += bounds
         if self._cx is not None and self._cx_for is x and ax is not None and self._cx.size == k:
             self._cx = np.concatenate((self._cx, ax))
+        else:
+            self._cx = self._cx_for = None
+        self.k = e
+
+    def _store_set(self, slot: int, signature: tuple[int, ...], guess: ActiveSet) -> None:
+        """Keep ``guess`` as the slot's set, and the set it replaces (if different) as the older."""
+        solver = self.solver
+        stored = solver._active_sets.get(slot)
+        if stored is not None and stored[0] == signature and _same_set(stored[1], guess):
+            return
+        if stored is not None:
+            solver._older_sets[slot] = stored
+        solver._active_sets[slot] = (signature, guess)
+
+    def _note_binding(self, guess: ActiveSet, lam: Sequence[float] | FloatArray | None) -> None:
+        """Remember the rows that may bind at the level's optimum ``guess`` (:meth:`_fix_binding`).
+
+        ``lam``: multipliers of the held rows in force (order of :attr:`ActiveSet.held`;
+        lower-bound rows ``>= 0``, upper-bound rows ``<= 0``). ``None`` (a set detected at a
+        QP's solution, without exact multipliers): no row is fixed.
+        """
+        held = guess.held
+        if lam is None or not held.size or not len(lam):
+            self._binding_force, self._binding_values = _NO_ROWS, _NO_VALUES
+        else:
+            values = np.asarray(lam, dtype=np.float64)
+            self._binding_force = held
+            self._binding_values = values * np.where(guess.side == 0, 1.0, -1.0)
+        self._binding_level = guess.violated if lam is not None else _NO_ROWS
+
+    def _fix_binding(
+        self, Z: FloatArray, A_I: FloatArray | None = None, violation: FloatArray | None = None
+    ) -> FloatArray:
+        r"""Fix the rows that bind at the level's optimum as equalities; returns the new ``Z``.
+
+        Strict priorities keep every later solution in the level's optimal set ``S_k``. A row
+        in force held with a positive multiplier ``lambda_i``, and a level row held violated
+        (multiplier: its violation), are implicit equalities of ``S_k``: the optimality
+        condition ``sum_i lambda_i c_i^T Z = 0`` on the null space of the level's equality
+        rows (a level with a conflict) makes ``c_i Z y = 0`` for every feasible ``y`` (each
+        ``lambda_i c_i Z y >= 0`` and their sum vanishes). Kept as inequalities, they leave
+        later levels a feasible set without interior (a slab as thick as the round-off
+        allowance, through a degenerate vertex): QP solvers crawl or report it infeasible, and
+        the held rows of a closed form are dependent. Fixed here, as the hierarchical QP of
+        Escande, Mansard and Wieber (IJRR 2014, sec. 4) fixes its active constraints, they
+        leave ``Z`` (``Z <- Z null(G Z)``, ``G`` the binding rows, one rank-revealing
+        factorisation with the absolute cutoff) and the rows in force.
+
+        A row binds when its multiplier exceeds :data:`BINDING_TOLERANCE` ``(1 + largest
+        multiplier)``: a conflict at the level of the round-off allowance (rows held at their
+        widened bounds) fixes nothing, as it would forbid later levels the interior.
+
+        ``A_I``: the level's inequality rows; ``violation``: by how much each row held
+        violated misses its bound (its multiplier). Both None for a level without them.
+        Returns the new ``Z``; sets ``self._binding_level`` to the level rows it fixed.
+        """
+        force = self._binding_force
+        values = self._binding_values
+        level = self._binding_level if A_I is not None and violation is not None else _NO_ROWS
+        self._binding_force, self._binding_values = _NO_ROWS, _NO_VALUES
+        self._binding_level = _NO_ROWS
+        if not (force.size or level.size) or not Z.shape[1]:
+            return Z
+        top = max(
+            float(np.abs(values).max()) if values.size else 0.0,
+            float(violation.max()) if level.size and violation is not None else 0.0,
+        )
+        threshold = BINDING_TOLERANCE * (1.0 + top)
+        force = force[values > threshold]
+        if level.size and violation is not None:
+            level = level[violation > threshold]
+        self._binding_level = level
+        if not (force.size or level.size):
+            return Z
+        blocks = []
+        if level.size and A_I is not None:
+            blocks.append(A_I[level])
+        if force.size:
+            blocks.append(self.C[force])
+        G = blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
+        space = RowSpace(G.dot(Z), self.solver.sv_tolerance, null_needed=True)
+        if space.rank:
+            Z = space.rotate(Z)[:, space.rank :]
+        if force.size:
+            self._drop_rows(force)
+        self._drop_constant_rows(Z)
+        return Z
+
+    def _drop_constant_rows(self, Z: FloatArray) -> None:
+        """Remove the rows in force that the basis ``Z`` can no longer move.
+
+        After binding rows are fixed, rows that depend on them (and on the fixed equalities)
+        keep a component ``|c_i Z|`` of round-off size, or at most
+        :data:`CONSTANT_ROW` ``|c_i|``: held by a later level they would make its working
+        set degenerate (the closed forms reject such sets; a QP would decide instead). They
+        are met at the current ``x`` and a later step ``Z dy`` moves them by at most
+        ``CONSTANT_ROW |c_i| |dy|``.
+        """
+        k = self.k
+        if not k or not Z.shape[1]:
+            return
+        C = self.C[:k]
+        CZ = C.dot(Z)
+        constant = np.einsum("ij,ij->i", CZ, CZ) <= CONSTANT_ROW**2 * np.einsum("ij,ij->i", C, C)
+        if np.count_nonzero(constant):
+            self._drop_rows(np.flatnonzero(constant))
+
+    def _drop_rows(self, rows: NDArray[np.intp]) -> None:
+        """Remove rows (indices into ``C[:k]``) from the rows in force, keeping the order."""
+        k = self.k
+        keep = np.ones(k, dtype=bool)
+        keep[rows] = False
+        kept = np.flatnonzero(keep)
+        e = kept.size
+        self.C[:e] = self.C[kept]
+        self.LU[:e] = self.LU[kept]
+        self.chk[:, :e] = self.chk[:, kept]
+        if self._cx is not None and self._cx.size == k:
+            self._cx = self._cx[kept]
         else:
             self._cx = self._cx_for = None
         self.k = e

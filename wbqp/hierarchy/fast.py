@@ -103,12 +103,16 @@ class Result(NamedTuple):
         cx: ``C x`` (the rows in force).
         guess: The active set that passed the KKT check.
         ax: ``A_I x`` (the level's inequality rows; None without them).
+        lam: Multipliers of the held rows in force, in the order of
+            :attr:`ActiveSet.held` (empty when they are zero by construction:
+            :func:`_decoupled`, :func:`_stacked`).
     """
 
     x: FloatArray
     cx: FloatArray
     guess: ActiveSet
     ax: FloatArray | None
+    lam: list[float]
 
 
 def _lstsq(BN: FloatArray, rhs: FloatArray, sv_tol: float, deficient: bool = False) -> FloatArray:
@@ -475,7 +479,7 @@ def _check(
             high_level[above] = False
         bad_level = bool(np.count_nonzero(low_level) or np.count_nonzero(high_level))
     if not (bad_force or bad_level):
-        return Result(x, cx, guess, ax)
+        return Result(x, cx, guess, ax, lam)
     add_lower = add_upper = add_below = add_above = _NONE
     if bad_force:
         add_lower = np.flatnonzero(low_force)
