@@ -17,7 +17,7 @@ from wbqp.hierarchy import HierarchySolver, Level
 
 pytest.importorskip("daqp")
 
-SOLVERS = ["hqp-proxqp-warm", "hqp-proxqp-cold", "projection", "weighted-daqp"]
+SOLVERS = ["hqp-proxqp-warm", "hqp-proxqp-cold", "projection", "weighted-daqp", "pink"]
 
 
 @pytest.fixture(scope="module")
@@ -33,7 +33,7 @@ def test_files_and_structure(tiny: tuple[Path, dict]) -> None:
     for needle in ("# wbqp benchmark report", "Date:", "CPU:", "Versions:", "proxsuite"):
         assert needle in text
     assert set(results) >= {"environment", "config", "sets", "closed_loop", "wall_time_s"}
-    assert set(results["sets"]) == {"random-n10", "real"}
+    assert set(results["sets"]) == {"random-n10", "real", "ik"}
     for entry in results["sets"].values():
         assert f"### {entry['title']}" in text
         assert next(iter(entry["solvers"])) == "daqp-native"
@@ -43,7 +43,26 @@ def test_files_and_structure(tiny: tuple[Path, dict]) -> None:
             assert len(row["gap_per_level"]) == len(entry["level_labels"])
     assert set(results["closed_loop"]) == {"hqp-proxqp-warm", "projection", "weighted-daqp"}
     assert "split" in results["closed_loop"]["hqp-proxqp-warm"]
+    assert set(results["ik_loop"]) == {"hqp-proxqp-warm", "pink"}
+    assert "Closed loop: Alex fingertip IK" in text
     assert (out / "results.json").stat().st_size < 50_000
+
+
+def test_ik_set_claims(tiny: tuple[Path, dict]) -> None:
+    _, results = tiny
+    ik = results["sets"]["ik"]["solvers"]
+    assert ik["daqp-native"]["success_rate"] == 1.0
+    assert ik["pink"]["success_rate"] == 1.0
+    hqp = ik["hqp-proxqp-warm"]
+    assert hqp["success_rate"] == 1.0
+    # DAQP native is exact only to its own tolerance on the near-singular level 2 (~1e-7)
+    assert max(g for g in hqp["gap_per_level"] if g is not None) <= 1e-6
+    assert hqp["gap_per_level"][0] <= 1e-9
+    # velocity rows of up to 29 rad/s are held to the cascade's relative 1e-9 tolerance
+    assert hqp["worst_hard_violation"] <= 1e-7
+    loop = results["ik_loop"]["hqp-proxqp-warm"]
+    assert loop["held"] == 0 and loop["fallback"] == 0
+    assert loop["joint_limit_violation_max"] <= 1e-9
 
 
 def test_real_set_claims(tiny: tuple[Path, dict]) -> None:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-SETS = ("random", "real", "closed-loop")
-"""The test sets: random hierarchies, captured real problems, closed-loop runs."""
+SETS = ("random", "real", "closed-loop", "ik")
+"""The test sets: random hierarchies, captured real problems, closed-loop runs, Alex IK."""
 
 
 @dataclass(frozen=True)
@@ -25,6 +25,9 @@ class BenchConfig:
         weight_ratio: Ratio of the weights of two consecutive levels of the weighted QP.
         seed: Seed of the random streams.
         scenario: The scenario of the real and closed-loop sets.
+        ik_ticks: Ticks of the ``ik`` set's capture run and of each of its closed loops.
+        ik_loop_solvers: Solvers run in closed loop on the ``ik`` problem (``pink``: when
+            installed).
     """
 
     name: str
@@ -37,6 +40,14 @@ class BenchConfig:
     weight_ratio: float = 1e2
     seed: int = 0
     scenario: str = "object_exchange"
+    ik_ticks: int = 3000
+    ik_loop_solvers: tuple[str, ...] = (
+        "hqp-proxqp-warm",
+        "daqp-native",
+        "weighted-proxqp",
+        "weighted-daqp",
+        "pink",
+    )
 
 
 FULL = BenchConfig(
@@ -64,6 +75,7 @@ QUICK = BenchConfig(
     capture_window=5,
     capture_period=50,
     closed_loop_solvers=("hqp-proxqp-warm", "daqp-native", "projection", "weighted-daqp"),
+    ik_ticks=400,
 )
 """``wbqp bench --quick``: every set, fewer ticks (under three minutes on two cores)."""
 
@@ -74,5 +86,7 @@ TINY = BenchConfig(
     capture_window=3,
     capture_period=5,
     closed_loop_solvers=("hqp-proxqp-warm", "projection", "weighted-daqp"),
+    ik_ticks=5,
+    ik_loop_solvers=("hqp-proxqp-warm", "pink"),
 )
 """A smoke configuration for the tests (seconds)."""

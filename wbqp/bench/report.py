@@ -112,6 +112,8 @@ def markdown(results: dict[str, Any]) -> str:
     if results.get("closed_loop"):
         lines += _closed_loop_table(results["closed_loop"], results)
         lines += _split_table(results["closed_loop"])
+    if results.get("ik_loop"):
+        lines += _ik_loop_table(results["ik_loop"])
     return "\n".join(lines) + "\n"
 
 
@@ -226,6 +228,40 @@ def _closed_loop_table(loop: dict[str, Any], results: dict[str, Any]) -> list[st
         "while all four contacts were active (the residual tasks' errors); qdot jump: largest "
         "|qdot_d[k] - qdot_d[k-1]| over joints and ticks (phase switches included); "
         "tick: the whole Controller.step.",
+        "",
+    ]
+
+
+def _ik_loop_table(loop: dict[str, Any]) -> list[str]:
+    lines = [
+        "### Closed loop: Alex fingertip IK (39 joints, 3 levels, joint limits hard)",
+        "",
+        "| solver | ticks | held | retried | fallback | level-1 residual max "
+        "| joint-limit violation max (rad) | tick median us | p95 us | p99 us | p99 / median "
+        "| final q (sha256) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    for name, r in loop.items():
+        if "error" in r:
+            lines.append(f"| {name} | failed: {r['error']} |" + " |" * 10)
+            continue
+        t = r["tick"]
+        lines.append(
+            f"| {name} | {r['ticks']} | {r['held']} | {r['retried']} | {r['fallback']} "
+            f"| {_f(r['level1_residual_max'], '.1e')} "
+            f"| {_f(r['joint_limit_violation_max'], '.1e')} | {_f(t['median_us'], '.0f')} "
+            f"| {_f(t['p95_us'], '.0f')} | {_f(t['p99_us'], '.0f')} "
+            f"| {_f(r['p99_over_median'], '.2f')} | `{r['q_sha256']}` |"
+        )
+    return [
+        *lines,
+        "",
+        "Each solver drives the problem from q0 with the same targets (its own trajectory). "
+        "Tick: the whole Controller.step (kinematics, rows, solve, integration); for pink its "
+        "solve_ik call (its kinematics, tasks and QP). Level-1 residual: |A_1 qdot - b_1| at "
+        "the command, over the run (it is non-zero where the pushed target is out of reach: "
+        "the captured-levels table above gives its gap to the exact hierarchy). Joint-limit "
+        "violation: largest excursion of q outside the URDF limits.",
         "",
     ]
 

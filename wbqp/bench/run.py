@@ -167,6 +167,18 @@ def run_benchmark(
             if config.duration_s is not None
             else f"{config.scenario} on the ideal plant (KinematicPlant), whole scenario"
         )
+    if "ik" in sets:
+        from .ik_set import capture_ik_set, run_ik_loop
+
+        bar = Progress(show, config.ik_ticks, "ik capture")
+        ik = capture_ik_set(config.ik_ticks, min(config.ik_ticks // 10, 50), bar.update)
+        bar.close()
+        results["sets"]["ik"] = bench_set(ik, names, config, show)
+        results["ik_loop"] = {
+            name: run_ik_loop(name, config, config.ik_ticks)
+            for name in config.ik_loop_solvers
+            if name in names
+        }
     results["wall_time_s"] = time.perf_counter() - started
     write_report(results, out_dir)
     return results

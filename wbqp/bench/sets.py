@@ -29,6 +29,8 @@ class BenchProblem:
             else ``None``.
         k_grad: Gain of the projection law's gradient term.
         phase: Phase of the scenario at the captured tick (``""`` for random problems).
+        ik: The configuration and targets of an ``ik`` set tick (what pink solves from),
+            else ``None``.
     """
 
     levels: tuple[Level, ...]
@@ -37,6 +39,7 @@ class BenchProblem:
     projection: Any = None
     k_grad: float = 0.0
     phase: str = ""
+    ik: Any = None
 
     @property
     def n(self) -> int:

@@ -7,7 +7,9 @@ Names (``wbqp bench --solver NAME``):
 * ``hqp-<backend>``: the same cascade through each installed qpsolvers backend;
 * ``daqp-native``: DAQP's hierarchical mode with residual variables (the reference);
 * ``projection``: the paper's augmented projection (real set and closed loop only);
-* ``weighted-proxqp`` / ``weighted-daqp``: one weighted QP (:mod:`.weighted`).
+* ``weighted-proxqp`` / ``weighted-daqp``: one weighted QP (:mod:`.weighted`);
+* ``pink``: pink's ``solve_ik`` from the state of an ``ik`` set tick (when pin-pink is
+  installed; its time is its whole tick, kinematics included: :mod:`.pink_peer`).
 
 Times are ``time.perf_counter`` around the call a controller makes, except for the
 reference, whose arrays are built before its clock starts (only the ``daqp.solve`` call is
@@ -145,6 +147,29 @@ class WeightedSolver(BenchSolver):
         return Outcome(sol.x, time.perf_counter() - start, "solved")
 
 
+class PinkSolver(BenchSolver):
+    """pink's weighted IK from the configuration and targets of an ``ik`` tick."""
+
+    name = "pink"
+    family = "weighted"
+
+    def __init__(self) -> None:
+        from .ik_set import make_pink
+
+        self.pink = make_pink()
+
+    def applies(self, problem: BenchProblem) -> bool:  # noqa: D102
+        return problem.ik is not None
+
+    def solve(self, problem: BenchProblem) -> Outcome:  # noqa: D102
+        start = time.perf_counter()
+        try:
+            v = self.pink.velocity(problem.ik.q, problem.ik.targets)
+        except WbqpError as exc:
+            return Outcome(None, time.perf_counter() - start, type(exc).__name__)
+        return Outcome(v, time.perf_counter() - start, "solved")
+
+
 def _has(module: str) -> bool:
     return importlib.util.find_spec(module) is not None
 
@@ -157,6 +182,8 @@ def solver_names() -> list[str]:
     names += ["projection", "weighted-proxqp"]
     if _has("daqp"):
         names.append("weighted-daqp")
+    if _has("pink"):
+        names.append("pink")
     return names
 
 
@@ -176,6 +203,8 @@ def make_solver(name: str, config: BenchConfig) -> BenchSolver:
         return ProjectionSolver()
     if name.startswith("weighted-"):
         return WeightedSolver(name[len("weighted-") :], config)
+    if name == "pink" and _has("pink"):
+        return PinkSolver()
     raise ValueError(f"unknown solver {name!r} (known: {', '.join(solver_names())})")
 
 
