@@ -3,8 +3,8 @@
 A :class:`Record` maps field names to arrays stacked over ticks (``record["q"]`` has shape
 ``(T, nq)``) and carries ``meta``, a JSON-serialisable dictionary. Files are written with
 :func:`numpy.savez_compressed` and read with ``allow_pickle=False``: only plain numeric,
-boolean and string arrays, plus ``meta`` as a JSON string. The fields are documented in the
-README ("The run record").
+boolean and string arrays, plus ``meta`` as a JSON string. The fields are documented in
+``docs/record.md`` (and the README's "The run record").
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Write ``planar_bimanual.urdf``: two planar 7-DOF grippers of the object-exchange case study.
 
-The geometry is the one of ``CASE_STUDY.md`` (paper section V): two identical grippers in the
+The geometry is the one of ``docs/case-study.md`` (paper section V): two identical grippers in the
 world x-y plane (z up), every joint revolute about z. Each gripper has three arm joints, a
 palm (the branch point) and two fingers of two joints each, ending in a fingertip link
 ``tip_i`` whose origin is the centre of the soft pad (the rigid fingertip point of the paper).

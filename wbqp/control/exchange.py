@@ -1,6 +1,6 @@
 """The object-exchange case study (paper section V): stack, controller and phase supervisor.
 
-Phases (CASE_STUDY.md):
+Phases (docs/case-study.md):
 
 1. **approach**: tips 3, 4 move to the surface under fingertip tasks (low priority);
    a contact becomes active (sliding, small force) when its pad touches.

@@ -1,4 +1,4 @@
-"""The planar object-exchange case study (CASE_STUDY.md): object, start configuration, grasp.
+"""The planar object-exchange case study (docs/case-study.md): object, start configuration, grasp.
 
 These are the defaults of ``scenarios/object_exchange.toml``; tests and examples use them to
 build the case-study grasp without a scenario file.
