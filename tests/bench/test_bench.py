@@ -115,3 +115,14 @@ def test_metric_definitions() -> None:
     out = gaps(v, ref)
     assert out["gap_per_level"] == [0.0, pytest.approx(2.0)]  # relative above 1
     assert out["exact_rate"] == 0.5
+    assert out["better_rate"] == 0.0
+
+
+def test_gaps_are_lexicographic() -> None:
+    """A solver better than the reference at level 1 is not charged for what level 2 pays."""
+    v = np.array([[0.1, 5.0], [0.2, 0.2], [0.3, 0.4]])
+    ref = np.array([[0.2, 1.0], [0.2, 0.2], [0.3, 0.2]])
+    out = gaps(v, ref)
+    assert out["gap_per_level"] == [0.0, pytest.approx(0.2)]  # row 1 decided at level 1
+    assert out["better_rate"] == pytest.approx(1 / 3)
+    assert out["exact_rate"] == pytest.approx(2 / 3)

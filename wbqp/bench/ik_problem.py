@@ -8,16 +8,16 @@ without contacts). Stack, highest priority first:
 2. the six other tips (18 rows), gain 10 /s;
 3. a posture task towards the start posture ``q0`` (39 rows), gain 1 /s;
 
-under the joint limits (velocity dampers, hard). The start ``q0`` is the sphere-grasp posture
-of ALEX.md section 2. Each tip's target is its position at ``q0`` plus a smooth periodic
-offset (3 cm sinusoids per axis, phases spread over the tips, period 4 s); during 40 % of
-every period the ``Left_middle`` target (level 2) is moreover pushed 0.25 m forward (smooth
-ramps), out of reach of a hand whose index and thumb keep their level-1 targets: level 2
-then conflicts with level 1 and with the joint limits (it is left with what level 1 leaves),
-while level 1 stays feasible, so its linearised residual must stay at round-off. (Pushing a
-level-1 target instead, :data:`PUSHED_TIP` = ``Left_index_anchor``, makes level 1 conflict
-with the limits: ``tests/hierarchy/test_conflicts.py`` keeps saved ticks of that case.) The
-targets are a pure function of the tick index (:meth:`AlexIkProblem.targets`).
+under the joint limits (velocity dampers, hard). The start ``q0`` is the sphere-grasp posture of the
+Alex profile (``robots/alex_psyonic_hands.toml``). Each tip's target is its position at ``q0`` plus
+a smooth periodic offset (3 cm sinusoids per axis, phases spread over the tips, period 4 s); during
+40 % of every period the ``Left_middle`` target (level 2) is moreover pushed 0.25 m forward (smooth
+ramps), out of reach of a hand whose index and thumb keep their level-1 targets: level 2 then
+conflicts with level 1 and with the joint limits (it is left with what level 1 leaves), while level
+1 stays feasible, so its linearised residual must stay at round-off. (Pushing a level-1 target
+instead, :data:`PUSHED_TIP` = ``Left_index_anchor``, makes level 1 conflict with the limits:
+``tests/hierarchy/test_conflicts.py`` keeps saved ticks of that case.) The targets are a pure
+function of the tick index (:meth:`AlexIkProblem.targets`).
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ POSTURE_GAIN = 1.0
 
 COUPLING_RATIO = 1.05851325
 COUPLING_OFFSET = 0.72349796
-"""Finger coupling ``q2 = ratio q1 + offset`` (ALEX.md); the posture follows it."""
+"""Finger coupling ``q2 = ratio q1 + offset`` (the Alex profile); the posture follows it."""
 
 _SPHERE_GRASP: dict[str, float] = {
     "SpineYaw": 0.035,
@@ -94,11 +94,11 @@ _SPHERE_GRASP: dict[str, float] = {
     "Right_thumb_q1": -0.587,
     "Right_thumb_q2": 0.287,
 }
-"""ALEX.md section 2: the sphere-grasp posture (rad); joints not listed are 0."""
+"""The sphere-grasp posture of robots/alex_psyonic_hands.toml (rad); joints not listed are 0."""
 
 
 def sphere_grasp_posture(joint_names: list[str]) -> FloatArray:
-    """``q0``: ALEX.md's sphere-grasp posture, finger ``q2`` on the coupling curve.
+    """``q0``: the profile's sphere-grasp posture, finger ``q2`` on the coupling curve.
 
     Finger (not thumb) ``q2 = 1.05851325 q1 + 0.72349796`` with ``q1`` as listed (0 if not).
     """

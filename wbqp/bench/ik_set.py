@@ -81,7 +81,7 @@ def capture_ik_set(
         key="ik",
         title=(
             f"Alex fingertip IK, 39 joints: {ticks} ticks of one run, levels captured "
-            "(a level-1 target out of reach part of the time)"
+            "(a level-2 target out of reach 40 % of the time)"
         ),
         level_labels=("level 1", "level 2", "posture"),
         problems=tuple(captured),

@@ -8,9 +8,15 @@ r"""What the report measures, and how.
   .. math:: g_k = \frac{v_k - v_k^{ref}}{\max(1, v_k^{ref})},
 
   ``v_k = |v_k(x)|_2`` the level's violation norm at the solver's ``x``. ``g_k > 0`` is
-  excess violation (absolute below 1, relative above). The table shows, per level, the
-  worst ``max(0, g_k)`` over the problems where both solved; *exact* is the share of
-  problems with every ``g_k <= GAP_TOLERANCE``.
+  excess violation (absolute below 1, relative above). The comparison is lexicographic, as
+  the hierarchy is: the first level with ``|g_k| > DECIDING_TOLERANCE`` (above round-off)
+  decides a problem, and
+  the levels below it are not compared there (a solver that meets a level better than the
+  reference, e.g. where the reference's own tolerance leaves a near-singular level
+  ``1e-5`` above its optimum, may then leave more to the next level: that is not a gap).
+  The table shows, per level, the worst ``max(0, g_k)`` over the problems where both solved
+  and the level was compared; *exact* is the share of problems with every compared
+  ``g_k <= GAP_TOLERANCE``; *better* the share decided in the solver's favour.
 * **Solve time**: median, p95, p99, and the shifted geometric mean
   ``exp(mean(log(t_i + s))) - s`` with ``s = 10 us`` (as qpbenchmark, whose shift keeps
   tiny times from dominating the mean); *ratio* is the median over the reference's median,
@@ -38,6 +44,8 @@ FEASIBILITY_TOLERANCE = 1e-6
 """A hard row counts as met when violated by at most this."""
 GAP_TOLERANCE = 1e-6
 """A level counts as solved exactly when its gap is at most this."""
+DECIDING_TOLERANCE = 1e-10
+"""The first level whose gap exceeds this in magnitude decides a problem lexicographically."""
 
 
 def time_stats(seconds: Sequence[float] | FloatArray) -> dict[str, float]:
@@ -140,13 +148,25 @@ def gaps(violations: FloatArray, reference: FloatArray) -> dict[str, Any]:
         g = (violations - reference) / np.maximum(1.0, reference)
     compared = np.isfinite(violations).any(axis=1) & np.isfinite(reference).any(axis=1)
     if not compared.any():
-        return {"gap_per_level": [math.nan] * violations.shape[1], "exact_rate": math.nan}
+        return {
+            "gap_per_level": [math.nan] * violations.shape[1],
+            "exact_rate": math.nan,
+            "better_rate": math.nan,
+        }
     g = g[compared]
+    # lexicographic: after the first level with |g| > tolerance, the levels are not compared
+    deciding = np.where(np.isfinite(g), np.abs(g) > DECIDING_TOLERANCE, False)
+    decided_above = np.cumsum(deciding, axis=1) - deciding > 0
+    g = np.where(decided_above, np.nan, g)
+    first = np.argmax(deciding, axis=1)
+    decided = deciding.any(axis=1)
+    better = decided & (g[np.arange(g.shape[0]), first] < 0.0)
     excess = np.where(np.isfinite(g), np.maximum(g, 0.0), np.nan)
     worst = [float(np.nanmax(col)) if np.isfinite(col).any() else math.nan for col in excess.T]
     exact = np.all(np.where(np.isfinite(excess), excess <= GAP_TOLERANCE, True), axis=1)
     return {
         "gap_per_level": worst,
         "exact_rate": float(exact.mean()),
+        "better_rate": float(better.mean()),
         "compared": int(compared.sum()),
     }

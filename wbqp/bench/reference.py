@@ -2,7 +2,7 @@ r"""The external reference: DAQP's native hierarchical mode, exact through resid
 
 DAQP's hierarchical mode (``break_points``) minimises, level after level, the squared slack
 of each level's rows *after normalising every row*; on rows of different norms that is not
-the least-squares violation the cascade minimises (DESIGN.md). Giving each level ``k`` its
+the least-squares violation the cascade minimises (docs/math.md). Giving each level ``k`` its
 own residual variables ``r_k`` makes the comparison exact: on ``[x; r_1; ...; r_p]`` the
 rows ``l_k <= A_k x - r_k <= u_k`` (and the hard rows) form the first, hard level, then
 level ``k`` is ``r_k = 0``. Those are unit rows, so the normalisation changes nothing and

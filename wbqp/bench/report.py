@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .metrics import FEASIBILITY_TOLERANCE, GAP_TOLERANCE, SHIFT_US
+from .metrics import DECIDING_TOLERANCE, FEASIBILITY_TOLERANCE, GAP_TOLERANCE, SHIFT_US
 from .solvers import REFERENCE
 
 PACKAGES = (
@@ -157,8 +157,11 @@ def _definitions() -> list[str]:
         f"{FEASIBILITY_TOLERANCE:g}. The projection law has no hard rows: its feasibility "
         "and hard violation show how far its constraint costs keep it from them.",
         "- gap of level k: (v_k - v_k_ref) / max(1, v_k_ref), v_k the level's violation norm "
-        "at x; each column is the worst positive gap over the problems; exact: share of "
-        f"problems with every gap <= {GAP_TOLERANCE:g}.",
+        "at x, compared lexicographically: the first level with |gap| > "
+        f"{DECIDING_TOLERANCE:g} decides a problem and the levels below it are not compared "
+        "there; each column is the worst positive gap over the problems; exact: share of "
+        f"problems with every compared gap <= {GAP_TOLERANCE:g}; better: share decided in "
+        "the solver's favour (the reference's tolerance left a level above its optimum).",
         "- Times: time.perf_counter around the call (us); p95/p99 percentiles; sgm: shifted "
         f"geometric mean exp(mean(log(t + s))) - s with s = {SHIFT_US:g} us (qpbenchmark); "
         "ratio: median / reference median, solvers interleaved problem by problem.",
@@ -176,16 +179,17 @@ def _set_table(entry: dict[str, Any]) -> list[str]:
     lines = [
         f"### {entry['title']}",
         "",
-        f"| solver | success | feasible | exact | {head} | worst hard violation "
+        f"| solver | success | feasible | exact | better | {head} | worst hard violation "
         "| median us | p95 us | p99 us | sgm us | ratio |",
-        "|---|---:|---:|---:|" + "---:|" * len(labels) + "---:|---:|---:|---:|---:|---:|",
+        "|---|---:|---:|---:|---:|" + "---:|" * len(labels) + "---:|---:|---:|---:|---:|---:|",
     ]
     for name, r in entry["solvers"].items():
         gaps = r.get("gap_per_level", [math.nan] * len(labels))
         cells = " | ".join(_f(g, ".1e") for g in gaps)
         lines.append(
             f"| {name} | {_pct(r['success_rate'])} | {_pct(r['feasible_rate'])} "
-            f"| {_pct(r.get('exact_rate', math.nan))} | {cells} "
+            f"| {_pct(r.get('exact_rate', math.nan))} | {_pct(r.get('better_rate', math.nan))} "
+            f"| {cells} "
             f"| {_f(r['worst_hard_violation'], '.1e')} | {_f(r['median_us'], '.0f')} "
             f"| {_f(r['p95_us'], '.0f')} | {_f(r['p99_us'], '.0f')} | {_f(r['sgm_us'], '.0f')} "
             f"| {_f(r.get('ratio'), '.2f')} |"
@@ -259,9 +263,9 @@ def _ik_loop_table(loop: dict[str, Any]) -> list[str]:
         "Each solver drives the problem from q0 with the same targets (its own trajectory). "
         "Tick: the whole Controller.step (kinematics, rows, solve, integration); for pink its "
         "solve_ik call (its kinematics, tasks and QP). Level-1 residual: |A_1 qdot - b_1| at "
-        "the command, over the run (it is non-zero where the pushed target is out of reach: "
-        "the captured-levels table above gives its gap to the exact hierarchy). Joint-limit "
-        "violation: largest excursion of q outside the URDF limits.",
+        "the command, worst over the run (level 1 can always be met here; the pushed level-2 "
+        "target conflicts with it, and the weighted solvers trade one for the other). "
+        "Joint-limit violation: largest excursion of q outside the URDF limits.",
         "",
     ]
 

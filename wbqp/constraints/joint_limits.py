@@ -29,7 +29,7 @@ class JointLimits(Constraint):
     consistent (``lower <= upper``) and feasible; outside the band the row asks the joint to
     come back (``lower > 0`` below the band, ``upper < 0`` above it), at most at ``v_j``.
 
-    Cost (eq. 27, as corrected in MATH.md 3):
+    Cost (eq. 27, as corrected in docs/math.md):
     ``C = sum_j c_j``, ``c_j = k (exp(delta (q_j - q_lim)^2) - 1)`` outside the band (``q_lim``
     the violated limit), 0 inside. It is C1 at the limit (the printed ``k exp(..) - 1`` jumps
     from 0 to ``k - 1``). Gradient: ``2 k delta (q_j - q_lim) exp(delta (q_j - q_lim)^2)``.

@@ -1,4 +1,4 @@
-"""Stage 2: parallel force/position control of the fingers (paper eq. 13, MATH.md 6).
+"""Stage 2: parallel force/position control of the fingers (paper eq. 13, docs/math.md).
 
 Stage 1 (:mod:`wbqp.control.clik`) produces joint references ``q_d``, ``qdot_d`` and the
 desired normal forces ``f_d``; stage 2 turns them into joint torques. On the joints of

@@ -12,7 +12,9 @@ one solver object per level and warm-start it from the previous call.
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
+import io
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -316,7 +318,9 @@ class QpsolversBackend:
             G = sparse.csc_matrix(G) if G is not None else None
         problem = self._qpsolvers.Problem(P, g, G, h)
         try:
-            result = self._qpsolvers.solve_problem(problem, solver=self.name, **self._settings)
+            # osqp prints "Polishing not needed ..." to Python's stdout even when not verbose
+            with contextlib.redirect_stdout(io.StringIO()):
+                result = self._qpsolvers.solve_problem(problem, solver=self.name, **self._settings)
         except Exception as exc:  # a backend crash is a failed attempt, not a user error
             return QPResult(None, False, False, 0, f"exception: {exc}")
         found = bool(result.found) and result.x is not None

@@ -12,8 +12,8 @@ Problem. Hard constraints ``H`` (rows ``l <= C x <= u``) and levels ``1..p`` (ro
 i.e. level ``k`` is optimised only among the optima of levels ``1..k-1`` (strict priorities,
 no weights), then the smallest ``x`` is taken.
 
-Method (MATH.md section 5). The variable is kept as ``x = x0 + Z y`` where the columns of
-``Z`` (orthonormal) span the null space of every equality fixed so far. Level ``k``:
+Method (docs/math.md, "The strict hierarchy of QPs"). The variable is kept as ``x = x0 + Z y`` where
+the columns of ``Z`` (orthonormal) span the null space of every equality fixed so far. Level ``k``:
 
 * its equality rows ``A_E x = b_E`` enter the cost as ``|A_E Z y - (b_E - A_E x0)|^2``;
 * each inequality row gets one free slack ``w_i`` and the row ``l_i <= a_i x - w_i <= u_i``,

@@ -2,10 +2,10 @@
 
 ``numpy.linalg`` spends 15-40 us of Python and workspace overhead on a 5x15 SVD; the LAPACK
 routines behind ``scipy.linalg.lapack`` cost 3-5 us for the same sizes, and a QR with column
-pivoting (``dgeqp3``) is several times cheaper than an SVD. The rank decisions keep the
-*absolute* cutoff of DESIGN.md (a relative one gave huge steps on rank-deficient levels):
-the pivoted QR decides when its diagonal is clearly on one side of the cutoff, and an SVD
-decides otherwise.
+pivoting (``dgeqp3``) is several times cheaper than an SVD. The rank decisions keep the *absolute*
+cutoff (docs/math.md, "The strict hierarchy of QPs"; a relative one gave huge steps on
+rank-deficient levels): the pivoted QR decides when its diagonal is clearly on one side of the
+cutoff, and an SVD decides otherwise.
 """
 
 from __future__ import annotations

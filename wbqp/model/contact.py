@@ -4,12 +4,12 @@ Contact variables ``eta = (xi, theta) = (u, v, theta1, theta2, theta3)``: surfac
 of the contact point and the XYZ Euler angles of the contact frame in the fingertip frame
 (a passive ball-and-socket pair). ``dl`` is the pad compression, ``l`` its rest length.
 
-Closure map (MATH.md 1), the object pose seen through the extended finger::
+Closure map (docs/math.md), the object pose seen through the extended finger::
 
     R_o = R_F R_cf(theta) R_co(xi)^T
     o_o = o_F - R_o (c(xi) + (l - dl) n(xi))
 
-Differential (eq. 9, with MATH.md's corrections)::
+Differential (eq. 9, with the corrections of docs/math.md)::
 
     J_F qdot + J_eta etadot + J_dl dldot = G_i^T v_o
     G_i^T = [[I, -S(o_F - o_o)], [0, I]]

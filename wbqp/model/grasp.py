@@ -236,7 +236,7 @@ class Grasp:
         object_position: FloatArray,
         previous: FloatArray | None = None,
     ) -> FloatArray:
-        """Contact variables (N, 5) of every contact from the geometry (MATH.md 1).
+        """Contact variables (N, 5) of every contact from the geometry (docs/math.md).
 
         Each contact's ``eta`` is found from its fingertip pose at ``q`` against the object
         pose (:meth:`Contact.initialize`), starting from ``previous`` where given (so that a

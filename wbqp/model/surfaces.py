@@ -1,4 +1,4 @@
-"""Object surfaces as orthogonal coordinate charts ``c(xi)`` (paper section II-B, MATH.md 1).
+"""Object surfaces as orthogonal coordinate charts ``c(xi)`` (paper section II-B, docs/math.md).
 
 A chart maps surface coordinates ``xi = (u, v)`` to a point of the surface, in the object
 frame. Every chart here is orthogonal (``c_u . c_v = 0``) and right-handed: the outward
@@ -90,7 +90,7 @@ class SurfacePoint:
     def frame_angular_jacobian(self) -> FloatArray:
         """``Omega`` (3, 2): angular velocity of ``R_co`` in the object frame per unit ``xidot``.
 
-        Computed as ``vee(dR_co/dxi_k R_co^T)``; equal to MATH.md's
+        Computed as ``vee(dR_co/dxi_k R_co^T)``; equal to docs/math.md's
         ``R_co [[[0, -1], [1, 0]] K M; T M]`` (checked in the tests).
         """
         R = self.gauss_frame.tolist()

@@ -162,7 +162,7 @@ class References(Protocol):
 
 @dataclass(frozen=True)
 class PadModel:
-    """The elastic pad of every fingertip (CASE_STUDY.md: paper values).
+    """The elastic pad of every fingertip (docs/case-study.md: the paper's values).
 
     Attributes:
         rest_length: ``l`` (m); a pad touches when the gap is below it.

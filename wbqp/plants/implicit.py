@@ -100,7 +100,7 @@ class StiffForceJacobians:
     Coordinates: the robot's ``nv`` velocities, then the object chain's (x, y, yaw) if the
     object is free. ``F`` is stage 2's torques, the pads' generalized forces and the joint
     damping ``-d qdot`` the simulator applies (eq. 13 and the pad model of
-    :mod:`wbqp.plants.bullet`; MATH.md section 6).
+    :mod:`wbqp.plants.bullet`; docs/math.md, "The PyBullet plant").
 
     Args:
         controller: Stage 2 (its gains, finger and arm columns).

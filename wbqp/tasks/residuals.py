@@ -3,7 +3,7 @@
 Both come in two forms. ``"scalar"`` is the paper's: ``eps_f = |f|^2 / 2`` driven to zero by
 ``grad eps . q~dot = -K eps``; its gradient vanishes with ``f``, so it slows down near the
 equilibrium. ``"vector"`` drives the vector itself, ``J_f q~dot = -K f``, and converges
-exponentially (MATH.md 3). The moment is scaled by a characteristic length so both are O(1).
+exponentially (docs/math.md). The moment is scaled by a characteristic length so both are O(1).
 """
 
 from __future__ import annotations
