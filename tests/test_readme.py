@@ -23,3 +23,13 @@ def test_your_own_robot_snippet() -> None:
         error = task.target - robot.frame_position(task.tip, q)  # type: ignore[attr-defined]
         assert np.linalg.norm(error) < 1e-5  # 100 ticks of gain 10 /s close 2 cm to ~1e-6
     assert namespace["v"].shape == (robot.nv,)  # type: ignore[attr-defined]
+
+
+def test_viewing_a_run_snippet(tmp_path, monkeypatch) -> None:
+    """The viewer snippet defines every name it uses, and writes a self-contained page."""
+    monkeypatch.chdir(tmp_path)
+    namespace: dict[str, object] = {}
+    exec(compile(_snippet("Viewing a run"), "README.md", "exec"), namespace)
+    namespace["viewer"].close()  # type: ignore[attr-defined]
+    page = (tmp_path / "run.html").read_text(encoding="utf-8")
+    assert "<script" in page and "http://" not in page.split("<body", 1)[0]
