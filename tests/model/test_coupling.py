@@ -186,7 +186,45 @@ def test_multi_dof_joint_cannot_be_coupled() -> None:
         ActuationMap(model, [JointCoupling("root_joint", "left_knee_joint", 1.0, 0.0)])
 
 
-def test_manipulability_gradient_of_a_coupled_chain_is_refused(coupled: Robot) -> None:
-    """The exact-derivative formula assumes one column per joint: say so, do not guess."""
-    with pytest.raises(InvalidInput, match="Left_index_q2"):
-        coupled.manipulability_gradient("Left_index_anchor", q=_random_q(coupled, 7))
+@pytest.mark.parametrize("tip", ["Left_index_anchor", "Right_middle_anchor", "Left_thumb_anchor"])
+@pytest.mark.parametrize("rows", [(0, 1, 2), (0, 1, 2, 3, 4, 5)])
+def test_manipulability_gradient_of_a_coupled_chain(coupled: Robot, tip: str, rows) -> None:
+    """dw/dq_a (chain rule through q = S q_a + o) against central differences over q_a."""
+    q = _random_q(coupled, 7)
+    gradient = coupled.manipulability_gradient(tip, rows, q)
+    h = 1e-6
+    fd = np.zeros(coupled.nv)
+    for k in range(coupled.nv):
+        dq = np.zeros(coupled.nv)
+        dq[k] = h
+        fd[k] = (
+            coupled.manipulability(tip, rows, q + dq) - coupled.manipulability(tip, rows, q - dq)
+        ) / (2 * h)
+    assert np.linalg.norm(gradient - fd) <= 1e-6 * np.linalg.norm(gradient)
+    assert np.any(gradient[coupled.chain_indices(tip)] != 0.0)
+
+
+def test_jacobian_derivative_of_a_coupled_chain(coupled: Robot) -> None:
+    """dJ_a/dq_a[:, :, k] equals the central difference of J_a along q_a[chain[k]]."""
+    tip = "Left_index_anchor"
+    q = _random_q(coupled, 8)
+    chain = coupled.chain_indices(tip)
+    dJ = coupled.jacobian_derivative(tip, (0, 1, 2), q)
+    h = 1e-6
+    for k, column in enumerate(chain):
+        dq = np.zeros(coupled.nv)
+        dq[column] = h
+        plus = coupled.finger_position_jacobian(tip, (0, 1, 2), q + dq)
+        minus = coupled.finger_position_jacobian(tip, (0, 1, 2), q - dq)
+        np.testing.assert_allclose(dJ[:, :, k], (plus - minus) / (2 * h), atol=1e-7)
+
+
+def test_batched_manipulability_of_coupled_chains_equals_the_single_path(coupled: Robot) -> None:
+    tips = ["Left_index_anchor", "Left_thumb_anchor", "Right_ring_anchor"]
+    coupled.update(_random_q(coupled, 9))
+    ws, gradients, valid = coupled._manipulability_batch(tips, (0, 1, 2))
+    assert all(valid)
+    for tip, w, gradient in zip(tips, ws, gradients):
+        w1, g1 = coupled._manipulability_and_gradient(tip, (0, 1, 2))
+        assert w == w1
+        np.testing.assert_array_equal(gradient, g1)

@@ -63,6 +63,10 @@ class _RowPlan:
     partial_sums: FloatArray  # (3n, 2n) 0/1 blocks [[j<k, 0], [0, j>=k], [0, j>k]]
     lin_axes_tuple: tuple[int, ...]
     ang_axes_tuple: tuple[int, ...]
+    # a chain with coupled joints: the formulas run on the model's chain columns (the index
+    # arrays above are sized for it), then map to the controller's by the chain rule
+    model_chain: IntArray | None = None  # model v indices of the chain
+    chain_selection: FloatArray | None = None  # S restricted: (model chain, chain)
 
 
 @dataclass(frozen=True)
@@ -706,6 +710,11 @@ class Robot:
                 f"w = {w:.3e} < min_manipulability = {min_manipulability:.1e}; "
                 "the gradient of w does not exist there"
             )
+        if plan.chain_selection is not None:  # coupled chain: the tensor contraction
+            dJ, _ = self._jacobian_derivative(tip, plan)
+            gradient = np.zeros(self.nv)
+            gradient[plan.chain] = w * np.einsum("rjk,rj->k", dJ, A_inv @ J)
+            return w, gradient
         n = plan.chain.size
         lifted = np.zeros((_TWIST_ROWS, n))  # [E; F]: A^-1 J placed on its rows
         lifted[plan.rows] = A_inv @ J
@@ -738,6 +747,8 @@ class Robot:
             InvalidInput: if a chain contains a joint with more than one degree of freedom.
         """
         bp = self._batch_plan(tuple(tips), rows)
+        if any(plan.chain_selection is not None for plan in bp.plans):
+            return self._manipulability_each(tips, rows, min_manipulability)
         F = len(bp.plans)
         cols = np.concatenate(
             [self._frame(fid)[2][:, c] for fid, c in zip(bp.frame_ids, bp.columns)], axis=1
@@ -775,6 +786,25 @@ class Robot:
         terms = (np.concatenate((point, angular), axis=1) * sums).sum(axis=0)
         gradients = np.zeros((F, self.nv))
         gradients[bp.finger, bp.chain] = np.array(ws)[bp.finger] * (terms[:N] + terms[N:])
+        return ws, gradients, valid
+
+    def _manipulability_each(
+        self, tips: Sequence[str], rows: Sequence[int], min_manipulability: float
+    ) -> tuple[list[float], FloatArray, list[bool]]:
+        """:meth:`_manipulability_batch` one frame at a time (chains with coupled joints)."""
+        ws: list[float] = []
+        valid: list[bool] = []
+        gradients = np.zeros((len(tips), self.nv))
+        for index, tip in enumerate(tips):
+            try:
+                w, gradients[index] = self._manipulability_and_gradient(
+                    tip, rows, min_manipulability
+                )
+                ws.append(w)
+                valid.append(True)
+            except InvalidInput:
+                ws.append(self.manipulability(tip, rows))
+                valid.append(False)
         return ws, gradients, valid
 
     def _support_masks(self) -> FloatArray:
@@ -910,7 +940,8 @@ class Robot:
         ):
             raise InvalidInput(f"rows must be distinct indices in 0..5, got {key[1]}")
         chain = self.chain_indices(tip)
-        n = chain.size
+        model_chain, chain_selection = self._model_chain(tip, chain)
+        n = chain.size if model_chain is None else model_chain.size
         positions = np.arange(n)
         is_linear = row_array < 3
         plan = _RowPlan(
@@ -927,9 +958,29 @@ class Robot:
             partial_sums=_partial_sum_matrix(n),
             lin_axes_tuple=tuple(int(a) for a in row_array[is_linear]),
             ang_axes_tuple=tuple(int(a) - 3 for a in row_array[~is_linear]),
+            model_chain=model_chain,
+            chain_selection=chain_selection,
         )
         self._plans[key] = plan
         return plan
+
+    def _model_chain(self, tip: str, chain: IntArray) -> tuple[IntArray | None, FloatArray | None]:
+        """The model's chain of a tip and ``S`` on it, when a coupled joint is on the chain."""
+        if self.actuation.identity:
+            return None, None
+        joint_id = int(self.model.frames[self.frame_id(tip)].parentJoint)
+        columns: list[int] = []
+        for support in list(self.model.supports[joint_id])[1:]:
+            joint = self.model.joints[support]
+            columns.extend(range(int(joint.idx_v), int(joint.idx_v) + int(joint.nv)))
+        model_chain = np.array(sorted(columns), dtype=np.intp)
+        selection = self.actuation.selection[model_chain][:, chain]
+        if np.array_equal(selection, np.eye(chain.size)):
+            return None, None  # no coupled joint on this chain
+        selection = np.array(selection)
+        selection.setflags(write=False)
+        model_chain.setflags(write=False)
+        return model_chain, selection
 
     def _chain_columns(self, tip: str, plan: _RowPlan) -> tuple[FloatArray, FloatArray]:
         """Point and angular Jacobian columns of the chain, ``(Jp (3, n), omega (3, n))``."""
@@ -938,16 +989,30 @@ class Robot:
                 f"the exact Jacobian derivative needs 1-DOF joints; {plan.multi_dof_joint!r} "
                 f"on the chain of {tip!r} is not"
             )
-        twists = self.data.J[:, plan.chain]  # world-frame joint twists (6, n), Pinocchio WORLD
+        columns = plan.chain if plan.model_chain is None else plan.model_chain
+        twists = self.data.J[:, columns]  # world-frame joint twists (6, n), Pinocchio WORLD
         angular = twists[3:]  # (3, n); twists[:3] is the velocity of the point at the origin
         origin = self._frame(self.frame_id(tip))[1]
         point = twists[:3] + _cross3(angular, np.asarray(origin)[:, None])  # v_j + w_j x p
         return point, angular
 
     def _jacobian_derivative(self, tip: str, plan: _RowPlan) -> tuple[FloatArray, FloatArray]:
-        """Return ``(dJ (m, n, n), J (m, n))`` for the plan's rows and chain columns."""
+        """Return ``(dJ (m, n, n), J (m, n))`` for the plan's rows and chain columns.
+
+        On a chain with coupled joints, ``J_a = J S`` and, ``q = S q_a + o`` being affine,
+        ``dJ_a/dq_a_k = sum_(a, b) S[a, j] (dJ/dq_b)[:, a] S[b, k]`` from the model chain's
+        ``dJ`` (the chain rule twice).
+        """
+        dJ, J = self._model_jacobian_derivative(tip, plan)
+        S = plan.chain_selection
+        if S is None:
+            return dJ, J
+        return np.einsum("rab,aj,bk->rjk", dJ, S, S), J @ S
+
+    def _model_jacobian_derivative(self, tip: str, plan: _RowPlan) -> tuple[FloatArray, FloatArray]:
+        """``(dJ, J)`` over the model's chain columns (the controller's when uncoupled)."""
         point, angular = self._chain_columns(tip, plan)
-        m, n = plan.rows.size, plan.chain.size
+        m, n = plan.rows.size, point.shape[1]
         dJ = np.empty((m, n, n))
         J = np.empty((m, n))
         if plan.lin_rows.size:
@@ -965,17 +1030,14 @@ class Robot:
         return dJ, J
 
     def _multi_dof_joints(self, tip: str) -> Iterable[str]:
-        """Joints on the tip's chain the exact derivative formulas do not cover.
+        """Joints on the tip's chain with more than one degree of freedom.
 
-        Those with more than one degree of freedom, and coupled joints (their column is
-        folded into the driver's, which breaks the one-column-per-joint structure).
+        The exact derivative formulas cover 1-DOF joints, coupled or not.
         """
-        coupled = {c.joint for c in self.couplings}
         joint_id = int(self.model.frames[self.frame_id(tip)].parentJoint)
         for support in list(self.model.supports[joint_id])[1:]:
-            name = str(self.model.names[support])
-            if int(self.model.joints[support].nv) != 1 or name in coupled:
-                yield name
+            if int(self.model.joints[support].nv) != 1:
+                yield str(self.model.names[support])
 
 
 def _position_limits(model: pin.Model) -> tuple[FloatArray, FloatArray]:
