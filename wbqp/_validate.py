@@ -1,7 +1,16 @@
-"""Input checks shared by the package: shapes and finiteness, messages naming the value."""
+"""Input checks shared by the package: shapes, finiteness, ranges; messages naming the value.
+
+Two layers: ``as_scalar``/``as_vector``/``as_matrix`` turn an argument into a checked float
+array; :class:`Field` and :class:`Relation` declare, once, what a schema key or a public
+argument may hold (kind, finite, range, unit, default) and how inputs relate, so that every
+refusal names the input, the value and what is allowed.
+"""
 
 from __future__ import annotations
 
+import math
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -75,3 +84,244 @@ def _check_finite(name: str, array: FloatArray) -> None:
 
 def _shape_text(shape: tuple[int | None, int | None]) -> str:
     return "(" + ", ".join("any" if s is None else str(s) for s in shape) + ")"
+
+
+# -- declarative checks: one Field per input value, Relations between values ----------------
+
+
+class _Required:
+    """Marker of a :class:`Field` without a default: the value must be given."""
+
+    def __repr__(self) -> str:
+        return "REQUIRED"
+
+
+REQUIRED: Any = _Required()
+"""The default of a :class:`Field` that has none (the value must be given)."""
+
+KINDS = ("number", "integer", "boolean", "string", "vector", "choice")
+"""What a :class:`Field` may hold: a finite int or float (not a bool); an int; a bool; a
+string; a list of finite numbers; one of a fixed set of strings."""
+
+
+@dataclass(frozen=True)
+class Field:
+    """The declaration of one input value: its kind, its range, its unit and its default.
+
+    Declared once per schema key or public argument; :meth:`problem` says what is wrong
+    with a value, :meth:`check` raises it. Bounds apply to a number, an integer, and to
+    every entry of a vector.
+
+    Args:
+        kind: One of :data:`KINDS`.
+        minimum: ``value >= minimum``.
+        maximum: ``value <= maximum``.
+        exclusive_minimum: ``value > exclusive_minimum``.
+        exclusive_maximum: ``value < exclusive_maximum``.
+        choices: The allowed strings of a ``"choice"``.
+        size: The length of a ``"vector"`` (None: any length).
+        unit: Unit shown after the bounds (``"s"``, ``"N"``, ...).
+        default: The value taken when the key is left out (:data:`REQUIRED`: none).
+        nonempty: A ``"string"`` must not be empty (or blank).
+
+    Example::
+
+        DT = Field("number", minimum=1e-5, maximum=0.1, unit="s")
+        DT.check("dt", 1e-300)   # InvalidInput: dt must be in [1e-05, 0.1] s, got 1e-300
+    """
+
+    kind: str
+    minimum: float | None = None
+    maximum: float | None = None
+    exclusive_minimum: float | None = None
+    exclusive_maximum: float | None = None
+    choices: tuple[str, ...] = ()
+    size: int | None = None
+    unit: str = ""
+    default: Any = REQUIRED
+    nonempty: bool = False
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"Field kind must be one of {', '.join(KINDS)}, got {self.kind!r}")
+        if (self.kind == "choice") != bool(self.choices):
+            raise ValueError("a 'choice' Field needs its choices, and only a 'choice' Field")
+
+    @property
+    def required(self) -> bool:
+        """Whether the value must be given (there is no default)."""
+        return self.default is REQUIRED
+
+    def bounds(self) -> str:
+        """The range as text: ``"> 0"``, ``">= 1"``, ``"in [1e-05, 0.1]"`` ("" if none)."""
+        low = (
+            ("[", self.minimum)
+            if self.minimum is not None
+            else ("(", self.exclusive_minimum)
+            if self.exclusive_minimum is not None
+            else None
+        )
+        high = (
+            ("]", self.maximum)
+            if self.maximum is not None
+            else (")", self.exclusive_maximum)
+            if self.exclusive_maximum is not None
+            else None
+        )
+        if low is not None and high is not None:
+            return f"in {low[0]}{low[1]:g}, {high[1]:g}{high[0]}"
+        if low is not None:
+            return f"{'>=' if low[0] == '[' else '>'} {low[1]:g}"
+        if high is not None:
+            return f"{'<=' if high[0] == ']' else '<'} {high[1]:g}"
+        return ""
+
+    def allowed(self) -> str:
+        """What the field accepts, as text (``"a number in [1e-05, 0.1] s"``)."""
+        if self.kind == "choice":
+            return "one of " + ", ".join(self.choices)
+        bounds = self._bounds_with_unit()
+        what = {
+            "number": "a finite number",
+            "integer": "an int",
+            "boolean": "a bool",
+            "string": "a non-empty string" if self.nonempty else "a string",
+            "vector": "a list of "
+            + (f"{self.size} " if self.size is not None else "")
+            + "finite numbers",
+        }[self.kind]
+        return f"{what} {bounds}" if bounds else what
+
+    def problem(self, name: str, value: Any) -> str | None:
+        """What is wrong with ``value`` for the input called ``name``, or None if nothing.
+
+        The text names the input, the value and what is allowed, e.g.
+        ``"scenario.dt must be in [1e-05, 0.1] s, got 1e-300"``.
+        """
+        kind = self.kind
+        if kind == "choice":
+            if not isinstance(value, str) or value not in self.choices:
+                return f"{name} = {value!r} (allowed: {', '.join(self.choices)})"
+            return None
+        if kind == "boolean":
+            return None if isinstance(value, bool) else f"{name} must be a bool, got {value!r}"
+        if kind == "string":
+            if not isinstance(value, str):
+                return f"{name} must be a str, got {value!r}"
+            if self.nonempty and not value.strip():
+                return f"{name} must be a non-empty string, got {value!r}"
+            return None
+        if kind == "integer":
+            if isinstance(value, bool) or not isinstance(value, int | np.integer):
+                return f"{name} must be an int, got {value!r}"
+            return self._range_problem(name, value)
+        if kind == "number":
+            if not _is_number(value) or not math.isfinite(value):
+                return f"{name} must be a finite number, got {value!r}"
+            return self._range_problem(name, value)
+        # vector
+        if not isinstance(value, list | tuple | np.ndarray) or not all(
+            _is_number(v) for v in value
+        ):
+            return f"{name} must be a list of numbers, got {value!r}"
+        if self.size is not None and len(value) != self.size:
+            return f"{name} must have {self.size} numbers, got {len(value)}"
+        for i, v in enumerate(value):
+            if not math.isfinite(v):
+                return f"{name} must be a list of finite numbers, got {value!r} (entry {i})"
+            if self._outside(v):
+                return f"{name} entries must be {self._bounds_with_unit()}, got {value!r}"
+        return None
+
+    def check(self, name: str, value: Any, error: type[Exception] = InvalidInput) -> Any:
+        """Return ``value`` if it is allowed; else raise ``error`` with :meth:`problem`."""
+        problem = self.problem(name, value)
+        if problem is not None:
+            raise error(problem)
+        return value
+
+    def _bounds_with_unit(self) -> str:
+        bounds = self.bounds()
+        return f"{bounds} {self.unit}" if bounds and self.unit else bounds
+
+    def _outside(self, v: Any) -> bool:
+        return bool(
+            (self.minimum is not None and v < self.minimum)
+            or (self.maximum is not None and v > self.maximum)
+            or (self.exclusive_minimum is not None and v <= self.exclusive_minimum)
+            or (self.exclusive_maximum is not None and v >= self.exclusive_maximum)
+        )
+
+    def _range_problem(self, name: str, value: Any) -> str | None:
+        if self._outside(value):
+            return f"{name} must be {self._bounds_with_unit()}, got {value!r}"
+        return None
+
+
+@dataclass(frozen=True)
+class Relation:
+    """A condition between several inputs, declared once beside their :class:`Field` s.
+
+    Args:
+        text: The condition as the user reads it
+            (``"phases.reconfigure_end + phases.ramp_duration <= scenario.duration"``).
+        keys: The inputs it reads, in the order ``holds`` takes them.
+        holds: ``holds(*values) -> bool``: whether the condition is met.
+        why: What breaks otherwise (appended to the message).
+    """
+
+    text: str
+    keys: tuple[str, ...]
+    holds: Callable[..., bool]
+    why: str = ""
+
+    def problem(self, values: Mapping[str, Any]) -> str | None:
+        """What is wrong (the condition, why, and the values it read), or None if it holds."""
+        args = [values[key] for key in self.keys]
+        if self.holds(*args):
+            return None
+        got = ", ".join(f"{key} = {value!r}" for key, value in zip(self.keys, args))
+        why = f" ({self.why})" if self.why else ""
+        return f"{self.text} must hold{why}, got {got}"
+
+
+def check_options(
+    what: str, given: Iterable[str], known: Iterable[str], error: type[Exception] = InvalidInput
+) -> None:
+    """Refuse option names that are not known, listing the known ones.
+
+    Args:
+        what: Who takes the options (``"HierarchySolver(backend='proxqp')"``).
+        given: The names passed.
+        known: The names accepted.
+        error: The exception type raised.
+
+    Raises:
+        InvalidInput: (or ``error``) naming every unknown option and listing the known ones.
+    """
+    known = sorted(set(known))
+    unknown = [name for name in given if name not in known]
+    if unknown:
+        names = ", ".join(repr(name) for name in unknown)
+        plural = "s" if len(unknown) > 1 else ""
+        raise error(f"{what}: unknown option{plural} {names} (known: {', '.join(known)})")
+
+
+def as_rotation(name: str, value: ArrayLike, tolerance: float = 1e-6) -> FloatArray:
+    """Return ``value`` as a finite (3, 3) rotation matrix (``R^T R = I``, ``det R = +1``).
+
+    Raises:
+        InvalidInput: if it is not (3, 3), not finite, or not a rotation within ``tolerance``.
+    """
+    R = as_matrix(name, value, (3, 3))
+    error = float(np.abs(R.T @ R - np.eye(3)).max())
+    if error > tolerance or np.linalg.det(R) < 0.0:
+        raise InvalidInput(
+            f"{name} must be a rotation matrix (R^T R = I within {tolerance:g}, det R = +1), "
+            f"got |R^T R - I|_max = {error:.3g}, det R = {np.linalg.det(R):.6g}"
+        )
+    return R
+
+
+def _is_number(value: Any) -> bool:
+    return not isinstance(value, bool | np.bool_) and isinstance(value, int | float | np.number)

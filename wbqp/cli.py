@@ -6,6 +6,8 @@ import argparse
 import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -100,18 +102,63 @@ def _scenarios(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
+    """``wbqp run``: check the arguments and outputs, run, write, summarize.
+
+    SIGINT and SIGTERM: while the arguments are checked and the controller starts up they
+    abandon the command (nothing is written); from then on they end the run after the tick
+    in progress (:func:`wbqp.simulate` with ``stop_on_signal``; before its first tick if
+    they came earlier), and the record up to there is written and summarized (a signal
+    that comes while the outputs are written waits for them). The exit status is then 130
+    (SIGINT) or 143 (SIGTERM).
+    """
+    from .interrupts import RaiseOnSignals, StopSignals, exit_status, signal_name
+
+    with RaiseOnSignals():
+        out, plots = _output_paths(args)
+        prepared = _prepare_run(args)
+        with StopSignals() as stop:
+            record, scenario = _simulate(args, *prepared)
+            status = _report_run(args, record, scenario, out, plots)
+    if stop.received is None or status != 0:
+        return status
+    if "interrupted" not in record.meta:  # it came after the last tick
+        print(
+            f"wbqp: {signal_name(stop.received)} received after the run; its outputs were "
+            "completed first",
+            file=sys.stderr,
+        )
+    return exit_status(stop.received)
+
+
+def _output_paths(args: argparse.Namespace) -> tuple[Path | None, Path | None]:
+    """The record file and the figures folder a run will write, checked before it starts."""
+    from ._paths import output_dir, output_file
+
+    out = output_file("--out", args.out, ".npz") if args.out is not None else None
+    plots = output_dir("--plots", args.plots) if args.plots is not None else None
+    return out, plots
+
+
+def _prepare_run(args: argparse.Namespace) -> tuple[Any, Any, Any, Any]:
+    """Scenario, controller, plant and object feedback of ``wbqp run``; arguments checked."""
     from .control import Controller
     from .scenario import load_scenario
-    from .simulation import simulate
-    from .summary import format_summary, summarize
+    from .simulation import DURATION, MAX_TICKS, TICK_CAP, tick_count
 
+    if args.duration is not None:
+        DURATION.check("--duration", args.duration)
+    if args.max_ticks is None:
+        args.max_ticks = MAX_TICKS
+    TICK_CAP.check("--max-ticks", args.max_ticks)
     if args.plant not in PLANT_NAMES:
         from .errors import UnknownPlant
 
         raise UnknownPlant(args.plant, PLANT_NAMES)
     scenario = load_scenario(args.scenario).for_plant(args.plant)
+    duration = scenario.duration if args.duration is None else args.duration
+    # refused now, not after the start-up
+    tick_count(duration, scenario.dt, args.max_ticks, ("--duration", "--max-ticks"))
     controller = Controller.from_scenario(scenario, solver=args.solver, backend=args.backend)
-    progress = False if args.quiet else None
     from .plants import make_plant
 
     plant = make_plant(args.plant, scenario)
@@ -122,20 +169,31 @@ def _run(args: argparse.Namespace) -> int:
         from .control.object_feedback import object_feedback_from_scenario
 
         feedback = object_feedback_from_scenario(scenario, controller)
-    viewer = None
-    if args.view:
-        from .viewer import Viewer
+    return scenario, controller, plant, feedback
 
-        viewer = Viewer(scenario["robot"]["name"], scenario.data, rate_hz=30.0)
+
+def _simulate(
+    args: argparse.Namespace, scenario: Any, controller: Any, plant: Any, feedback: Any
+) -> tuple[Any, Any]:
+    """Run the closed loop (SIGINT/SIGTERM end it cleanly); returns the record, scenario."""
+    from .simulation import simulate
+
+    viewer = None
     try:
+        if args.view:
+            from .viewer import Viewer
+
+            viewer = Viewer(scenario["robot"]["name"], scenario.data, rate_hz=30.0)
         record = simulate(
             scenario,
             controller,
             plant,
             args.duration,
-            progress=progress,
+            progress=False if args.quiet else None,
             on_record=viewer.on_record() if viewer else None,
             on_measurement=feedback,
+            max_ticks=args.max_ticks,
+            stop_on_signal=True,
         )
     finally:
         if viewer is not None:
@@ -143,16 +201,32 @@ def _run(args: argparse.Namespace) -> int:
         close = getattr(plant, "close", None)
         if close is not None:
             close()
+    return record, scenario
+
+
+def _report_run(
+    args: argparse.Namespace, record: Any, scenario: Any, out: Path | None, plots: Path | None
+) -> int:
+    """Write the record and figures, print the summary; the exit status (0 or 2)."""
+    from .summary import format_summary, summarize
+
     error = record.meta.get("error")
-    if error is not None and len(record) == 0:
-        print(f"wbqp: error: {error['type']}: {error['message']}", file=sys.stderr)
-        return 2
-    if args.out:
-        print(f"record written to {record.save(args.out)}")
-    if args.plots:
+    interrupted = record.meta.get("interrupted")
+    if len(record) == 0:
+        if error is not None:
+            print(f"wbqp: error: {error['type']}: {error['message']}", file=sys.stderr)
+            return 2
+        what = interrupted["signal"] if interrupted is not None else "a signal"
+        print(
+            f"wbqp: interrupted by {what} before the first tick: nothing written", file=sys.stderr
+        )
+        return 0
+    if out is not None:
+        print(f"record written to {record.save(out)}")
+    if plots is not None:
         from .plots import plot_paper_figures
 
-        for path in plot_paper_figures(record, args.plots):
+        for path in plot_paper_figures(record, plots):
             print(f"figure written to {path}")
     title = f"{scenario.name}: {args.solver}" + (
         f" ({args.backend})" if args.solver == "hqp" else ""
@@ -160,17 +234,28 @@ def _run(args: argparse.Namespace) -> int:
     if args.plant != "kinematic":
         title += f" on {args.plant}"
     print(format_summary(summarize(record), title))
+    end = float(record["t"][-1])
     if error is not None:
         print(
             f"wbqp: error: {error['type']} at t = {error['time']:.4f} s: {error['message']} "
-            f"(record kept up to t = {record['t'][-1]:.4f} s)",
+            f"(record kept up to t = {end:.4f} s)",
             file=sys.stderr,
         )
         return 2
+    if interrupted is not None:
+        kept = "the record up to there is written" if out is not None else "no --out: no record"
+        print(
+            f"wbqp: interrupted by {interrupted['signal']}: the run stopped after the tick "
+            f"ending at t = {end:.4f} s; {kept}",
+            file=sys.stderr,
+        )
     return 0
 
 
 def _replay(args: argparse.Namespace) -> int:
+    from ._validate import Field
+
+    Field("number", exclusive_minimum=0.0).check("--speed", args.speed)
     from .viewer import export_html, replay
 
     if args.html:
@@ -217,7 +302,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--plant", default="kinematic", help="plant: kinematic (ideal) or bullet (PyBullet)"
     )
     run.add_argument("--duration", type=float, default=None, help="seconds (default: scenario)")
-    run.add_argument("--out", help="write the run record (.npz)")
+    run.add_argument(
+        "--max-ticks",
+        type=int,
+        default=None,
+        help="refuse a run of more ticks than this (default: 1000000)",
+    )
+    run.add_argument("--out", help="write the run record (.npz; the suffix is added when missing)")
     run.add_argument("--plots", help="write the paper's figures 5-9 (PNG) to this directory")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument(
@@ -259,12 +350,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``wbqp`` console script."""
+    import signal
+
+    from .interrupts import Interrupted, exit_status, signal_name
+
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args))
     except WbqpError as exc:
         print(f"wbqp: error: {type(exc).__name__}: {exc}", file=sys.stderr)
         return 2
+    except (Interrupted, KeyboardInterrupt) as exc:  # outside a run's ticks: nothing kept
+        signum = exc.signum if isinstance(exc, Interrupted) else int(signal.SIGINT)
+        print(f"wbqp: interrupted by {signal_name(signum)}", file=sys.stderr)
+        return exit_status(signum)
     except BrokenPipeError:  # the reader went away (`wbqp robots | head`): stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0

@@ -219,6 +219,9 @@ def _fig7_residuals(runs: Sequence[Record]) -> Any:
             drawn += 1
         if drawn:
             ax.legend(fontsize=8)
+        elif not any(np.isfinite(np.asarray(rec[key], dtype=float)).any() for rec in runs):
+            # NaN: no active contact on any tick (the residual of no contact is undefined)
+            _nothing_to_show(ax, runs, f"{key} undefined throughout: no active contact")
         else:
             _nothing_to_show(ax, runs, f"{key} = 0 throughout")
         ax.set(xlabel=_TIME_LABEL, ylabel=quantity)

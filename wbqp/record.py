@@ -10,13 +10,16 @@ boolean and string arrays, plus ``meta`` as a JSON string. The fields are docume
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .errors import RecordError
+from ._paths import output_file
+from .errors import InvalidInput, RecordError
 
 REQUIRED_FIELDS = (
     "t",
@@ -43,6 +46,73 @@ REQUIRED_FIELDS = (
     "tick_time",
 )
 """Per-tick fields every record file must have (besides ``task_names`` and ``meta``)."""
+
+
+@dataclass(frozen=True)
+class FieldSpec:
+    """What one per-tick field of a record file must hold (checked by :meth:`Record.load`).
+
+    Attributes:
+        dims: The shape of one tick's value: ints, or names of sizes shared by fields
+            (``"nq"``, ``"N"`` contacts, ``"tips"``, ``"palms"``, ``"tasks"``); a size is
+            fixed by the first field that has it, in :data:`FIELD_SPECS` order (``"tasks"``
+            by ``task_names``).
+        boolean: A boolean field (else numeric, read as float).
+        finite: Every entry finite; else NaN is allowed (it means "does not apply": an
+            inactive contact, a constraint not in the stack), but not +-inf.
+    """
+
+    dims: tuple[int | str, ...] = ()
+    boolean: bool = False
+    finite: bool = False
+
+
+FIELD_SPECS: dict[str, FieldSpec] = {
+    "t": FieldSpec(finite=True),
+    "q": FieldSpec(("nq",), finite=True),
+    "q_ref": FieldSpec(("nq",), finite=True),
+    "contact_active": FieldSpec(("N",), boolean=True),
+    "eta": FieldSpec(("N", 5)),
+    "object_pose": FieldSpec((7,), finite=True),
+    "object_pose_ref": FieldSpec((7,), finite=True),
+    "tip_pos": FieldSpec(("tips", 3), finite=True),
+    "contact_pos": FieldSpec(("N", 3)),
+    "contact_normal": FieldSpec(("N", 3)),
+    "pose_error": FieldSpec(("N", 2)),
+    "force": FieldSpec(("N",), finite=True),
+    "force_ref": FieldSpec(("N",), finite=True),
+    "eps_f": FieldSpec(),
+    "eps_m": FieldSpec(),
+    "manipulability": FieldSpec(("tips",)),
+    "palm_sigma": FieldSpec(("palms",)),
+    "task_active": FieldSpec(("tasks",)),
+    "finger_distance_min": FieldSpec(),
+    "link_clearance_min": FieldSpec(),
+    "joint_band_margin": FieldSpec(),
+    "tick_time": FieldSpec(finite=True),
+}
+"""The shape and content of every field of :data:`REQUIRED_FIELDS` (one tick's value)."""
+
+META_ENTRIES: dict[str, tuple[type | tuple[type, ...], str]] = {
+    "scenario": ((str, type(None)), "a string or null"),
+    "solver": (str, "a string"),
+    "backend": (str, "a string"),
+    "plant": (str, "a string"),
+    "dt": ((int, float), "a number"),
+    "duration": ((int, float), "a number"),
+    "parameters": (dict, "a JSON object (the scenario's sections)"),
+    "events": (list, "a list"),
+    "solver_events": (list, "a list"),
+}
+"""Entries of ``meta`` that readers rely on, checked when present (older files lack some)."""
+
+_SIZE_NAMES = {
+    "nq": "joint coordinates",
+    "N": "contacts",
+    "tips": "fingertips",
+    "palms": "palms",
+    "tasks": "tasks",
+}
 
 
 class Record:
@@ -92,24 +162,48 @@ class Record:
         return self._arrays[key]
 
     def save(self, path: str | Path) -> Path:
-        """Write the record as a compressed ``.npz`` file; returns the path."""
-        path = Path(path)
-        if path.parent and not path.parent.exists():
-            path.parent.mkdir(parents=True)
+        """Write the record as a compressed ``.npz`` file; returns the path written.
+
+        ``.npz`` is appended to a path that does not end with it (as :func:`numpy.savez`
+        does): the returned path is the file's real name. Missing parent folders are
+        created. The file is written next to its destination and then renamed onto it, so
+        an interrupted save never leaves a truncated record.
+
+        Raises:
+            InvalidInput: if ``path`` is a folder or cannot be written.
+            RecordError: if the record has no tick.
+        """
+        target = output_file("path", path, ".npz")
+        if not self._rows:
+            raise RecordError(f"{target}: the record has no tick to write")
         arrays = {k: self[k] for k in self._rows}
         arrays.update(self.static)
         arrays["meta"] = np.array(json.dumps(self.meta, default=_jsonable))
         savez: Any = np.savez_compressed  # its stubs type **kwds as its own options
-        savez(path, **arrays)
-        return path
+        partial = target.with_name(f".{target.name}.part")
+        try:
+            target.parent.mkdir(parents=True, exist_ok=True)
+            with partial.open("wb") as handle:
+                savez(handle, **arrays)
+            os.replace(partial, target)
+        except OSError as exc:
+            reason = exc.strerror or exc
+            raise InvalidInput(f"path: cannot write {str(target)!r} ({reason})") from exc
+        finally:
+            if partial.exists():
+                partial.unlink()
+        return target
 
     @classmethod
     def load(cls, path: str | Path) -> Record:
-        """Read a record file written by :meth:`save`.
+        """Read a record file written by :meth:`save`, checking every field.
 
         Raises:
-            RecordError: if the file is missing, not an ``.npz`` archive, truncated, or lacks
-                a field, or if the fields disagree on the number of ticks.
+            RecordError: naming the file and the field, if the file is missing, not an
+                ``.npz`` archive or truncated; if ``meta`` is not a JSON object; if a field
+                is missing, has the wrong type or shape (:data:`FIELD_SPECS`), a non-finite
+                entry where it must be finite, or another number of ticks than ``t``; or
+                if ``t`` does not increase.
         """
         path = Path(path)
         if not path.is_file():
@@ -124,17 +218,114 @@ class Record:
         missing = [k for k in (*REQUIRED_FIELDS, "task_names") if k not in arrays]
         if missing:
             raise RecordError(f"{path}: missing fields {missing}")
-        try:
-            meta = json.loads(str(arrays.pop("meta")))
-        except json.JSONDecodeError as exc:
-            raise RecordError(f"{path}: 'meta' is not valid JSON ({exc})") from exc
-        record = cls(meta, {"task_names": arrays.pop("task_names")})
-        ticks = {k: v.shape[0] if v.ndim else -1 for k, v in arrays.items()}
-        if len(set(ticks.values())) != 1:
-            raise RecordError(f"{path}: fields disagree on the number of ticks: {ticks}")
+        meta = _read_meta(path, arrays.pop("meta"))
+        task_names = arrays.pop("task_names")
+        if task_names.ndim != 1 or task_names.dtype.kind not in "US":
+            raise RecordError(
+                f"{path}: field 'task_names' must be a 1-D array of strings, got "
+                f"{task_names.dtype} of shape {task_names.shape}"
+            )
+        _check_fields(path, arrays, {"tasks": len(task_names)})
+        record = cls(meta, {"task_names": task_names})
         record._rows = {k: list(v) for k, v in arrays.items()}
         record._arrays = arrays
         return record
+
+
+def _read_meta(path: Path, entry: np.ndarray) -> dict[str, Any]:
+    """The ``meta`` entry, which must be a JSON object (a string array of shape ())."""
+    if entry.shape != () or entry.dtype.kind not in "US":
+        raise RecordError(
+            f"{path}: field 'meta' must be one JSON string, got {entry.dtype} of shape "
+            f"{entry.shape}"
+        )
+    try:
+        meta = json.loads(str(entry))
+    except json.JSONDecodeError as exc:
+        raise RecordError(f"{path}: field 'meta' is not valid JSON ({exc})") from exc
+    if not isinstance(meta, dict):
+        raise RecordError(
+            f"{path}: field 'meta' must be a JSON object, got a JSON {type(meta).__name__}"
+        )
+    for key, (kinds, what) in META_ENTRIES.items():
+        if key in meta and not (isinstance(meta[key], kinds) and not isinstance(meta[key], bool)):
+            raise RecordError(f"{path}: meta {key!r} must be {what}, got {meta[key]!r}")
+    parameters = meta.get("parameters", {})
+    for section, values in parameters.items():
+        if not isinstance(values, dict):
+            raise RecordError(
+                f"{path}: meta 'parameters' [{section}] must be a JSON object (a scenario "
+                f"section), got {values!r}"
+            )
+    if "dt" in meta and not meta["dt"] > 0:
+        raise RecordError(f"{path}: meta 'dt' must be > 0 s, got {meta['dt']!r}")
+    return meta
+
+
+def _check_fields(path: Path, arrays: dict[str, np.ndarray], sizes: dict[str, int]) -> None:
+    """Check every per-tick field against :data:`FIELD_SPECS` (in place: floats stay floats).
+
+    Fields outside the specification (written by newer versions) must still be numeric,
+    boolean or string arrays with one row per tick.
+    """
+    t = arrays["t"]
+    if t.ndim != 1:
+        raise RecordError(f"{path}: field 't' must have shape (T,), got {t.shape}")
+    ticks = t.shape[0]
+    sizes = {**sizes}
+    sources = {"tasks": "task_names"}
+    for name, spec in FIELD_SPECS.items():
+        array = arrays[name]
+        kind = array.dtype.kind
+        if spec.boolean and kind != "b":
+            raise RecordError(f"{path}: field {name!r} must be boolean, got dtype {array.dtype}")
+        if not spec.boolean and kind not in "biuf":
+            raise RecordError(f"{path}: field {name!r} must be numeric, got dtype {array.dtype}")
+        expected: list[int] = [ticks]
+        for dim, size in zip(spec.dims, array.shape[1:]):
+            if isinstance(dim, str) and dim not in sizes:
+                sizes[dim] = size
+                sources[dim] = name
+            expected.append(sizes[dim] if isinstance(dim, str) else dim)
+        if array.ndim != 1 + len(spec.dims) or list(array.shape) != expected:
+            symbols = ", ".join(["T", *(str(d) for d in spec.dims)])
+            known = [
+                f"{d}: {_SIZE_NAMES[d]} = {sizes[d]} (from {sources[d]})"
+                for d in spec.dims
+                if isinstance(d, str) and d in sizes
+            ]
+            note = f"; {'; '.join(known)}" if known else ""
+            raise RecordError(
+                f"{path}: field {name!r} has shape {array.shape}, expected ({symbols}) with "
+                f"T = {ticks} ticks (from t){note}"
+            )
+        if not spec.boolean:
+            values = array.astype(np.float64, copy=False)
+            bad = ~np.isfinite(values) if spec.finite else np.isinf(values)
+            if bad.any():
+                where = tuple(int(i) for i in np.argwhere(bad)[0])
+                what = "finite" if spec.finite else "finite or NaN"
+                raise RecordError(
+                    f"{path}: field {name!r} must be {what}; entry {where} (tick {where[0]}) "
+                    f"is {values[where]}"
+                )
+    steps = np.diff(t)
+    if steps.size and not (steps > 0).all():
+        tick = int(np.argmax(~(steps > 0))) + 1
+        raise RecordError(
+            f"{path}: field 't' must increase from tick to tick; t[{tick}] = {t[tick]} after "
+            f"t[{tick - 1}] = {t[tick - 1]}"
+        )
+    for name, array in arrays.items():
+        if name in FIELD_SPECS:
+            continue
+        if array.dtype.kind not in "biufUS":
+            raise RecordError(f"{path}: field {name!r} has unsupported dtype {array.dtype}")
+        if array.ndim == 0 or array.shape[0] != ticks:
+            raise RecordError(
+                f"{path}: field {name!r} has shape {array.shape}: not one row per tick "
+                f"(T = {ticks} ticks, from t)"
+            )
 
 
 def _jsonable(value: Any) -> Any:

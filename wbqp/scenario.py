@@ -2,17 +2,20 @@
 
 A scenario names the robot and its start, the object, the pads, the task gains, the
 constraint thresholds, the parameters of the paper's projection law and the phase times.
-Files are parsed with :mod:`tomllib` (no code is evaluated) and validated against a schema:
-an unknown key, a wrong type or a missing field raises :class:`~wbqp.errors.ScenarioError`
-naming the file and the key. The sections of :data:`SCHEMA` are required, key by key; those
-of :data:`OPTIONAL_SCHEMA` (stage-2 gains, PyBullet plant) may be left out, in whole or in
-part: the keys present are validated the same way, the missing ones take the defaults listed
-there, and unknown keys are still rejected.
+Files are parsed with :mod:`tomllib` (no code is evaluated) and validated against a schema
+declared once: each key of :data:`SCHEMA` and :data:`OPTIONAL_SCHEMA` is a
+:class:`~wbqp._validate.Field` (kind, finite, range and sign, unit, default), and
+:data:`RELATIONS` holds the conditions between keys (the phases fit in the run, a pad is not
+compressed beyond its length, ...). An unknown key, a wrong type, a value out of range, a
+failed relation or a missing field raises :class:`~wbqp.errors.ScenarioError` naming the
+file, the key, the value and what is allowed. The sections of :data:`SCHEMA` are required,
+key by key (but for keys with a default); those of :data:`OPTIONAL_SCHEMA` (stage-2 gains,
+PyBullet plant) may be left out, in whole or in part: the keys present are validated the
+same way, the missing ones take their defaults, and unknown keys are still rejected.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from importlib import resources
@@ -22,107 +25,202 @@ from typing import Any
 import numpy as np
 
 from ._toml import load_named_toml
+from ._validate import REQUIRED, Field, Relation
 from .errors import ScenarioError, UnknownScenario
 
-Number = (int, float)
+DT_RANGE_S = (1e-5, 0.1)
+"""Control periods a scenario may ask for (s): below 10 us a run takes ~10^5 ticks per
+simulated second; above 0.1 s the tasks' discrete loops are far from the continuous ones."""
 
-SCHEMA: dict[str, dict[str, Any]] = {
+
+def _positive(unit: str = "", default: Any = REQUIRED) -> Field:
+    """A finite number > 0 in ``unit``."""
+    return Field("number", exclusive_minimum=0.0, unit=unit, default=default)
+
+
+def _nonnegative(unit: str = "", default: Any = REQUIRED) -> Field:
+    """A finite number >= 0 in ``unit``."""
+    return Field("number", minimum=0.0, unit=unit, default=default)
+
+
+_GAIN = _nonnegative("1/s")
+
+SCHEMA: dict[str, dict[str, Field]] = {
     "scenario": {
-        "name": str,
-        "description": str,
-        "duration": Number,
-        "dt": Number,
-        "integrator": ("euler", "rk4"),
+        "name": Field("string", nonempty=True),
+        "description": Field("string"),
+        "duration": _positive("s"),
+        "dt": Field("number", minimum=DT_RANGE_S[0], maximum=DT_RANGE_S[1], unit="s"),
+        "integrator": Field("choice", choices=("euler", "rk4")),
     },
-    "robot": {"name": str, "start_q": list},
+    "robot": {
+        "name": Field("string", nonempty=True),
+        "start_q": Field("vector"),  # its length and limits are the robot's: checked at start
+        "allow_outside_limits": Field("boolean", default=False),
+    },
     "object": {
-        "shape": ("rounded_rectangle",),
-        "flat_half_x": Number,
-        "flat_half_y": Number,
-        "radius": Number,
-        "height": Number,
-        "mass": Number,
-        "position": list,
-        "yaw": Number,
+        "shape": Field("choice", choices=("rounded_rectangle",)),
+        "flat_half_x": _nonnegative("m"),
+        "flat_half_y": _nonnegative("m"),
+        "radius": _positive("m"),
+        "height": _positive("m"),
+        "mass": _positive("kg"),
+        "position": Field("vector", size=3, unit="m"),
+        "yaw": Field("number", unit="rad"),
     },
-    "pads": {"rest_length": Number, "stiffness": Number, "damping": Number},
+    "pads": {
+        "rest_length": _positive("m"),
+        "stiffness": _positive("N/m"),
+        "damping": _nonnegative("N s/m"),
+    },
     "gains": {
-        "object_pose": Number,
-        "fingertip": Number,
-        "force_residual": Number,
-        "moment_residual": Number,
-        "residual_form": ("vector", "scalar"),
-        "moment_scale": Number,
-        "manipulability": Number,
-        "palm": Number,
-        "posture": Number,
+        "object_pose": _GAIN,
+        "fingertip": _GAIN,
+        "force_residual": _GAIN,
+        "moment_residual": _GAIN,
+        "residual_form": Field("choice", choices=("vector", "scalar")),
+        "moment_scale": _positive("m"),
+        "manipulability": _GAIN,
+        "palm": _GAIN,
+        "posture": _GAIN,
     },
     "limits": {
-        "joint_band_deg": Number,
-        "joint_cost_k": Number,
-        "joint_cost_delta": Number,
-        "finger_safety_distance": Number,
-        "finger_cost_k": Number,
-        "manipulability_threshold_m2": Number,
-        "manipulability_margin": Number,
-        "palm_semi_axes": list,
-        "link_clearance": Number,
-        "link_influence": Number,
-        "contact_speed": Number,
-        "contact_turn_rate": Number,
+        "joint_band_deg": Field("number", exclusive_minimum=0.0, maximum=180.0, unit="deg"),
+        "joint_cost_k": _nonnegative(),
+        "joint_cost_delta": _positive(),
+        "finger_safety_distance": Field("number", exclusive_minimum=1e-3, unit="m"),
+        "finger_cost_k": _nonnegative(),
+        "manipulability_threshold_m2": _nonnegative("m^2"),
+        "manipulability_margin": _nonnegative(),
+        "palm_semi_axes": Field("vector", size=2, exclusive_minimum=0.0, unit="m"),
+        "link_clearance": _nonnegative("m"),
+        "link_influence": _positive("m"),
+        "contact_speed": _positive("m/s"),
+        "contact_turn_rate": _positive("rad/s"),
     },
     "projection": {
-        "C_bar": Number,
-        "C_low": Number,
-        "mu": Number,
-        "k_grad": Number,
-        "variant": ("successive", "paper"),
-        "weight_joint_limits": Number,
-        "weight_finger_distance": Number,
-        "weight_object_clearance": Number,
+        "C_bar": _positive(),
+        "C_low": _nonnegative(),
+        "mu": _positive("1/s"),
+        "k_grad": _nonnegative(),
+        "variant": Field("choice", choices=("successive", "paper")),
+        "weight_joint_limits": _nonnegative(),
+        "weight_finger_distance": _nonnegative(),
+        "weight_object_clearance": _nonnegative(),
     },
     "phases": {
-        "approach_end": Number,
-        "approach_depth": Number,
-        "reconfigure_end": Number,
-        "ramp_duration": Number,
-        "retreat_offset": list,
-        "holding_force": Number,
-        "sliding_force": Number,
-        "release_force": Number,
+        "approach_end": _positive("s"),
+        "approach_depth": _nonnegative("m"),
+        "reconfigure_end": _positive("s"),
+        "ramp_duration": _positive("s"),
+        "retreat_offset": Field("vector", size=2, unit="m"),
+        "holding_force": _nonnegative("N"),
+        "sliding_force": _nonnegative("N"),
+        "release_force": _nonnegative("N"),
     },
 }
-"""Every section and key a scenario file must have, with its type (or allowed values)."""
+"""Every section a scenario file must have: ``{section: {key: Field}}``.
 
-OPTIONAL_SCHEMA: dict[str, dict[str, tuple[Any, Any]]] = {
+Each :class:`~wbqp._validate.Field` declares the key's kind, range, unit and (for the few
+keys that may be left out) default; :data:`RELATIONS` declares the conditions between keys.
+"""
+
+OPTIONAL_SCHEMA: dict[str, dict[str, Field]] = {
     # stage 2 (wbqp.control.force.ForceGains, eq. 13): used by the PyBullet plant
     "force_control": {
-        "position": (Number, 200.0),  # k_P, fingertip position stiffness, N/m
-        "force": (Number, 0.5),  # k_F, proportional normal-force gain
-        "integral": (Number, 40.0),  # k_I, integral normal-force gain, 1/s
-        "damping": (Number, 0.06),  # k_d, finger joint damping, N m s/rad
-        "integral_limit": (Number, 5.0),  # bound on |k_I int df_n|, N
-        "arm_stiffness": (Number, 1600.0),  # arm computed torque, 1/s^2
-        "arm_damping": (Number, 80.0),  # 1/s
-        "arm_force_feedforward": (bool, True),  # J_a^T of the fingers' force terms
-        "internal_integral": (bool, True),  # integrate only the internal force errors
+        "position": _nonnegative("N/m", default=200.0),  # k_P, fingertip position stiffness
+        "force": _nonnegative(default=0.5),  # k_F, proportional normal-force gain
+        "integral": _nonnegative("1/s", default=40.0),  # k_I, integral normal-force gain
+        "damping": _nonnegative("N m s/rad", default=0.06),  # k_d, finger joint damping
+        "integral_limit": _nonnegative("N", default=5.0),  # bound on |k_I int df_n|
+        "arm_stiffness": _nonnegative("1/s^2", default=1600.0),  # arm computed torque
+        "arm_damping": _nonnegative("1/s", default=80.0),
+        "arm_force_feedforward": Field("boolean", default=True),  # J_a^T of the fingers' forces
+        "internal_integral": Field("boolean", default=True),  # integrate internal errors only
     },
     # the PyBullet plant (wbqp.plants.bullet.BulletPlant)
     "bullet": {
-        "integration": (("implicit", "explicit"), "implicit"),  # of the stiff forces
-        "stage1_period": (Number, 0.01),  # s, stage 1's period on PyBullet (0: the scenario's dt)
-        "substeps": (int, 5),  # physics steps per stage-1 tick (explicit: step <= 0.25 ms)
-        "friction_holding": (Number, 0.5),  # pad Coulomb coefficient of fixed contacts
-        "friction_sliding": (Number, 0.0),  # ... of sliding (and inactive) contacts
-        "friction_velocity": (Number, 5e-3),  # m/s, tanh regularisation (1e-3 chatters)
-        "force_noise": (Number, 0.0),  # N, standard deviation of the sensors' noise
-        "force_bias": (Number, 0.0),  # N, bias of the force sensors
-        "seed": (int, 0),  # of the sensor noise
-        "grasp_force_planner": (bool, False),  # holding tips' forces from the planner
-        "object_feedback": (Number, 5.0),  # 1/s, stage 1 on the measured object pose (0: off)
+        "integration": Field("choice", choices=("implicit", "explicit"), default="implicit"),
+        # s, stage 1's period on PyBullet (0: the scenario's dt); see RELATIONS
+        "stage1_period": _nonnegative("s", default=0.01),
+        "substeps": Field("integer", minimum=1, default=5),  # physics steps per stage-1 tick
+        "friction_holding": _nonnegative(default=0.5),  # pad Coulomb coefficient, fixed
+        "friction_sliding": _nonnegative(default=0.0),  # ... sliding (and inactive) contacts
+        "friction_velocity": _positive("m/s", default=5e-3),  # tanh regularisation
+        "force_noise": _nonnegative("N", default=0.0),  # standard deviation of sensor noise
+        "force_bias": Field("number", unit="N", default=0.0),  # bias of the force sensors
+        "seed": Field("integer", minimum=0, default=0),  # of the sensor noise
+        "grasp_force_planner": Field("boolean", default=False),  # holding tips' forces planned
+        "object_feedback": _nonnegative("1/s", default=5.0),  # stage 1 on the measured object
     },
 }
-"""Sections a scenario file may have: ``{section: {key: (type, default)}}``."""
+"""Sections a scenario file may leave out (in whole or in part): ``{section: {key: Field}}``,
+every field with its default."""
+
+# The discrete loop of an equality task, e+ = (1 - K dt) e, is stable for K dt below 2
+# (explicit Euler) or below ~2.78 (classic RK4 on the negative real axis).
+_STABLE_GAIN_DT = {"euler": 2.0, "rk4": 2.78}
+_TASK_GAINS = tuple(
+    f"gains.{k}" for k, f in SCHEMA["gains"].items() if f.kind == "number" and f.unit == "1/s"
+)
+
+RELATIONS: tuple[Relation, ...] = (
+    Relation(
+        "0 < phases.approach_end < phases.reconfigure_end < scenario.duration",
+        ("phases.approach_end", "phases.reconfigure_end", "scenario.duration"),
+        lambda a, r, d: 0 < a < r < d,
+        "the phases follow each other within the run",
+    ),
+    Relation(
+        "phases.reconfigure_end + phases.ramp_duration <= scenario.duration",
+        ("phases.reconfigure_end", "phases.ramp_duration", "scenario.duration"),
+        lambda r, ramp, d: r + ramp <= d,
+        "the force hand-over must finish within the run",
+    ),
+    Relation(
+        "phases.release_force < phases.holding_force",
+        ("phases.release_force", "phases.holding_force"),
+        lambda release, hold: release < hold,
+        "otherwise tips 1, 2 let go the moment the hand-over starts",
+    ),
+    Relation(
+        "max(phases.holding_force, phases.sliding_force) / pads.stiffness < pads.rest_length",
+        ("phases.holding_force", "phases.sliding_force", "pads.stiffness", "pads.rest_length"),
+        lambda hold, slide, k, rest: max(hold, slide) / k < rest,
+        "a pad cannot be compressed by more than its length",
+    ),
+    Relation(
+        "phases.approach_depth < pads.rest_length",
+        ("phases.approach_depth", "pads.rest_length"),
+        lambda depth, rest: depth < rest,
+        "the approach target would lie inside the object",
+    ),
+    Relation(
+        "limits.link_clearance + limits.link_influence > 1e-4",
+        ("limits.link_clearance", "limits.link_influence"),
+        lambda clearance, influence: clearance + influence > 1e-4,
+        "the clearance cost's floor is 0.1 mm",
+    ),
+    Relation(
+        "projection.C_low <= projection.C_bar",
+        ("projection.C_low", "projection.C_bar"),
+        lambda low, high: low <= high,
+        "the supervisor's hysteresis: re-insert below C_low, remove above C_bar",
+    ),
+    Relation(
+        "max(task gains) * scenario.dt < 2 (euler) or 2.78 (rk4)",
+        ("scenario.integrator", "scenario.dt", *_TASK_GAINS),
+        lambda integrator, dt, *gains: max(gains) * dt < _STABLE_GAIN_DT[integrator],
+        "the discrete task loop e+ = (1 - K dt) e diverges beyond",
+    ),
+    Relation(
+        "bullet.stage1_period == 0 or 1e-05 <= bullet.stage1_period <= 0.1",
+        ("bullet.stage1_period",),
+        lambda period: period == 0 or DT_RANGE_S[0] <= period <= DT_RANGE_S[1],
+        "0 runs stage 1 every dt; otherwise the range of scenario.dt, in s",
+    ),
+)
+"""Conditions between the keys of a scenario (checked once every key is valid)."""
 
 
 @dataclass(frozen=True)
@@ -160,7 +258,7 @@ class Scenario:
         set (> 0): the copy's ``dt`` is that period (the physics and stage 2 step
         ``stage1_period / substeps``). Otherwise, and for other plants, ``self``.
         """
-        default = OPTIONAL_SCHEMA["bullet"]["stage1_period"][1]
+        default = OPTIONAL_SCHEMA["bullet"]["stage1_period"].default
         bullet = self.data.get("bullet", {})
         period = float(bullet.get("stage1_period", default)) if plant == "bullet" else 0.0
         if period <= 0.0 or period == self.dt:
@@ -199,121 +297,55 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
 
     Raises:
         UnknownScenario: if it is neither a bundled name nor an existing file.
-        ScenarioError: if the file is not valid TOML or does not match :data:`SCHEMA`.
+        ScenarioError: if the file is not UTF-8 TOML, or a key is unknown, missing, of the
+            wrong type or outside its range (:data:`SCHEMA`), or a :data:`RELATIONS`
+            condition fails; the message names the file, the key, the value and what is
+            allowed.
     """
     path, data = load_named_toml(name_or_path, bundled_scenarios(), UnknownScenario, ScenarioError)
     _validate(path, data)
-    data = dict(data)
-    for section, keys in OPTIONAL_SCHEMA.items():
+    filled: dict[str, dict[str, Any]] = {}
+    for section, fields in {**SCHEMA, **OPTIONAL_SCHEMA}.items():
         given = data.get(section, {})
-        data[section] = {key: given.get(key, default) for key, (_, default) in keys.items()}
-    return Scenario(str(data["scenario"]["name"]), path, data)
+        filled[section] = {
+            key: given[key] if key in given else field.default for key, field in fields.items()
+        }
+    return Scenario(str(filled["scenario"]["name"]), path, filled)
 
 
 def _validate(path: Path, data: Mapping[str, Any]) -> None:
-    known = [*SCHEMA, *OPTIONAL_SCHEMA]
+    """Check ``data`` against :data:`SCHEMA`, :data:`OPTIONAL_SCHEMA` and :data:`RELATIONS`."""
+    schema = {**SCHEMA, **OPTIONAL_SCHEMA}
     for section in data:
-        if section not in known:
-            raise ScenarioError(f"{path}: unknown section [{section}] (known: {', '.join(known)})")
-    for section, keys in SCHEMA.items():
+        if section not in schema:
+            raise ScenarioError(f"{path}: unknown section [{section}] (known: {', '.join(schema)})")
+    values: dict[str, Any] = {}
+    for section, fields in schema.items():
         if section not in data:
-            raise ScenarioError(f"{path}: missing section [{section}]")
-        values = data[section]
-        if not isinstance(values, dict):
-            raise ScenarioError(f"{path}: [{section}] must be a table")
-        for key in values:
-            if key not in keys:
+            if section in SCHEMA:
+                raise ScenarioError(f"{path}: missing section [{section}]")
+            given: Mapping[str, Any] = {}
+        else:
+            given = data[section]
+            if not isinstance(given, dict):
+                raise ScenarioError(f"{path}: [{section}] must be a table")
+        for key in given:
+            if key not in fields:
                 raise ScenarioError(
-                    f"{path}: unknown key {section}.{key} (known: {', '.join(keys)})"
+                    f"{path}: unknown key {section}.{key} (known: {', '.join(fields)})"
                 )
-        for key, kind in keys.items():
-            if key not in values:
-                raise ScenarioError(f"{path}: missing key {section}.{key}")
-            _check_value(path, f"{section}.{key}", values[key], kind)
-    for section, optional in OPTIONAL_SCHEMA.items():
-        values = data.get(section, {})
-        if not isinstance(values, dict):
-            raise ScenarioError(f"{path}: [{section}] must be a table")
-        for key in values:
-            if key not in optional:
-                raise ScenarioError(
-                    f"{path}: unknown key {section}.{key} (known: {', '.join(optional)})"
-                )
-            _check_value(path, f"{section}.{key}", values[key], optional[key][0])
-    _check_lengths(path, data)
-    _check_optional_ranges(path, data)
-
-
-def _check_value(path: Path, key: str, value: Any, kind: Any) -> None:
-    if isinstance(kind, tuple) and all(isinstance(k, str) for k in kind):
-        if value not in kind:
-            raise ScenarioError(f"{path}: {key} = {value!r} (allowed: {', '.join(kind)})")
-        return
-    if kind is Number:
-        if isinstance(value, bool) or not isinstance(value, Number) or not math.isfinite(value):
-            raise ScenarioError(f"{path}: {key} must be a finite number, got {value!r}")
-        return
-    if kind is int and isinstance(value, bool):
-        raise ScenarioError(f"{path}: {key} must be an int, got {value!r}")
-    if not isinstance(value, kind):
-        article = "an" if kind.__name__[0] in "aeiou" else "a"
-        raise ScenarioError(f"{path}: {key} must be {article} {kind.__name__}, got {value!r}")
-    if kind is list and not all(isinstance(v, Number) and not isinstance(v, bool) for v in value):
-        raise ScenarioError(f"{path}: {key} must be a list of numbers, got {value!r}")
-
-
-def _check_lengths(path: Path, data: Mapping[str, Any]) -> None:
-    lengths = {"object.position": 3, "limits.palm_semi_axes": 2, "phases.retreat_offset": 2}
-    for dotted, size in lengths.items():
-        section, key = dotted.split(".")
-        if len(data[section][key]) != size:
-            raise ScenarioError(
-                f"{path}: {dotted} must have {size} numbers, got {len(data[section][key])}"
-            )
-    positive = [
-        "scenario.duration",
-        "scenario.dt",
-        "object.radius",
-        "object.height",
-        "pads.rest_length",
-        "pads.stiffness",
-        "gains.moment_scale",
-        "limits.contact_speed",
-        "limits.contact_turn_rate",
-        "limits.link_influence",
-    ]
-    for dotted in positive:
-        section, key = dotted.split(".")
-        if data[section][key] <= 0:
-            raise ScenarioError(f"{path}: {dotted} must be > 0, got {data[section][key]!r}")
-    phases = data["phases"]
-    if not 0 < phases["approach_end"] < phases["reconfigure_end"] < data["scenario"]["duration"]:
-        raise ScenarioError(
-            f"{path}: phases must satisfy 0 < approach_end < reconfigure_end < duration, got "
-            f"{phases['approach_end']}, {phases['reconfigure_end']}, "
-            f"{data['scenario']['duration']}"
-        )
-
-
-def _check_optional_ranges(path: Path, data: Mapping[str, Any]) -> None:
-    gains = data.get("force_control", {})
-    for key, value in gains.items():
-        if OPTIONAL_SCHEMA["force_control"][key][0] is Number and value < 0:
-            raise ScenarioError(f"{path}: force_control.{key} must be >= 0, got {value!r}")
-    bullet = data.get("bullet", {})
-    lower = {
-        "substeps": (1, ">= 1"),
-        "friction_holding": (0, ">= 0"),
-        "friction_sliding": (0, ">= 0"),
-        "force_noise": (0, ">= 0"),
-        "seed": (0, ">= 0"),
-        "object_feedback": (0, ">= 0"),
-        "stage1_period": (0, ">= 0"),
-    }
-    for key, (bound, text) in lower.items():
-        if key in bullet and bullet[key] < bound:
-            raise ScenarioError(f"{path}: bullet.{key} must be {text}, got {bullet[key]!r}")
-    if "friction_velocity" in bullet and bullet["friction_velocity"] <= 0:
-        raise ScenarioError(
-            f"{path}: bullet.friction_velocity must be > 0, got {bullet['friction_velocity']!r}"
-        )
+        for key, field in fields.items():
+            dotted = f"{section}.{key}"
+            if key not in given:
+                if field.required:
+                    raise ScenarioError(f"{path}: missing key {dotted}")
+                values[dotted] = field.default
+                continue
+            problem = field.problem(dotted, given[key])
+            if problem is not None:
+                raise ScenarioError(f"{path}: {problem}")
+            values[dotted] = given[key]
+    for relation in RELATIONS:
+        problem = relation.problem(values)
+        if problem is not None:
+            raise ScenarioError(f"{path}: {problem}")

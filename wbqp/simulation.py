@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import math
 import sys
@@ -12,10 +13,11 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from ._validate import as_scalar
+from ._validate import Field
 from .constraints import JointLimits, ObjectClearance
 from .control.clik import Command, Controller
 from .errors import InvalidInput, WbqpError
+from .interrupts import StopSignals, signal_name
 from .model.rotations import matrix_from_quaternion, quaternion_from_matrix
 from .plants.kinematic import Measurement
 from .record import Record
@@ -35,6 +37,47 @@ class Plant(Protocol):
 
 
 Hook = Callable[[float, Controller], None]
+
+MAX_TICKS = 1_000_000
+"""Default cap on the ticks of one run (``max_ticks``): about 17 min at 1 ms per tick."""
+
+DURATION = Field("number", exclusive_minimum=0.0, unit="s")
+"""What ``duration`` may be."""
+
+TICK_CAP = Field("integer", minimum=1)
+"""What ``max_ticks`` may be."""
+
+
+def tick_count(
+    duration: Any,
+    dt: float,
+    max_ticks: Any = MAX_TICKS,
+    names: tuple[str, str] = ("duration", "max_ticks"),
+) -> int:
+    """Whole ticks of ``dt`` covering ``duration``, checked against the cap ``max_ticks``.
+
+    Args:
+        duration: Simulated time (s).
+        dt: Control period (s).
+        max_ticks: Largest number of ticks allowed.
+        names: What the caller calls ``duration`` and ``max_ticks``, for messages
+            (``("--duration", "--max-ticks")`` on the command line).
+
+    Raises:
+        InvalidInput: if ``duration`` is not a finite number > 0, ``max_ticks`` not an int
+            >= 1, or the run would take more than ``max_ticks`` ticks (the message gives
+            the count and how to raise the cap).
+    """
+    duration_name, cap_name = names
+    DURATION.check(duration_name, duration)
+    TICK_CAP.check(cap_name, max_ticks)
+    exact = float(duration) / float(dt)
+    if exact > max_ticks:
+        raise InvalidInput(
+            f"{duration_name} = {float(duration):g} s at dt = {dt:g} s is {exact:.4g} ticks, "
+            f"more than {cap_name} = {max_ticks}: shorten the run, or raise {cap_name}"
+        )
+    return max(1, math.ceil(exact - 1e-9))  # whole ticks, none cut short
 
 
 def package_versions() -> dict[str, str]:
@@ -58,6 +101,8 @@ def simulate(
     on_record: Callable[[dict[str, Any]], None] | None = None,
     on_measurement: Callable[[Measurement, Controller], None] | None = None,
     stop_when: Callable[[dict[str, Any]], bool] | None = None,
+    max_ticks: int = MAX_TICKS,
+    stop_on_signal: bool = False,
 ) -> Record:
     """Run the closed loop and record every tick.
 
@@ -83,6 +128,13 @@ def simulate(
                             stop_when=lambda row: row["contact_active"].all()
                             and row["eps_f"] < 1e-3)
 
+    With ``stop_on_signal``, SIGINT (Ctrl-C) and SIGTERM end the run after the tick in
+    progress: the handler only notes the signal, the loop checks it between ticks, and the
+    previous handlers are back when ``simulate`` returns. The record keeps every finished
+    tick and ``record.meta["interrupted"]`` is ``{"signal": "SIGINT", "time": t}`` (``t``:
+    the end of the last recorded tick, s; ``meta["duration"]`` the time run). ``wbqp run``
+    uses it (and exits with 130 or 143).
+
     Args:
         scenario: The :class:`~wbqp.scenario.Scenario` (for the record's metadata), or None.
         controller: A reset :class:`Controller`.
@@ -99,6 +151,15 @@ def simulate(
         stop_when: Stopping rule ``row -> bool`` on each tick's record row (a dict of the
             record's fields, e.g. ``row["t"]``, ``row["eps_f"]``, ``row["force"]``); True
             ends the run after that tick (None: run the whole duration).
+        max_ticks: Cap on the run's ticks, checked before it starts (a ``duration`` of
+            ``1e300`` s or a ``dt`` of ``1e-300`` s is refused instead of running forever).
+        stop_on_signal: End the run cleanly on SIGINT and SIGTERM (see above); False:
+            they act as usual (``KeyboardInterrupt``). Only from the main thread.
+
+    Raises:
+        InvalidInput: for a ``duration`` that is not a finite number > 0, a ``max_ticks``
+            that is not an int >= 1, a run longer than ``max_ticks`` ticks, or a plant
+            whose tick is not the controller's.
 
     Returns:
         The :class:`Record` of the run (partial, with ``meta["error"]``, if the plant failed).
@@ -107,14 +168,13 @@ def simulate(
         if scenario is None:
             raise TypeError("simulate needs a duration when no scenario is given")
         duration = scenario.duration
-    duration = as_scalar("duration", duration, positive=True)
+    ticks = tick_count(duration, controller.dt, max_ticks)
     tick = getattr(plant, "dt", controller.dt)
     if not math.isclose(tick, controller.dt, rel_tol=1e-9):
         raise InvalidInput(
             f"the {plant.name} plant's tick is {tick * 1e3:g} ms, the controller's dt "
             f"{controller.dt * 1e3:g} ms: build both from scenario.for_plant({plant.name!r})"
         )
-    ticks = max(1, math.ceil(duration / controller.dt - 1e-9))  # whole ticks, none cut short
     duration = ticks * controller.dt
     observer = Observer(controller)
     meta = {
@@ -137,8 +197,51 @@ def simulate(
         iterator = tqdm(iterator, desc=f"{controller.solver} run", unit="tick", leave=False)
     solver_events: list[tuple[float, str]] = []
     sync = getattr(plant, "sync", None)
+    signals = StopSignals() if stop_on_signal else None
     started = time.perf_counter()
+    with signals if signals is not None else contextlib.nullcontext():
+        _loop(
+            record,
+            controller,
+            plant,
+            observer,
+            iterator,
+            on_tick,
+            on_record,
+            on_measurement,
+            stop_when,
+            sync,
+            solver_events,
+            signals,
+        )
+    if show:
+        iterator.close()
+    record.meta["solver_events"] = solver_events
+    record.meta["wall_time"] = time.perf_counter() - started
+    if controller.phases is not None:
+        record.meta["events"] = [(e.time, e.what) for e in controller.phases.events]
+    return record
+
+
+def _loop(
+    record: Record,
+    controller: Controller,
+    plant: Plant,
+    observer: Observer,
+    iterator: Any,
+    on_tick: Hook | None,
+    on_record: Callable[[dict[str, Any]], None] | None,
+    on_measurement: Callable[[Measurement, Controller], None] | None,
+    stop_when: Callable[[dict[str, Any]], bool] | None,
+    sync: Any,
+    solver_events: list[tuple[float, str]],
+    signals: StopSignals | None,
+) -> None:
+    """The ticks of :func:`simulate`, appended to ``record`` until done or stopped."""
     for _ in iterator:
+        if signals is not None and signals.received is not None:
+            _note_interrupt(record, controller, signals.received)
+            return
         t = controller.state.time
         if controller.phases is not None:
             controller.phases.update(t, controller)
@@ -153,7 +256,7 @@ def simulate(
             measured = plant.measure()
         except WbqpError as exc:
             record.meta["error"] = _error(exc, command.time)
-            break
+            return
         row = observer.row(command, measured)  # first: it fills the state's caches
         record.append(**row)
         if on_record is not None:
@@ -163,18 +266,20 @@ def simulate(
                 on_measurement(measured, controller)
             except WbqpError as exc:  # the tick's row is kept: it shows what went wrong
                 record.meta["error"] = _error(exc, command.time)
-                break
+                return
         if stop_when is not None and stop_when(row):
             record.meta["stopped_at"] = command.time
             record.meta["duration"] = len(record) * controller.dt
-            break
-    if show:
-        iterator.close()
-    record.meta["solver_events"] = solver_events
-    record.meta["wall_time"] = time.perf_counter() - started
-    if controller.phases is not None:
-        record.meta["events"] = [(e.time, e.what) for e in controller.phases.events]
-    return record
+            return
+    if signals is not None and signals.received is not None:  # during the last tick
+        _note_interrupt(record, controller, signals.received)
+
+
+def _note_interrupt(record: Record, controller: Controller, signum: int) -> None:
+    """``meta["interrupted"]`` and ``meta["duration"]`` of a run ended by a signal."""
+    end = float(record["t"][-1]) if len(record) else controller.state.time
+    record.meta["interrupted"] = {"signal": signal_name(signum), "time": end}
+    record.meta["duration"] = len(record) * controller.dt
 
 
 def _error(exc: WbqpError, time: float) -> dict[str, Any]:
@@ -225,7 +330,8 @@ class Observer:
             contact_normal[active] = np.array([ck.normal_object_frame for ck in contacts]) @ R_obj.T
             errors = grasp.object_pose_errors(state).reshape(-1, 2, 3)  # [position; orientation]
             pose_error[active] = np.sqrt(np.einsum("rij,rij->ri", errors, errors))
-        eps_f, eps_m = grasp.residuals(state)
+        # the closure residuals of no contact are not defined: NaN, not (0, 0)
+        eps_f, eps_m = grasp.residuals(state) if active else (math.nan, math.nan)
         activity = command.diagnostics.task_activity
         return {
             "t": command.time,

@@ -79,13 +79,13 @@ def summarize(record: Record) -> RunSummary:
         eps_m=float(record["eps_m"][every].min()) if every.any() else float("nan"),
         all_contacts=bool(every.any()),
         final_contacts=tuple(int(i) for i in np.flatnonzero(active[-1])),
-        pose_error_m=float(np.nanmax(pose[:, :, 0])),
-        pose_error_rad=float(np.nanmax(pose[:, :, 1])),
-        joint_band_margin_rad=float(record["joint_band_margin"].min()),
-        finger_distance_margin_m=float(record["finger_distance_min"].min() - d_s),
-        manipulability_ratio=float(record["manipulability"].min() / w_bar),
-        palm_function=float(record["palm_sigma"].min()),
-        link_clearance_m=float(np.nanmin(record["link_clearance_min"])),
+        pose_error_m=_extreme(pose[:, :, 0], largest=True),
+        pose_error_rad=_extreme(pose[:, :, 1], largest=True),
+        joint_band_margin_rad=_extreme(record["joint_band_margin"]),
+        finger_distance_margin_m=_extreme(record["finger_distance_min"]) - d_s,
+        manipulability_ratio=_extreme(record["manipulability"]) / w_bar,
+        palm_function=_extreme(record["palm_sigma"]),
+        link_clearance_m=_extreme(record["link_clearance_min"]),
         tick_median_s=float(np.median(record["tick_time"])),
         tick_p95_s=float(np.percentile(record["tick_time"], 95)),
         removals=sum(1 for _, text in events if " removed " in str(text)),
@@ -95,6 +95,19 @@ def summarize(record: Record) -> RunSummary:
         wall_per_simulated_s=float(record.meta.get("wall_time", np.nan))
         / max(float(record["t"][-1]), 1e-12),
     )
+
+
+def _extreme(values: np.ndarray, largest: bool = False) -> float:
+    """Smallest (or largest) entry, NaN ("does not apply") ignored; NaN if there is none.
+
+    A run without contacts has only NaN pose errors, a stack without palm tasks no palm
+    column: their rows of the summary are ``n/a``, not an error.
+    """
+    known = np.asarray(values, dtype=float)
+    known = known[~np.isnan(known)]
+    if known.size == 0:
+        return math.nan
+    return float(known.max() if largest else known.min())
 
 
 def object_motion(pose: np.ndarray) -> tuple[float, float]:

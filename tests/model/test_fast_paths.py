@@ -14,13 +14,15 @@ from wbqp.model.case_study import case_grasp, case_start_configuration
 from wbqp.model.contact import Contact, ContactType
 from wbqp.model.robot import Robot
 from wbqp.model.rotations import euler_xyz, euler_xyz_rate_matrix, rot_x, rot_y, rot_z, skew
-from wbqp.model.surfaces import Cylinder, RoundedRectangle, Sphere, Spheroid
+from wbqp.model.surfaces import Cylinder, RoundedBox, RoundedRectangle, Sphere, Spheroid
 
 SURFACES = [
     RoundedRectangle(0.05, 0.02, 0.02, 0.04),
     Sphere(0.1),
     Spheroid(0.1, 0.06),
     Cylinder(0.05, 0.2),
+    RoundedBox(0.03, 0.05, 0.04, 0.02),
+    RoundedBox(0.03, 0.05, 0.04, 0.02, axis="x"),
 ]
 TOL = 1e-13
 
@@ -68,7 +70,8 @@ def reference_kinematics(contact, R_F, o_F, eta, dl):
     """The original ``Contact.kinematics`` on numpy arrays."""
     sp = reference_geometry(contact.surface, eta[:2])
     theta = eta[2:]
-    R_cf = rot_x(theta[0]) @ rot_y(theta[1]) @ rot_z(theta[2])
+    base = contact.base_rotation  # R_cf = R_base Rx Ry Rz, J_theta = [0; R_F R_base H]
+    R_cf = base @ rot_x(theta[0]) @ rot_y(theta[1]) @ rot_z(theta[2])
     R_o = R_F @ R_cf @ sp["gauss_frame"].T
     arm = contact.rest_length - dl
     o_o = o_F - R_o @ (sp["point"] + arm * sp["normal"])
@@ -82,7 +85,7 @@ def reference_kinematics(contact, R_F, o_F, eta, dl):
     )
     Rx = rot_x(theta[0])
     H = np.column_stack([[1.0, 0.0, 0.0], Rx[:, 1], (Rx @ rot_y(theta[1]))[:, 2]])
-    J_theta = np.vstack([np.zeros((3, 3)), R_F @ H])
+    J_theta = np.vstack([np.zeros((3, 3)), R_F @ base @ H])
     normal = R_o @ sp["normal"]
     return {
         "rotation_object": R_o,
@@ -156,10 +159,15 @@ def test_wrap_fast_path_still_checks():
 
 
 @pytest.mark.parametrize("surface", SURFACES, ids=lambda s: type(s).__name__)
-@pytest.mark.parametrize("kind", list(ContactType))
-def test_contact_kinematics_match_the_array_formulas(surface, kind):
+@pytest.mark.parametrize(
+    ("kind", "based"),
+    [(kind, False) for kind in ContactType]
+    + [(kind, True) for kind in ContactType if not kind.planar],  # planar types have no base
+)
+def test_contact_kinematics_match_the_array_formulas(surface, kind, based):
     rng = np.random.default_rng(5)
-    contact = Contact("tip", surface, kind)
+    base = rot_z(0.4) @ rot_x(-1.1) @ rot_y(2.0) if based else None
+    contact = Contact("tip", surface, kind, theta_base=base)
     for _ in range(20):
         q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
         R_F = q * np.sign(np.linalg.det(q))

@@ -4,14 +4,23 @@ import numpy as np
 import pytest
 
 from wbqp.errors import ChartDomainError, InvalidInput, WbqpError
-from wbqp.model.surfaces import Cylinder, RoundedRectangle, Sphere, Spheroid
+from wbqp.model.surfaces import Cylinder, RoundedBox, RoundedRectangle, Sphere, Spheroid
 
 CASE_OBJECT = RoundedRectangle(0.05, 0.02, 0.02, 0.04)
+BOX = RoundedBox(0.03, 0.05, 0.04, 0.02)  # flats 60 x 100 x 80 mm, radius 20 mm
+# per belt: a face, an axial edge, a rim edge and a corner (u on a flat or an arc, v on the
+# side or a rim), away from the pieces' ends
+BOX_POINTS = {
+    "z": [(0.02, 0.0), (0.065, 0.01), (0.02, 0.05), (0.065, -0.055), (0.29, 0.045)],
+    "x": [(0.02, 0.0), (0.055, 0.01), (0.1, -0.04), (0.055, 0.045)],
+    "y": [(0.01, 0.02), (0.045, -0.03), (0.1, 0.06), (0.045, -0.06)],
+}
 SURFACES = {
     "rounded_rectangle": (CASE_OBJECT, [(0.01, 0.0), (0.03, 0.01), (0.1, -0.015), (0.31, 0.005)]),
     "sphere": (Sphere(0.1), [(0.3, 0.2), (-2.0, -1.0), (3.0, 0.7)]),
     "spheroid": (Spheroid(0.1, 0.05), [(0.3, 0.2), (-2.0, -1.0), (1.0, 0.4)]),
     "cylinder": (Cylinder(0.05, 0.2), [(0.3, 0.02), (-2.5, -0.09)]),
+    **{f"rounded_box_{axis}": (BOX.with_axis(axis), BOX_POINTS[axis]) for axis in "xyz"},
 }
 CASES = [(name, xi) for name, (_, points) in SURFACES.items() for xi in points]
 H = 1e-6
@@ -135,3 +144,130 @@ def test_nearest_in_plane_matches_the_chart():
         sp = CASE_OBJECT.evaluate(CASE_OBJECT.project([x, y, 0.0]))
         np.testing.assert_allclose([nx, ny], sp.normal[:2], atol=1e-9)
         np.testing.assert_allclose([x - gap * nx, y - gap * ny], sp.point[:2], atol=1e-9)
+
+
+# -- the rounded box ----------------------------------------------------------------------------
+
+
+def random_box_xi(chart, rng):
+    return np.array([rng.uniform(0.0, chart.perimeter), rng.uniform(*_v_range(chart))])
+
+
+def _v_range(chart):
+    return chart.axes[1].lower, chart.axes[1].upper
+
+
+@pytest.mark.parametrize("axis", "xyz")
+def test_rounded_box_chart_lies_on_the_box(axis):
+    """c(xi) is at distance 0 from the box, n(xi) is the distance's gradient, for any xi."""
+    chart = BOX.with_axis(axis)
+    rng = np.random.default_rng(21)
+    for _ in range(300):
+        sp = chart.evaluate(random_box_xi(chart, rng))
+        assert abs(chart.signed_distance(sp.point)) < 1e-15
+        for k in range(3):  # the gradient of the signed distance, by central differences
+            step = np.zeros(3)
+            step[k] = 1e-7
+            slope = chart.signed_distance(sp.point + step) - chart.signed_distance(sp.point - step)
+            assert slope / 2e-7 == pytest.approx(sp.normal[k], abs=1e-6)
+        foot, normal = chart.nearest(sp.point + 0.01 * sp.normal)
+        np.testing.assert_allclose(foot, sp.point, atol=1e-15)
+        np.testing.assert_allclose(normal, sp.normal, atol=1e-12)
+
+
+def test_rounded_box_side_is_the_rounded_rectangle_chart():
+    """On |v| <= c the belt around z is the planar case's lateral chart (same u, v)."""
+    rectangle = RoundedRectangle(0.03, 0.05, 0.02, 0.08)
+    rng = np.random.default_rng(4)
+    for _ in range(50):
+        xi = np.array([rng.uniform(0.0, rectangle.perimeter), rng.uniform(-0.04, 0.04)])
+        got, want = BOX.chart_derivatives(xi), rectangle.chart_derivatives(xi)
+        for name in ("c", "c_u", "c_v", "c_uu", "c_uv", "c_vv"):
+            np.testing.assert_allclose(getattr(got, name), getattr(want, name), atol=1e-15)
+
+
+@pytest.mark.parametrize(
+    ("xi", "expected"),
+    [
+        ((0.02, 0.0), [[0.0, 0.0], [0.0, 0.0]]),  # the +x face
+        ((0.065, 0.01), [[50.0, 0.0], [0.0, 0.0]]),  # a vertical edge: curved around
+        ((0.02, 0.05), [[0.0, 0.0], [0.0, 50.0]]),  # a top edge: curved along the meridian
+        ((0.065, -0.055), [[50.0, 0.0], [0.0, 50.0]]),  # a corner: a sphere of radius r
+    ],
+)
+def test_rounded_box_curvature_by_region(xi, expected):
+    np.testing.assert_allclose(BOX.evaluate(xi).curvature, expected, atol=1e-9)
+
+
+def test_rounded_box_latitude_and_domain():
+    """v = c + r phi on the rims; the domain ends at the latitude limit; the caps are outside."""
+    sp = BOX.evaluate([0.02, 0.04 + 0.02 * 0.5])  # the +x top edge at phi = 0.5 rad
+    np.testing.assert_allclose(sp.normal, [math.cos(0.5), 0.0, math.sin(0.5)], atol=1e-12)
+    assert BOX.latitude(sp.point) == pytest.approx(0.5)
+    assert BOX.axes[1].upper == pytest.approx(0.04 + 0.02 * math.pi / 3)
+    # the top face's centre: latitude 90 deg, projected onto the chart's edge
+    top = np.array([0.0, 0.0, 0.06])
+    assert BOX.latitude(top) == pytest.approx(math.pi / 2)
+    assert BOX.project(top)[1] == pytest.approx(BOX.axes[1].upper)
+    assert BOX.best_axis(top) in ("x", "y")
+    with pytest.raises(ChartDomainError, match="v = "):
+        BOX.evaluate([0.0, 0.07])
+
+
+def test_rounded_box_atlas_covers_the_box():
+    """Every surface point lies in some belt at latitude <= asin(1/sqrt(3)) (35.26 deg)."""
+    rng = np.random.default_rng(8)
+    charts = dict(zip("xyz", BOX.atlas()))
+    worst = 0.0
+    for direction in rng.normal(size=(2000, 3)):
+        point, normal = BOX.nearest(0.2 * direction / np.linalg.norm(direction))
+        chart = charts[BOX.best_axis(point)]
+        latitude = abs(chart.latitude(point))
+        worst = max(worst, latitude)
+        xi = chart.project(point)
+        np.testing.assert_allclose(chart.point(xi), point, atol=1e-12)
+        np.testing.assert_allclose(chart.normal(xi), normal, atol=1e-9)
+    assert worst <= math.asin(1 / math.sqrt(3)) + 1e-12
+    assert worst > math.radians(30)  # the bound is nearly reached (near the corners' centres)
+
+
+def test_rounded_box_bad_input():
+    with pytest.raises(InvalidInput, match="axis must be one of"):
+        RoundedBox(0.03, 0.05, 0.04, 0.02, axis="w")
+    with pytest.raises(InvalidInput, match="latitude_limit"):
+        RoundedBox(0.03, 0.05, 0.04, 0.02, latitude_limit=math.pi / 2)
+    with pytest.raises(InvalidInput, match="radius"):
+        RoundedBox(0.03, 0.05, 0.04, 0.0)
+    with pytest.raises(InvalidInput, match="flat_half_y"):
+        RoundedBox(0.03, -0.05, 0.04, 0.02)
+
+
+def test_rounded_box_without_flats_is_a_sphere():
+    """a = b = c = 0: the belt chart is the sphere of radius r (longitude r u, latitude v/r)."""
+    ball, sphere = RoundedBox(0.0, 0.0, 0.0, 0.05), Sphere(0.05)
+    for xi in [(0.02, 0.01), (0.2, -0.04), (0.3, 0.05)]:
+        got = ball.evaluate(xi)
+        want = sphere.evaluate([xi[0] / 0.05, xi[1] / 0.05])
+        np.testing.assert_allclose(got.point, want.point, atol=1e-15)
+        np.testing.assert_allclose(got.gauss_frame, want.gauss_frame, atol=1e-14)
+        np.testing.assert_allclose(got.curvature, np.eye(2) / 0.05, atol=1e-9)
+
+
+def test_rounded_box_atlas_charts_are_made_once_and_switch_halfway():
+    charts = BOX.atlas()
+    assert [c.axis for c in charts] == ["x", "y", "z"]
+    assert BOX.with_axis("z") is BOX and charts[0].with_axis("y") is charts[1]
+    assert BOX.atlas() == charts  # the same objects (their geometry memos are shared by contacts)
+    switch = 0.5 * (math.asin(1 / math.sqrt(3)) + math.pi / 3)
+    assert BOX.switch_latitude == pytest.approx(switch)
+    v_switch = 0.04 + 0.02 * switch
+    assert not BOX.needs_rechart(np.array([0.1, v_switch - 1e-9]))
+    assert BOX.needs_rechart(np.array([0.1, -v_switch - 1e-9]))
+    sp = BOX.evaluate([0.065, v_switch + 1e-3])  # a corner beyond the switch latitude
+    best = BOX.chart_for(sp.point)
+    assert best is not BOX and abs(best.latitude(sp.point)) <= math.asin(1 / math.sqrt(3))
+    narrow = RoundedBox(0.03, 0.05, 0.04, 0.02, latitude_limit=math.radians(30))
+    assert narrow.switch_latitude == math.inf  # that atlas does not cover the box
+    assert not Sphere(0.1).needs_rechart(np.array([0.0, 1.5]))
+    sphere = Sphere(0.1)
+    assert sphere.chart_for([0.1, 0.0, 0.0]) is sphere

@@ -11,7 +11,7 @@ from wbqp.errors import ScenarioError
 from wbqp.scenario import OPTIONAL_SCHEMA, SCHEMA, bundled_scenarios, load_scenario
 
 BUNDLED = bundled_scenarios()
-DEFAULTS = {s: {k: d for k, (_, d) in keys.items()} for s, keys in OPTIONAL_SCHEMA.items()}
+DEFAULTS = {s: {k: f.default for k, f in keys.items()} for s, keys in OPTIONAL_SCHEMA.items()}
 
 
 def without_optional(text: str) -> str:

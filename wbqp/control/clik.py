@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._validate import FloatArray, as_matrix, as_scalar, as_vector
+from .._validate import FloatArray, as_matrix, as_rotation, as_scalar, as_vector, check_options
 from ..errors import InvalidInput, SolverFailure, UnknownSolver, WbqpError
 from ..hierarchy import AugmentedProjection, HierarchySolver, SupervisedTask, TaskSequencer
 from ..model.grasp import Grasp
@@ -28,6 +28,8 @@ from .stack import TaskStack
 SOLVERS = ("hqp", "projection")
 INTEGRATORS = ("euler", "rk4")
 FAILURE_POLICIES = ("raise", "hold")
+SEQUENCER_OPTIONS = ("C_bar", "C_low", "mu", "k_grad", "variant")
+"""The keys of ``Controller(sequencer_options=...)``."""
 
 
 @dataclass(frozen=True)
@@ -105,7 +107,9 @@ class Controller:
 
     Raises:
         UnknownSolver: for a solver name other than ``"hqp"``/``"projection"``.
-        InvalidInput: for an unknown integrator or failure policy.
+        InvalidInput: for an unknown integrator or failure policy, an unknown key of
+            ``solver_options`` or ``sequencer_options`` (listing the known ones), or a
+            ``dt`` that is not a finite number > 0.
     """
 
     def __init__(
@@ -142,6 +146,7 @@ class Controller:
         self.on_failure = on_failure
         self._hqp = HierarchySolver(backend, **(solver_options or {})) if solver == "hqp" else None
         options = dict(sequencer_options or {})
+        check_options("Controller sequencer_options", options, SEQUENCER_OPTIONS)
         self._projection = AugmentedProjection(variant=options.pop("variant", "successive"))
         self._sequencer_options = {"C_bar": 1.0, "C_low": 0.5, "mu": 10.0, "k_grad": 1.0}
         self._sequencer_options.update(options)
@@ -215,22 +220,57 @@ class Controller:
         eta: ArrayLike | None = None,
         forces: ArrayLike | None = None,
         time: float = 0.0,
+        allow_outside_limits: bool = False,
     ) -> SystemState:
         """Start from joint positions ``q``; ``eta`` from the geometry unless given.
 
+        Args:
+            q: Joint positions (nq,) (rad), inside the robot's position limits.
+            object_rotation: Object reference orientation, a rotation matrix (default: I).
+            object_position: Object reference position (3,) (m) (default: 0).
+            eta: Contact variables (N, 5) (default: from the geometry); NaN allowed only
+                for inactive contacts.
+            forces: Desired normal forces (N,) (N), each >= 0 (default: unchanged).
+            time: Start time (s), finite.
+            allow_outside_limits: Accept a ``q`` outside the position limits (the joint
+                limit constraints then push it back in, if the stack has them).
+
         Returns:
             The initial reference state.
+
+        Raises:
+            InvalidInput: for a wrong size or a non-finite entry; a joint outside its limits
+                (naming the joint, its value and its limits) unless ``allow_outside_limits``;
+                an ``object_rotation`` that is not a rotation; a negative force.
         """
         n = len(self.grasp.contacts)
-        if forces is not None:
-            self._forces = as_vector("forces", forces, n)
-        R = np.eye(3) if object_rotation is None else np.asarray(object_rotation, dtype=float)
-        p = np.zeros(3) if object_position is None else np.asarray(object_position, dtype=float)
-        q_arr = as_vector("q", q, self.grasp.robot.nq)
-        self.grasp.robot.check_configuration(q_arr)
-        eta_arr = (
-            self.grasp.initial_eta(q_arr, R, p) if eta is None else np.asarray(eta, dtype=float)
+        time = as_scalar("time", time)
+        forces_arr = None if forces is None else _check_forces(as_vector("forces", forces, n))
+        R = (
+            np.eye(3)
+            if object_rotation is None
+            else as_rotation("object_rotation", object_rotation)
         )
+        p = (
+            np.zeros(3)
+            if object_position is None
+            else as_vector("object_position", object_position, 3)
+        )
+        robot = self.grasp.robot
+        q_arr = as_vector("q", q, robot.nq)
+        robot.check_configuration(q_arr)
+        problem = None if allow_outside_limits else limits_problem(robot, q_arr)
+        if problem is not None:
+            raise InvalidInput(
+                f"q: {problem}; pass allow_outside_limits=True to start there anyway"
+            )
+        if eta is not None:
+            eta = np.asarray(eta, dtype=float)
+            if eta.shape != (n, 5):
+                raise InvalidInput(f"eta must have shape ({n}, 5), got {eta.shape}")
+        if forces_arr is not None:
+            self._forces = forces_arr
+        eta_arr = self.grasp.initial_eta(q_arr, R, p) if eta is None else eta
         self._state = SystemState.create(q_arr, eta_arr, self._compressions(), R, p, time=time)
         self._sequencer = None
         if self._hqp is not None:
@@ -243,8 +283,12 @@ class Controller:
         return self._forces.copy()
 
     def set_desired_forces(self, forces: ArrayLike) -> None:
-        """Desired normal forces ``f_d`` (N,) (N); the pads' references ``dl_d = f_d / k``."""
-        self._forces = as_vector("forces", forces, len(self.grasp.contacts))
+        """Desired normal forces ``f_d`` (N,) (N), each >= 0; the pads' ``dl_d = f_d / k``.
+
+        Raises:
+            InvalidInput: for a wrong size, a non-finite or a negative force.
+        """
+        self._forces = _check_forces(as_vector("forces", forces, len(self.grasp.contacts)))
         self._state = self.state.replace(compression=self._compressions())
 
     def set_object_reference(
@@ -283,18 +327,24 @@ class Controller:
         """Resolve the redundancy at the reference state and integrate one period.
 
         Args:
-            t: Time of the tick (default: the state's time).
+            t: Time of the tick (s, finite; default: the state's time).
 
         Returns:
             The :class:`Command` for the end of the tick.
 
         Raises:
+            InvalidInput: for a ``t`` that is not a finite number.
             SolverFailure: when the solver fails and ``on_failure="raise"``.
         """
         state = self.state
         if t is not None:
-            state = state.replace(time=float(t))
-        grasp, dt = self.grasp, self.dt
+            state = state.replace(time=as_scalar("t", t))
+        # contacts near an Euler singularity or a chart's edge change coordinates between
+        # ticks (never inside a Runge-Kutta step); planar contact types never do
+        grasp, state = self.grasp.rebased(state)
+        if grasp is not self.grasp:
+            self.grasp, self._state = grasp, state
+        dt = self.dt
         started = time.perf_counter()
         try:
             rate, diagnostics = self._rate(state, first=True)
@@ -485,6 +535,29 @@ class Controller:
             0.0,
             (status,),
         )
+
+
+def _check_forces(forces: FloatArray) -> FloatArray:
+    """Normal forces push: refuse a negative one, naming its contact index."""
+    if (forces < 0.0).any():
+        i = int(np.argmax(forces < 0.0))
+        raise InvalidInput(f"forces must be >= 0 N, got forces[{i}] = {forces[i]}")
+    return forces
+
+
+def limits_problem(robot: Any, q: FloatArray) -> str | None:
+    """What puts ``q`` outside the robot's position limits (naming the joint), or None."""
+    lower, upper = robot.lower_limits, robot.upper_limits
+    outside = np.flatnonzero((q < lower) | (q > upper))
+    if outside.size == 0:
+        return None
+    i = int(outside[0])
+    name = next((j for j in robot.joint_names if robot.joint_q_index(j) == i), f"q[{i}]")
+    more = f" ({outside.size - 1} more joints outside theirs)" if outside.size > 1 else ""
+    return (
+        f"joint {name!r} (q[{i}]) = {q[i]:.6g} is outside its limits "
+        f"[{lower[i]:.6g}, {upper[i]:.6g}]{more}"
+    )
 
 
 def _with_time(d: Diagnostics, elapsed: float) -> Diagnostics:

@@ -26,6 +26,7 @@ from ..constraints import (
     JointLimits,
     ObjectClearance,
 )
+from ..errors import ScenarioError
 from ..model.contact import Contact, ContactType
 from ..model.grasp import PLANAR_TWIST_ROWS, Grasp
 from ..model.robot import Robot
@@ -42,7 +43,7 @@ from ..tasks import (
     PostureTask,
     Task,
 )
-from .clik import Controller
+from .clik import Controller, limits_problem
 from .stack import TaskStack
 
 HOLDING = ("tip_1", "tip_2")
@@ -186,6 +187,7 @@ def settle(controller: Controller, tolerance: float = 1e-12, max_ticks: int = 20
         settled.object_position,
         eta=settled.eta,
         time=state.time,
+        allow_outside_limits=True,  # the start was checked; this is where it converged
     )
     return ticks
 
@@ -222,7 +224,20 @@ class ExchangePhases:
         """Forces, the exact start (tips 1, 2), approach targets for tips 3, 4."""
         R, p = object_pose(self.scenario)
         forces = [self.scenario["phases"]["holding_force"]] * 2 + [0.0, 0.0]
-        controller.reset(self.scenario.start_q, R, p, forces=forces)
+        robot, start = controller.grasp.robot, self.scenario.start_q
+        if start.shape != (robot.nq,):
+            raise ScenarioError(
+                f"{self.scenario.path}: robot.start_q must have {robot.nq} numbers (the "
+                f"coordinates of {robot.name!r}), got {start.size}"
+            )
+        allow = bool(self.scenario["robot"].get("allow_outside_limits", False))
+        problem = None if allow else limits_problem(robot, start)
+        if problem is not None:
+            raise ScenarioError(
+                f"{self.scenario.path}: robot.start_q: {problem}; set "
+                "robot.allow_outside_limits = true to start there anyway"
+            )
+        controller.reset(self.scenario.start_q, R, p, forces=forces, allow_outside_limits=allow)
         settle(controller)
         for tip in controller.grasp.robot.fingertips:
             controller.stack.enable(f"fingertip_{tip}", tip in RECEIVING)

@@ -123,6 +123,6 @@ def object_feedback_from_scenario(scenario: Any, controller: Any) -> ObjectPoseF
     from ..scenario import OPTIONAL_SCHEMA
 
     data = getattr(scenario, "data", scenario)
-    default = OPTIONAL_SCHEMA["bullet"]["object_feedback"][1]
+    default = OPTIONAL_SCHEMA["bullet"]["object_feedback"].default
     gain = float(data.get("bullet", {}).get("object_feedback", default))
     return ObjectPoseFeedback.at_reference(controller, gain) if gain > 0.0 else None

@@ -67,6 +67,7 @@ from .active_set import EMPTY, PRIMAL_TOLERANCE, ActiveSet, LevelData, detect, s
 from .backends import QPBackend, QPResult, available_backends, default_fallback, make_backend
 from .level import Level
 from .linalg import RowSpace
+from .options import SOLVER_OPTIONS, backend_settings
 from .search import find_active_set
 from .solution import SOLVED, SOLVED_AFTER_RETRY, SOLVED_BY_FALLBACK, Solution
 
@@ -126,6 +127,9 @@ class HierarchySolver:
 
     Raises:
         UnknownBackend: if ``backend`` or ``fallback`` is not available.
+        InvalidInput: for an option that is neither the solver's nor a setting of the
+            backend (listing both, :mod:`wbqp.hierarchy.options`), or an option value out of
+            range (a negative tolerance, a non-boolean switch).
     """
 
     def __init__(
@@ -146,6 +150,19 @@ class HierarchySolver:
     ) -> None:
         if not isinstance(backend, str):
             raise UnknownBackend(backend, available_backends())
+        _check_options(backend, settings)
+        given = {
+            "met_tolerance": met_tolerance,
+            "sv_tolerance": sv_tolerance,
+            "fix_tolerance": fix_tolerance,
+            "check_tolerance": check_tolerance,
+            "warm_start": warm_start,
+            "active_set": active_set,
+            "active_set_steps": active_set_steps,
+            "fast_path": fast_path,
+        }
+        for name, value in given.items():
+            SOLVER_OPTIONS[name].check(name, value)
         self.backend_name = backend
         self._backend: QPBackend = make_backend(backend, settings)
         if fallback == "auto":
@@ -290,8 +307,27 @@ def solve(
 
     Returns:
         The :class:`Solution`.
+
+    Raises:
+        InvalidInput: for an unknown option (listing the known ones), besides the errors
+            of :meth:`HierarchySolver.solve`.
     """
     return HierarchySolver(backend, **settings).solve(levels, constraints)
+
+
+def _check_options(backend: str, settings: dict[str, Any]) -> None:
+    """Refuse a setting that is neither a solver option nor one of ``backend``'s settings."""
+    known = backend_settings(backend)
+    if known is None:  # a backend that does not list its settings (or an unknown one)
+        return
+    unknown = [name for name in settings if name not in known]
+    if unknown:
+        names = ", ".join(repr(name) for name in unknown)
+        raise InvalidInput(
+            f"HierarchySolver(backend={backend!r}): unknown option{'s' if len(unknown) > 1 else ''}"
+            f" {names} (solver options: backend, {', '.join(SOLVER_OPTIONS)}; {backend} "
+            f"settings: {', '.join(known)})"
+        )
 
 
 def _violations(

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._validate import FloatArray
+from ..errors import InvalidInput, UnknownFrame
 from .contact import Contact, ContactType
 from .grasp import PLANAR_TWIST_ROWS, Grasp
 from .robot import Robot
@@ -19,6 +20,9 @@ Q_A = np.array([0.587, -1.177, 0.306, 1.404, -1.658, -0.887, 1.597])
 
 Q_B0 = np.array([-0.903, 1.391, -0.013, -1.094, 1.658, 0.757, -1.206])
 """Gripper B's start configuration (rad): tips 3, 4 near the right corner arcs."""
+
+CASE_TIPS = ("tip_1", "tip_2", "tip_3", "tip_4")
+"""The fingertips of the case study's contacts, in contact order."""
 
 PAD_REST_LENGTH = 0.005  # m
 PAD_STIFFNESS = 5e4  # N/m
@@ -36,10 +40,24 @@ def case_grasp(
     """The four planar contacts of the case study; ``holding`` fixed, ``sliding`` sliding.
 
     Contacts not named in either are inactive (planar sliding type, ready for the approach).
+
+    Raises:
+        UnknownFrame: for a name that is not one of :data:`CASE_TIPS` (listing them).
+        InvalidInput: if ``holding`` or ``sliding`` is a string instead of a tuple of
+            names, or a tip is named in both.
     """
+    for name, tips in (("holding", holding), ("sliding", sliding)):
+        if isinstance(tips, str):
+            raise InvalidInput(f"{name} must be a tuple of tip names, got the string {tips!r}")
+        for tip in tips:
+            if tip not in CASE_TIPS:
+                raise UnknownFrame(tip, CASE_TIPS)
+    both = sorted(set(holding) & set(sliding))
+    if both:
+        raise InvalidInput(f"{', '.join(both)} named in both holding and sliding")
     surface = case_object()
     contacts, active = [], []
-    for tip in ("tip_1", "tip_2", "tip_3", "tip_4"):
+    for tip in CASE_TIPS:
         kind = ContactType.PLANAR_FIXED if tip in holding else ContactType.PLANAR_SLIDING
         contacts.append(Contact(tip, surface, kind, PAD_REST_LENGTH, PAD_STIFFNESS, PAD_DAMPING))
         active.append(tip in holding or tip in sliding)

@@ -3,11 +3,20 @@
 Contact variables ``eta = (xi, theta) = (u, v, theta1, theta2, theta3)``: surface coordinates
 of the contact point and the XYZ Euler angles of the contact frame in the fingertip frame
 (a passive ball-and-socket pair). ``dl`` is the pad compression, ``l`` its rest length.
+``R_F``, ``o_F`` are the pose of the frame the pad is fixed in: the fingertip frame, or its
+pad frame when the robot profile gives one (:class:`~wbqp.model.grasp.Grasp` passes it).
 
 Closure map (docs/math.md), the object pose seen through the extended finger::
 
-    R_o = R_F R_cf(theta) R_co(xi)^T
+    R_o = R_F R_cf(theta) R_co(xi)^T,   R_cf(theta) = R_base Rx(theta1) Ry(theta2) Rz(theta3)
     o_o = o_F - R_o (c(xi) + (l - dl) n(xi))
+
+``R_base`` (:attr:`Contact.theta_base`, identity by default) is a fixed rotation per contact.
+``det H = cos(theta2)``: where all three angles vary, a contact whose ``|cos(theta2)|`` falls
+below :data:`REBASE_THRESHOLD` is re-based (:meth:`Contact.rebased`): ``R_base <- R_base
+R(theta)``, ``theta <- 0``. ``R_cf`` and so the closure map do not change; every Jacobian
+block but ``J_theta`` is unchanged, and ``J_theta`` is re-expressed in the new angles
+(``J_theta' = J_theta (R_base H(theta))^-1 R_base' H(theta')``, the same angular velocities).
 
 Differential (eq. 9, with the corrections of docs/math.md)::
 
@@ -15,11 +24,12 @@ Differential (eq. 9, with the corrections of docs/math.md)::
     G_i^T = [[I, -S(o_F - o_o)], [0, I]]
     J_eta = [-(J_xi + J'_xi), J_theta]
     J_xi = [R_o c_xi; R_o Omega(xi)],  J'_xi = [(l - dl) R_o dn/dxi; 0]
-    J_theta = [0; R_F H(theta)],       J_dl = [R_o n; 0]
+    J_theta = [0; R_F R_base H(theta)], J_dl = [R_o n; 0]
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from enum import Enum
@@ -33,6 +43,20 @@ from .rotations import euler_xyz, euler_xyz_from_matrix, rot_x
 from .surfaces import Surface
 
 ETA_NAMES = ("u", "v", "theta1", "theta2", "theta3")
+
+REBASE_THRESHOLD = 0.5
+"""``|cos(theta2)|`` below which a contact whose three angles vary is re-based.
+
+``0.5`` is ``|theta2| > 60 deg``: ``H(theta)`` then still has singular values of at least
+``sqrt(1 - sin 60 deg) = 0.37`` (``H^T H`` has eigenvalues ``1, 1 +- sin(theta2)``), and a
+re-based contact (``theta = 0``) turns 60 deg before it needs the next one."""
+
+_THETA_INDICES = (2, 3, 4)
+_ROTATION_TOLERANCE = 1e-9
+
+Row3 = tuple[float, float, float]
+Rotation3 = tuple[Row3, Row3, Row3]
+"""A rotation matrix as a tuple of its rows (hashable, so a frozen dataclass can hold it)."""
 
 
 class ContactType(Enum):
@@ -65,6 +89,11 @@ class ContactType(Enum):
         """Whether the contact point may move on the surface."""
         return self in (ContactType.SLIDING, ContactType.PLANAR_SLIDING)
 
+    @property
+    def spatial_rotation(self) -> bool:
+        """Whether all three Euler angles vary (so ``theta2 = +-pi/2`` is singular)."""
+        return _SPATIAL[self]
+
 
 _FREE = {
     ContactType.SLIDING: (0, 1, 2, 3, 4),
@@ -72,6 +101,7 @@ _FREE = {
     ContactType.PLANAR_SLIDING: (0, 3),
     ContactType.PLANAR_FIXED: (3,),
 }
+_SPATIAL = {kind: all(k in free for k in _THETA_INDICES) for kind, free in _FREE.items()}
 
 
 class ContactKinematics:
@@ -242,6 +272,9 @@ class Contact:
         rest_length: Pad rest length ``l`` (m).
         stiffness: Pad stiffness ``k`` (N/m): ``dl = f_n / k`` at steady state (eq. 10).
         damping: Pad damping (N s/m).
+        theta_base: ``R_base`` (3, 3), the fixed rotation the Euler angles are measured from:
+            ``R_cf = R_base R(theta)``. None is the identity (planar contact types need it).
+            Stored as a tuple of rows; set by :meth:`rebased`.
     """
 
     tip: str
@@ -250,6 +283,7 @@ class Contact:
     rest_length: float = 0.005
     stiffness: float = 5e4
     damping: float = 5.0
+    theta_base: Rotation3 | None = None
 
     def __post_init__(self) -> None:
         as_scalar("rest_length", self.rest_length, positive=True)
@@ -260,17 +294,107 @@ class Contact:
                 f"contact_type must be a ContactType, got {self.contact_type!r} "
                 f"(known: {', '.join(t.value for t in ContactType)})"
             )
+        if self.theta_base is None:
+            object.__setattr__(self, "_base", None)
+            return
+        base = _as_rotation("theta_base", self.theta_base)
+        if self.contact_type.planar:
+            raise InvalidInput(
+                f"theta_base must be None for the planar contact type "
+                f"{self.contact_type.value!r} (its theta1 = pi/2, theta3 = 0 are fixed)"
+            )
+        object.__setattr__(self, "theta_base", _rows(base))
+        base.setflags(write=False)
+        object.__setattr__(self, "_base", base)
 
     @property
     def free(self) -> tuple[int, ...]:
         """Indices of the free entries of ``eta``."""
         return self.contact_type.free
 
+    @property
+    def base_rotation(self) -> FloatArray:
+        """``R_base`` (3, 3) as an array (the identity when :attr:`theta_base` is None)."""
+        base: FloatArray | None = self.__dict__["_base"]
+        return np.eye(3) if base is None else base.copy()
+
     def with_type(self, contact_type: ContactType) -> Contact:
-        """The same contact with another contact type."""
-        return Contact(
-            self.tip, self.surface, contact_type, self.rest_length, self.stiffness, self.damping
-        )
+        """The same contact with another contact type (a planar type drops the base)."""
+        base = None if contact_type.planar else self.theta_base
+        return dataclasses.replace(self, contact_type=contact_type, theta_base=base)
+
+    def with_theta_base(self, rotation: ArrayLike | None) -> Contact:
+        """The same contact with another ``R_base`` (None: the identity)."""
+        if rotation is None:
+            return dataclasses.replace(self, theta_base=None)
+        return dataclasses.replace(self, theta_base=_rows(_as_rotation("theta_base", rotation)))
+
+    # -- re-basing the Euler angles ---------------------------------------------------------
+
+    def needs_rebase(self, eta: ArrayLike, threshold: float = REBASE_THRESHOLD) -> bool:
+        """Whether ``|cos(theta2)| < threshold`` while all three angles vary (:meth:`rebased`)."""
+        if not self.contact_type.spatial_rotation:
+            return False
+        theta2 = float(np.asarray(eta, dtype=float)[3])
+        return abs(math.cos(theta2)) < _check_threshold(threshold)
+
+    def rebased(self, eta: ArrayLike) -> tuple[Contact, FloatArray]:
+        """The same contact rotation ``R_cf`` in angles far from the singularity.
+
+        ``R_base' = R_base R(theta)`` and ``theta' = 0`` (``cos(theta2') = 1``, the farthest
+        from ``det H = cos(theta2) = 0``); ``xi`` is unchanged. The closure map is the same
+        (to round-off) and so is every Jacobian block but ``J_theta``; ``J_theta'`` spans the
+        same angular velocities (module docstring).
+
+        Returns:
+            ``(contact', eta')``: the contact with the new base and its ``eta`` (5,).
+
+        Raises:
+            InvalidInput: for a planar contact type (its angles are not spatial) or a bad eta.
+        """
+        values = as_vector("eta", eta, 5)
+        if self.contact_type.planar:
+            raise InvalidInput(
+                f"a {self.contact_type.value!r} contact is never re-based (one angle varies)"
+            )
+        base = self.__dict__["_base"]
+        rotation = euler_xyz(values[2:])
+        new_base = rotation if base is None else base @ rotation
+        new_eta = values.copy()
+        new_eta[2:] = 0.0
+        return self.with_theta_base(new_base), new_eta
+
+    def recharted(self, eta: ArrayLike, surface: Surface) -> tuple[Contact, FloatArray]:
+        """The same contact point and contact rotation in another chart of the same surface.
+
+        ``xi' = surface.project(c(xi))`` (the same point), and the Euler angles re-based so
+        that ``R_cf' R_co'(xi')^T = R_cf R_co(xi)^T``: ``R_base' = R_cf R_co(xi)^T R_co'(xi')``,
+        ``theta' = 0``. The closure map is unchanged (to round-off); the ``xi`` and ``theta``
+        columns of ``J_eta`` are those of the new coordinates.
+
+        Returns:
+            ``(contact', eta')``.
+
+        Raises:
+            InvalidInput: for a contact type whose three angles do not all vary.
+            ChartDomainError: if the point is outside the new chart's domain.
+        """
+        values = as_vector("eta", eta, 5)
+        if not self.contact_type.spatial_rotation:
+            raise InvalidInput(
+                f"only contacts whose three angles vary change charts, not "
+                f"{self.contact_type.value!r}"
+            )
+        old = self.surface.evaluate(values[:2])
+        xi = surface.wrap(surface.project(old.point))
+        new = surface.evaluate(xi)
+        R_cf = euler_xyz(values[2:])
+        base = self.__dict__["_base"]
+        if base is not None:
+            R_cf = base @ R_cf
+        new_base = R_cf @ old.gauss_frame.T @ new.gauss_frame
+        contact = dataclasses.replace(self, surface=surface, theta_base=_rows(new_base))
+        return contact, np.array([xi[0], xi[1], 0.0, 0.0, 0.0])
 
     def compression(self, normal_force: float) -> float:
         """Pad compression ``dl = f_n / k`` (m) for a normal force (N) (eq. 10 text)."""
@@ -288,7 +412,11 @@ class Contact:
         """Object pose ``(R_o, o_o)`` through the extended finger (the closure map)."""
         eta = as_vector("eta", eta, 5)
         sp = self.surface.evaluate(eta[:2])
-        R_o = fingertip_rotation @ euler_xyz(eta[2:]) @ sp.gauss_frame.T
+        R_cf = euler_xyz(eta[2:])
+        base = self.__dict__["_base"]
+        if base is not None:
+            R_cf = base @ R_cf
+        R_o = fingertip_rotation @ R_cf @ sp.gauss_frame.T
         lever = sp.point + (self.rest_length - compression) * sp.normal
         return R_o, fingertip_position - R_o @ lever
 
@@ -302,8 +430,8 @@ class Contact:
         """Closure map and its differential (eqs. 4-10) at one configuration.
 
         Args:
-            fingertip_rotation: ``R_F`` (3, 3), world frame.
-            fingertip_position: ``o_F`` (3,), world frame.
+            fingertip_rotation: ``R_F`` (3, 3), world frame (of the pad frame, if any).
+            fingertip_position: ``o_F`` (3,), world frame (of the pad frame, if any).
             eta: All five contact variables (u, v, theta1, theta2, theta3).
             compression: Pad compression ``dl`` (m).
         """
@@ -319,9 +447,12 @@ class Contact:
         """:meth:`kinematics` on checked inputs: float arrays (3, 3), (3,), (5,), finite.
 
         The same formulas on lists of floats (3 x 3 numpy operations cost microseconds each);
-        ``tests/model/test_fast_paths.py`` checks it against the array formulas.
+        ``tests/model/test_fast_paths.py`` checks it against the array formulas. A base
+        enters as ``R_F R_base`` in place of ``R_F`` (both ``R_o`` and ``J_theta`` have it).
         """
         g = self.surface._geometry_memo(self.surface.wrap(eta[:2]))
+        if self.theta_base is not None:
+            R_F = R_F @ self.__dict__["_base"]
         t1, t2, t3 = eta[2:].tolist()
         c1, s1, c2, s2 = math.cos(t1), math.sin(t1), math.cos(t2), math.sin(t2)
         c3, s3 = math.cos(t3), math.sin(t3)
@@ -425,9 +556,10 @@ class Contact:
 
         ``xi`` is the foot of the perpendicular from the fingertip to the surface (Newton on
         ``(o_F - o_o - R_o c) . c_u = 0`` and ``. c_v = 0`` from the surface's projection or
-        ``eta_guess``); ``theta`` solves ``R_cf(theta) = R_F^T R_o R_co(xi)``. For planar contact
-        types ``theta1 = pi/2`` and ``theta3 = 0``, and ``theta2`` is unrestricted in range.
-        Of the two Euler solutions, the one nearest ``eta_guess`` is taken.
+        ``eta_guess``); ``theta`` solves ``R_base R(theta) = R_F^T R_o R_co(xi)``. For planar
+        contact types ``theta1 = pi/2`` and ``theta3 = 0``, and ``theta2`` is unrestricted in
+        range. Of the two Euler solutions, the one nearest ``eta_guess`` is taken. The angles
+        found may be near the singularity: :meth:`needs_rebase` tells, :meth:`rebased` fixes.
 
         Raises:
             ChartDomainError: if the foot point leaves the chart domain.
@@ -448,6 +580,9 @@ class Contact:
                 theta2 = guess[3] + (theta2 - guess[3] + math.pi) % (2 * math.pi) - math.pi
             theta = np.array([math.pi / 2, theta2, 0.0])
         else:
+            base = self.__dict__["_base"]
+            if base is not None:
+                R_cf = base.T @ R_cf
             theta = euler_xyz_from_matrix(R_cf, None if guess is None else guess[2:])
         return np.concatenate([xi, theta])
 
@@ -477,3 +612,28 @@ class Contact:
             if not axis.periodic:
                 values[k] = min(max(values[k], axis.lower), axis.upper)
         return self.surface.wrap(values)
+
+
+def _as_rotation(name: str, value: ArrayLike) -> FloatArray:
+    """``value`` as a (3, 3) rotation matrix (``R^T R = I`` within 1e-9, ``det R = +1``)."""
+    R = as_matrix(name, value, (3, 3))
+    error = float(np.abs(R.T @ R - np.eye(3)).max())
+    det = float(np.linalg.det(R))
+    if not (error <= _ROTATION_TOLERANCE and det > 0.0):
+        raise InvalidInput(
+            f"{name} must be a rotation matrix (R^T R = I within {_ROTATION_TOLERANCE:g}, "
+            f"det R = +1), got |R^T R - I|_max = {error:.3g}, det R = {det:.6g}"
+        )
+    return np.array(R, dtype=float)
+
+
+def _rows(R: FloatArray) -> Rotation3:
+    (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+    return ((a, b, c), (d, e, f), (g, h, i))
+
+
+def _check_threshold(threshold: float) -> float:
+    value = as_scalar("threshold", threshold, positive=True)
+    if not value < 1.0:
+        raise InvalidInput(f"threshold is a bound on |cos(theta2)| in (0, 1), got {value!r}")
+    return value

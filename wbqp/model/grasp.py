@@ -4,12 +4,28 @@ The extended configuration is ``q~ = [q; eta_free]``: the active joints followed
 contact variables of the active contacts, contact after contact, in ``eta`` order. With the
 pad compressions held at ``dl_d`` (eq. 10), the stacked differential kinematics is
 ``J~ q~dot = G^T v~_o`` (eq. 11), ``J~ = [J  J_eta]``.
+
+Pad frames: each contact's extended finger starts at its fingertip's pad frame, a fixed
+placement ``(R_pad, p_pad)`` in the fingertip frame (``robot.profile.pad_frame(tip)``)::
+
+    R_P = R_F R_pad,   o_P = o_F + R_F p_pad,   J_P = [[I, -S(R_F p_pad)], [0, I]] J_F
+
+(``J_F``, ``J_P`` ``LOCAL_WORLD_ALIGNED``: the origin's velocity and the angular velocity in
+world coordinates). ``J_P`` is the ``J`` block of ``J~`` and the lever of ``G_i^T`` is
+``o_P - o_o``. Without a pad (or with the identity) the fingertip frame is used as it is.
+
+For a ball-and-socket contact ``R_pad`` only re-parametrises ``theta`` (``R_cf`` absorbs
+it), but it puts the Euler singularity where it cannot be reached: ``theta = 0`` is the
+contact frame aligned with the pad frame, and ``sin(theta2) = R_cf[0, 2] = x_P . n`` is
+``+-1`` only where the surface normal is perpendicular to the pad normal (a pad tilted 90 deg
+from the surface). Planar contact types keep the fingertip frame's rotation: their fixed
+``theta1 = pi/2``, ``theta3 = 0`` need its z axis normal to the plane (the offset applies).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -17,9 +33,18 @@ import numpy as np
 
 from .._validate import FloatArray, as_scalar
 from ..errors import InvalidInput, UnknownFrame
-from .contact import ETA_NAMES, Contact, ContactKinematics, ContactType
+from .contact import (
+    ETA_NAMES,
+    REBASE_THRESHOLD,
+    Contact,
+    ContactKinematics,
+    ContactType,
+    _check_threshold,
+)
+from .profile import PadFrame
 from .rotations import _log3_list
 from .state import SystemState
+from .surfaces import Surface
 
 if TYPE_CHECKING:
     from .robot import Robot
@@ -38,7 +63,8 @@ class GraspKinematics:
 
     Attributes:
         contacts: ``ContactKinematics`` of each active contact, in grasp order.
-        fingertip_jacobians: ``J_F_i`` (6, nv) of each active contact's fingertip.
+        fingertip_jacobians: ``J_P_i`` (6, nv) of each active contact's pad frame (the
+            fingertip frame's ``J_F_i`` when its pad has no offset), ``LOCAL_WORLD_ALIGNED``.
         jacobian: ``J~`` (6 n_active, n) over ``q~`` (eq. 11).
         grasp_transpose: ``G^T`` (6 n_active, 6), the ``G_i^T`` stacked.
     """
@@ -83,10 +109,16 @@ class Grasp:
         contacts: Every contact that may become active in the task, in a fixed order.
         active: Which contacts are active (default: all).
         twist_rows: Rows of the 6-D twists kept by tasks: :data:`PLANAR_TWIST_ROWS` for the
-            planar case, all six otherwise.
+            planar case, all six (:data:`SPATIAL_TWIST_ROWS`, six closure rows per contact)
+            otherwise.
+        pads: The pad frame of each fingertip (module docstring). None takes the robot
+            profile's (``robot.profile.pad_frame``; the identity without a profile); a mapping
+            gives them by fingertip name, the identity for the tips it leaves out. Planar
+            contact types use only the pads' offsets.
 
     Raises:
-        UnknownFrame: if a contact names a frame that is not a fingertip of the robot.
+        UnknownFrame: if a contact (or ``pads``) names a frame that is not a fingertip of the
+            robot.
     """
 
     def __init__(
@@ -95,12 +127,32 @@ class Grasp:
         contacts: Sequence[Contact],
         active: Sequence[bool] | None = None,
         twist_rows: Sequence[int] = SPATIAL_TWIST_ROWS,
+        pads: Mapping[str, PadFrame] | None = None,
     ):
         self.robot = robot
         self.contacts = tuple(contacts)
         for contact in self.contacts:
             if contact.tip not in robot.fingertips:
                 raise UnknownFrame(contact.tip, robot.fingertips)
+        for name in pads or ():
+            if name not in robot.fingertips:
+                raise UnknownFrame(name, robot.fingertips)
+        self._pads_given = pads
+        self.pad_frames: tuple[PadFrame, ...] = tuple(
+            _pad_of(robot, c.tip, pads) for c in self.contacts
+        )
+        """The pad frame of each contact's fingertip (identity where none is given)."""
+        # per contact: R_pad (None: identity, and for planar types) and p_pad (None: zero)
+        self._pad_rotations = tuple(
+            None
+            if c.contact_type.planar or np.array_equal(p.rotation, np.eye(3))
+            else np.array(p.rotation, dtype=float)
+            for c, p in zip(self.contacts, self.pad_frames)
+        )
+        self._pad_offsets = tuple(
+            None if not np.any(p.offset) else np.array(p.offset, dtype=float)
+            for p in self.pad_frames
+        )
         flags = [True] * len(self.contacts) if active is None else [bool(a) for a in active]
         if len(flags) != len(self.contacts):
             raise InvalidInput(
@@ -128,6 +180,16 @@ class Grasp:
         )
         self._stacked_identity = np.tile(np.eye(6), (len(self.active_indices), 1))
         self._tip_frames = tuple(robot.frame_id(self.contacts[i].tip) for i in self.active_indices)
+        self._has_pad = tuple(
+            self._pad_rotations[i] is not None or self._pad_offsets[i] is not None
+            for i in self.active_indices
+        )
+        # what rebased() watches: (contact, whether its chart may change) per spatial contact
+        self._rebase_watch = tuple(
+            (i, c.contact_type.sliding and type(c.surface).needs_rechart is not _NEVER_RECHART)
+            for i, c in ((i, self.contacts[i]) for i in self.active_indices)
+            if c.contact_type.spatial_rotation
+        )
         # where evaluate() writes the free J_eta columns and the -S(o_F - o_o) blocks of G^T
         eta_rows, eta_cols = [], []
         for r, i in enumerate(self.active_indices):
@@ -159,14 +221,75 @@ class Grasp:
         """A grasp with contact ``tip`` switched on or off."""
         flags = list(self.active)
         flags[self.index(tip)] = active
-        return Grasp(self.robot, self.contacts, flags, self.twist_rows)
+        return Grasp(self.robot, self.contacts, flags, self.twist_rows, self._pads_given)
 
     def with_type(self, tip: str, contact_type: ContactType) -> Grasp:
         """A grasp with the contact of ``tip`` given another contact type."""
         contacts = list(self.contacts)
         i = self.index(tip)
         contacts[i] = contacts[i].with_type(contact_type)
-        return Grasp(self.robot, contacts, self.active, self.twist_rows)
+        return Grasp(self.robot, contacts, self.active, self.twist_rows, self._pads_given)
+
+    def with_contact(self, tip: str, contact: Contact) -> Grasp:
+        """A grasp with the contact of ``tip`` replaced (same tip; e.g. another chart)."""
+        i = self.index(tip)
+        if contact.tip != tip:
+            raise InvalidInput(f"with_contact({tip!r}, ...) got a contact of {contact.tip!r}")
+        contacts = list(self.contacts)
+        contacts[i] = contact
+        return Grasp(self.robot, contacts, self.active, self.twist_rows, self._pads_given)
+
+    def rebased(
+        self, state: SystemState, threshold: float = REBASE_THRESHOLD
+    ) -> tuple[Grasp, SystemState]:
+        """Re-base the active contacts' coordinates before they become singular.
+
+        - Euler angles near ``det H = cos(theta2) = 0``: every active contact whose three
+          angles vary and whose ``|cos(theta2)|`` is below ``threshold`` gets
+          ``R_base <- R_base R(theta)`` and ``theta <- 0`` (:meth:`Contact.rebased`). The
+          object pose through every chain is unchanged (to round-off), so are ``G^T``, the
+          joint and ``xi`` columns of ``J~``; the ``theta`` columns are re-expressed in the new
+          angles.
+        - Charts near their edge: a sliding contact on a surface covered by an atlas
+          (:class:`~wbqp.model.surfaces.RoundedBox`) whose ``xi`` passes the chart's switch
+          line (:meth:`Surface.needs_rechart`) moves to the best chart
+          (:meth:`Contact.recharted`: same point, same ``R_cf R_co^T``, ``theta = 0``).
+
+        Call it between control ticks (not inside a Runge-Kutta step): the controller then
+        continues with the returned pair.
+
+        Returns:
+            ``(grasp, state)``: ``self`` and ``state`` themselves when no contact needs it
+            (planar contact types never do), else a new grasp and a state with the new
+            ``eta`` (and an empty cache).
+
+        Raises:
+            InvalidInput: if ``threshold`` is not in (0, 1).
+        """
+        if threshold != REBASE_THRESHOLD:
+            _check_threshold(threshold)
+        if not self._rebase_watch:
+            return self, state
+        eta_all = state.eta
+        theta2 = eta_all[:, 3].tolist()
+        angles, charts = [], []
+        for i, atlas in self._rebase_watch:
+            if atlas and self.contacts[i].surface.needs_rechart(eta_all[i, :2]):
+                charts.append(i)
+            elif abs(math.cos(theta2[i])) < threshold:
+                angles.append(i)
+        if not angles and not charts:
+            return self, state
+        contacts = list(self.contacts)
+        eta = eta_all.copy()
+        for i in angles:
+            contacts[i], eta[i] = contacts[i].rebased(eta[i])
+        for i in charts:
+            c = contacts[i]
+            chart = c.surface.chart_for(c.surface.point(eta[i, :2]))
+            contacts[i], eta[i] = c.recharted(eta[i], chart)
+        grasp = Grasp(self.robot, contacts, self.active, self.twist_rows, self._pads_given)
+        return grasp, state.replace(eta=eta)
 
     def variable_names(self) -> list[str]:
         """Names of the entries of ``q~``: joint names, then ``tip_1.u``-style names."""
@@ -238,14 +361,15 @@ class Grasp:
     ) -> FloatArray:
         """Contact variables (N, 5) of every contact from the geometry (docs/math.md).
 
-        Each contact's ``eta`` is found from its fingertip pose at ``q`` against the object
-        pose (:meth:`Contact.initialize`), starting from ``previous`` where given (so that a
-        re-initialisation stays on the same Euler branch and chart sheet).
+        Each contact's ``eta`` is found from its pad frame's pose at ``q`` against the object
+        pose (:meth:`Contact.initialize`, in the contact's Euler base), starting from
+        ``previous`` where given (so that a re-initialisation stays on the same Euler branch
+        and chart sheet). The angles may come out near ``cos(theta2) = 0``: :meth:`rebased`.
         """
         self.robot.update(q)
         eta = np.full((len(self.contacts), 5), np.nan)
         for i, contact in enumerate(self.contacts):
-            R_F, o_F = self.robot.frame_pose(contact.tip)
+            R_F, o_F = self.pad_pose(contact.tip)
             guess = None
             if previous is not None and np.all(np.isfinite(previous[i])):
                 guess = previous[i]
@@ -253,6 +377,50 @@ class Grasp:
         return eta
 
     # -- kinematics ---------------------------------------------------------------------------
+
+    def pad_pose(self, tip: str, q: FloatArray | None = None) -> tuple[FloatArray, FloatArray]:
+        """World pose ``(R_P, o_P)`` of a contact's pad frame at the last update (or at ``q``).
+
+        ``R_P = R_F R_pad`` (its z axis is the outward pad normal), ``o_P = o_F + R_F p_pad``:
+        the frame the contact's extended finger starts from. For a planar contact type
+        ``R_P = R_F`` (module docstring).
+        """
+        i = self.index(tip)
+        if q is not None:
+            self.robot.update(q)
+        R_F, o_F, _ = self.robot._frame(self.robot.frame_id(tip))
+        R, p, _ = self._pad_frame_kinematics(i, R_F, o_F, None)
+        return np.array(R), np.array(p)
+
+    def pad_jacobian(self, tip: str, q: FloatArray | None = None) -> FloatArray:
+        """``J_P`` (6, nv) of a contact's pad frame, ``LOCAL_WORLD_ALIGNED`` (module docstring)."""
+        i = self.index(tip)
+        if q is not None:
+            self.robot.update(q)
+        R_F, o_F, J_F = self.robot._frame(self.robot.frame_id(tip))
+        J = self._pad_frame_kinematics(i, R_F, o_F, J_F)[2]
+        return np.array(J)
+
+    def _pad_frame_kinematics(
+        self, i: int, R_F: FloatArray, o_F: FloatArray, J_F: FloatArray | None
+    ) -> tuple[FloatArray, FloatArray, Any]:
+        """``(R_P, o_P, J_P)`` of contact ``i`` from its fingertip's ``(R_F, o_F, J_F)``.
+
+        The arrays themselves where the pad is the identity; ``J_P`` is None when ``J_F`` is.
+        """
+        rotation, offset = self._pad_rotations[i], self._pad_offsets[i]
+        R, p, J = R_F, o_F, J_F
+        if offset is not None:
+            lever = R_F @ offset
+            p = o_F + lever
+            if J_F is not None:
+                (r0, r1, r2) = lever.tolist()
+                S = np.array(((0.0, -r2, r1), (r2, 0.0, -r0), (-r1, r0, 0.0)))
+                J = J_F.copy()
+                J[:3] -= S @ J_F[3:]  # v_P = v_F + omega x (R_F p_pad)
+        if rotation is not None:
+            R = R_F @ rotation
+        return R, p, J
 
     def evaluate(self, state: SystemState) -> GraspKinematics:
         """Contact kinematics, ``J~`` and ``G^T`` of every active contact (cached in ``state``)."""
@@ -266,9 +434,11 @@ class Grasp:
         eta_values: list[float] = []
         lever_values: list[float] = []
         eta_all = state.eta
-        for i, frame_id in zip(self.active_indices, self._tip_frames):
+        for i, frame_id, has_pad in zip(self.active_indices, self._tip_frames, self._has_pad):
             contact = self.contacts[i]
             R_F, o_F, J_F = robot._frame(frame_id)
+            if has_pad:
+                R_F, o_F, J_F = self._pad_frame_kinematics(i, R_F, o_F, J_F)
             dl = float(state.compression[i])
             if not math.isfinite(dl):
                 as_scalar("compression", dl)  # raises InvalidInput
@@ -316,8 +486,10 @@ class Grasp:
     def classify(self, state: SystemState, tolerance: float = 1e-9) -> GraspClass:
         """Redundant / indeterminate classification of the active grasp.
 
-        Both tests use the kept twist rows; ranks count singular values above ``tolerance``
-        times the largest one. ``J_F_i`` is restricted to the joints of finger i's chain.
+        Both tests use the kept twist rows (six per contact in 3-D); ranks count singular
+        values above ``tolerance`` times the largest one (or 1). ``J_F_i`` is the pad frame's
+        Jacobian restricted to the joints of finger i's chain (actuated coordinates: a
+        coupled finger counts its driver once).
         """
         gk = self.evaluate(state)
         rows = np.array(self.twist_rows)
@@ -405,7 +577,21 @@ class Grasp:
         return [f0, f1, f2], J_f, [m0, m1, m2], J_m
 
     def residuals(self, state: SystemState, moment_scale: float = 1.0) -> tuple[float, float]:
-        """``(eps_f, eps_m) = (|f|^2 / 2, |m|^2 / 2)`` (eqs. 22-23)."""
+        """``(eps_f, eps_m) = (|f|^2 / 2, |m|^2 / 2)`` (eqs. 22-23) over the active contacts.
+
+        Zero residuals mean frictionless force closure, which takes contacts: with none
+        active the sums are empty and their zero would read as closure, so this raises, as
+        TSID and Drake refuse to evaluate a contact quantity without a contact. (A run
+        record holds NaN for such ticks: the record's "does not apply".)
+
+        Raises:
+            InvalidInput: if no contact is active.
+        """
+        if not self.active_indices:
+            raise InvalidInput(
+                "residuals need at least one active contact (the empty sums' zero would read "
+                f"as force closure); active: none of {', '.join(self.tips)}"
+            )
         f, _, m, _ = self.residual_vectors(state, moment_scale)
         return 0.5 * float(f @ f), 0.5 * float(m @ m)
 
@@ -415,6 +601,19 @@ class Grasp:
         """Gradients over ``q~`` of ``eps_f`` and ``eps_m``: ``J_f^T f`` and ``J_m^T m``."""
         f, J_f, m, J_m = self.residual_vectors(state, moment_scale)
         return J_f.T @ f, J_m.T @ m
+
+
+_NEVER_RECHART = Surface.needs_rechart  # a surface of one chart keeps it
+
+
+def _pad_of(robot: Robot, tip: str, pads: Mapping[str, PadFrame] | None) -> PadFrame:
+    """The pad frame of ``tip``: from ``pads`` if given, else from the robot's profile."""
+    if pads is not None:
+        return pads.get(tip, PadFrame.identity())
+    profile = getattr(robot, "profile", None)
+    if profile is None or tip not in profile.fingertips:
+        return PadFrame.identity()
+    return profile.pad_frame(tip)
 
 
 def _cross(a: FloatArray, b: FloatArray) -> FloatArray:

@@ -21,7 +21,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .._validate import FloatArray, as_scalar, as_vector
-from ..errors import ChartDomainError
+from ..errors import ChartDomainError, InvalidInput
 
 
 @dataclass(frozen=True)
@@ -318,6 +318,20 @@ class Surface(ABC):
             memo[key] = g
         return g
 
+    # -- atlases (surfaces covered by several charts) -----------------------------------------
+
+    def needs_rechart(self, xi: FloatArray) -> bool:
+        """Whether a sliding contact at ``xi`` should move to another chart (never, here).
+
+        A surface covered by an atlas (:class:`RoundedBox`) says yes near the edge of its
+        chart; :meth:`chart_for` then gives the chart to move to.
+        """
+        return False
+
+    def chart_for(self, point: ArrayLike) -> Surface:
+        """The chart of this surface's atlas best placed for a surface point (this one)."""
+        return self
+
     def point(self, xi: ArrayLike) -> FloatArray:
         """``c(xi)`` in the object frame (3,)."""
         return self.chart_derivatives(self.wrap(xi)).c
@@ -406,6 +420,14 @@ class RoundedRectangle(Surface):
         angle = angle0 + s / r
         cos, sin = math.cos(angle), math.sin(angle)
         return ox + r * cos, oy + r * sin, -sin, cos, -cos / r, -sin / r
+
+    def _curve_and_curvature(
+        self, u: float
+    ) -> tuple[float, float, float, float, float, float, float]:
+        """:meth:`_curve` and the curvature ``k`` of the piece at ``u`` (0 or ``1/radius``)."""
+        index = bisect.bisect_right(self._start_list, u) - 1
+        is_arc = self._segments[max(index, 0)].is_arc
+        return (*self._curve(u), 1.0 / self.radius if is_arc else 0.0)
 
     def _chart_lists(self, xi: FloatArray) -> tuple[list[float], ...]:
         """:meth:`chart_derivatives` as lists (without building the arrays)."""
@@ -578,3 +600,257 @@ class Cylinder(Surface):
             raise ChartDomainError("cannot project a point on the cylinder axis onto it")
         half = self.height / 2
         return np.array([math.atan2(p[1], p[0]), float(np.clip(p[2], -half, half))])
+
+
+_BELT_AXES = {"x": (1, 2, 0), "y": (2, 0, 1), "z": (0, 1, 2)}
+"""Per belt axis, the object axes that are the chart's local x', y', z' (cyclic: right-handed)."""
+
+_ATLAS_LATITUDE = math.asin(1.0 / math.sqrt(3.0))
+"""At every point of a box some normal component is at most ``1/sqrt(3)``: the three belts
+cover it when their latitude limit exceeds this (35.26 deg)."""
+
+
+class RoundedBox(Surface):
+    """A box with rounded edges and corners: the points at distance ``radius`` from a core box.
+
+    The 3-D analogue of :class:`RoundedRectangle`: the core box has half-sizes ``(a, b, c)``
+    (the flats' half-lengths along x, y, z), the outer half-sizes are ``a + r``, ``b + r``,
+    ``c + r``. Flat faces, quarter-cylinder edges (curvature ``1/r`` across) and sphere-octant
+    corners (``1/r``) meet tangentially: the surface is C1, its curvature jumps, as on the
+    rounded rectangle.
+
+    **Chart: one belt of an atlas of three.** This chart covers the belt around the object
+    axis ``axis``: the four faces and four edges parallel to it, and the rims of the two caps
+    (the other edges and the corners) up to the latitude ``latitude_limit``; the latitude is
+    the angle of the outward normal out of the plane perpendicular to the axis. In local
+    coordinates ``(x', y', z')``, the object's ``(x, y, z)``, ``(y, z, x)`` or ``(z, x, y)``
+    for axis z, x or y (a cyclic permutation, so the chart stays right-handed)::
+
+        c(u, v) = p(u) + (rho(v) - r) N(u) + z(v) e_z'
+        |v| <= h:  rho = r, z = v                                       (sides, axial edges)
+        |v| >  h:  phi = (|v| - h) / r, rho = r cos phi, z = sign(v) (h + r sin phi)  (rims)
+
+    ``p(u)``, ``t(u)``, ``N(u) = t x e_z'`` are the boundary point, tangent and outward normal
+    of the cross-section, the rounded rectangle of the two transverse flats and radius ``r``
+    (``u`` its arc length from ``(a' + r, 0)``, counter-clockwise, periodic, exactly the
+    chart of :class:`RoundedRectangle`), ``h`` the axial half-flat and ``v`` the arc length of
+    the meridian. Then ``c_u = (rho / r on the corner arcs, 1 on the flats) t`` and
+    ``c_v = rho' N + z' e_z'``: ``t`` is perpendicular to ``N`` and ``e_z'``, so the chart is
+    orthogonal everywhere (a Monge moulding surface; its coordinate lines are lines of
+    curvature), with outward normal ``n = cos phi N + sin phi e_z'`` and Gauss frame
+    ``[t, meridian tangent, n]``. On ``|v| <= h`` it is the rounded rectangle's lateral chart.
+    Domain: ``u`` in ``[0, perimeter)`` (periodic), ``v`` in ``[-v_max, v_max]``,
+    ``v_max = h + r latitude_limit``; ``|c_u| >= cos(latitude_limit)`` (regular).
+
+    **Why not one chart for the whole box.** A chart of a closed genus-0 surface is singular
+    somewhere (the hairy-ball theorem: the sphere's chart has its poles). This sweep cannot be
+    carried to the caps: at latitude 90 deg the corner arcs of the parallels shrink to the
+    four corners of the flat cap (``c_u = 0`` there), and continuing the parallels into the
+    cap as inward offsets of its rectangle folds them over each other at its diagonals. A
+    conformal, hence orthogonal, chart with two poles exists (uniformisation) but has no closed
+    form; a superellipsoid's usual chart is not orthogonal (``c_u . c_v`` is proportional to
+    ``a^2 C(u) C'(u) + b^2 S(u) S'(u)``, zero only for a surface of revolution).
+
+    **Atlas.** The belts of the three axes (:meth:`atlas`) cover the box: at every point some
+    ``|n_k| <= 1/sqrt(3)``, so some belt sees it at latitude at most 35.26 deg; with the
+    default ``latitude_limit`` of 60 deg that leaves at least 24.7 deg to the chart's edge.
+    Each contact takes the chart its region lies in (:meth:`best_axis`); all three describe
+    the same surface in the same object frame. A sliding contact whose latitude passes
+    :attr:`switch_latitude` (halfway between 35.26 deg and the limit: 47.6 deg by default)
+    moves to the best chart (:meth:`needs_rechart`, :meth:`chart_for`,
+    :meth:`~wbqp.model.grasp.Grasp.rebased`), where its latitude is at most 35.26 deg.
+
+    Args:
+        flat_half_x: Half-length of the flats along object x (m), ``a >= 0``.
+        flat_half_y: Half-length of the flats along object y (m), ``b >= 0``.
+        flat_half_z: Half-length of the flats along object z (m), ``c >= 0``.
+        radius: Edge and corner radius (m), ``r > 0``.
+        axis: The belt's axis, ``"x"``, ``"y"`` or ``"z"``.
+        latitude_limit: Largest latitude the chart reaches (rad), in ``(0, pi/2)``.
+
+    Raises:
+        InvalidInput: if a size is negative or not finite, the axis unknown or the latitude
+            limit outside ``(0, pi/2)``.
+    """
+
+    def __init__(
+        self,
+        flat_half_x: float,
+        flat_half_y: float,
+        flat_half_z: float,
+        radius: float,
+        axis: str = "z",
+        latitude_limit: float = math.pi / 3,
+    ):
+        halves = (
+            as_scalar("flat_half_x", flat_half_x, nonnegative=True),
+            as_scalar("flat_half_y", flat_half_y, nonnegative=True),
+            as_scalar("flat_half_z", flat_half_z, nonnegative=True),
+        )
+        r = as_scalar("radius", radius, positive=True)
+        if axis not in _BELT_AXES:
+            raise InvalidInput(f"axis must be one of 'x', 'y', 'z', got {axis!r}")
+        limit = as_scalar("latitude_limit", latitude_limit, positive=True)
+        if not limit < math.pi / 2:
+            raise InvalidInput(f"latitude_limit must be in (0, pi/2) rad, got {limit!r}")
+        self.flat_half_x, self.flat_half_y, self.flat_half_z = halves
+        self.radius, self.axis, self.latitude_limit = r, axis, limit
+        perm = _BELT_AXES[axis]
+        self._perm = perm  # local k is object axis perm[k]
+        self._inverse = tuple(perm.index(k) for k in range(3))  # object k is local inverse[k]
+        self._local_halves = tuple(halves[k] for k in perm)
+        a, b, h = self._local_halves
+        self._section = RoundedRectangle(a, b, r, 1.0)  # its curve only (height unused)
+        self._half_height = h
+        self.perimeter = self._section.perimeter
+        self.switch_latitude = (
+            0.5 * (_ATLAS_LATITUDE + limit) if limit > _ATLAS_LATITUDE else math.inf
+        )
+        """Latitude (rad) beyond which a sliding contact moves to the best chart (inf: never,
+        the atlas does not cover the box with this limit)."""
+        self._switch_v = h + r * self.switch_latitude
+        self._siblings: dict[str, RoundedBox] = {axis: self}  # the atlas, shared
+        v_max = h + r * limit
+        self.axes = (
+            ChartAxis("u", 0.0, self.perimeter, periodic=True),
+            ChartAxis("v", -v_max, v_max),
+        )
+
+    # -- the atlas ----------------------------------------------------------------------------
+
+    @property
+    def flat_halves(self) -> tuple[float, float, float]:
+        """``(a, b, c)``: the flats' half-lengths along object x, y, z (m)."""
+        return self.flat_half_x, self.flat_half_y, self.flat_half_z
+
+    def with_axis(self, axis: str) -> RoundedBox:
+        """The chart of the same box around another axis (same latitude limit).
+
+        The charts of one atlas are made once: asking again returns the same object.
+        """
+        chart = self._siblings.get(axis)
+        if chart is None:
+            chart = RoundedBox(*self.flat_halves, self.radius, axis, self.latitude_limit)
+            chart._siblings = self._siblings
+            self._siblings[axis] = chart
+        return chart
+
+    def needs_rechart(self, xi: FloatArray) -> bool:
+        """Whether ``|latitude(xi)|`` exceeds :attr:`switch_latitude` (``|v|`` beyond it)."""
+        return abs(float(xi[1])) > self._switch_v
+
+    def chart_for(self, point: ArrayLike) -> RoundedBox:
+        """The chart of the atlas in which ``point`` has the lowest latitude (:meth:`best_axis`)."""
+        return self.with_axis(self.best_axis(point))
+
+    def atlas(self) -> tuple[RoundedBox, RoundedBox, RoundedBox]:
+        """The charts around x, y and z (they cover the box when the limit exceeds 35.26 deg)."""
+        return self.with_axis("x"), self.with_axis("y"), self.with_axis("z")
+
+    def best_axis(self, point: ArrayLike) -> str:
+        """The belt axis in which the surface point nearest to ``point`` has the lowest latitude.
+
+        Ties go to z, then y, then x.
+        """
+        _, normal = self.nearest(point)
+        size = [abs(float(normal[k])) for k in range(3)]
+        return min(("z", "y", "x"), key=lambda name: size["xyz".index(name)])
+
+    def latitude(self, point: ArrayLike) -> float:
+        """Latitude (rad) in this chart of the surface point nearest to ``point``."""
+        _, normal = self.nearest(point)
+        return math.asin(min(max(float(normal[self._perm[2]]), -1.0), 1.0))
+
+    # -- geometry -----------------------------------------------------------------------------
+
+    def nearest(self, point: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """The surface point nearest to ``point`` and its outward normal (object frame).
+
+        Inside the core box the nearest face is taken (ties: the first axis).
+        """
+        p = as_vector("point", point, 3)
+        core, normal = self._core_and_normal([float(v) for v in p], self.flat_halves)
+        r = self.radius
+        return np.array([core[k] + r * normal[k] for k in range(3)]), np.array(normal)
+
+    @staticmethod
+    def _core_and_normal(
+        p: list[float], halves: tuple[float, float, float]
+    ) -> tuple[list[float], list[float]]:
+        """Nearest core-box point and outward normal of the nearest surface point."""
+        core = [min(max(p[k], -halves[k]), halves[k]) for k in range(3)]
+        off = [p[k] - core[k] for k in range(3)]
+        dist = _norm3(off)
+        if dist > 1e-12:
+            return core, [o / dist for o in off]
+        gaps = [halves[k] - abs(p[k]) for k in range(3)]
+        k = min(range(3), key=gaps.__getitem__)
+        sign = 1.0 if p[k] >= 0.0 else -1.0
+        core[k] = sign * halves[k]
+        normal = [0.0, 0.0, 0.0]
+        normal[k] = sign
+        return core, normal
+
+    def signed_distance(self, point: ArrayLike) -> float:
+        """Signed distance of ``point`` (object frame) to the surface (m), negative inside."""
+        p = as_vector("point", point, 3)
+        q = np.abs(p) - np.array(self.flat_halves)
+        outside = float(np.linalg.norm(np.maximum(q, 0.0)))
+        return outside + min(float(q.max()), 0.0) - self.radius
+
+    def _local_chart(self, u: float, v: float) -> tuple[list[float], ...]:
+        """Chart and derivatives in local coordinates ``(x', y', z')`` (class docstring)."""
+        px, py, tx, ty, dtx, dty, k = self._section._curve_and_curvature(u)
+        nx, ny = ty, -tx  # N = t x e_z'
+        r, h = self.radius, self._half_height
+        if v > h or v < -h:
+            sign = 1.0 if v > 0.0 else -1.0
+            phi = (v - sign * h) / r
+            cp, sp = math.cos(phi), math.sin(phi)
+            rho, z = r * cp, sign * h + r * sp
+            drho, dz, ddrho, ddz = -sp, cp, -cp / r, -sp / r
+        else:
+            rho, z, drho, dz, ddrho, ddz = r, v, 0.0, 1.0, 0.0, 0.0
+        d = rho - r
+        stretch = 1.0 + d * k  # rho / r on the corner arcs, 1 on the flats
+        return (
+            [px + d * nx, py + d * ny, z],
+            [tx * stretch, ty * stretch, 0.0],
+            [drho * nx, drho * ny, dz],
+            [dtx * stretch, dty * stretch, 0.0],  # t' (1 + d k)
+            [drho * k * tx, drho * k * ty, 0.0],  # rho' N' = rho' k t
+            [ddrho * nx, ddrho * ny, ddz],
+        )
+
+    def _chart_lists(self, xi: FloatArray) -> tuple[list[float], ...]:
+        """:meth:`chart_derivatives` as lists, in object coordinates."""
+        i0, i1, i2 = self._inverse
+        return tuple([w[i0], w[i1], w[i2]] for w in self._local_chart(float(xi[0]), float(xi[1])))
+
+    def chart_derivatives(self, xi: FloatArray) -> ChartDerivatives:
+        """The belt chart of the class docstring and its derivatives (object frame)."""
+        c, c_u, c_v, c_uu, c_uv, c_vv = (np.array(w) for w in self._chart_lists(xi))
+        return ChartDerivatives(c=c, c_u=c_u, c_v=c_v, c_uu=c_uu, c_uv=c_uv, c_vv=c_vv)
+
+    def project(self, point: ArrayLike) -> FloatArray:
+        """Chart coordinates of the surface point nearest to ``point``.
+
+        A point whose nearest surface point lies beyond the latitude limit (on a cap) maps to
+        the chart's edge at the same longitude.
+        """
+        p = as_vector("point", point, 3)
+        local = [float(p[k]) for k in self._perm]
+        core, n = self._core_and_normal(local, self._local_halves)  # type: ignore[arg-type]
+        r, h, limit = self.radius, self._half_height, self.latitude_limit
+        horizontal = math.hypot(n[0], n[1])
+        if horizontal > 1e-12:
+            boundary = np.array([core[0] + r * n[0] / horizontal, core[1] + r * n[1] / horizontal])
+            u = self._section._arc_length(boundary)
+        else:  # on a cap's flat face: the longitude of the nearest point of the cross-section
+            u = float(self._section.project([local[0], local[1], 0.0])[0])
+        if n[2] == 0.0:
+            v = core[2]
+        else:
+            phi = min(math.atan2(abs(n[2]), horizontal), limit)
+            v = math.copysign(h + r * phi, n[2])
+        return np.array([u, v])

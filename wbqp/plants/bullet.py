@@ -71,7 +71,7 @@ __all__ = ["PLANTS", "BulletPlant", "PadContact", "PadModel", "bullet_options", 
 PLANTS = ("kinematic", "bullet")
 """The plant names :func:`make_plant` knows."""
 
-INTEGRATIONS: tuple[str, ...] = OPTIONAL_SCHEMA["bullet"]["integration"][0]
+INTEGRATIONS: tuple[str, ...] = OPTIONAL_SCHEMA["bullet"]["integration"].choices
 """How :class:`BulletPlant` steps its stiff forces (``[bullet] integration``)."""
 
 EXPLICIT_STEP_LIMIT = 2.5e-4
@@ -227,7 +227,7 @@ def bullet_options(scenario: Any) -> dict[str, Any]:
 
     def section(name: str) -> dict[str, Any]:
         given = data.get(name, {}) if hasattr(data, "get") else {}
-        return {k: given.get(k, default) for k, (_, default) in OPTIONAL_SCHEMA[name].items()}
+        return {k: given.get(k, f.default) for k, f in OPTIONAL_SCHEMA[name].items()}
 
     b = section("bullet")
     friction = (b["friction_holding"],) * 2 + (b["friction_sliding"],) * 2

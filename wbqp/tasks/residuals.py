@@ -4,6 +4,10 @@ Both come in two forms. ``"scalar"`` is the paper's: ``eps_f = |f|^2 / 2`` drive
 ``grad eps . q~dot = -K eps``; its gradient vanishes with ``f``, so it slows down near the
 equilibrium. ``"vector"`` drives the vector itself, ``J_f q~dot = -K f``, and converges
 exponentially (docs/math.md). The moment is scaled by a characteristic length so both are O(1).
+
+With no active contact the tasks have nothing to move (no free ``xi``): their rows are zero
+and met by any rate, so a stack keeps them through the phases without contacts; their
+:meth:`~_ResidualTask.value` is undefined there and raises, as ``Grasp.residuals`` does.
 """
 
 from __future__ import annotations
@@ -44,7 +48,14 @@ class _ResidualTask(Task):
         return (m, J_m) if self._moment else (f, J_f)
 
     def value(self, grasp: Grasp, state: SystemState) -> float:
-        """The paper's scalar residual ``|v|^2 / 2`` (``eps_f`` or ``eps_m``)."""
+        """The paper's scalar residual ``|v|^2 / 2`` (``eps_f`` or ``eps_m``).
+
+        Raises:
+            InvalidInput: if no contact is active (as :meth:`Grasp.residuals`: the residual
+                of no contact is not defined; its zero would read as force closure).
+        """
+        if not grasp.active_indices:
+            raise InvalidInput(f"{self.name}: no active contact, so no residual to evaluate")
         v, _ = self._vector(grasp, state)
         return 0.5 * float(v @ v)
 
