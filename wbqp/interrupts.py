@@ -52,7 +52,35 @@ class Interrupted(BaseException):
         super().__init__(f"interrupted by {signal_name(signum)}")
 
 
-class StopSignals:
+class _SignalHandlers:
+    """Handlers of SIGINT and SIGTERM installed for a ``with`` block, the old ones restored.
+
+    Installing needs the main thread; elsewhere nothing is installed.
+    """
+
+    def __init__(self) -> None:
+        self._previous: dict[int, Any] = {}
+
+    def _install(self, handler: Any) -> bool:
+        """Install ``handler`` for both signals; whether it was (main thread only)."""
+        if threading.current_thread() is not threading.main_thread():
+            return False
+        for sig in STOP_SIGNALS:
+            self._previous[sig] = signal.signal(sig, handler)
+        return True
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+        self._previous.clear()
+
+
+class StopSignals(_SignalHandlers):
     """Note SIGINT and SIGTERM instead of acting on them, while the ``with`` block runs.
 
     Blocks nest: an inner block starts with the signal its enclosing block already noted
@@ -66,8 +94,8 @@ class StopSignals:
     """
 
     def __init__(self) -> None:
+        super().__init__()
         self.received: int | None = None
-        self._previous: dict[int, Any] = {}
         self._outer: StopSignals | None = None
 
     def _note(self, signum: int, frame: FrameType | None) -> None:
@@ -77,9 +105,7 @@ class StopSignals:
             self._outer._note(signum, frame)
 
     def __enter__(self) -> StopSignals:
-        if threading.current_thread() is threading.main_thread():
-            for sig in STOP_SIGNALS:
-                self._previous[sig] = signal.signal(sig, self._note)
+        if self._install(self._note):
             outer = getattr(self._previous[STOP_SIGNALS[0]], "__self__", None)
             if isinstance(outer, StopSignals):
                 self._outer = outer
@@ -92,13 +118,11 @@ class StopSignals:
         exc: BaseException | None,
         traceback: TracebackType | None,
     ) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
-        self._previous.clear()
+        super().__exit__(exc_type, exc, traceback)
         self._outer = None
 
 
-class RaiseOnSignals:
+class RaiseOnSignals(_SignalHandlers):
     """Turn SIGINT and SIGTERM into :class:`Interrupted` while the ``with`` block runs.
 
     For the work around a run (loading, start-up, writing the outputs): there, stopping
@@ -106,25 +130,10 @@ class RaiseOnSignals:
     main thread.
     """
 
-    def __init__(self) -> None:
-        self._previous: dict[int, Any] = {}
-
     @staticmethod
     def _raise(signum: int, frame: FrameType | None) -> None:
         raise Interrupted(signum)
 
     def __enter__(self) -> RaiseOnSignals:
-        if threading.current_thread() is threading.main_thread():
-            for sig in STOP_SIGNALS:
-                self._previous[sig] = signal.signal(sig, self._raise)
+        self._install(self._raise)
         return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
-        self._previous.clear()

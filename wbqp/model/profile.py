@@ -351,11 +351,7 @@ def profile_from_dict(
                 f"{where}: unknown section [{section}] (known: {', '.join(_SECTIONS)})"
             )
     robot = _table(where, "robot", data.get("robot"), required=True)
-    for key, value in robot.items():
-        if key not in _ROBOT_KEYS:
-            known = ", ".join(_ROBOT_KEYS)
-            raise ProfileError(f"{where}: unknown key robot.{key} (known: {known})")
-        _check_type(where, f"robot.{key}", value, _ROBOT_KEYS[key])
+    _check_table(where, "robot", robot, _ROBOT_KEYS)
     sources = [key for key in ("urdf", "example_robot_data") if key in robot]
     if len(sources) != 1:
         raise ProfileError(
@@ -483,6 +479,16 @@ def _table(where: str, key: str, value: Any, *, required: bool = False) -> dict[
     return value
 
 
+def _check_table(
+    where: str, prefix: str, table: Mapping[str, Any], known: Mapping[str, Any]
+) -> None:
+    """Every key of ``table`` is one of ``known`` and of its declared type."""
+    for key, value in table.items():
+        if key not in known:
+            raise ProfileError(f"{where}: unknown key {prefix}.{key} (known: {', '.join(known)})")
+        _check_type(where, f"{prefix}.{key}", value, known[key])
+
+
 def _check_type(where: str, key: str, value: Any, kind: Any) -> None:
     if kind == "number":
         _number(where, key, value)
@@ -523,12 +529,7 @@ def _couplings(where: str, value: Any) -> tuple[JointCoupling, ...]:
     seen: dict[str, int] = {}
     for index, entry in enumerate(value):
         prefix = f"couplings[{index}]"
-        for key, item in entry.items():
-            if key not in _COUPLING_KEYS:
-                raise ProfileError(
-                    f"{where}: unknown key {prefix}.{key} (known: {', '.join(_COUPLING_KEYS)})"
-                )
-            _check_type(where, f"{prefix}.{key}", item, _COUPLING_KEYS[key])
+        _check_table(where, prefix, entry, _COUPLING_KEYS)
         for key in ("joint", "driver", "ratio"):
             if key not in entry:
                 raise ProfileError(f"{where}: missing key {prefix}.{key}")
@@ -581,12 +582,7 @@ def _pads(where: str, value: Any, fingertips: tuple[str, ...]) -> dict[str, PadF
             )
         if not isinstance(entry, dict):
             raise ProfileError(f"{where}: [{prefix}] must be a table, got {entry!r}")
-        for key, item in entry.items():
-            if key not in _PAD_KEYS:
-                raise ProfileError(
-                    f"{where}: unknown key {prefix}.{key} (known: {', '.join(_PAD_KEYS)})"
-                )
-            _check_type(where, f"{prefix}.{key}", item, _PAD_KEYS[key])
+        _check_table(where, prefix, entry, _PAD_KEYS)
         given = [key for key in ("normal", "rpy") if key in entry]
         if len(given) != 1:
             raise ProfileError(
