@@ -38,7 +38,7 @@ def load_named_toml(
     """
     if str(name_or_path) in bundled:
         path = bundled[str(name_or_path)]
-    elif Path(name_or_path).is_file():
+    elif _is_file(Path(name_or_path)):
         path = Path(name_or_path)
     else:
         raise unknown(name_or_path, bundled)
@@ -49,5 +49,17 @@ def load_named_toml(
         raise invalid(f"{path}: not valid TOML: {exc}") from exc
     except UnicodeDecodeError as exc:
         raise invalid(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
+    except ValueError as exc:  # tomllib's int(): more than sys.get_int_max_str_digits() digits
+        raise invalid(f"{path}: not valid TOML: {exc}") from exc
+    except RecursionError as exc:  # tomllib parses nested arrays and tables recursively
+        raise invalid(f"{path}: not valid TOML: arrays or tables nested too deeply") from exc
     except OSError as exc:
         raise invalid(f"{path}: cannot be read: {exc.strerror}") from exc
+
+
+def _is_file(path: Path) -> bool:
+    """``path.is_file()``, False where the name cannot be a file (too long: ENAMETOOLONG)."""
+    try:
+        return path.is_file()
+    except OSError:
+        return False

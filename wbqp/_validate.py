@@ -57,7 +57,7 @@ def as_scalar(name: str, value: Any, *, positive: bool = False, nonnegative: boo
     """Return ``value`` as a finite float, optionally checking its sign."""
     try:
         number = float(value)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:
         raise InvalidInput(f"{name} must be a number, got {value!r}") from exc
     if not np.isfinite(number):
         raise InvalidInput(f"{name} must be finite, got {number}")
@@ -71,7 +71,7 @@ def as_scalar(name: str, value: Any, *, positive: bool = False, nonnegative: boo
 def _as_float(name: str, value: ArrayLike) -> FloatArray:
     try:
         return np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
+    except (TypeError, ValueError, OverflowError) as exc:  # Overflow: an int beyond float
         raise InvalidInput(f"{name} must be numeric, got {type(value).__name__}") from exc
 
 
@@ -216,7 +216,7 @@ class Field:
                 return f"{name} must be an int, got {value!r}"
             return self._range_problem(name, value)
         if kind == "number":
-            if not _is_number(value) or not math.isfinite(value):
+            if not _is_number(value) or not _is_finite(value):
                 return f"{name} must be a finite number, got {value!r}"
             return self._range_problem(name, value)
         # vector
@@ -227,7 +227,7 @@ class Field:
         if self.size is not None and len(value) != self.size:
             return f"{name} must have {self.size} numbers, got {len(value)}"
         for i, v in enumerate(value):
-            if not math.isfinite(v):
+            if not _is_finite(v):
                 return f"{name} must be a list of finite numbers, got {value!r} (entry {i})"
             if self._outside(v):
                 return f"{name} entries must be {self._bounds_with_unit()}, got {value!r}"
@@ -321,6 +321,14 @@ def as_rotation(name: str, value: ArrayLike, tolerance: float = 1e-6) -> FloatAr
             f"got |R^T R - I|_max = {error:.3g}, det R = {np.linalg.det(R):.6g}"
         )
     return R
+
+
+def _is_finite(value: Any) -> bool:
+    """``math.isfinite``; False for an int beyond the float range (a TOML file may hold one)."""
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
 
 
 def _is_number(value: Any) -> bool:

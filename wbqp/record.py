@@ -208,11 +208,15 @@ class Record:
         path = Path(path)
         if not path.is_file():
             raise RecordError(f"{path}: no such record file")
+        arrays: dict[str, np.ndarray] = {}
+        field: str | None = None
         try:
             with np.load(path, allow_pickle=False) as archive:
-                arrays = {k: archive[k] for k in archive.files}
+                for field in archive.files:
+                    arrays[field] = archive[field]
         except Exception as exc:  # zipfile, ValueError, EOFError: all mean a bad file
-            raise RecordError(f"{path}: not a readable record file ({exc})") from exc
+            which = "" if field is None else f" at field {field!r}"  # object arrays: pickles
+            raise RecordError(f"{path}: not a readable record file{which} ({exc})") from exc
         if "meta" not in arrays:
             raise RecordError(f"{path}: no 'meta' entry: not a wbqp record")
         missing = [k for k in (*REQUIRED_FIELDS, "task_names") if k not in arrays]
@@ -243,6 +247,8 @@ def _read_meta(path: Path, entry: np.ndarray) -> dict[str, Any]:
         meta = json.loads(str(entry))
     except json.JSONDecodeError as exc:
         raise RecordError(f"{path}: field 'meta' is not valid JSON ({exc})") from exc
+    except RecursionError as exc:  # json parses nested arrays and objects recursively
+        raise RecordError(f"{path}: field 'meta' is nested too deeply to be read") from exc
     if not isinstance(meta, dict):
         raise RecordError(
             f"{path}: field 'meta' must be a JSON object, got a JSON {type(meta).__name__}"
@@ -309,9 +315,9 @@ def _check_fields(path: Path, arrays: dict[str, np.ndarray], sizes: dict[str, in
                     f"{path}: field {name!r} must be {what}; entry {where} (tick {where[0]}) "
                     f"is {values[where]}"
                 )
-    steps = np.diff(t)
-    if steps.size and not (steps > 0).all():
-        tick = int(np.argmax(~(steps > 0))) + 1
+    increasing = t[1:] > t[:-1]  # not np.diff: unsigned and int64 differences wrap around
+    if not increasing.all():
+        tick = int(np.argmax(~increasing)) + 1
         raise RecordError(
             f"{path}: field 't' must increase from tick to tick; t[{tick}] = {t[tick]} after "
             f"t[{tick - 1}] = {t[tick - 1]}"

@@ -47,7 +47,7 @@ class Level:
             A_arr = np.array(A, dtype=np.float64, ndmin=2, copy=True)
             lo = np.array(lower, dtype=np.float64, ndmin=1, copy=True)
             up = np.array(upper, dtype=np.float64, ndmin=1, copy=True)
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, OverflowError) as exc:  # Overflow: an int beyond float
             raise InvalidLevel(f"{label}: A, lower and upper must be numeric ({exc})") from exc
         if A_arr.ndim != 2:
             raise InvalidLevel(f"{label}: A must be 2-D, got shape {A_arr.shape}")
