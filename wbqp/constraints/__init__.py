@@ -7,7 +7,8 @@ and a cost ``C(q~) >= 0`` with its exact gradient over ``q~`` (eqs. 15, 21, 27-2
 from .base import Constraint
 from .contact_domain import ContactDomain
 from .contact_speed import ContactSpeed
-from .finger_distance import FingerDistance, PairDistance
+from .finger_distance import FingerDistance, PairDistance, tip_pairs_that_can_meet
+from .hand_clearance import HandClearance, hand_geometries
 from .joint_limits import JointLimits
 from .object_clearance import LinkClearance, ObjectClearance, object_shape
 
@@ -16,9 +17,12 @@ __all__ = [
     "ContactDomain",
     "ContactSpeed",
     "FingerDistance",
+    "HandClearance",
     "JointLimits",
     "LinkClearance",
     "ObjectClearance",
     "PairDistance",
+    "hand_geometries",
     "object_shape",
+    "tip_pairs_that_can_meet",
 ]

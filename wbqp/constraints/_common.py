@@ -7,6 +7,7 @@ same way.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -19,6 +20,24 @@ import pinocchio as pin
 from .._validate import FloatArray, as_scalar
 from ..errors import InvalidInput, UnknownFrame
 from ..model.robot import Robot
+
+_INSTANCES = itertools.count()
+
+
+def instance_key() -> str:
+    """A serial number for one constraint's state-cache key (see :func:`memo_key`)."""
+    return str(next(_INSTANCES))
+
+
+def memo_key(constraint: object, serial: str) -> str:
+    """The state-cache key of a constraint: ``constraint:<id>:<serial>``.
+
+    ``id()`` alone is reused once an object is collected, so a new constraint could be
+    served a dead one's cached distances (same grasp, same state); the serial, drawn once
+    per instance by :func:`instance_key`, rules that out, and the ``id`` tells a copy
+    (which keeps the serial) from its original.
+    """
+    return f"constraint:{id(constraint)}:{serial}"
 
 
 def check_gain(name: str, gain: float) -> float:
@@ -148,13 +167,29 @@ def robot_geometries(robot: Robot, capsules: bool = False) -> list[LinkGeometry]
     return out
 
 
+def pad_geometry_names(robot: Robot, geometries: list[LinkGeometry]) -> set[str]:
+    """Names of the pad geometries: those that touch the object at a fingertip.
+
+    A geometry on a fingertip frame is a pad (the planar robot's pad spheres). A fingertip
+    with no geometry of its own (Alex's ``*_anchor`` frames, points on the distal link's
+    pad surface) has the geometries on its parent joint as its pad: the distal link, whose
+    mesh carries the pad.
+    """
+    tips = set(robot.fingertips)
+    pads = {g.name for g in geometries if g.link in tips}
+    with_own = {g.link for g in geometries if g.link in tips}
+    for tip in robot.fingertips:
+        if tip not in with_own:
+            joint = int(robot.model.frames[robot.frame_id(tip)].parentJoint)
+            pads.update(g.name for g in geometries if g.joint == joint and g.finger == tip)
+    return pads
+
+
 def finger_link_geometries(robot: Robot, capsules: bool = False) -> list[LinkGeometry]:
-    """The geometries on fingers' own joints, pads (geometry on a fingertip frame) excluded."""
-    return [
-        g
-        for g in robot_geometries(robot, capsules)
-        if g.finger is not None and g.link not in robot.fingertips
-    ]
+    """The geometries on fingers' own joints, pads (:func:`pad_geometry_names`) excluded."""
+    every = robot_geometries(robot, capsules)
+    pads = pad_geometry_names(robot, every)
+    return [g for g in every if g.finger is not None and g.name not in pads]
 
 
 def select_geometries(robot: Robot, names: list[str] | tuple[str, ...]) -> list[LinkGeometry]:
@@ -304,3 +339,29 @@ class LazyDistance:
         if self._gradient is None:
             self._gradient = self._make_gradient(update)
         return self._gradient
+
+
+def link_pair_gradient(
+    robot: Robot,
+    q: FloatArray,
+    n_ext: int,
+    g1: LinkGeometry,
+    w1: FloatArray,
+    g2: LinkGeometry,
+    w2: FloatArray,
+    n: FloatArray,
+    update: bool,
+) -> FloatArray:
+    """``d(distance)/dq~`` of two link geometries with witness points ``w1``, ``w2`` (n_ext,).
+
+    The distance grows along ``n`` (from link 1 to link 2): the gradient is
+    ``n . (J_2(w2) - J_1(w1))`` on the joint coordinates, zero on the contact variables.
+    With ``update``, the robot's kinematics are first brought to ``q``.
+    """
+    if update:
+        robot.update(q)
+    gradient = np.zeros(n_ext)
+    gradient[: robot.nv] = directional_point_gradient(
+        robot, g2, w2, n
+    ) - directional_point_gradient(robot, g1, w1, n)
+    return gradient

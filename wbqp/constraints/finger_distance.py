@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import itertools
+import math
+import weakref
 from collections.abc import Callable, Sequence
 from functools import partial
+from typing import Any
 
 import numpy as np
 
@@ -20,12 +23,23 @@ from ._common import (
     LinkGeometry,
     check_dt,
     check_gain,
-    directional_point_gradient,
+    finger_joints,
     finger_link_geometries,
     geometry_transform,
+    instance_key,
     inverse_distance_cost,
+    link_pair_gradient,
+    memo_key,
 )
 from .base import Constraint
+
+CAN_MEET = "can_meet"
+"""``FingerDistance(pairs=CAN_MEET)``: the fingertip pairs :func:`tip_pairs_that_can_meet`."""
+
+_GRID_SAMPLES = {1: 201, 2: 35, 3: 12}  # samples per joint of a finger with 1, 2, 3 own joints
+_TIP_SAMPLES: weakref.WeakKeyDictionary[Robot, dict[tuple[str, str], Any]] = (
+    weakref.WeakKeyDictionary()
+)  # per robot: (tip, palm) -> _tip_samples, (tip, tip) -> _closest_bound (distance-free)
 
 
 class PairDistance(LazyDistance):
@@ -80,8 +94,22 @@ class FingerDistance(Constraint):
     which always touch) are skipped. The gradient is exact for the witness-point model
     (``dd = n^T (v_w1 - v_w2)``, exact where the witness points are unique).
 
+    Which pairs: by default every pair of ``robot.fingertips`` (45 for Alex's 10 tips).
+    ``pairs="can_meet"`` keeps the pairs that can ever come within ``d_s +
+    influence_margin`` (:func:`tip_pairs_that_can_meet`): every pair of tips on different
+    hands (the arms can bring any two together), and the pairs on one hand whose fingers'
+    own joints can bring them that close. The others never get a row or a cost, so the
+    result is the same with less work. On Alex the pad centres of two non-thumb fingers of
+    one hand stay at least 15.6 mm apart (1-DOF coupled fingers in parallel planes, 22 mm
+    apart at the knuckles; 14.7 mm is the sampled bound) while the thumb reaches every
+    finger's pad (0.5-1 mm; 7-13 mm for the pinky): with ``d_s + influence_margin`` at most
+    14.7 mm the 12 finger-finger pairs of the two hands drop, leaving 33 (25 across the
+    hands, 8 thumb-finger). Keep ``d_s`` below 15.6 mm there with either choice: neighbouring
+    fingers cannot move apart, so a larger ``d_s`` gives them rows that cannot be met.
+
     Args:
-        pairs: Fingertip frame pairs; default: every pair of ``robot.fingertips``.
+        pairs: Fingertip frame pairs, or ``"can_meet"``; default: every pair of
+            ``robot.fingertips``.
         safety_distance: ``d_s`` (m) of the fingertip pairs, > 0 (CASE_STUDY: 0.05).
         k: Cost gain (m), eqs. 28-29.
         gain: Damper gain in (0, 1].
@@ -99,7 +127,7 @@ class FingerDistance(Constraint):
 
     def __init__(
         self,
-        pairs: Sequence[tuple[str, str]] | None = None,
+        pairs: Sequence[tuple[str, str]] | str | None = None,
         safety_distance: float = 0.05,
         k: float = 1.0,
         gain: float = 0.2,
@@ -111,7 +139,16 @@ class FingerDistance(Constraint):
         cost_floor: float = 1e-3,
     ):
         super().__init__(name, weight)
-        self.pairs = None if pairs is None else tuple((str(a), str(b)) for a, b in pairs)
+        if isinstance(pairs, str) and pairs != CAN_MEET:
+            raise InvalidInput(
+                f"{name}.pairs must be pairs of fingertips, {CAN_MEET!r} or None, got {pairs!r}"
+            )
+        self.can_meet = pairs == CAN_MEET
+        self.pairs = (
+            None
+            if pairs is None or isinstance(pairs, str)
+            else tuple((str(a), str(b)) for a, b in pairs)
+        )
         for a, b in self.pairs or ():
             if a == b:
                 raise InvalidInput(f"{name}: pair ({a!r}, {b!r}) names one frame twice")
@@ -131,6 +168,7 @@ class FingerDistance(Constraint):
                 f"{name}.cost_floor must be below the safety distances, got {self.cost_floor}"
             )
         self._query = DistanceQuery()
+        self._serial = instance_key()
         self._plan_for: int | None = None
         self._tip_pairs: tuple[tuple[str, str], ...] = ()
         self._tip_frames: tuple[int, ...] = ()  # frame ids of the tips of the pairs
@@ -142,7 +180,9 @@ class FingerDistance(Constraint):
     def _plan(self, robot: Robot) -> None:
         if self._plan_for == id(robot):
             return
-        if self.pairs is None:
+        if self.can_meet:
+            tip_pairs = tip_pairs_that_can_meet(robot, self.safety_distance + self.influence_margin)
+        elif self.pairs is None:
             tip_pairs = tuple(itertools.combinations(robot.fingertips, 2))
         else:
             for a, b in self.pairs:
@@ -172,7 +212,7 @@ class FingerDistance(Constraint):
     def distances(self, grasp: Grasp, state: SystemState) -> tuple[PairDistance, ...]:
         """Distances and their gradients over ``q~`` of every pair (cached in ``state``)."""
         return state.memo(
-            f"constraint:{id(self)}",
+            memo_key(self, self._serial),
             grasp,
             lambda: self._distances(grasp, state),
             object_free=True,
@@ -220,7 +260,7 @@ class FingerDistance(Constraint):
                         d,
                         self.link_safety_distance,
                         n,
-                        partial(_link_gradient, robot, q, n_ext, g1, w1, g2, w2, n),
+                        partial(link_pair_gradient, robot, q, n_ext, g1, w1, g2, w2, n),
                     )
                 )
         # The gradients stay lazy: a state whose cost alone is asked for (the sequencer's
@@ -274,21 +314,97 @@ def _tip_gradient(
     return gradient
 
 
-def _link_gradient(
-    robot: Robot,
-    q: FloatArray,
-    n_ext: int,
-    g1: LinkGeometry,
-    w1: FloatArray,
-    g2: LinkGeometry,
-    w2: FloatArray,
-    n: FloatArray,
-    update: bool,
-) -> FloatArray:
-    if update:
-        robot.update(q)
-    gradient = np.zeros(n_ext)
-    gradient[: robot.nv] = directional_point_gradient(
-        robot, g2, w2, n
-    ) - directional_point_gradient(robot, g1, w1, n)
-    return gradient
+def tip_pairs_that_can_meet(
+    robot: Robot, distance: float, tips: Sequence[str] | None = None
+) -> tuple[tuple[str, str], ...]:
+    """The fingertip pairs that can come closer than ``distance`` (``combinations`` order).
+
+    Two tips on different palms (or without a palm) can always meet: the arms move them.
+    Two tips of one palm move relative to it only with their fingers' own joints (the tip
+    chain less the palm's, :func:`~wbqp.constraints._common.finger_joints`), so their
+    distance is a function of those joints alone: it is sampled on a grid of each finger's
+    joint box (201 samples for one own joint, 35 x 35 for two, 12^3 for three; a finger with
+    more is not sampled and its pairs are kept) in the palm frame, and the pair is kept
+    unless the smallest sampled distance, less the grid's resolution (half the longest
+    step between neighbouring samples of each finger, first order), is at least
+    ``distance``.
+
+    Args:
+        robot: The robot.
+        distance: The distance (m) the pair must be able to come within.
+        tips: The fingertips to pair (default: ``robot.fingertips``).
+
+    Raises:
+        UnknownFrame: for a tip that is not one of the robot's fingertips.
+    """
+    tips = tuple(robot.fingertips if tips is None else tips)
+    for tip in tips:
+        if tip not in robot.fingertips:
+            raise UnknownFrame(tip, robot.fingertips)
+    samples = _TIP_SAMPLES.setdefault(robot, {})
+    kept = []
+    for a, b in itertools.combinations(tips, 2):
+        palm = robot.palm_of(a)
+        if palm is None or palm != robot.palm_of(b):
+            kept.append((a, b))
+            continue
+        if (a, b) not in samples:
+            samples[a, b] = _closest_bound(robot, samples, a, b, palm)
+        if samples[a, b] < distance:
+            kept.append((a, b))
+    return tuple(kept)
+
+
+def _closest_bound(
+    robot: Robot, samples: dict[tuple[str, str], Any], a: str, b: str, palm: str
+) -> float:
+    """A lower bound (m, first order) of the distance two tips of one palm can reach."""
+    for tip in (a, b):
+        if (tip, palm) not in samples:
+            samples[tip, palm] = _tip_samples(robot, tip, palm)
+    sa, sb = samples[a, palm], samples[b, palm]
+    if sa is None or sb is None:
+        return -math.inf
+    pa, pb = sa[0], sb[0]
+    squares = (pa * pa).sum(axis=1)[:, None] + (pb * pb).sum(axis=1)[None, :] - 2.0 * pa @ pb.T
+    return math.sqrt(max(float(squares.min()), 0.0)) - sa[1] - sb[1]
+
+
+def _tip_samples(robot: Robot, tip: str, palm: str) -> tuple[FloatArray, float] | None:
+    """Tip positions in the palm frame over a grid of the finger's own joints, and more.
+
+    Returns ``(points (N, 3), resolution)``: the resolution bounds (to first order) how far
+    a tip position between samples is from the nearest sample (m); None when the finger
+    is not sampled (no own joint, more than three, or unbounded ones).
+    """
+    import pinocchio as pin
+
+    own = sorted(finger_joints(robot, tip))
+    q_of_v = dict(zip(robot.scalar_joints[1].tolist(), robot.scalar_joints[0].tolist()))
+    if not own or len(own) > 3 or any(v not in q_of_v for v in own):
+        return None
+    per_joint = _GRID_SAMPLES[len(own)]
+    axes = [
+        np.linspace(robot.lower_limits[q_of_v[v]], robot.upper_limits[q_of_v[v]], per_joint)
+        for v in own
+    ]
+    if not all(np.all(np.isfinite(axis)) for axis in axes):
+        return None
+    model, data = robot.model, robot.model.createData()
+    tip_id, palm_id = robot.frame_id(tip), robot.frame_id(palm)
+    q = robot.default_posture()
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, len(own))
+    points = np.empty((grid.shape[0], 3))
+    for row, values in enumerate(grid):
+        for v, value in zip(own, values):
+            q[q_of_v[v]] = value
+        pin.framesForwardKinematics(model, data, robot.model_configuration(q))
+        placement = data.oMf[palm_id].actInv(data.oMf[tip_id])
+        points[row] = placement.translation
+    shaped = points.reshape(*(per_joint,) * len(own), 3)
+    step = 0.0
+    for axis in range(len(own)):
+        moves = np.diff(shaped, axis=axis)
+        step = max(step, float(np.sqrt((moves * moves).sum(axis=-1)).max()))
+    # a point of a cell lies within half its longest diagonal of a corner (first order)
+    return points, 0.5 * step * math.sqrt(len(own))

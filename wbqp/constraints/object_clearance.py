@@ -25,7 +25,9 @@ from ._common import (
     directional_point_gradient,
     directional_point_gradients,
     finger_link_geometries,
+    instance_key,
     inverse_distance_cost,
+    memo_key,
     select_geometries,
     witnesses,
 )
@@ -129,9 +131,14 @@ class ObjectClearance(Constraint):
         object_shape: A coal shape of the object (object frame); default: from the grasp's
             surface (:func:`object_shape`, planar when the grasp keeps planar twist rows).
         cost_floor: Distance below which the cost is linearly extended (m), > 0.
+        gjk_tolerance: coal's GJK tolerance of the queries (None: coal's default, 1e-6).
+            GJK converges slowly on curved shapes: against a :class:`Spheroid`'s ellipsoid
+            the default leaves the witness normal, and so the gradient, off by up to 1 %
+            (Alex's finger capsules at the spheroid hand-over); 1e-10 brings that to 1e-4
+            for the same cost. Smaller values are worse (GJK stops at its iteration limit).
 
     Raises:
-        InvalidInput: on a negative distance or non-positive influence.
+        InvalidInput: on a negative distance or non-positive influence or tolerance.
         UnknownFrame: (at first use) on a link name that is not in the collision model.
     """
 
@@ -146,6 +153,7 @@ class ObjectClearance(Constraint):
         name: str = "object_clearance",
         object_shape: Any = None,
         cost_floor: float = 1e-4,
+        gjk_tolerance: float | None = None,
     ):
         super().__init__(name, weight)
         self.min_distance = as_scalar(f"{name}.min_distance", min_distance, nonnegative=True)
@@ -158,7 +166,13 @@ class ObjectClearance(Constraint):
             raise InvalidInput(
                 f"{name}.cost_floor must be below min_distance + influence, got {self.cost_floor}"
             )
+        self.gjk_tolerance = (
+            None
+            if gjk_tolerance is None
+            else as_scalar(f"{name}.gjk_tolerance", gjk_tolerance, positive=True)
+        )
         self._user_shape = object_shape
+        self._serial = instance_key()
         self._geometries: tuple[int, tuple[LinkGeometry, ...]] | None = None
         self._shapes: dict[tuple[int, bool], Any] = {}
         self._scene: tuple[int, Any, pin.GeometryModel, pin.GeometryData] | None = None
@@ -196,7 +210,9 @@ class ObjectClearance(Constraint):
 
     def clearances(self, grasp: Grasp, state: SystemState) -> tuple[LinkClearance, ...]:
         """Distance, gradient and witness of every link (cached in ``state``)."""
-        return state.memo(f"constraint:{id(self)}", grasp, lambda: self._clearances(grasp, state))
+        return state.memo(
+            memo_key(self, self._serial), grasp, lambda: self._clearances(grasp, state)
+        )
 
     def _clearances(self, grasp: Grasp, state: SystemState) -> tuple[LinkClearance, ...]:
         robot = grasp.robot
@@ -250,6 +266,8 @@ class ObjectClearance(Constraint):
             # start GJK from the previous result, which makes a distance depend on history
             request = coal.DistanceRequest()
             request.enable_signed_distance = True
+            if self.gjk_tolerance is not None:
+                request.gjk_tolerance = self.gjk_tolerance
             data.distanceRequests[pair] = request
         self._scene = (id(robot), shape, model, data)
         return model, data

@@ -34,6 +34,7 @@ import pinocchio as pin
 
 from ..errors import InvalidInput, ModelFileError, UnknownJoint, UnknownRobot
 from . import erd
+from .collision import ShapeFit, simplify_collision_model
 from .coupling import ActuationMap, JointCoupling
 from .profile import (
     RobotProfile,
@@ -96,6 +97,8 @@ class LoadedModel:
         full_nframes: Number of frames before locking.
         unlocked_nq: Controller configuration size the couplings leave without the locks.
         unlocked_nv: Controller velocity size the couplings leave without the locks.
+        collision_fits: The shape fitted to each collision mesh the profile's
+            ``[collision]`` section replaced (:mod:`wbqp.model.collision`), by geometry name.
     """
 
     urdf_path: Path
@@ -113,6 +116,7 @@ class LoadedModel:
     full_nframes: int
     unlocked_nq: int
     unlocked_nv: int
+    collision_fits: Mapping[str, ShapeFit] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -286,6 +290,16 @@ def load_urdf_model(
             model = pin.buildReducedModel(full, lock_ids, q_reference)
     if profile is not None:
         profile.model_posture(model, in_force)
+    collision_fits: dict[str, ShapeFit] = {}
+    if (
+        profile is not None
+        and collision_model is not None
+        and (profile.collision_capsules or profile.collision_convex)
+    ):
+        profile.check_collision(model, collision_model)
+        collision_fits = simplify_collision_model(
+            model, collision_model, profile.collision_capsules, profile.collision_convex
+        )
     return LoadedModel(
         urdf_path=path,
         model=model,
@@ -302,6 +316,7 @@ def load_urdf_model(
         full_nframes=int(full.nframes),
         unlocked_nq=unlocked.nq if unlocked is not None else int(full.nq),
         unlocked_nv=unlocked.nv if unlocked is not None else int(full.nv),
+        collision_fits=collision_fits,
     )
 
 
@@ -351,6 +366,7 @@ def robot_from_urdf(
         couplings=loaded.couplings,
         profile=profile,
     )
+    robot.collision_fits = dict(loaded.collision_fits)
     return robot, loaded
 
 
@@ -501,7 +517,14 @@ def describe_model(robot: Robot, loaded: LoadedModel) -> str:
         + (f" (after locking {model.nframes})" if model.nframes != loaded.full_nframes else "")
     )
     if loaded.collision_model is not None:
-        lines.append(f"  collision geometries: {loaded.collision_model.ngeoms}")
+        fitted = [fit.kind for fit in loaded.collision_fits.values()]
+        shapes = (
+            f" ({fitted.count('capsule')} meshes as capsules, {fitted.count('convex')} as "
+            f"convex hulls: [collision])"
+            if fitted
+            else ""
+        )
+        lines.append(f"  collision geometries: {loaded.collision_model.ngeoms}{shapes}")
     else:
         lines.append("  collision geometries: not loaded")
     if loaded.locked_joints:

@@ -32,10 +32,22 @@ File layout (every section but ``[robot]`` optional)::
     [default_posture]                         # joint = value; unnamed joints neutral (0),
     SpineYaw = 0.035                          # coupled ones on their coupling curve
 
+    [collision]                               # simpler shapes for the distance queries
+    capsules = ["*_L1", "*_L2"]               # meshes -> their enclosing capsules
+    convex = ["*"]                            # meshes -> their convex hulls
+
 The pad frame's z axis is the outward pad normal. Given as ``rpy`` (URDF convention,
 ``R = Rz(yaw) Ry(pitch) Rx(roll)``) its rotation is exact; given as ``normal`` it is the
 smallest rotation taking the fingertip frame's z axis onto the normal (a half turn about x
 for ``-z``), so the tangent axes follow the fingertip frame's.
+
+``[collision]`` replaces collision meshes by shapes fitted to them once at load time
+(:mod:`wbqp.model.collision`): each entry of ``capsules`` and ``convex`` is a geometry-object
+or link name, or a shell-style pattern of one (``*``, ``?``, ``[..]``); each must match at
+least one geometry of the model. A geometry matched by both lists becomes a capsule;
+geometries that are not meshes stay as they are, and so does every geometry no entry
+matches. Without the section (or with ``load_collision=False``) the meshes are used as they
+are.
 """
 
 from __future__ import annotations
@@ -93,7 +105,8 @@ _COUPLING_KEYS: dict[str, Any] = {
     "offset": "number",
 }
 _PAD_KEYS: dict[str, Any] = {"normal": "vector3", "rpy": "vector3", "offset": "vector3"}
-_SECTIONS = ("robot", "locked_joints", "couplings", "pads", "default_posture")
+_COLLISION_KEYS: dict[str, Any] = {"capsules": "names", "convex": "names"}
+_SECTIONS = ("robot", "locked_joints", "couplings", "pads", "default_posture", "collision")
 
 
 class ProfileError(ScenarioError):
@@ -153,6 +166,9 @@ class RobotProfile:
         couplings: Joint couplings ``q_joint = ratio q_driver + offset``.
         locked_joints: Joints removed from the model, each with its model coordinates.
         default_posture: Joint values of the default posture (rad or m).
+        collision_capsules: Geometry or link names (or patterns) whose meshes become their
+            enclosing capsules (``[collision] capsules``).
+        collision_convex: Those whose meshes become their convex hulls (``convex``).
     """
 
     name: str
@@ -167,6 +183,8 @@ class RobotProfile:
     couplings: tuple[JointCoupling, ...] = ()
     locked_joints: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
     default_posture: Mapping[str, float] = field(default_factory=dict)
+    collision_capsules: tuple[str, ...] = ()
+    collision_convex: tuple[str, ...] = ()
 
     @property
     def source(self) -> str:
@@ -241,6 +259,32 @@ class RobotProfile:
                 if name not in known:
                     raise self._error(
                         f"{section}[{index}]", name, f"no such frame (known: {', '.join(frames)})"
+                    )
+
+    def check_collision(self, model: pin.Model, geometry_model: pin.GeometryModel) -> None:
+        """Check that every ``[collision]`` entry matches a geometry of the collision model.
+
+        Raises:
+            ProfileError: naming the entry (``collision.capsules[i]``) and the known links.
+        """
+        from .collision import matching_geometries
+
+        for key, patterns in (
+            ("capsules", self.collision_capsules),
+            ("convex", self.collision_convex),
+        ):
+            for index, pattern in enumerate(patterns):
+                if not matching_geometries(model, geometry_model, pattern):
+                    links = sorted(
+                        {
+                            str(model.frames[int(g.parentFrame)].name)
+                            for g in geometry_model.geometryObjects
+                        }
+                    )
+                    raise self._error(
+                        f"collision.{key}[{index}]",
+                        pattern,
+                        f"matches no geometry or link name (links: {', '.join(links)})",
                     )
 
     def model_posture(
@@ -382,6 +426,8 @@ def profile_from_dict(
                 )
     pads = _pads(where, data.get("pads", {}), fingertips)
     posture = _posture(where, data.get("default_posture", {}))
+    collision = _table(where, "collision", data.get("collision"))
+    _check_table(where, "collision", collision, _COLLISION_KEYS)
     return RobotProfile(
         name=name,
         path=path,
@@ -395,6 +441,8 @@ def profile_from_dict(
         couplings=couplings,
         locked_joints=locked,
         default_posture=posture,
+        collision_capsules=tuple(collision.get("capsules", ())),
+        collision_convex=tuple(collision.get("convex", ())),
     )
 
 

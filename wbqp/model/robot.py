@@ -37,6 +37,7 @@ from ..errors import (
 from .coupling import ActuationMap, JointCoupling
 
 if TYPE_CHECKING:
+    from .collision import ShapeFit
     from .profile import RobotProfile
 
 __all__ = ["Robot"]
@@ -93,6 +94,9 @@ class Robot:
         model: The Pinocchio model (read-only by convention).
         data: The Pinocchio data every query reuses (holds the last :meth:`update`).
         collision_model: Collision geometry, if loaded.
+        collision_fits: The shape fitted to each mesh of ``collision_model`` that a profile's
+            ``[collision]`` section replaced, by geometry name (:mod:`wbqp.model.collision`;
+            empty when the meshes are used as they are).
         urdf_path: The description file the model came from, if any.
         name: A label for messages and summaries.
         nq: Dimension of the configuration vector.
@@ -139,6 +143,7 @@ class Robot:
         self.model = model
         self.data = model.createData()
         self.collision_model = collision_model
+        self.collision_fits: dict[str, ShapeFit] = {}
         self.urdf_path = urdf_path
         self.name = name
         self.profile = profile

@@ -1,0 +1,405 @@
+"""Distance constraints in 3-D on Alex: fingertips, finger links to the object, hand to hand.
+
+Alex is loaded with its profile: coupled fingers (29 controller coordinates) and the
+simplified collision shapes of its ``[collision]`` section (finger-link capsules, convex
+hulls elsewhere; their error bounds are tests/model/test_collision_shapes.py's). Every
+gradient is checked by central differences that move the actuated coordinates with the
+robot's ``integrate`` (``Grasp.integrate``), on the sphere grasp of the default posture
+and the spheroid hand-over placement B (ALEX.md sections 2 and 6), where the hands are
+close (ALEX.md: 8.0 mm between ``Left_ring_L2`` and ``Right_thumb_L2`` on convex hulls).
+"""
+
+from __future__ import annotations
+
+import itertools
+import warnings
+
+import coal
+import numpy as np
+import pytest
+
+from tests.model.test_grasp_3d import setup
+from wbqp.constraints import (
+    FingerDistance,
+    HandClearance,
+    JointLimits,
+    ObjectClearance,
+    hand_geometries,
+    tip_pairs_that_can_meet,
+)
+from wbqp.constraints._common import geometry_transform
+from wbqp.control import Controller, TaskStack
+from wbqp.errors import InvalidInput, UnknownFrame, UnknownRobot
+from wbqp.model.grasp import Grasp
+from wbqp.model.robot import Robot
+from wbqp.tasks import FingertipPositionTask, ObjectPoseTask, PostureTask
+
+STEP = 1e-6
+SIDES = ("Left", "Right")
+FINGERS = ("index", "middle", "ring", "pinky")
+TIPS = tuple(f"{s}_{f}_anchor" for s in SIDES for f in ("thumb", *FINGERS))
+SAME_HAND_FINGER_PAIRS = {
+    (f"{s}_{a}_anchor", f"{s}_{b}_anchor")
+    for s in SIDES
+    for a, b in itertools.combinations(FINGERS, 2)
+}
+
+
+@pytest.fixture(scope="module")
+def alex() -> Robot:
+    """Alex with its profile and simplified collision shapes, one per module."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            return Robot.load("alex_psyonic_hands")
+    except UnknownRobot:
+        pytest.skip("example-robot-data (alex_psyonic_hands) is not installed")
+
+
+@pytest.fixture(scope="module")
+def sphere_grasp(alex):
+    return setup(alex, "sphere")
+
+
+@pytest.fixture(scope="module")
+def spheroid_grasp(alex):
+    return setup(alex, "spheroid")
+
+
+@pytest.fixture
+def sphere(sphere_grasp):
+    return sphere_grasp[0], sphere_grasp[1].replace()
+
+
+@pytest.fixture
+def spheroid(spheroid_grasp):
+    return spheroid_grasp[0], spheroid_grasp[1].replace()
+
+
+@pytest.fixture(params=["sphere", "spheroid"])
+def case(request, sphere, spheroid):
+    """(grasp, state) with an empty cache: constraints cache by ``id``, which is reused."""
+    grasp, state = sphere if request.param == "sphere" else spheroid
+    return grasp, state.replace()
+
+
+def central_difference(grasp, state, function):
+    """d function / d q~ (k, n) by central differences, ``q_a`` moved with ``integrate``."""
+    columns = []
+    for j in range(grasp.n):
+        step = np.zeros(grasp.n)
+        step[j] = STEP
+        plus = np.atleast_1d(function(grasp.integrate(state, step)))
+        minus = np.atleast_1d(function(grasp.integrate(state, -step)))
+        columns.append((plus - minus) / (2.0 * STEP))
+    return np.stack(columns, axis=-1)
+
+
+def assert_gradients(grasp, state, items, distances_at, tolerance=1e-6):
+    """Each item's ``gradient`` against central differences of its distance (by label)."""
+    labels = [item.label if hasattr(item, "label") else item.link for item in items]
+    fd = central_difference(grasp, state, lambda s: np.array(distances_at(s, labels)))
+    for row, item in zip(fd, items):
+        error = np.abs(item.gradient - row).max()
+        assert error <= tolerance * max(1.0, float(np.abs(row).max())), labels
+        assert np.all(item.gradient[grasp.robot.nv :] == 0.0)
+    return fd
+
+
+# ---------------------------------------------------------------------- fingertips
+
+
+def test_fingertip_pairs_all_or_those_that_can_meet(alex):
+    everything = FingerDistance(safety_distance=0.01, influence_margin=0.004)
+    meeting = FingerDistance(pairs="can_meet", safety_distance=0.01, influence_margin=0.004)
+    everything._plan(alex)
+    meeting._plan(alex)
+    assert len(everything._tip_pairs) == 45
+    assert len(meeting._tip_pairs) == 33  # 25 across the hands + 8 thumb-finger
+    dropped = set(everything._tip_pairs) - set(meeting._tip_pairs)
+    assert dropped == SAME_HAND_FINGER_PAIRS
+    # beyond 14.7 mm (the bound of neighbouring fingers' pads) those pairs come back
+    assert len(tip_pairs_that_can_meet(alex, 0.016)) == 39
+    assert len(tip_pairs_that_can_meet(alex, 0.05)) == 45
+    with pytest.raises(InvalidInput, match="can_meet"):
+        FingerDistance(pairs="close")
+    with pytest.raises(UnknownFrame, match="tip_1"):
+        tip_pairs_that_can_meet(alex, 0.01, tips=["tip_1"])
+
+
+def test_neighbouring_finger_pads_stay_apart(alex):
+    """The bound behind the dropped pairs: random finger joints never bring them closer."""
+    rng = np.random.default_rng(11)
+    q = alex.default_posture()
+    closest = np.inf
+    for _ in range(300):
+        for s in SIDES:
+            for f in FINGERS:
+                i = alex.joint_q_index(f"{s}_{f}_q1")
+                q[i] = rng.uniform(alex.lower_limits[i], alex.upper_limits[i])
+        alex.update(q)
+        for a, b in SAME_HAND_FINGER_PAIRS:
+            closest = min(closest, np.linalg.norm(alex.frame_position(a) - alex.frame_position(b)))
+    assert 0.0147 <= closest < 0.018  # ALEX.md-style: 15.6 mm at the closest
+
+
+def test_dropping_the_pairs_that_cannot_meet_changes_no_row_and_no_cost(alex, case):
+    grasp, state = case
+    kwargs = {"safety_distance": 0.01, "influence_margin": 0.004, "k": 1e-3}
+    all_pairs = FingerDistance(**kwargs)
+    can_meet = FingerDistance(pairs="can_meet", **kwargs)
+    every = all_pairs.compute_rows(grasp, state, 0.01)
+    some = can_meet.compute_rows(grasp, state, 0.01)
+    assert len(all_pairs.distances(grasp, state)) == 45
+    assert len(can_meet.distances(grasp, state)) == 33
+    np.testing.assert_array_equal(every.A, some.A)
+    np.testing.assert_array_equal(every.lower, some.lower)
+    assert all_pairs.cost(grasp, state) == can_meet.cost(grasp, state)
+
+
+def test_fingertip_distance_gradients_match_central_differences(case):
+    grasp, state = case
+    constraint = FingerDistance(safety_distance=0.06, influence_margin=0.02, k=1e-3)
+
+    def distances_at(s, labels):
+        by_label = {p.label: p.distance for p in constraint._distances(grasp, s)}
+        return [by_label[label] for label in labels]
+
+    pairs = constraint.distances(grasp, state)
+    assert len(pairs) == 45
+    assert_gradients(grasp, state, pairs, distances_at)
+    # the cost and its gradient (pairs within d_s: thumb-finger pairs of a hand)
+    assert constraint.cost(grasp, state) > 0.0
+    fd = central_difference(grasp, state, lambda s: constraint.cost(grasp, s))[0]
+    gradient = constraint.cost_gradient(grasp, state)
+    assert np.abs(gradient - fd).max() <= 1e-5 * max(1.0, float(np.abs(fd).max()))
+
+
+# ---------------------------------------------------------------- links to the object
+
+
+def test_object_clearance_checks_the_proximal_links_by_default(alex, case):
+    grasp, state = case
+    constraint = ObjectClearance(min_distance=0.002, influence=0.02)
+    names = [g.name for g in constraint.geometries(alex)]
+    # the distal links carry the pads (the anchor frames have no geometry): excluded
+    assert names == [
+        f"{s}_{f}_L1_0" for s in SIDES for f in ("index", "middle", "pinky", "ring", "thumb")
+    ]
+    clearances = constraint.clearances(grasp, state)
+    assert min(c.distance for c in clearances) > 0.002  # both grasps clear them (capsules)
+
+
+def test_object_clearance_gradients_match_central_differences(alex, case):
+    """Proximal links and the non-contact distal links (on coupled q2 joints).
+
+    Against the spheroid's ellipsoid coal's GJK limits the witness normal's accuracy (1 %
+    at its default tolerance, 1e-4 at 1e-10: ObjectClearance's docstring); against the
+    sphere the gradient is exact to the differences' round-off.
+    """
+    grasp, state = case
+    curved = grasp.contacts[0].surface.__class__.__name__ == "Spheroid"
+    links = [f"{s}_{f}_L1" for s in SIDES for f in (*FINGERS, "thumb")]
+    links += [f"{s}_{f}_L2" for s in SIDES for f in ("ring", "pinky")]
+    constraint = ObjectClearance(
+        min_distance=0.0, influence=0.05, links=links, k=1e-4, gjk_tolerance=1e-10
+    )
+
+    def distances_at(s, labels):
+        by_link = {c.link: c.distance for c in constraint._clearances(grasp, s)}
+        return [by_link[label] for label in labels]
+
+    clearances = constraint.clearances(grasp, state)
+    assert len(clearances) == 14
+    assert_gradients(grasp, state, clearances, distances_at, 2e-4 if curved else 1e-6)
+    rows = constraint.compute_rows(grasp, state, 0.01)
+    close = [c for c in clearances if c.distance < constraint.safety_distance]
+    assert rows.A.shape == (len(close), grasp.n) and len(close) > 0
+    fd = central_difference(grasp, state, lambda s: constraint.cost(grasp, s))[0]
+    gradient = constraint.cost_gradient(grasp, state)
+    assert np.abs(gradient).max() > 0.0
+    tolerance = 2e-4 if curved else 1e-5
+    assert np.abs(gradient - fd).max() <= tolerance * max(1.0, float(np.abs(fd).max()))
+
+
+# ---------------------------------------------------------------------- hand to hand
+
+
+def test_the_hands_are_their_palm_body_and_fingers(alex):
+    left = [g.name for g in hand_geometries(alex, "Left_thumb_base")]
+    assert left[:3] == ["LeftGripperYawLink_0", "LeftPsyonicAbilityBaseLink_0", "Left_thumb_base_0"]
+    assert len(left) == 13 and all(n.startswith("Left") for n in left)
+    assert len(HandClearance().pair_geometries(alex)) == 13 * 13
+    with pytest.raises(UnknownFrame, match="Left_index_L2"):
+        hand_geometries(alex, "Left_index_L2")
+
+
+def test_hand_clearance_at_the_hand_over(alex, spheroid):
+    """B: the closest pair, and the simplified shapes against the meshes."""
+    grasp, state = spheroid
+    constraint = HandClearance(min_distance=0.003, influence=0.03)
+    closest = constraint.smallest(grasp, state)
+    assert closest is not None and closest.label == "Left_ring_L2_0/Right_thumb_L2_0"
+    assert 0.004 < closest.distance < 0.008  # hulls gave 8.0 mm; capsules are larger
+    # d_shapes <= d_meshes <= d_shapes + h_1 + h_2 (tests/model/test_collision_shapes.py)
+    alex.update(state.q)
+    fits = alex.collision_fits
+    poses = {}
+    for name in ("Left_ring_L2_0", "Right_thumb_L2_0"):
+        g = next(g for g in alex.collision_model.geometryObjects if g.name == name)
+        mesh_placement = alex.data.oMi[g.parentJoint] * g.placement * fits[name].placement.inverse()
+        poses[name] = coal.Transform3s(mesh_placement.rotation, mesh_placement.translation)
+    request, result = coal.DistanceRequest(), coal.DistanceResult()
+    d_mesh = coal.distance(
+        fits["Left_ring_L2_0"].mesh,
+        poses["Left_ring_L2_0"],
+        fits["Right_thumb_L2_0"].mesh,
+        poses["Right_thumb_L2_0"],
+        request,
+        result,
+    )
+    assert closest.distance <= d_mesh <= closest.distance + 0.0049 + 0.0080
+    # the rows: one per pair within d_s, the damper's lower bound
+    rows = constraint.compute_rows(grasp, state, 0.01)
+    close = [p for p in constraint.distances(grasp, state) if p.distance < 0.033]
+    assert rows.A.shape == (len(close), grasp.n) and len(close) >= 5
+    expected = [-0.2 * (p.distance - 0.003) / 0.01 for p in close]
+    np.testing.assert_allclose(rows.lower, expected, rtol=0, atol=1e-15)
+
+
+def test_hand_clearance_screening_misses_no_close_pair(alex, spheroid):
+    grasp, state = spheroid
+    constraint = HandClearance(min_distance=0.003, influence=0.03)
+    screened = {p.label: p.distance for p in constraint.distances(grasp, state)}
+    alex.update(state.q)
+    request, result = coal.DistanceRequest(), coal.DistanceResult()
+    request.enable_signed_distance = True
+    within = 0
+    for g1, g2 in constraint.pair_geometries(alex):
+        result.clear()
+        d = coal.distance(
+            g1.shape,
+            geometry_transform(alex, g1)[0],
+            g2.shape,
+            geometry_transform(alex, g2)[0],
+            request,
+            result,
+        )
+        if d <= constraint.safety_distance:
+            within += 1
+            assert screened[f"{g1.name}/{g2.name}"] == pytest.approx(d, abs=1e-12)
+    assert within >= 5 and len(screened) < 169  # the screen skipped the far pairs
+
+
+def test_hand_clearance_gradients_match_central_differences(spheroid):
+    """Every queried pair: capsules on coupled L2 joints, thumbs, palm hulls."""
+    grasp, state = spheroid
+    constraint = HandClearance(min_distance=0.003, influence=0.03, k=1e-4)
+
+    def distances_at(s, labels):
+        by_label = {p.label: p.distance for p in constraint._distances(grasp, s)}
+        return [by_label[label] for label in labels]
+
+    pairs = constraint.distances(grasp, state)
+    assert any("thumb_base" in p.label for p in pairs)
+    assert any("_ring_L2" in p.label for p in pairs)  # on the coupled Left_ring_q2
+    assert_gradients(grasp, state, pairs, distances_at)
+    # the batched row gradients are the lazy ones
+    rows = constraint.compute_rows(grasp, state, 0.01)
+    fresh = HandClearance(min_distance=0.003, influence=0.03, k=1e-4)
+    close = [p for p in fresh._distances(grasp, state) if p.distance < 0.033]
+    np.testing.assert_allclose(rows.A, [p.gradient for p in close], rtol=0, atol=1e-14)
+    fd = central_difference(grasp, state, lambda s: constraint.cost(grasp, s))[0]
+    gradient = constraint.cost_gradient(grasp, state)
+    assert np.abs(gradient).max() > 0.0
+    assert np.abs(gradient - fd).max() <= 1e-5 * max(1.0, float(np.abs(fd).max()))
+
+
+def test_hands_far_apart_give_no_row_and_no_cost(sphere):
+    grasp, state = sphere  # ALEX.md: 119 mm between the hands
+    constraint = HandClearance()
+    assert constraint.distances(grasp, state) == ()
+    assert constraint.compute_rows(grasp, state, 0.01).A.shape == (0, grasp.n)
+    assert constraint.cost(grasp, state) == 0.0
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        ({"groups": (["Left_index_L1"], ["Left_index_L1"])}, InvalidInput, "in both groups"),
+        ({"groups": (["Left_index_L1"], ["nope"])}, UnknownFrame, "nope"),
+        ({"gain": 1.5}, InvalidInput, "gain"),
+        ({"min_distance": 0.0, "influence": 0.001, "cost_floor": 0.01}, InvalidInput, "cost_floor"),
+    ],
+)
+def test_hand_clearance_refuses_bad_arguments(alex, kwargs, error, match):
+    with pytest.raises(error, match=match):
+        HandClearance(**kwargs).pair_geometries(alex)
+
+
+def test_hand_clearance_needs_two_palms_or_groups(planar_robot):
+    one_palm = Robot(
+        planar_robot.model, planar_robot.fingertips, ("palm_A",), planar_robot.collision_model
+    )
+    with pytest.raises(InvalidInput, match="pass groups="):
+        HandClearance().pair_geometries(one_palm)
+    groups = (["A_finger1_link_2"], ["B_finger1_link_2", "B_finger2_link_2"])
+    assert len(HandClearance(groups=groups).pair_geometries(one_palm)) == 2
+
+
+# ------------------------------------------------------------------------ in a stack
+
+
+def test_hand_clearance_rows_stop_the_hands_at_d_min(alex, spheroid_grasp):
+    """A fingertip task drives the left ring pad onto the right thumb pad (placement B).
+
+    Without the constraint the capsules of ``Left_ring_L2`` and ``Right_thumb_L2`` go
+    through each other; with it their distance decreases to ``d_min`` and stops there (the
+    damper lets the gap close by ``gain`` of what is left per tick).
+    """
+    q = spheroid_grasp[1].q
+    target = alex.frame_position("Right_thumb_anchor", q)
+    smallest = {}
+    for with_rows in (True, False):
+        hands = HandClearance(min_distance=0.004, influence=0.01)
+        stack = TaskStack(
+            [FingertipPositionTask("Left_ring_anchor", target, 5.0), PostureTask(q, gain=1.0)],
+            [JointLimits(alex), *([hands] if with_rows else [])],
+            dt=0.01,
+        )
+        controller = Controller(Grasp(alex, []), stack, dt=0.01)
+        controller.reset(q)
+        distances = []
+        for _ in range(25):
+            assert controller.step().diagnostics.status.startswith("solved")
+            pair = hands.smallest(controller.grasp, controller.state.replace())
+            assert pair is not None and pair.label == "Left_ring_L2_0/Right_thumb_L2_0"
+            distances.append(pair.distance)
+        smallest[with_rows] = distances
+    assert min(smallest[True]) >= 0.004 - 1e-9
+    assert smallest[True][-1] == pytest.approx(0.004, abs=5e-5)
+    assert min(smallest[False]) < 0.0  # through each other
+
+
+def test_all_distance_constraints_in_one_stack_at_the_hand_over(alex, spheroid):
+    """Object task + posture under joint limits and the three distance constraints."""
+    grasp, state = spheroid
+    hands = HandClearance(min_distance=0.004, influence=0.01)
+    tips = FingerDistance(pairs="can_meet", safety_distance=0.01, influence_margin=0.004)
+    links = ObjectClearance(min_distance=0.001, influence=0.005)
+    stack = TaskStack(
+        [ObjectPoseTask(gain=10.0), PostureTask(state.q, gain=1.0)],
+        [JointLimits(alex), tips, links, hands],
+        dt=0.01,
+    )
+    _, hard = stack.build_levels(grasp, state)
+    assert hard[0].A.shape[1] == grasp.n
+    controller = Controller(grasp, stack, dt=0.01)
+    controller.reset(state.q, state.object_rotation, state.object_position, eta=state.eta)
+    for _ in range(5):
+        assert controller.step().diagnostics.status.startswith("solved")
+        now = controller.state.replace()
+        pair = hands.smallest(controller.grasp, now)
+        assert pair is None or pair.distance >= 0.004 - 1e-9
+        assert min(p.distance for p in tips.distances(controller.grasp, now)) > 0.01
+        assert min(c.distance for c in links.clearances(controller.grasp, now)) > 0.001

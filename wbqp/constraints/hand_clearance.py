@@ -1,0 +1,280 @@
+"""Hand-to-hand clearance: every geometry of one hand against every geometry of the other."""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable, Sequence
+from functools import partial
+
+import numpy as np
+
+from .._validate import FloatArray, as_scalar
+from ..errors import InvalidInput, UnknownFrame
+from ..model.grasp import Grasp
+from ..model.robot import Robot
+from ..model.state import SystemState
+from ..tasks.base import TaskRows
+from ._common import (
+    DistanceQuery,
+    LinkGeometry,
+    check_dt,
+    check_gain,
+    directional_point_gradients,
+    geometry_transform,
+    instance_key,
+    inverse_distance_cost,
+    link_pair_gradient,
+    memo_key,
+    robot_geometries,
+    select_geometries,
+)
+from .base import Constraint
+from .finger_distance import PairDistance
+
+
+def hand_geometries(robot: Robot, palm: str) -> tuple[LinkGeometry, ...]:
+    """The geometries of a hand: those on the palm's joint and on every joint after it.
+
+    That is the palm body (on Alex the gripper-yaw link, the wrist flange and the palm
+    ``*_thumb_base``) and every finger link, pads included.
+
+    Raises:
+        UnknownFrame: if ``palm`` is not one of the robot's palms.
+        InvalidInput: if the robot has no collision model.
+    """
+    if palm not in robot.palms:
+        raise UnknownFrame(palm, robot.palms)
+    joint = int(robot.model.frames[robot.frame_id(palm)].parentJoint)
+    supports = robot.model.supports
+    return tuple(
+        g
+        for g in robot_geometries(robot)
+        if g.joint > 0 and joint in [int(j) for j in supports[g.joint]]
+    )
+
+
+class HandClearance(Constraint):
+    """Keep two groups of geometries (by default the two hands) at least ``d_min`` apart.
+
+    For every pair ``(g1, g2)``, ``g1`` of the first group and ``g2`` of the second,
+    ``d`` is coal's signed distance between their collision shapes (negative when they
+    overlap), ``w1``, ``w2`` its witness points and ``n`` the unit normal from ``g1`` to
+    ``g2``; ``dd/dq = n^T (J_p(w2) - J_p(w1))`` (exact where the witnesses are unique, as on
+    capsules; the profile's ``[collision]`` shapes make the queries fast: see
+    :mod:`wbqp.model.collision`). ``eta`` columns are zero.
+
+    Hard rows, one per pair with ``d < d_min + influence``:
+    ``n^T (J_p(w2) - J_p(w1)) qdot >= -gain (d - d_min) / dt``.
+
+    Cost (the form of eqs. 28-29 with ``d_s = d_min + influence``): ``c = k (d_s - d)/d^2``
+    for ``d <= d_s``, else 0, summed over pairs; below ``cost_floor`` continued along its
+    tangent (finite, C1).
+
+    Pairs whose bounding spheres (of each shape's local AABB) are farther apart than
+    ``d_s`` are not queried: their distance exceeds ``d_s``, so they have neither a row nor
+    a cost (the screening changes no result).
+
+    Args:
+        min_distance: ``d_min`` (m), >= 0.
+        influence: Distance beyond ``d_min`` where rows and cost start (m), > 0.
+        gain: Damper gain in (0, 1].
+        groups: Two sequences of geometry-object or link names; default: the geometries of
+            the robot's two palms' hands (:func:`hand_geometries`).
+        weight: ``gamma_c`` in ``C_Sigma`` (eq. 15).
+        k: Cost gain (m).
+        name: Name in the stack.
+        cost_floor: Distance below which the cost is linearly extended (m), > 0.
+
+    Raises:
+        InvalidInput: on a negative distance, a non-positive influence, a gain outside
+            (0, 1], or (at first use) a robot without two palms when ``groups`` is None.
+        UnknownFrame: (at first use) on a name that is not in the collision model.
+    """
+
+    def __init__(
+        self,
+        min_distance: float = 0.005,
+        influence: float = 0.01,
+        gain: float = 0.2,
+        groups: tuple[Sequence[str], Sequence[str]] | None = None,
+        weight: float = 1.0,
+        k: float = 1e-3,
+        name: str = "hand_clearance",
+        cost_floor: float = 1e-4,
+    ):
+        super().__init__(name, weight)
+        self.min_distance = as_scalar(f"{name}.min_distance", min_distance, nonnegative=True)
+        self.influence = as_scalar(f"{name}.influence", influence, positive=True)
+        self.gain = check_gain(f"{name}.gain", gain)
+        self.k = as_scalar(f"{name}.k", k, nonnegative=True)
+        self.cost_floor = as_scalar(f"{name}.cost_floor", cost_floor, positive=True)
+        if self.cost_floor >= self.min_distance + self.influence:
+            raise InvalidInput(
+                f"{name}.cost_floor must be below min_distance + influence, got {self.cost_floor}"
+            )
+        if groups is not None and len(groups) != 2:
+            raise InvalidInput(f"{name}.groups must be two sequences of names, got {groups!r}")
+        self.groups = (
+            None if groups is None else (tuple(map(str, groups[0])), tuple(map(str, groups[1])))
+        )
+        self._query = DistanceQuery()
+        self._serial = instance_key()
+        self._plan_for: int | None = None
+        self._pairs: tuple[tuple[LinkGeometry, LinkGeometry], ...] = ()
+        self._geometries: tuple[LinkGeometry, ...] = ()
+        self._bounds: FloatArray = np.zeros((0, 4))  # per geometry: local centre, radius
+        self._pair_index: tuple[np.ndarray, np.ndarray] = (np.zeros(0, int), np.zeros(0, int))
+
+    @property
+    def safety_distance(self) -> float:
+        """``d_s = min_distance + influence`` (m) of the cost."""
+        return self.min_distance + self.influence
+
+    # -------------------------------------------------------------------------------- plan
+
+    def pair_geometries(self, robot: Robot) -> tuple[tuple[LinkGeometry, LinkGeometry], ...]:
+        """Every ``(g1, g2)`` pair checked (resolved once per robot)."""
+        self._plan(robot)
+        return self._pairs
+
+    def _plan(self, robot: Robot) -> None:
+        if self._plan_for == id(robot):
+            return
+        if self.groups is None:
+            if len(robot.palms) != 2:
+                raise InvalidInput(
+                    f"{self.name}: the default groups are the hands of two palms; robot "
+                    f"{robot.name!r} has {len(robot.palms)} ({', '.join(robot.palms)}): "
+                    f"pass groups="
+                )
+            first, second = (hand_geometries(robot, palm) for palm in robot.palms)
+        else:
+            first, second = (tuple(select_geometries(robot, list(g))) for g in self.groups)
+        shared = {g.name for g in first} & {g.name for g in second}
+        if shared:
+            raise InvalidInput(f"{self.name}: geometries in both groups: {sorted(shared)}")
+        geometries = (*first, *second)
+        bounds = np.zeros((len(geometries), 4))
+        for row, g in enumerate(geometries):
+            g.shape.computeLocalAABB()
+            bounds[row, :3] = np.asarray(g.shape.aabb_center, dtype=float)
+            bounds[row, 3] = float(g.shape.aabb_radius)
+        pairs = list(itertools.product(range(len(first)), range(len(first), len(geometries))))
+        self._geometries = geometries
+        self._bounds = bounds
+        self._pairs = tuple((geometries[a], geometries[b]) for a, b in pairs)
+        self._pair_index = (
+            np.array([a for a, _ in pairs], dtype=np.intp),
+            np.array([b for _, b in pairs], dtype=np.intp),
+        )
+        self._plan_for = id(robot)
+
+    # ---------------------------------------------------------------------------- distances
+
+    def distances(self, grasp: Grasp, state: SystemState) -> tuple[PairDistance, ...]:
+        """The pairs within ``d_s`` of each other by their bounding spheres (cached in state).
+
+        Each has its signed distance, normal and (lazy) gradient over ``q~``; the pairs not
+        listed are farther apart than ``d_s``.
+        """
+        return state.memo(
+            memo_key(self, self._serial),
+            grasp,
+            lambda: self._distances(grasp, state),
+            object_free=True,
+        )
+
+    def _distances(self, grasp: Grasp, state: SystemState) -> tuple[PairDistance, ...]:
+        robot = grasp.robot
+        self._plan(robot)
+        robot.update(state.q)
+        transforms = [geometry_transform(robot, g) for g in self._geometries]
+        centres = np.array(
+            [pl.rotation @ b[:3] + pl.translation for (_, pl), b in zip(transforms, self._bounds)]
+        ).reshape(-1, 3)
+        a_index, b_index = self._pair_index
+        gaps = np.linalg.norm(centres[a_index] - centres[b_index], axis=1)
+        near = gaps - self._bounds[a_index, 3] - self._bounds[b_index, 3] <= self.safety_distance
+        out = []
+        q, n_ext = state.q, grasp.n
+        for pair in np.flatnonzero(near).tolist():
+            a, b = int(a_index[pair]), int(b_index[pair])
+            g1, g2 = self._geometries[a], self._geometries[b]
+            d, w1, w2, n = self._query(g1.shape, transforms[a][0], g2.shape, transforms[b][0])
+            out.append(
+                _HandPair(
+                    f"{g1.name}/{g2.name}",
+                    d,
+                    self.safety_distance,
+                    n,
+                    partial(link_pair_gradient, robot, q, n_ext, g1, w1, g2, w2, n),
+                    (g1.joint, g2.joint, w1, w2),
+                )
+            )
+        # gradients stay lazy (a cost-only state never needs them)
+        return tuple(out)
+
+    # ----------------------------------------------------------------------------- contract
+
+    def compute_rows(self, grasp: Grasp, state: SystemState, dt: float) -> TaskRows:
+        """``n^T (J_p(w2) - J_p(w1)) q~dot >= -gain (d - d_min)/dt`` for pairs within ``d_s``."""
+        dt = check_dt(dt)
+        close = [p for p in self.distances(grasp, state) if p.distance < self.safety_distance]
+        pending = [p for p in close if isinstance(p, _HandPair) and p._gradient is None]
+        if pending:  # every close pair's gradient in two products (the same values)
+            robot = grasp.robot
+            robot.update(state.q)
+            normals = [p.normal for p in pending]
+            second = directional_point_gradients(
+                robot, [p.witnesses[1] for p in pending], [p.witnesses[3] for p in pending], normals
+            )
+            first = directional_point_gradients(
+                robot, [p.witnesses[0] for p in pending], [p.witnesses[2] for p in pending], normals
+            )
+            for p, row in zip(pending, second - first):
+                gradient = np.zeros(grasp.n)
+                gradient[: robot.nv] = row
+                p._gradient = gradient
+        A = np.array([p.gradient for p in close]).reshape(len(close), grasp.n)
+        lower = np.array([-self.gain * (p.distance - self.min_distance) / dt for p in close])
+        return TaskRows(A, lower.reshape(len(close)), np.full(len(close), np.inf))
+
+    def cost(self, grasp: Grasp, state: SystemState) -> float:
+        """``sum k (d_s - d)/d^2`` over pairs with ``d <= d_s`` (eqs. 28-29 form)."""
+        d = np.array([p.distance for p in self.distances(grasp, state)])
+        value, _ = inverse_distance_cost(d, self.safety_distance, self.k, self.cost_floor)
+        return float(value.sum())
+
+    def cost_gradient(self, grasp: Grasp, state: SystemState) -> FloatArray:
+        """Gradient (n,), exact for the witness-point model: ``sum c'(d) dd/dq~``."""
+        pairs = self.distances(grasp, state)
+        d = np.array([p.distance for p in pairs])
+        _, slope = inverse_distance_cost(d, self.safety_distance, self.k, self.cost_floor)
+        gradient = np.zeros(grasp.n)
+        for s, p in zip(slope, pairs):
+            if s != 0.0:
+                gradient += float(s) * p.gradient
+        return gradient
+
+    def smallest(self, grasp: Grasp, state: SystemState) -> PairDistance | None:
+        """The closest queried pair (None when every pair is farther than ``d_s``)."""
+        pairs = self.distances(grasp, state)
+        return min(pairs, key=lambda p: p.distance) if pairs else None
+
+
+class _HandPair(PairDistance):
+    """A :class:`PairDistance` that keeps its witnesses for the batched gradients."""
+
+    __slots__ = ("witnesses",)
+
+    def __init__(
+        self,
+        label: str,
+        distance: float,
+        safety: float,
+        normal: FloatArray,
+        make_gradient: Callable[[bool], FloatArray],
+        witnesses: tuple[int, int, FloatArray, FloatArray],
+    ):
+        super().__init__(label, distance, safety, normal, make_gradient)
+        self.witnesses = witnesses  # (joint 1, joint 2, w1, w2)
