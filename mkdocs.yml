@@ -28,6 +28,7 @@ nav:
       - Run records: record.md
   - Command line: cli.md
   - Viewing a run: viewer.md
+  - Faults and stress campaigns: faults.md
   - Benchmark method: benchmarks.md
   - API reference:
       - wbqp: api/index.md

@@ -161,3 +161,10 @@ def test_replay_speed_is_checked_before_anything_is_served(tmp_path, capsys, spe
     assert main(["replay", str(tmp_path / "none.npz"), "--speed", speed]) == 2
     err = capsys.readouterr().err
     assert err.startswith("wbqp: error: InvalidInput: --speed must be") and fragment in err
+
+
+def test_a_file_name_longer_than_the_file_system_allows_is_refused(tmp_path, capsys, no_run):
+    long = tmp_path / ("a" * 300)
+    assert main(["run", "object_exchange", "--out", str(long), "--quiet"]) == 2
+    assert "more than the 255 a file name may have" in capsys.readouterr().err
+    assert main(["run", "object_exchange", "--plots", str(long), "--quiet"]) == 2

@@ -24,7 +24,7 @@ def test_quiet_bullet_run_prints_only_the_summary() -> None:
     lines = done.stdout.splitlines()
     assert lines[0] == "object_exchange: hqp (proxqp) on bullet"
     assert lines[1] == "-" * len(lines[0])
-    assert len(lines) == 16 and lines[-1].startswith("wall time per simulated s")
+    assert len(lines) == 17 and lines[-1].startswith("ticks held / retried")
     rows = {line[:44].strip(): line[44:].strip() for line in lines[2:]}
     assert rows["object motion (max)"].endswith(" rad")  # PyBullet measures them: no n/a
     assert rows["normal-force error RMS (worst tip)"].endswith(" N")

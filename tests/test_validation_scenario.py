@@ -23,7 +23,8 @@ def variant(tmp_path, old: str, new: str, name: str = "bad.toml"):
     """
     text = BUNDLED["object_exchange"].read_text(encoding="utf-8")
     starts = [m.start() for m in re.finditer(rf"^{re.escape(old)}", text, re.M)]
-    assert len(starts) == 1, old
+    # "seed = 0" is in [bullet] and, later, in [faults]: the first one is meant
+    assert len(starts) == 1 or old == "seed = 0", old
     start = starts[0]
     end = text.index("\n", start)
     line = text[start:end]

@@ -33,6 +33,7 @@ def output_file(name: str, path: str | Path, suffix: str) -> Path:
     target = Path(path)
     if str(path) == "" or target.name == "":
         raise InvalidInput(f"{name}: {str(path)!r} is not a file name")
+    _check_name_length(name, target.with_name(target.name + suffix))
     if target.is_dir() or str(path).endswith(("/", os.sep)):
         raise InvalidInput(
             f"{name} {str(path)!r} is a folder; give a file name such as "
@@ -46,6 +47,20 @@ def output_file(name: str, path: str | Path, suffix: str) -> Path:
     return target
 
 
+NAME_MAX = 255
+"""The longest file name (bytes) of the usual file systems (ext4, APFS, NTFS)."""
+
+
+def _check_name_length(name: str, target: Path) -> None:
+    """Refuse a file name longer than the file system allows (naming ``name``)."""
+    for part in target.parts:
+        if len(os.fsencode(part)) > NAME_MAX:
+            raise InvalidInput(
+                f"{name}: the name {part[:40]!r}... has {len(os.fsencode(part))} bytes, "
+                f"more than the {NAME_MAX} a file name may have"
+            )
+
+
 def output_dir(name: str, path: str | Path) -> Path:
     """The folder ``path``, checked to be (or to become) a writable folder.
 
@@ -56,6 +71,7 @@ def output_dir(name: str, path: str | Path) -> Path:
     target = Path(path)
     if str(path) == "":
         raise InvalidInput(f"{name}: '' is not a folder name")
+    _check_name_length(name, target)
     if target.exists() and not target.is_dir():
         raise InvalidInput(f"{name} {str(path)!r} is a file, not a folder")
     _check_creatable(name, target)

@@ -141,9 +141,8 @@ def _output_paths(args: argparse.Namespace) -> tuple[Path | None, Path | None]:
 
 def _prepare_run(args: argparse.Namespace) -> tuple[Any, Any, Any, Any]:
     """Scenario, controller, plant and object feedback of ``wbqp run``; arguments checked."""
-    from .control import Controller
     from .scenario import load_scenario
-    from .simulation import DURATION, MAX_TICKS, TICK_CAP, tick_count
+    from .simulation import DURATION, MAX_TICKS, TICK_CAP, prepare_run, tick_count
 
     if args.duration is not None:
         DURATION.check("--duration", args.duration)
@@ -158,17 +157,7 @@ def _prepare_run(args: argparse.Namespace) -> tuple[Any, Any, Any, Any]:
     duration = scenario.duration if args.duration is None else args.duration
     # refused now, not after the start-up
     tick_count(duration, scenario.dt, args.max_ticks, ("--duration", "--max-ticks"))
-    controller = Controller.from_scenario(scenario, solver=args.solver, backend=args.backend)
-    from .plants import make_plant
-
-    plant = make_plant(args.plant, scenario)
-    feedback = None
-    if args.plant != "kinematic":
-        # the controller's exact start (after its start-up contact solve), not start_q
-        plant.reset(controller.state.q)  # type: ignore[union-attr]
-        from .control.object_feedback import object_feedback_from_scenario
-
-        feedback = object_feedback_from_scenario(scenario, controller)
+    controller, plant, feedback = prepare_run(scenario, args.solver, args.backend, args.plant)
     return scenario, controller, plant, feedback
 
 
@@ -194,6 +183,7 @@ def _simulate(
             on_measurement=feedback,
             max_ticks=args.max_ticks,
             stop_on_signal=True,
+            on_controller_error="stop",
         )
     finally:
         if viewer is not None:
@@ -343,9 +333,87 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument(
         "--out", default="benchmarks/results", help="output directory (benchmarks/results)"
     )
+    bench.add_argument(
+        "--workers",
+        type=int,
+        default=None,
+        metavar="N",
+        help="local worker processes running the units (default 1: one at a time, timings "
+        "comparable; more run concurrently and the report says so; 0: in this process)",
+    )
+    bench.add_argument(
+        "--scheduler",
+        metavar="ADDR",
+        help="run the units on the Dask cluster at ADDR (tcp://host:8786; pip install "
+        "'wbqp[cluster]')",
+    )
     bench.add_argument("--quiet", action="store_true", help="no progress bar")
     bench.set_defaults(func=_bench)
+    _add_stress(sub)
     return parser
+
+
+def _add_stress(sub: Any) -> None:
+    """The ``wbqp stress`` subcommand."""
+    from .faults import KINDS
+    from .stress import PLANT_CHOICES
+
+    stress = sub.add_parser(
+        "stress", help="fault-injection campaigns of the bundled scenarios; write REPORT.md"
+    )
+    stress.add_argument(
+        "--scenario", dest="scenarios", action="append", metavar="NAME",
+        help="scenario (repeatable; default: every bundled scenario)",
+    )  # fmt: skip
+    stress.add_argument(
+        "--fault", dest="faults", action="append", choices=KINDS, metavar="KIND",
+        help=f"fault (repeatable; default: all of {', '.join(KINDS)})",
+    )  # fmt: skip
+    stress.add_argument(
+        "--ticks", type=int, default=20000,
+        help="run at least this many control ticks in all (whole runs; default 20000)",
+    )  # fmt: skip
+    stress.add_argument(
+        "--plant", choices=PLANT_CHOICES, default="both",
+        help="plant of the runs (default both; faults of the physics always run on bullet)",
+    )  # fmt: skip
+    stress.add_argument("--solver", choices=("hqp", "projection"), default="hqp")
+    stress.add_argument("--seed", type=int, default=0, help="campaign seed (default 0)")
+    stress.add_argument(
+        "--workers", type=int, default=None, metavar="N",
+        help="local worker processes (default: one per core; 0: in this process)",
+    )  # fmt: skip
+    stress.add_argument(
+        "--scheduler", metavar="ADDR",
+        help="run on the Dask cluster at ADDR (tcp://host:8786; pip install 'wbqp[cluster]')",
+    )  # fmt: skip
+    stress.add_argument(
+        "--out", default="benchmarks/results/stress",
+        help="report folder: REPORT.md, results.json, records/ of stopped runs",
+    )  # fmt: skip
+    stress.add_argument("--quiet", action="store_true", help="no progress bar")
+    stress.set_defaults(func=_stress)
+
+
+def _stress(args: argparse.Namespace) -> int:
+    """``wbqp stress``: run the campaign, write its report, print its table."""
+    from ._paths import output_dir
+    from .faults import KINDS
+    from .scenario import bundled_scenarios
+    from .stress import run_stress
+
+    out = output_dir("--out", args.out)
+    scenarios = args.scenarios or list(bundled_scenarios())
+    faults = args.faults or list(KINDS)
+    table, (report, results) = run_stress(
+        scenarios, faults, args.ticks, out, plant=args.plant, solver=args.solver,
+        seed=args.seed, workers=args.workers, scheduler=args.scheduler,
+        progress=not args.quiet and sys.stderr.isatty(),
+    )  # fmt: skip
+    print(report.read_text(encoding="utf-8"))
+    print(f"report written to {report} and {results}")
+    bad = sum(r["unhandled"] + r["nonfinite_commands"] for r in table)
+    return 1 if bad else 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -120,3 +120,7 @@ class SimulationDiverged(WbqpError):
 
 class ObjectLost(WbqpError):
     """The plant's object is farther from its desired pose than the grasp can explain."""
+
+
+class ClusterUnavailable(WbqpError, RuntimeError):
+    """A campaign's Dask cluster cannot be used: dask is not installed, or no scheduler answers."""

@@ -27,6 +27,7 @@ import numpy as np
 from ._toml import load_named_toml
 from ._validate import REQUIRED, Field, Relation
 from .errors import ScenarioError, UnknownScenario
+from .faults.plan import SCHEMA as FAULTS_SCHEMA
 
 DT_RANGE_S = (1e-5, 0.1)
 """Control periods a scenario may ask for (s): below 10 us a run takes ~10^5 ticks per
@@ -153,6 +154,13 @@ OPTIONAL_SCHEMA: dict[str, dict[str, Field]] = {
         "grasp_force_planner": Field("boolean", default=False),  # holding tips' forces planned
         "object_feedback": _nonnegative("1/s", default=5.0),  # stage 1 on the measured object
     },
+    # stage 1's response to a tick it cannot solve (wbqp.control.clik.Controller)
+    "controller": {
+        "on_failure": Field("choice", choices=("hold", "raise"), default="hold"),
+        "max_hold_time": _positive("s", default=0.1),  # held longer: the run stops cleanly
+    },
+    # injected faults (wbqp.faults; every fault off by default)
+    "faults": FAULTS_SCHEMA,
 }
 """Sections a scenario file may leave out (in whole or in part): ``{section: {key: Field}}``,
 every field with its default."""

@@ -9,7 +9,7 @@ import sys
 import time
 from collections.abc import Callable
 from importlib import metadata
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
@@ -17,6 +17,7 @@ from ._validate import Field
 from .constraints import JointLimits, ObjectClearance
 from .control.clik import Command, Controller
 from .errors import InvalidInput, WbqpError
+from .faults import FaultInjector, FaultPlan
 from .interrupts import StopSignals, signal_name
 from .model.rotations import matrix_from_quaternion, quaternion_from_matrix
 from .plants.kinematic import Measurement
@@ -46,6 +47,9 @@ DURATION = Field("number", exclusive_minimum=0.0, unit="s")
 
 TICK_CAP = Field("integer", minimum=1)
 """What ``max_ticks`` may be."""
+
+ERROR_POLICY = Field("choice", choices=("raise", "stop"))
+"""What ``on_controller_error`` may be."""
 
 
 def tick_count(
@@ -80,6 +84,37 @@ def tick_count(
     return max(1, math.ceil(exact - 1e-9))  # whole ticks, none cut short
 
 
+def prepare_run(
+    scenario: Any, solver: str = "hqp", backend: str = "proxqp", plant: str = "kinematic"
+) -> tuple[Controller, Any, Any]:
+    """The controller, plant and object feedback of a scenario run (what ``wbqp run`` builds).
+
+    The controller starts at the scenario's exact contact configuration; a plant other
+    than the ideal one is reset there, and gets the object-pose feedback of the scenario's
+    ``[bullet] object_feedback`` gain (None when 0, and on the ideal plant).
+
+    Args:
+        scenario: A loaded scenario, as the plant uses it (``scenario.for_plant(plant)``).
+        solver: ``"hqp"`` or ``"projection"``.
+        backend: QP backend of the hierarchy.
+        plant: ``"kinematic"`` or ``"bullet"``.
+
+    Returns:
+        ``(controller, plant, feedback)``; the caller closes the plant.
+    """
+    from .control.object_feedback import object_feedback_from_scenario
+    from .plants import make_plant
+
+    controller = Controller.from_scenario(scenario, solver=solver, backend=backend)
+    built = make_plant(plant, scenario)
+    feedback = None
+    if plant != "kinematic":
+        # the controller's exact start (after its start-up contact solve), not start_q
+        built.reset(controller.state.q)  # type: ignore[union-attr]
+        feedback = object_feedback_from_scenario(scenario, controller)
+    return controller, built, feedback
+
+
 def package_versions() -> dict[str, str]:
     """Versions of wbqp and the libraries a run depends on."""
     out = {}
@@ -103,6 +138,8 @@ def simulate(
     stop_when: Callable[[dict[str, Any]], bool] | None = None,
     max_ticks: int = MAX_TICKS,
     stop_on_signal: bool = False,
+    on_controller_error: str = "raise",
+    on_command: Callable[[Command], None] | None = None,
 ) -> Record:
     """Run the closed loop and record every tick.
 
@@ -117,7 +154,16 @@ def simulate(
     the failure (``time``: the end of the failed tick). The record keeps every tick before
     a plant failure; ``on_measurement`` runs after the tick's row is recorded, so a
     measurement it rejects is in the record (the row that shows, say, the lost object).
-    Errors of the controller itself still propagate.
+    Errors of the controller itself propagate, unless ``on_controller_error="stop"``: then
+    they end the run the same way (``meta["error"]``, ``time`` the end of the tick that
+    could not be computed, every earlier tick kept).
+
+    Faults: when the scenario's ``[faults]`` section switches any on, a
+    :class:`~wbqp.faults.FaultInjector` arms them before each tick, filters the
+    measurement (on a plant without its own sensor model) and watches the run;
+    ``meta["faults"]`` holds the plan, ``meta["fault_events"]`` every ``[time, fault,
+    what]`` and ``meta["fault_counts"]`` the counts (held ticks, dropped readings, forced
+    backend failures, saturated torque steps, lost contacts).
 
     ``stop_when`` is a stopping rule: it sees each tick's finished record row (after
     ``on_record`` and ``on_measurement``) and returning True ends the run after that tick,
@@ -155,6 +201,11 @@ def simulate(
             ``1e300`` s or a ``dt`` of ``1e-300`` s is refused instead of running forever).
         stop_on_signal: End the run cleanly on SIGINT and SIGTERM (see above); False:
             they act as usual (``KeyboardInterrupt``). Only from the main thread.
+        on_controller_error: ``"raise"`` a :class:`~wbqp.errors.WbqpError` of the
+            controller's step, or ``"stop"`` the run there and keep the record.
+        on_command: Callback with each tick's :class:`~wbqp.control.clik.Command` (its
+            ``diagnostics``: status, level violations, hard-row violation, solve time),
+            before the plant applies it.
 
     Raises:
         InvalidInput: for a ``duration`` that is not a finite number > 0, a ``max_ticks``
@@ -168,6 +219,7 @@ def simulate(
         if scenario is None:
             raise TypeError("simulate needs a duration when no scenario is given")
         duration = scenario.duration
+    ERROR_POLICY.check("on_controller_error", on_controller_error)
     ticks = tick_count(duration, controller.dt, max_ticks)
     tick = getattr(plant, "dt", controller.dt)
     if not math.isclose(tick, controller.dt, rel_tol=1e-9):
@@ -198,22 +250,24 @@ def simulate(
     solver_events: list[tuple[float, str]] = []
     sync = getattr(plant, "sync", None)
     signals = StopSignals() if stop_on_signal else None
+    injector = _fault_injector(scenario, controller, plant)
     started = time.perf_counter()
-    with signals if signals is not None else contextlib.nullcontext():
-        _loop(
-            record,
-            controller,
-            plant,
-            observer,
-            iterator,
-            on_tick,
-            on_record,
-            on_measurement,
-            stop_when,
-            sync,
-            solver_events,
-            signals,
-        )
+    try:
+        with signals if signals is not None else contextlib.nullcontext():
+            _loop(
+                record,
+                controller,
+                plant,
+                observer,
+                iterator,
+                _Hooks(on_tick, on_record, on_measurement, stop_when, sync, injector, on_command),
+                solver_events,
+                signals,
+                on_controller_error == "stop",
+            )
+    finally:
+        if injector is not None:
+            record.meta.update(injector.finish())
     if show:
         iterator.close()
     record.meta["solver_events"] = solver_events
@@ -223,21 +277,38 @@ def simulate(
     return record
 
 
+class _Hooks(NamedTuple):
+    """The callbacks :func:`simulate` runs around each tick."""
+
+    on_tick: Hook | None
+    on_record: Callable[[dict[str, Any]], None] | None
+    on_measurement: Callable[[Measurement, Controller], None] | None
+    stop_when: Callable[[dict[str, Any]], bool] | None
+    sync: Any
+    faults: FaultInjector | None
+    on_command: Callable[[Command], None] | None
+
+
+def _fault_injector(scenario: Any, controller: Controller, plant: Plant) -> FaultInjector | None:
+    """The injector of the scenario's ``[faults]``, or None when none is on."""
+    data = getattr(scenario, "data", None)
+    plan = FaultPlan.from_mapping(data.get("faults") if data is not None else None)
+    return FaultInjector(plan, controller, plant) if plan.enabled else None
+
+
 def _loop(
     record: Record,
     controller: Controller,
     plant: Plant,
     observer: Observer,
     iterator: Any,
-    on_tick: Hook | None,
-    on_record: Callable[[dict[str, Any]], None] | None,
-    on_measurement: Callable[[Measurement, Controller], None] | None,
-    stop_when: Callable[[dict[str, Any]], bool] | None,
-    sync: Any,
+    hooks: _Hooks,
     solver_events: list[tuple[float, str]],
     signals: StopSignals | None,
+    stop_on_controller_error: bool,
 ) -> None:
     """The ticks of :func:`simulate`, appended to ``record`` until done or stopped."""
+    faults = hooks.faults
     for _ in iterator:
         if signals is not None and signals.received is not None:
             _note_interrupt(record, controller, signals.received)
@@ -245,29 +316,43 @@ def _loop(
         t = controller.state.time
         if controller.phases is not None:
             controller.phases.update(t, controller)
-        if on_tick is not None:
-            on_tick(t, controller)
-        command = controller.step()
-        solver_events.extend((command.time, e) for e in command.diagnostics.events)
+        if hooks.on_tick is not None:
+            hooks.on_tick(t, controller)
+        if faults is not None:
+            faults.before_tick(t)
         try:
-            if sync is not None:
-                sync(controller)
+            command = controller.step()
+        except WbqpError as exc:
+            if not stop_on_controller_error:
+                raise
+            record.meta["error"] = _error(exc, t + controller.dt)
+            return
+        solver_events.extend((command.time, e) for e in command.diagnostics.events)
+        if hooks.on_command is not None:
+            hooks.on_command(command)
+        try:
+            if hooks.sync is not None:
+                hooks.sync(controller)
             plant.apply(command)
             measured = plant.measure()
         except WbqpError as exc:
             record.meta["error"] = _error(exc, command.time)
             return
+        if faults is not None:
+            measured = faults.measurement(measured)
         row = observer.row(command, measured)  # first: it fills the state's caches
         record.append(**row)
-        if on_record is not None:
-            on_record(row)
-        if on_measurement is not None:
+        if faults is not None:
+            faults.after_tick(command, measured)
+        if hooks.on_record is not None:
+            hooks.on_record(row)
+        if hooks.on_measurement is not None:
             try:
-                on_measurement(measured, controller)
+                hooks.on_measurement(measured, controller)
             except WbqpError as exc:  # the tick's row is kept: it shows what went wrong
                 record.meta["error"] = _error(exc, command.time)
                 return
-        if stop_when is not None and stop_when(row):
+        if hooks.stop_when is not None and hooks.stop_when(row):
             record.meta["stopped_at"] = command.time
             record.meta["duration"] = len(record) * controller.dt
             return

@@ -41,6 +41,10 @@ class RunSummary:
             forces are the desired ones, and when no tip had a demand).
         wall_per_simulated_s: Wall time of the whole run (control and plant) per
             simulated second (< 1: faster than real time; NaN if not recorded).
+        held_ticks: Ticks whose references stage 1 held still (a tick it could not solve).
+        retried_ticks: Ticks solved only after a cold retry of the hierarchy.
+        faults: The injected faults (``meta["faults"]["enabled"]``; empty: none).
+        fault_counts: What the faults did (``meta["fault_counts"]``).
     """
 
     eps_f: float
@@ -61,6 +65,10 @@ class RunSummary:
     object_motion_rad: float
     force_rms_n: float
     wall_per_simulated_s: float
+    held_ticks: int = 0
+    retried_ticks: int = 0
+    faults: tuple[str, ...] = ()
+    fault_counts: tuple[tuple[str, int], ...] = ()
 
 
 def summarize(record: Record) -> RunSummary:
@@ -94,6 +102,10 @@ def summarize(record: Record) -> RunSummary:
         force_rms_n=_force_rms(record) if measured else math.nan,
         wall_per_simulated_s=float(record.meta.get("wall_time", np.nan))
         / max(float(record["t"][-1]), 1e-12),
+        held_ticks=sum(1 for _, text in events if str(text).startswith("held")),
+        retried_ticks=sum(1 for _, text in events if str(text).startswith("retried cold")),
+        faults=tuple(record.meta.get("faults", {}).get("enabled", ())),
+        fault_counts=tuple(sorted(record.meta.get("fault_counts", {}).items())),
     )
 
 
@@ -161,7 +173,11 @@ def format_summary(summary: RunSummary, title: str) -> str:
         ),
         ("normal-force error RMS (worst tip)", _shown((s.force_rms_n, "N"))),
         ("wall time per simulated s", _shown((s.wall_per_simulated_s, "s"))),
+        ("ticks held / retried (stage 1)", f"{s.held_ticks} / {s.retried_ticks}"),
     ]
+    if s.faults:
+        counts = ", ".join(f"{name} {count}" for name, count in s.fault_counts)
+        rows.append(("faults injected", ", ".join(s.faults) + (f" ({counts})" if counts else "")))
     width = max(len(r[0]) for r in rows)
     lines = [title, "-" * len(title)]
     lines += [f"{name:<{width}}  {value}" for name, value in rows]

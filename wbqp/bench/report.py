@@ -103,6 +103,7 @@ def markdown(results: dict[str, Any]) -> str:
         f"{', '.join(str(x) for x in env['load_average_start'])} (shared machine: compare "
         "ratios within this run, not absolute times across runs).",
         f"- Versions: {versions}.",
+        *_campaign_lines(results),
         "",
     ]
     lines += _headline(results)
@@ -115,6 +116,26 @@ def markdown(results: dict[str, Any]) -> str:
     if results.get("ik_loop"):
         lines += _ik_loop_table(results["ik_loop"])
     return "\n".join(lines) + "\n"
+
+
+def _campaign_lines(results: dict[str, Any]) -> list[str]:
+    """Where the units ran (concurrently or not), and the units that failed."""
+    lines = []
+    campaign = results.get("campaign")
+    if campaign is not None:
+        if campaign["concurrent"]:
+            lines.append(
+                f"- Timings taken concurrently: units ran {campaign['description']}, "
+                "sharing the cores: absolute times are inflated; ratios within a set "
+                "(solvers interleaved problem by problem) stay comparable."
+            )
+        else:
+            lines.append(
+                f"- Timings: units (a test set, a closed-loop run) ran {campaign['description']}."
+            )
+    for key, error in results.get("failed", {}).items():
+        lines.append(f"- **Failed unit** `{key}`: {error}")
+    return lines
 
 
 def _headline(results: dict[str, Any]) -> list[str]:

@@ -1,6 +1,12 @@
 """The benchmark driver: test sets x solvers, closed-loop runs, report files.
 
-``wbqp bench`` calls :func:`cli_main`; scripts call :func:`run_benchmark`.
+``wbqp bench`` calls :func:`cli_main`; scripts call :func:`run_benchmark`. The independent
+units of a run (each random set, the real set, each closed-loop run, the ik set, each ik
+loop) are the jobs of one :func:`wbqp.campaign.run_campaign` (:func:`bench_job`); a set is
+one unit because its solvers are interleaved problem by problem (fair ratios, meaningful
+warm starts). By default one worker process runs them one after the other, so that the
+timings are taken as they were in one process; with more workers (or a Dask cluster) units
+run concurrently, and the report says so.
 """
 
 from __future__ import annotations
@@ -9,10 +15,11 @@ import argparse
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import asdict
+from dataclasses import asdict, fields
 from pathlib import Path
 from typing import Any
 
+from ..campaign import Job, run_campaign
 from .config import FULL, QUICK, SETS, BenchConfig
 from .metrics import Tally
 from .sets import TestSet, capture_real_set, random_set
@@ -105,6 +112,8 @@ def run_benchmark(
     sets: Sequence[str] = SETS,
     solvers: Sequence[str] | None = None,
     progress: bool | None = None,
+    workers: int | None = None,
+    scheduler: str | None = None,
 ) -> dict[str, Any]:
     """Run the benchmark and write ``REPORT.md`` and ``results.json`` into ``out_dir``.
 
@@ -114,22 +123,37 @@ def run_benchmark(
         sets: Test sets to run (:data:`~wbqp.bench.config.SETS`).
         solvers: Solver names (default: every installed one); the reference is always run
             on the random and real sets.
-        progress: Progress bars (default: when stderr is a terminal).
+        progress: Progress bars (default: when stderr is a terminal): per tick with one
+            worker, else one bar over the finished units.
+        workers: Local worker processes running the units (:func:`bench_job`); ``None``:
+            1 (one unit at a time: timings as comparable as in one process), ``0``: in this
+            process. More run units concurrently on shared cores (the report says so).
+        scheduler: A Dask scheduler's address: the cluster runs the units (``workers``
+            must then be ``None``).
 
     Returns:
-        The results (what ``results.json`` holds).
+        The results (what ``results.json`` holds); ``"failed"`` maps the key of each unit
+        that raised to its error.
 
     Raises:
-        ValueError: on an unknown set or solver name.
+        ValueError: on an unknown set or solver name, or a bad ``workers``.
+        wbqp.errors.ClusterUnavailable: when the scheduler cannot be used.
     """
-    from .closed_loop import run_closed_loop
     from .report import environment, write_report
 
     unknown = [s for s in sets if s not in SETS]
     if unknown:
         raise ValueError(f"unknown set(s) {unknown} (known: {', '.join(SETS)})")
+    if scheduler is not None and workers is not None:
+        raise ValueError(
+            f"workers={workers} and scheduler={scheduler!r} exclude each other: the "
+            "scheduler's cluster has its own workers"
+        )
+    if scheduler is None and workers is None:
+        workers = 1
     names = _selected(solvers)
     show = sys.stderr.isatty() if progress is None else progress
+    per_tick = show and scheduler is None and workers in (0, 1)
     started = time.perf_counter()
     results: dict[str, Any] = {
         "environment": environment(),
@@ -137,11 +161,98 @@ def run_benchmark(
         "sets": {},
         "closed_loop": {},
     }
+    jobs = bench_jobs(config, sets, names, per_tick)
+    rows = run_campaign(
+        bench_job,
+        jobs,
+        workers=workers,
+        scheduler=scheduler,
+        progress=show and not per_tick,
+        desc="bench units",
+    )
+    info = rows.info
+    results["campaign"] = {
+        "description": info.describe(),
+        "concurrent": info.concurrent,
+        "engine": info.engine,
+        "slots": info.slots,
+        "scheduler": info.scheduler,
+        "unit_seconds": dict(zip([j.key for j in jobs], info.job_seconds)),
+    }
+    if "ik" in sets:
+        results["ik_loop"] = {}
+    failed = {}
+    for job, row in zip(jobs, rows):
+        if "error" in row:
+            failed[job.key] = f"{row['error']['type']}: {row['error']['message']}"
+            continue
+        unit, name = job.params["unit"], job.params.get("solver")
+        if unit == "closed-loop":
+            results["closed_loop"][name] = row["result"]
+        elif unit == "ik-loop":
+            results["ik_loop"][name] = row["result"]
+        else:
+            results["sets"][row["set"]] = row["result"]
+    if "closed-loop" in sets:
+        duration_text = "scenario duration" if config.duration_s is None else config.duration_s
+        results["closed_loop_title"] = (
+            f"{config.scenario} on the ideal plant (KinematicPlant), {duration_text} s"
+            if config.duration_s is not None
+            else f"{config.scenario} on the ideal plant (KinematicPlant), whole scenario"
+        )
+    if failed:
+        results["failed"] = failed
+    results["wall_time_s"] = time.perf_counter() - started
+    write_report(results, out_dir)
+    return results
+
+
+def bench_jobs(
+    config: BenchConfig, sets: Sequence[str], names: Sequence[str], bars: bool = False
+) -> list[Job]:
+    """The independent units of a run, in report order (jobs of :func:`bench_job`).
+
+    Args:
+        config: Sizes.
+        sets: Test sets to run.
+        names: Solver names (the reference included).
+        bars: Per-tick progress bars inside the units (one worker on a terminal).
+    """
+    common = {"config": asdict(config), "solvers": list(names), "bars": bars}
+    jobs = []
     if "random" in sets:
         for n, steps, warmup in config.random_cases:
-            test_set = random_set(n, steps, warmup, config.seed)
-            results["sets"][test_set.key] = bench_set(test_set, names, config, show)
+            params = {**common, "unit": "random", "case": [n, steps, warmup]}
+            jobs.append(Job(f"random/n{n}", config.seed, params))
     if "real" in sets:
+        jobs.append(Job("real", config.seed, {**common, "unit": "real"}))
+    if "closed-loop" in sets:
+        for name in (n for n in config.closed_loop_solvers if n in names):
+            params = {**common, "unit": "closed-loop", "solver": name}
+            jobs.append(Job(f"closed-loop/{name}", config.seed, params))
+    if "ik" in sets:
+        jobs.append(Job("ik/set", config.seed, {**common, "unit": "ik"}))
+        for name in (n for n in config.ik_loop_solvers if n in names):
+            params = {**common, "unit": "ik-loop", "solver": name}
+            jobs.append(Job(f"ik/loop/{name}", config.seed, params))
+    return jobs
+
+
+def bench_job(job: Job) -> dict[str, Any]:
+    """Run one unit of :func:`bench_jobs` (in a worker process); ``{"result", "set"}``.
+
+    The result is a set's entry (:func:`bench_set`; ``"set"``: its key), a closed-loop
+    run (:func:`~wbqp.bench.closed_loop.run_closed_loop`) or an ik loop
+    (:func:`~wbqp.bench.ik_set.run_ik_loop`).
+    """
+    p = job.params
+    config = config_from_dict(p["config"])
+    names, show, unit = p["solvers"], bool(p["bars"]), p["unit"]
+    if unit == "random":
+        n, steps, warmup = p["case"]
+        test_set = random_set(n, steps, warmup, job.seed)
+        return {"set": test_set.key, "result": bench_set(test_set, names, config, show)}
+    if unit == "real":
         from ..scenario import load_scenario
 
         scenario = load_scenario(config.scenario)
@@ -155,48 +266,64 @@ def run_benchmark(
             bar.update,
         )
         bar.close()
-        results["sets"]["real"] = bench_set(real, names, config, show)
-    if "closed-loop" in sets:
-        loop_names = [n for n in config.closed_loop_solvers if n in names]
-        for name in loop_names:
-            split = name == "hqp-proxqp-warm"
-            results["closed_loop"][name] = run_closed_loop(name, config, show, split)
-        duration_text = "scenario duration" if config.duration_s is None else config.duration_s
-        results["closed_loop_title"] = (
-            f"{config.scenario} on the ideal plant (KinematicPlant), {duration_text} s"
-            if config.duration_s is not None
-            else f"{config.scenario} on the ideal plant (KinematicPlant), whole scenario"
-        )
-    if "ik" in sets:
-        from .ik_set import capture_ik_set, run_ik_loop
+        return {"set": "real", "result": bench_set(real, names, config, show)}
+    if unit == "closed-loop":
+        from .closed_loop import run_closed_loop
 
+        name = p["solver"]
+        return {"result": run_closed_loop(name, config, show, name == "hqp-proxqp-warm")}
+    from .ik_set import capture_ik_set, run_ik_loop
+
+    if unit == "ik":
         bar = Progress(show, config.ik_ticks, "ik capture")
         ik = capture_ik_set(config.ik_ticks, min(config.ik_ticks // 10, 50), bar.update)
         bar.close()
-        results["sets"]["ik"] = bench_set(ik, names, config, show)
-        results["ik_loop"] = {
-            name: run_ik_loop(name, config, config.ik_ticks)
-            for name in config.ik_loop_solvers
-            if name in names
-        }
-    results["wall_time_s"] = time.perf_counter() - started
-    write_report(results, out_dir)
-    return results
+        return {"set": "ik", "result": bench_set(ik, names, config, show)}
+    if unit == "ik-loop":
+        return {"result": run_ik_loop(p["solver"], config, config.ik_ticks)}
+    raise ValueError(f"unknown bench unit {unit!r}")
+
+
+def config_from_dict(data: dict[str, Any]) -> BenchConfig:
+    """The :class:`BenchConfig` of ``asdict(config)`` after a JSON round trip (lists: tuples)."""
+
+    def tuples(value: Any) -> Any:
+        return tuple(tuples(v) for v in value) if isinstance(value, list) else value
+
+    return BenchConfig(**{f.name: tuples(data[f.name]) for f in fields(BenchConfig)})
 
 
 def cli_main(args: argparse.Namespace) -> int:
-    """``wbqp bench``: run, write the files, print where they are."""
+    """``wbqp bench``: run, write the files, print where they are.
+
+    SIGINT and SIGTERM abandon the run (no file is written): the pending units are
+    cancelled, the worker processes terminated, and ``wbqp`` exits with 130 or 143.
+    """
     config = QUICK if args.quick else FULL
-    try:
-        run_benchmark(
-            config,
-            args.out,
-            sets=tuple(args.sets or SETS),
-            solvers=args.solvers,
-            progress=False if args.quiet else None,
+    if args.workers is not None and args.scheduler is not None:
+        print(
+            "wbqp bench: error: --workers and --scheduler exclude each other (the cluster's "
+            "workers run the units)",
+            file=sys.stderr,
         )
+        return 2
+    from ..interrupts import RaiseOnSignals
+
+    try:
+        with RaiseOnSignals():  # SIGINT, SIGTERM: the workers end with the command
+            results = run_benchmark(
+                config,
+                args.out,
+                sets=tuple(args.sets or SETS),
+                solvers=args.solvers,
+                progress=False if args.quiet else None,
+                workers=args.workers,
+                scheduler=args.scheduler,
+            )
     except ValueError as exc:
         print(f"wbqp bench: error: {exc}", file=sys.stderr)
         return 2
     print(f"report written to {Path(args.out) / 'REPORT.md'} and results.json")
-    return 0
+    for key, error in results.get("failed", {}).items():
+        print(f"wbqp bench: error: unit {key} failed: {error}", file=sys.stderr)
+    return 2 if results.get("failed") else 0

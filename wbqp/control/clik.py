@@ -11,7 +11,7 @@ the stack, as the paper simulates).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -104,6 +104,9 @@ class Controller:
         solver_options: Keyword arguments of :class:`~wbqp.hierarchy.HierarchySolver`.
         sequencer_options: ``C_bar``, ``C_low``, ``mu``, ``k_grad``, ``variant`` of the
             projection law and its supervisor (eqs. 16-21).
+        max_hold_time: With ``on_failure="hold"``: the longest time (s) the references may
+            be held in a row; the tick that would hold longer raises
+            :class:`~wbqp.errors.SolverFailure` instead (default: no limit).
 
     Raises:
         UnknownSolver: for a solver name other than ``"hqp"``/``"projection"``.
@@ -123,6 +126,7 @@ class Controller:
         on_failure: str = "raise",
         solver_options: dict[str, Any] | None = None,
         sequencer_options: dict[str, Any] | None = None,
+        max_hold_time: float = float("inf"),
     ):
         if solver not in SOLVERS:
             raise UnknownSolver(solver, SOLVERS)
@@ -144,6 +148,12 @@ class Controller:
         self.stack.dt = self.dt
         self.integrator = integrator
         self.on_failure = on_failure
+        self.max_hold_time = (
+            float("inf")
+            if max_hold_time == float("inf")
+            else as_scalar("max_hold_time", max_hold_time, positive=True)
+        )
+        self._held_time = 0.0  # references held in a row (s)
         self._hqp = HierarchySolver(backend, **(solver_options or {})) if solver == "hqp" else None
         options = dict(sequencer_options or {})
         check_options("Controller sequencer_options", options, SEQUENCER_OPTIONS)
@@ -357,12 +367,14 @@ class Controller:
             if self.on_failure == "raise":
                 raise
             rate = np.zeros(grasp.n)
-            diagnostics = self._held(f"held: {exc}")
+            diagnostics = self._held(f"held: {exc}", state.time)
         if not np.all(np.isfinite(rate)):  # defensive: never integrate a non-finite rate
             if self.on_failure == "raise":
                 raise SolverFailure(f"{self.solver} produced a non-finite rate at t = {state.time}")
             rate = np.zeros(grasp.n)
-            diagnostics = self._held("held: non-finite rate")
+            diagnostics = self._held("held: non-finite rate", state.time)
+        if not diagnostics.status.startswith("held"):
+            self._held_time = 0.0
         elapsed = time.perf_counter() - started
         diagnostics = _with_time(diagnostics, elapsed)
         new_state = grasp.integrate(state, dt * rate).replace(time=state.time + dt)
@@ -393,7 +405,16 @@ class Controller:
     def _hqp_rate(self, state: SystemState) -> tuple[FloatArray, Diagnostics]:
         assert self._hqp is not None
         levels, hard = self.stack.solver_levels(self.grasp, state)
-        solution = self._hqp.solve(levels, hard)
+        try:
+            solution = self._hqp.solve(levels, hard)
+        except SolverFailure as failure:  # retried once from a cold start, then it holds
+            self._hqp.reset()
+            solution = self._hqp.solve(levels, hard)
+            solution = replace(
+                solution,
+                status="solved_after_retry",
+                events=(*solution.events, f"retried cold after: {failure}"),
+            )
         activity = {}
         for level, met in zip(levels, solution.met):
             for name in level.name.split("+"):
@@ -521,7 +542,15 @@ class Controller:
             projection=self._projection,
         )
 
-    def _held(self, status: str) -> Diagnostics:
+    def _held(self, status: str, time: float) -> Diagnostics:
+        """The diagnostics of a held tick, or SolverFailure past :attr:`max_hold_time`."""
+        self._held_time += self.dt
+        if self._held_time > self.max_hold_time * (1.0 + 1e-9):
+            self._held_time = 0.0
+            raise SolverFailure(
+                f"stage 1 held its references for more than max_hold_time = "
+                f"{self.max_hold_time:g} s (up to t = {time + self.dt:.4f} s; last: {status})"
+            )
         names = self.stack.level_names
         return Diagnostics(
             self.solver,

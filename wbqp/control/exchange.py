@@ -143,6 +143,7 @@ def build_controller(
     """
     robot = Robot.load(scenario["robot"]["name"])
     p = scenario["projection"]
+    policy = scenario.data.get("controller", {})
     controller = Controller(
         build_grasp(scenario, robot),
         build_stack(scenario, robot),
@@ -157,6 +158,8 @@ def build_controller(
             "k_grad": p["k_grad"],
             "variant": p["variant"],
         },
+        on_failure=policy.get("on_failure", "hold"),
+        max_hold_time=policy.get("max_hold_time", 0.1),
     )
     phases = ExchangePhases(scenario)
     controller.phases = phases

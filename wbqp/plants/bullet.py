@@ -144,6 +144,19 @@ def _urdf_flags(p: Any) -> int:
     return int(p.URDF_USE_INERTIA_FROM_FILE | p.URDF_USE_IMPLICIT_CYLINDER)
 
 
+class PlantFaults(Protocol):
+    """Faults a plant lets in (from a :class:`wbqp.faults.FaultInjector`).
+
+    See :attr:`BulletPlant.faults`.
+    """
+
+    def sense(self, t: float, forces: ArrayLike) -> FloatArray:
+        """The force readings at time ``t`` (s) of the true ``forces``; NaN: no reading."""
+
+    def lost(self, t: float) -> tuple[int, ...]:
+        """Indices of the fingertips whose contact is lost at ``t`` (the tip slipped off)."""
+
+
 class References(Protocol):
     """What the plant reads from a stage-1 command (:class:`~wbqp.control.clik.Command`)."""
 
@@ -260,16 +273,27 @@ def make_plant(name: str, scenario: Any, **options: Any) -> KinematicPlant | Bul
             override those of the scenario's ``[bullet]`` and ``[force_control]`` sections
             (:func:`bullet_options`).
 
+    The scenario's model-mismatch faults (``[faults]``: object pose, pad stiffness, link
+    lengths; :mod:`wbqp.faults.mismatch`) make the plant's world differ from the model the
+    controller is built from.
+
     Raises:
         UnknownPlant: for any other name (the message lists the known ones).
     """
+    from ..faults import FaultPlan, plant_robot, plant_scenario
+
+    plan = FaultPlan.from_mapping(getattr(scenario, "data", {}).get("faults"))
     if name == "kinematic":
         if options:
             raise InvalidInput(f"the kinematic plant takes no options, got {sorted(options)}")
-        return KinematicPlant(scenario)
+        return KinematicPlant(plant_scenario(scenario, plan))
     if name == "bullet":
         scenario = scenario.for_plant("bullet")
-        return BulletPlant(scenario, **{**bullet_options(scenario), **options})
+        settings = {**bullet_options(scenario), **options}
+        if plan.link_length_error and "robot" not in settings:
+            robot, urdf = plant_robot(Robot.load(str(scenario["robot"]["name"])), plan)
+            settings.update(robot=robot, urdf_path=urdf)
+        return BulletPlant(plant_scenario(scenario, plan), **settings)
     raise UnknownPlant(name, PLANTS)
 
 
@@ -417,6 +441,18 @@ class BulletPlant:
         self._pad: _PadState | None = None
         self._evaluation: _Evaluation | None = None  # of the current state, None when stale
         self._sensed = [0.0] * n_tips
+        self.faults: PlantFaults | None = None
+        """Injected faults (None: none). A tip whose contact :meth:`PlantFaults.lost` names
+        has no pad force (nor friction); a missing reading (NaN from
+        :meth:`PlantFaults.sense`) switches stage 2's force feedback of that tip off for
+        the step (its desired force stands for the reading) and the measurement keeps the
+        tip's last reading; each such step is counted in :attr:`fault_counts`."""
+        self.torque_limit = math.inf
+        """Saturation of stage 2's motor torques (N m, each joint); every step that
+        saturates a joint is counted in :attr:`fault_counts` (``"torque_saturated"``)."""
+        self.fault_counts: dict[str, int] = {"sensor_dropout": 0, "torque_saturated": 0}
+        """Physics steps in which a reading was missing / a torque saturated."""
+        self._readings = [0.0] * n_tips  # the last reading of every tip (N)
         self.reset(self.scenario.start_q if q0 is None else q0)
 
     # ------------------------------------------------------------------------------ set-up
@@ -631,7 +667,7 @@ class BulletPlant:
             self._time,
             self._q.copy(),
             self._qdot.copy(),
-            np.array(self._sensed),
+            np.array(self._readings),
             position,
             np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]),
         )
@@ -705,10 +741,13 @@ class BulletPlant:
             q_step = q_ref if step == steps else start + (step / steps) * (q_ref - start)
             law = self.controller._law(q_step, qdot_ref, f_d, h)
             tips, pad = evaluation.tips, evaluation.pad
-            self._sensed = self._sense(pad)
+            self._sensed = self._sense(pad, f_d)
             self._tau = law(
                 self._q, self._qdot, self._sensed, pad.normal, tips, evaluation.positions
             )
+            if self.torque_limit < math.inf and np.abs(self._tau).max() > self.torque_limit:
+                self._tau = np.clip(self._tau, -self.torque_limit, self.torque_limit)
+                self.fault_counts["torque_saturated"] += 1
             robot_force, object_force = self._pad_generalized_forces(pad, tips.jacobians)
             total = self._tau + robot_force
             if self._stiff is not None:
@@ -725,7 +764,7 @@ class BulletPlant:
             self._evaluation = None
             self._read_state()
             evaluation = self._evaluate()
-        self._sensed = self._sense(evaluation.pad)
+        self._sensed = self._sense(evaluation.pad, f_d)
         self._last_q_ref = q_ref.copy()
 
     # ----------------------------------------------------------------------------- internals
@@ -792,7 +831,10 @@ class BulletPlant:
         """Fingertip kinematics and pads at the state just read, checked; kept until a step."""
         tips = self.controller.kinematics(self._q, self._qdot)
         positions = tips.positions.tolist()
-        pad = self._pad = self._pad_contacts(positions, tips.velocities.tolist())
+        pad = self._pad_contacts(positions, tips.velocities.tolist())
+        if self.faults is not None:
+            pad = self._without_contact(pad, self.faults.lost(self._time))
+        self._pad = pad
         self._check(pad)
         self._evaluation = _Evaluation(tips, positions, pad, self.pads, self.surface)
         return self._evaluation
@@ -817,12 +859,44 @@ class BulletPlant:
                     f"{rest * 1e3:.2f} mm, at t = {self._time:.4f} s"
                 )
 
-    def _sense(self, pad: _PadState) -> list[float]:
+    def _sense(self, pad: _PadState, desired: ArrayLike | None = None) -> list[float]:
+        """The force readings stage 2 uses (N): sensor bias, noise and injected faults.
+
+        A missing reading (an injected dropout) is replaced by the tip's desired force
+        ``desired`` (0 without one): stage 2's feedback of that tip is off for the step.
+        :meth:`measure` reports the last reading of each tip.
+        """
         forces = [f + b for f, b in zip(pad.normal_force, self._force_bias)]
         if self.force_noise > 0.0:
             noise = self._rng.normal(0.0, self.force_noise, len(forces)).tolist()
             forces = [f + x for f, x in zip(forces, noise)]
+        if self.faults is not None:
+            readings = self.faults.sense(self._time, forces)
+            missing = ~np.isfinite(readings)
+            if missing.any():
+                self.fault_counts["sensor_dropout"] += 1
+                stand_in = np.zeros(len(forces)) if desired is None else np.asarray(desired)
+                self._readings = np.where(missing, self._readings, readings).tolist()
+                return np.where(missing, stand_in, readings).tolist()
+            forces = readings.tolist()
+        self._readings = forces
         return forces
+
+    def _without_contact(self, pad: _PadState, lost: Sequence[int]) -> _PadState:
+        """``pad`` with the tips ``lost`` off the surface: no compression, force or friction."""
+        if not lost:
+            return pad
+        gap, dl, dl_dot = list(pad.gap), list(pad.compression), list(pad.compression_rate)
+        f_n, touching = list(pad.normal_force), list(pad.touching)
+        friction = [tuple(f) for f in pad.friction]
+        rest = self.pads.rest_length
+        for k in lost:
+            gap[k], dl[k], dl_dot[k] = max(gap[k], rest), min(dl[k], 0.0), 0.0
+            f_n[k], touching[k], friction[k] = 0.0, False, (0.0, 0.0, 0.0)
+        return replace(
+            pad, gap=gap, compression=dl, compression_rate=dl_dot, normal_force=f_n,
+            friction=friction, touching=touching,
+        )  # fmt: skip
 
     def _pad_contacts(
         self, positions: list[list[float]], velocities: list[list[float]]
