@@ -127,7 +127,12 @@ def test_keyboard_interrupt_cancels_the_pending_jobs(tmp_path: Path) -> None:
         run_campaign(campaign_jobs.wait, jobs, workers=2)
     thread.join()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["wait0", "wait1"]  # 2, 3 cancelled
-    assert set(multiprocessing.active_children()) <= before  # the running two terminated
+    # the running two were terminated (not left to sleep 60 s); a loaded machine may take a
+    # moment to reap them, and processes of earlier tests (Dask's) may still be ending
+    deadline = time.monotonic() + 10.0
+    while not set(multiprocessing.active_children()) <= before and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert set(multiprocessing.active_children()) <= before
 
 
 def test_the_inputs_are_checked() -> None:
