@@ -30,6 +30,7 @@ nav:
   - Viewing a run: viewer.md
   - Faults and stress campaigns: faults.md
   - Benchmark method: benchmarks.md
+  - The compiled core: compiled-core.md
   - API reference:
       - wbqp: api/index.md
       - wbqp.model: api/model.md

@@ -43,6 +43,7 @@ class BenchConfig:
     ik_ticks: int = 3000
     ik_loop_solvers: tuple[str, ...] = (
         "hqp-proxqp-warm",
+        "hqp-proxqp-pure",
         "daqp-native",
         "weighted-proxqp",
         "weighted-daqp",

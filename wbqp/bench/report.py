@@ -17,6 +17,7 @@ from .solvers import REFERENCE
 PACKAGES = (
     "wbqp",
     "numpy",
+    "numba",
     "scipy",
     "pin",
     "proxsuite",
@@ -27,7 +28,14 @@ PACKAGES = (
     "osqp",
     "clarabel",
 )
-HEADLINE = ("hqp-proxqp-warm", "hqp-proxqp-cold", "projection", "weighted-proxqp", "weighted-daqp")
+HEADLINE = (
+    "hqp-proxqp-warm",
+    "hqp-proxqp-pure",
+    "hqp-proxqp-cold",
+    "projection",
+    "weighted-proxqp",
+    "weighted-daqp",
+)
 
 
 def cpu_name() -> str:

@@ -3,7 +3,10 @@
 Names (``wbqp bench --solver NAME``):
 
 * ``hqp-proxqp-warm`` / ``hqp-proxqp-cold``: :class:`~wbqp.hierarchy.HierarchySolver` with
-  ProxSuite, QP objects kept and warm-started tick to tick, or rebuilt every solve;
+  ProxSuite, QP objects kept and warm-started tick to tick, or rebuilt every solve (the
+  compiled path when numba is installed);
+* ``hqp-proxqp-pure``: the warm cascade on the pure-Python path (``compiled=False``), the
+  reference of the compiled kernels (:mod:`wbqp.hierarchy.compiled`);
 * ``hqp-<backend>``: the same cascade through each installed qpsolvers backend;
 * ``daqp-native``: DAQP's hierarchical mode with residual variables (the reference);
 * ``projection``: the paper's augmented projection (real set and closed loop only);
@@ -35,6 +38,8 @@ from .weighted import WeightedQP
 
 FloatArray = NDArray[np.float64]
 REFERENCE = "daqp-native"
+PURE = "hqp-proxqp-pure"
+"""The warm cascade on the pure-Python path (side by side with the compiled one)."""
 
 
 @dataclass(frozen=True)
@@ -74,9 +79,9 @@ class HqpSolver(BenchSolver):
 
     family = "hqp"
 
-    def __init__(self, name: str, backend: str, warm: bool) -> None:
+    def __init__(self, name: str, backend: str, warm: bool, compiled: bool | None = None) -> None:
         self.name = name
-        self.solver = HierarchySolver(backend, warm_start=warm)
+        self.solver = HierarchySolver(backend, warm_start=warm, compiled=compiled)
 
     def reset(self) -> None:  # noqa: D102
         self.solver.reset()
@@ -178,6 +183,8 @@ def solver_names() -> list[str]:
     """Every solver that can run here, the reference first."""
     names = [REFERENCE] if _has("daqp") else []
     names += ["hqp-proxqp-warm", "hqp-proxqp-cold"]
+    if _has("numba"):  # else the warm solver is the pure path already
+        names.append(PURE)
     names += [f"hqp-{b}" for b in available_backends() if b != "proxqp"]
     names += ["projection", "weighted-proxqp"]
     if _has("daqp"):
@@ -197,6 +204,8 @@ def make_solver(name: str, config: BenchConfig) -> BenchSolver:
         return ReferenceSolver()
     if name in ("hqp-proxqp-warm", "hqp-proxqp-cold"):
         return HqpSolver(name, "proxqp", warm=name.endswith("warm"))
+    if name == PURE:
+        return HqpSolver(name, "proxqp", warm=True, compiled=False)
     if name.startswith("hqp-") and name[4:] in available_backends():
         return HqpSolver(name, name[4:], warm=True)
     if name == "projection":
@@ -223,6 +232,8 @@ def closed_loop_solver(name: str, config: BenchConfig) -> tuple[str, str, Any]:
         return "hqp", "proxqp", None
     if name == "hqp-proxqp-cold":
         return "hqp", "proxqp", HierarchySolver("proxqp", warm_start=False)
+    if name == PURE:
+        return "hqp", "proxqp", HierarchySolver("proxqp", compiled=False)
     if name.startswith("hqp-") and name[4:] in available_backends():
         return "hqp", name[4:], None
     if name == REFERENCE:

@@ -35,7 +35,10 @@ that later levels keep a feasible set with an interior (``_Run._fix_binding``).
 Bounded guessing. Each level first tries the active set of its last solve; when it fails
 (the set moves: a saturated level chattering between limits), a level without inequality
 rows of its own runs a bounded, warm-started dual active-set search (:mod:`.search`) and
-is solved in closed form on the set found. The QP comes only after.
+is solved in closed form on the set found. The QP comes only after. The search runs as a
+compiled kernel when numba is installed (:mod:`.compiled`; ``compiled=False``: the
+pure-Python :mod:`.search`, the reference), so a level in conflict that takes a hundred
+steps costs about a hundred microseconds, not a few ticks.
 
 Reproducibility. A level's solution comes from a closed form on an active set (LAPACK
 through scipy, a fixed sequence of calls), so the same inputs give the same bits in every
@@ -53,9 +56,11 @@ solved raises :class:`~wbqp.errors.SolverFailure`. A returned ``x`` is always fi
 
 from __future__ import annotations
 
+import importlib.util
 import math
+import os
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -122,6 +127,13 @@ class HierarchySolver:
         active_set_steps: Corrections of a stored active set tried before the search.
         fast_path: Use the lean closed-form implementation (:mod:`.fast`) first; ``False``
             keeps only the reference one (:mod:`.active_set`). Same results either way.
+        compiled: Run the hot loops in compiled kernels (:mod:`.compiled`, numba): the
+            active-set search. ``None`` (default): when numba is installed, unless the
+            environment variable ``WBQP_COMPILED`` is ``0``; ``False``: the
+            pure-Python reference (:mod:`.search`); ``True``: required (raises
+            :class:`~wbqp.errors.InvalidInput` without numba). The kernels propose the same
+            active sets, on which the same closed forms give ``x``: the results agree to
+            round-off (bit for bit whenever the proposals agree).
         **settings: Backend settings (ProxSuite: ``eps_abs``, ``eps_rel``, ``max_iter``, any
             ``qp.settings`` attribute; qpsolvers: the solver's own keys).
 
@@ -146,6 +158,7 @@ class HierarchySolver:
         active_set: bool = True,
         active_set_steps: int = 4,
         fast_path: bool = True,
+        compiled: bool | None = None,
         **settings: Any,
     ) -> None:
         if not isinstance(backend, str):
@@ -161,6 +174,8 @@ class HierarchySolver:
             "active_set_steps": active_set_steps,
             "fast_path": fast_path,
         }
+        if compiled is not None:
+            given["compiled"] = compiled
         for name, value in given.items():
             SOLVER_OPTIONS[name].check(name, value)
         self.backend_name = backend
@@ -182,6 +197,7 @@ class HierarchySolver:
         self.active_set = bool(active_set)
         self.active_set_steps = int(active_set_steps)
         self.fast_path = bool(fast_path) and self.active_set
+        self.compiled, self._find_active_set = _search_function(compiled)
         # Widening of the rows in force (relative to 1 + |bound|), and of their check bounds:
         # further by PRIMAL_TOLERANCE (to first order in the tolerances, which are far below
         # the round-off allowance they model).
@@ -313,6 +329,27 @@ def solve(
             of :meth:`HierarchySolver.solve`.
     """
     return HierarchySolver(backend, **settings).solve(levels, constraints)
+
+
+_SearchFunction = Callable[..., ActiveSet | None]
+
+
+def _search_function(compiled: bool | None) -> tuple[bool, _SearchFunction]:
+    """Whether the compiled path is on, and the active-set search it uses.
+
+    The compiled module (and numba) is imported only when the path is on.
+    """
+    if compiled is None:
+        wanted = os.environ.get("WBQP_COMPILED", "1").strip() != "0"
+        compiled = wanted and importlib.util.find_spec("numba") is not None
+    if not compiled:
+        return False, find_active_set
+    from . import compiled as kernels
+
+    if not kernels.AVAILABLE:
+        raise InvalidInput("HierarchySolver(compiled=True) needs numba (pip install numba)")
+    kernels.warm_up()
+    return True, kernels.find_active_set
 
 
 def _check_options(backend: str, settings: dict[str, Any]) -> None:
@@ -755,7 +792,7 @@ class _Run:
             warm = older if moving and older is not None else start
             budget = _search_steps(k, r)
             for origin in (warm, None):
-                proposed = find_active_set(in_force, cx, M, rhs, Z, origin, budget)
+                proposed = solver._find_active_set(in_force, cx, M, rhs, Z, origin, budget)
                 if proposed is not None:
                     found = fast.solve_level(
                         in_force, cx, M, rhs, space, rows, x0, Z, rotated, proposed, sv_tol, 1

@@ -27,6 +27,7 @@ SOLVER_OPTIONS: dict[str, Field] = {
     "active_set": Field("boolean"),
     "active_set_steps": Field("integer", minimum=0),
     "fast_path": Field("boolean"),
+    "compiled": Field("boolean"),  # or None: on when numba is installed
 }
 """The options of :class:`~wbqp.hierarchy.HierarchySolver` itself, besides ``backend``."""
 
