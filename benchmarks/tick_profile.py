@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from wbqp.control import Controller
-from wbqp.control.exchange import build_stack
+from wbqp.control.build import build_stack
 from wbqp.model.case_study import case_grasp, case_start_configuration
 from wbqp.model.robot import Robot
 from wbqp.scenario import load_scenario

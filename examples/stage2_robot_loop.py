@@ -28,7 +28,6 @@ import numpy as np
 import pinocchio as pin
 
 import wbqp
-from wbqp.control.exchange import object_pose, object_surface
 from wbqp.control.force import ForceGains, ParallelForceController
 from wbqp.model.state import SystemState
 
@@ -46,14 +45,14 @@ class FakeRobot:
     def __init__(
         self, scenario: wbqp.Scenario, q: np.ndarray, period: float, physics_step: float = 1e-4
     ):
-        self.robot = wbqp.Robot.load(scenario["robot"]["name"])
+        self.robot = scenario.load_robot()
         self.model = self.robot.model
         self.data = self.model.createData()
         self.q, self.qdot = q.copy(), np.zeros(self.model.nv)
         self.steps = max(1, round(period / physics_step))
         self.step = period / self.steps
-        self.surface = object_surface(scenario)
-        self.rotation, self.position = object_pose(scenario)
+        self.surface = scenario.object_surface()
+        self.rotation, self.position = scenario.object_pose()
         pads = scenario["pads"]
         self.rest, self.k, self.d = pads["rest_length"], pads["stiffness"], pads["damping"]
         self.tips = [self.model.getFrameId(t) for t in self.robot.fingertips]

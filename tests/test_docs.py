@@ -216,16 +216,19 @@ def test_case_study_page_gives_every_geometric_value_of_the_planar_scenario() ->
             missing += [f"{f.name} {v}" for v in value if not _appears(v, numbers)]
 
     scenario = wbqp.load_scenario("object_exchange")
-    from wbqp.scenario import SCHEMA
+    from wbqp.scenario import ARRAY_SCHEMA, SCHEMA
 
-    for section in SCHEMA:
-        for key, value in scenario[section].items():
+    tables = [(f"[{section}]", scenario[section]) for section in SCHEMA]
+    tables += [(f"{n}[{i}]", e) for n in ARRAY_SCHEMA for i, e in enumerate(scenario[n])]
+    for where, table in tables:
+        for key, value in table.items():
             values = value if isinstance(value, list) else [value]
+            values = [x for v in values for x in (v if isinstance(v, list) else [v])]
             for v in values:
-                if isinstance(v, bool) or not isinstance(v, int | float):
+                if isinstance(v, bool) or not isinstance(v, int | float) or v == 0:
                     continue
                 if not _appears(float(v), numbers):
-                    missing.append(f"[{section}] {key} = {v}")
+                    missing.append(f"{where} {key} = {v}")
     tight = wbqp.load_scenario("object_exchange_tight")
     for section, key in (
         ("limits", "joint_band_deg"),
@@ -235,9 +238,7 @@ def test_case_study_page_gives_every_geometric_value_of_the_planar_scenario() ->
         if not _appears(float(tight[section][key]), numbers):
             missing.append(f"tight [{section}] {key}")
 
-    from wbqp.control.exchange import object_surface
-
-    perimeter = object_surface(scenario).perimeter
+    perimeter = scenario.object_surface().perimeter
     if not _appears(round(perimeter, 4), numbers):
         missing.append(f"perimeter {perimeter}")
     assert missing == []
@@ -267,17 +268,28 @@ def test_cli_page_lists_every_command_and_option() -> None:
 
 
 def test_scenario_page_names_every_section_and_includes_the_documented_file() -> None:
-    from wbqp.scenario import OPTIONAL_SCHEMA, SCHEMA
+    from wbqp.scenario import ARRAY_SCHEMA, OBJECT_SHAPES, OPTIONAL_SCHEMA, PHASE_KINDS, SCHEMA
 
     text = _page("scenarios.md")
     assert [s for s in (*SCHEMA, *OPTIONAL_SCHEMA) if f"`[{s}]`" not in text] == []
+    assert [s for s in ARRAY_SCHEMA if f"`[[{s}]]`" not in text] == []
+    # every shape and phase kind, and each of their keys, is documented on the page
+    for variants in (OBJECT_SHAPES, PHASE_KINDS):
+        assert [v for v in variants if f"`{v}`" not in text] == []
+        keys = {k for fields in variants.values() for k in fields}
+        assert [k for k in keys if f"`{k}`" not in text] == []
     assert '--8<-- "scenarios/object_exchange.toml"' in text
     bundled = (ROOT / "scenarios" / "object_exchange.toml").read_text(encoding="utf-8")
+    scenario = wbqp.load_scenario("object_exchange")
     keys = [
         (section, key)
         for schema in (SCHEMA, OPTIONAL_SCHEMA)
         for section, entries in schema.items()
         for key in entries
+    ]
+    keys += [("object", k) for k in OBJECT_SHAPES[scenario["object"]["shape"]]]
+    keys += [
+        (n, k) for n, a in ARRAY_SCHEMA.items() for e in scenario[n] for k in a.table.keys_of(e)
     ]
     assert [k for k in keys if not re.search(rf"^{k[1]}\s*=", bundled, re.M)] == []
 

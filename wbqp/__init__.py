@@ -17,6 +17,7 @@ _LAZY = {
     "Robot": "wbqp.model.robot",
     "Grasp": "wbqp.model.grasp",
     "Controller": "wbqp.control.clik",
+    "build_controller": "wbqp.control.clik",
     "TaskStack": "wbqp.control.stack",
     "load_scenario": "wbqp.scenario",
     "Scenario": "wbqp.scenario",

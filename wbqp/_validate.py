@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
+from dataclasses import field as dataclass_field
 from typing import Any
 
 import numpy as np
@@ -99,9 +100,10 @@ class _Required:
 REQUIRED: Any = _Required()
 """The default of a :class:`Field` that has none (the value must be given)."""
 
-KINDS = ("number", "integer", "boolean", "string", "vector", "choice")
+KINDS = ("number", "integer", "boolean", "string", "vector", "choice", "strings", "vectors")
 """What a :class:`Field` may hold: a finite int or float (not a bool); an int; a bool; a
-string; a list of finite numbers; one of a fixed set of strings."""
+string; a list of finite numbers; one of a fixed set of strings; a list of strings; a list
+of vectors (lists of finite numbers, each of ``size`` entries)."""
 
 
 @dataclass(frozen=True)
@@ -119,10 +121,12 @@ class Field:
         exclusive_minimum: ``value > exclusive_minimum``.
         exclusive_maximum: ``value < exclusive_maximum``.
         choices: The allowed strings of a ``"choice"``.
-        size: The length of a ``"vector"`` (None: any length).
+        size: The length of a ``"vector"``, and of each vector of a ``"vectors"`` (None: any
+            length).
         unit: Unit shown after the bounds (``"s"``, ``"N"``, ...).
         default: The value taken when the key is left out (:data:`REQUIRED`: none).
-        nonempty: A ``"string"`` must not be empty (or blank).
+        nonempty: A ``"string"`` must not be empty (or blank); a ``"strings"`` must hold at
+            least one string, none of them blank.
 
     Example::
 
@@ -189,6 +193,10 @@ class Field:
             "vector": "a list of "
             + (f"{self.size} " if self.size is not None else "")
             + "finite numbers",
+            "strings": "a list of " + ("non-empty " if self.nonempty else "") + "strings",
+            "vectors": "a list of lists of "
+            + (f"{self.size} " if self.size is not None else "")
+            + "finite numbers",
         }[self.kind]
         return f"{what} {bounds}" if bounds else what
 
@@ -219,7 +227,24 @@ class Field:
             if not _is_number(value) or not _is_finite(value):
                 return f"{name} must be a finite number, got {value!r}"
             return self._range_problem(name, value)
-        # vector
+        if kind == "strings":
+            if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
+                return f"{name} must be a list of strings, got {value!r}"
+            if self.nonempty and (not value or not all(v.strip() for v in value)):
+                return f"{name} must be a list of non-empty strings (at least one), got {value!r}"
+            return None
+        if kind == "vectors":
+            if not isinstance(value, list | tuple):
+                return f"{name} must be {self.allowed()}, got {value!r}"
+            for i, entry in enumerate(value):
+                problem = self._vector_problem(f"{name}[{i}]", entry)
+                if problem is not None:
+                    return problem
+            return None
+        return self._vector_problem(name, value)
+
+    def _vector_problem(self, name: str, value: Any) -> str | None:
+        """What is wrong with ``value`` as one vector of this field (None: nothing)."""
         if not isinstance(value, list | tuple | np.ndarray) or not all(
             _is_number(v) for v in value
         ):
@@ -268,21 +293,151 @@ class Relation:
         keys: The inputs it reads, in the order ``holds`` takes them.
         holds: ``holds(*values) -> bool``: whether the condition is met.
         why: What breaks otherwise (appended to the message).
+        detail: ``detail(*values) -> str``: where it fails, for conditions over arrays of
+            tables (``"phases[3].stop_below = 2.0 >= 2.0 N, the start force of tip_1"``);
+            it replaces the list of the values read (None: that list).
     """
 
     text: str
     keys: tuple[str, ...]
     holds: Callable[..., bool]
     why: str = ""
+    detail: Callable[..., str] | None = None
 
     def problem(self, values: Mapping[str, Any]) -> str | None:
         """What is wrong (the condition, why, and the values it read), or None if it holds."""
         args = [values[key] for key in self.keys]
         if self.holds(*args):
             return None
-        got = ", ".join(f"{key} = {value!r}" for key, value in zip(self.keys, args))
         why = f" ({self.why})" if self.why else ""
+        if self.detail is not None:
+            return f"{self.text} must hold{why}: {self.detail(*args)}"
+        got = ", ".join(f"{key} = {value!r}" for key, value in zip(self.keys, args))
         return f"{self.text} must hold{why}, got {got}"
+
+
+@dataclass(frozen=True)
+class Table:
+    """The declaration of one table of a schema: its keys, and keys that depend on one of them.
+
+    Every instance has the keys of ``fields``; with a ``tag`` (a ``"choice"`` key of
+    ``fields``) it also has those of ``variants[value of the tag]``, and only those: an
+    ``[object]`` of ``shape = "sphere"`` has a ``radius`` and no ``height``. ``relations``
+    read the table's own keys (named without the table's name); one applies to an instance
+    that has every key it reads.
+
+    Args:
+        fields: ``{key: Field}`` of every instance.
+        tag: The key whose value selects the variant (None: no variants).
+        variants: ``{tag value: {key: Field}}``, one entry per choice of the tag.
+        relations: Conditions between the table's keys.
+    """
+
+    fields: Mapping[str, Field]
+    tag: str | None = None
+    variants: Mapping[str, Mapping[str, Field]] = dataclass_field(default_factory=dict)
+    relations: tuple[Relation, ...] = ()
+
+    def __post_init__(self) -> None:
+        if self.tag is not None:
+            tag = self.fields.get(self.tag)
+            if tag is None or tag.kind != "choice" or set(tag.choices) != set(self.variants):
+                raise ValueError("a Table's tag must be a 'choice' field, one variant per choice")
+
+    def keys_of(self, given: Mapping[str, Any]) -> dict[str, Field]:
+        """The keys an instance may have (its variant's included; the tag must be valid)."""
+        keys = dict(self.fields)
+        if self.tag is not None:
+            keys.update(self.variants[given[self.tag]])
+        return keys
+
+    def every_key(self) -> dict[str, Field]:
+        """Every key of every variant (the first declaration of a key shared by several)."""
+        keys = dict(self.fields)
+        for variant in self.variants.values():
+            for key, field in variant.items():
+                keys.setdefault(key, field)
+        return keys
+
+    def problem(self, name: str, given: Any) -> str | None:
+        """What is wrong with the table ``given`` called ``name``, or None if nothing.
+
+        In order: not a table; the tag missing or invalid; an unknown key (the message lists
+        the known ones); a missing key without default; a value its field refuses; a failed
+        relation (prefixed with ``name``).
+        """
+        if not isinstance(given, dict):
+            what = name if "[" in name else f"[{name}]"  # an array's entry: phases[2]
+            return f"{what} must be a table, got a {type(given).__name__}"
+        variant = ""
+        if self.tag is not None:
+            dotted = f"{name}.{self.tag}"
+            if self.tag not in given:
+                return f"missing key {dotted}"
+            problem = self.fields[self.tag].problem(dotted, given[self.tag])
+            if problem is not None:
+                return problem
+            variant = f" for {self.tag} = {given[self.tag]!r}"
+        keys = self.keys_of(given)
+        for key in given:
+            if key not in keys:
+                return f"unknown key {name}.{key} (known: {', '.join(keys)}){variant}"
+        for key, field in keys.items():
+            if key not in given:
+                if field.required:
+                    return f"missing key {name}.{key}{variant}"
+                continue
+            problem = field.problem(f"{name}.{key}", given[key])
+            if problem is not None:
+                return problem
+        filled = self.filled(given)
+        for relation in self.relations:
+            if set(relation.keys) <= set(filled):
+                problem = relation.problem(filled)
+                if problem is not None:
+                    return f"{name}: {problem}"
+        return None
+
+    def filled(self, given: Mapping[str, Any]) -> dict[str, Any]:
+        """The instance with its missing keys at their defaults (``given`` must be valid)."""
+        return {
+            key: given[key] if key in given else _copied(field.default)
+            for key, field in self.keys_of(given).items()
+        }
+
+
+@dataclass(frozen=True)
+class TableArray:
+    """The declaration of an array of tables (``[[name]]`` in TOML), each a :class:`Table`.
+
+    Args:
+        table: What every entry is.
+        min_items: The fewest entries allowed.
+        max_items: The most entries allowed (None: no bound).
+    """
+
+    table: Table
+    min_items: int = 0
+    max_items: int | None = None
+
+    def problem(self, name: str, given: Any) -> str | None:
+        """What is wrong with the array ``given`` called ``name`` (entries ``name[i]``)."""
+        if not isinstance(given, list):
+            return f"[[{name}]] must be an array of tables, got a {type(given).__name__}"
+        if len(given) < self.min_items or (
+            self.max_items is not None and len(given) > self.max_items
+        ):
+            most = "" if self.max_items is None else f" and at most {self.max_items}"
+            return f"[[{name}]] must have at least {self.min_items}{most} entries, got {len(given)}"
+        for i, entry in enumerate(given):
+            problem = self.table.problem(f"{name}[{i}]", entry)
+            if problem is not None:
+                return problem
+        return None
+
+    def filled(self, given: list[Mapping[str, Any]]) -> list[dict[str, Any]]:
+        """Every entry with its missing keys at their defaults (``given`` must be valid)."""
+        return [self.table.filled(entry) for entry in given]
 
 
 def check_options(
@@ -321,6 +476,11 @@ def as_rotation(name: str, value: ArrayLike, tolerance: float = 1e-6) -> FloatAr
             f"got |R^T R - I|_max = {error:.3g}, det R = {np.linalg.det(R):.6g}"
         )
     return R
+
+
+def _copied(default: Any) -> Any:
+    """A default as an instance takes it: lists copied (no instance shares the declaration's)."""
+    return list(default) if isinstance(default, list) else default
 
 
 def _is_finite(value: Any) -> bool:

@@ -172,7 +172,7 @@ def _simulate(
         if args.view:
             from .viewer import Viewer
 
-            viewer = Viewer(scenario["robot"]["name"], scenario.data, rate_hz=30.0)
+            viewer = Viewer(controller.grasp.robot, scenario.data, rate_hz=30.0)
         record = simulate(
             scenario,
             controller,

@@ -258,10 +258,11 @@ def _read_meta(path: Path, entry: np.ndarray) -> dict[str, Any]:
             raise RecordError(f"{path}: meta {key!r} must be {what}, got {meta[key]!r}")
     parameters = meta.get("parameters", {})
     for section, values in parameters.items():
-        if not isinstance(values, dict):
+        entries = values if isinstance(values, list) else [values]
+        if not all(isinstance(v, dict) for v in entries):  # a table, or an array of tables
             raise RecordError(
                 f"{path}: meta 'parameters' [{section}] must be a JSON object (a scenario "
-                f"section), got {values!r}"
+                f"section) or a list of them ([[contacts]], [[phases]]), got {values!r}"
             )
     if "dt" in meta and not meta["dt"] > 0:
         raise RecordError(f"{path}: meta 'dt' must be > 0 s, got {meta['dt']!r}")

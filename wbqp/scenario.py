@@ -1,22 +1,32 @@
-"""Scenario files (``scenarios/*.toml``): load, validate, and build a controller from them.
+"""Scenario files (``scenarios/*.toml``): load and validate them.
 
-A scenario names the robot and its start, the object, the pads, the task gains, the
-constraint thresholds, the parameters of the paper's projection law and the phase times.
-Files are parsed with :mod:`tomllib` (no code is evaluated) and validated against a schema
-declared once: each key of :data:`SCHEMA` and :data:`OPTIONAL_SCHEMA` is a
-:class:`~wbqp._validate.Field` (kind, finite, range and sign, unit, default), and
-:data:`RELATIONS` holds the conditions between keys (the phases fit in the run, a pad is not
-compressed beyond its length, ...). An unknown key, a wrong type, a value out of range, a
-failed relation or a missing field raises :class:`~wbqp.errors.ScenarioError` naming the
-file, the key, the value and what is allowed. The sections of :data:`SCHEMA` are required,
-key by key (but for keys with a default); those of :data:`OPTIONAL_SCHEMA` (stage-2 gains,
-PyBullet plant) may be left out, in whole or in part: the keys present are validated the
-same way, the missing ones take their defaults, and unknown keys are still rejected.
+A scenario is data: the robot (a bundled profile, an example-robot-data robot or a URDF
+file, with its profile) and its start, the object (its surface, size, mass and pose), the
+pads, one ``[[contacts]]`` table per fingertip that may touch the object, the task gains,
+the constraint thresholds, the parameters of the paper's projection law, and the phase
+script, an ordered ``[[phases]]`` array (hold, approach, reconfigure until the residuals
+converge, force ramp, release, retreat, object trajectory) that
+:class:`wbqp.control.phases.PhaseSupervisor` runs. Files are parsed with :mod:`tomllib` (no
+code is evaluated) and validated against a schema declared once: each key of
+:data:`SCHEMA`, :data:`OBJECT_SHAPES`, :data:`ARRAY_SCHEMA` and :data:`OPTIONAL_SCHEMA` is a
+:class:`~wbqp._validate.Field` (kind, finite, range and sign, unit, default), the keys of
+``[object]`` and of a phase depend on its ``shape`` and ``kind``
+(:class:`~wbqp._validate.Table`), and :data:`RELATIONS` holds the conditions between keys
+(the phase script names the contacts' tips in a state it can act on, its deadlines follow
+each other within the run, no pad is compressed beyond its length, ...). An unknown key, a
+wrong type, a value out of range, a failed relation or a missing field raises
+:class:`~wbqp.errors.ScenarioError` naming the file, the key, the value and what is allowed.
+The sections of :data:`SCHEMA` and :data:`ARRAY_SCHEMA` are required, key by key (but for
+keys with a default); those of :data:`OPTIONAL_SCHEMA` (stage-2 gains, PyBullet plant,
+stage 1's failure policy, faults) may be left out, in whole or in part: the keys present are
+validated the same way, the missing ones take their defaults, and unknown keys are still
+rejected. What only the robot knows (its fingertip names, the length of ``start_q``) is
+checked when the controller is built, with the same kind of message.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, replace
 from importlib import resources
 from pathlib import Path
@@ -25,9 +35,11 @@ from typing import Any
 import numpy as np
 
 from ._toml import load_named_toml
-from ._validate import REQUIRED, Field, Relation
+from ._validate import REQUIRED, Field, FloatArray, Relation, Table, TableArray
 from .errors import ScenarioError, UnknownScenario
 from .faults.plan import SCHEMA as FAULTS_SCHEMA
+from .model.rotations import rot_x, rot_y, rot_z
+from .model.surfaces import Cylinder, RoundedBox, RoundedRectangle, Sphere, Spheroid, Surface
 
 DT_RANGE_S = (1e-5, 0.1)
 """Control periods a scenario may ask for (s): below 10 us a run takes ~10^5 ticks per
@@ -45,6 +57,28 @@ def _nonnegative(unit: str = "", default: Any = REQUIRED) -> Field:
 
 
 _GAIN = _nonnegative("1/s")
+_LENGTH = _positive("m")
+_TIPS = Field("strings", nonempty=True)  # fingertip frame names, at least one
+
+OBJECT_SHAPES: dict[str, dict[str, Field]] = {
+    # wbqp.model.surfaces.RoundedRectangle: an extruded rounded rectangle (the planar case)
+    "rounded_rectangle": {
+        "flat_half_x": _nonnegative("m"),
+        "flat_half_y": _nonnegative("m"),
+        "radius": _LENGTH,  # corner radius
+        "height": _LENGTH,  # extrusion along object z
+    },
+    "sphere": {"radius": _LENGTH},
+    "spheroid": {"radius": _LENGTH, "polar_radius": _LENGTH},  # equatorial, along object z
+    "cylinder": {"radius": _LENGTH, "height": _LENGTH},  # lateral surface, axis object z
+    "rounded_box": {
+        "flat_half_x": _nonnegative("m"),
+        "flat_half_y": _nonnegative("m"),
+        "flat_half_z": _nonnegative("m"),
+        "radius": _LENGTH,  # edge and corner radius
+    },
+}
+"""The size keys of ``[object]`` for each ``shape`` (m): only those of its shape are allowed."""
 
 SCHEMA: dict[str, dict[str, Field]] = {
     "scenario": {
@@ -55,19 +89,22 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "integrator": Field("choice", choices=("euler", "rk4")),
     },
     "robot": {
-        "name": Field("string", nonempty=True),
+        # exactly one of name (a bundled profile or an example-robot-data robot) and urdf
+        # (a file, relative to the scenario's folder); see RELATIONS
+        "name": Field("string", default=""),
+        "urdf": Field("string", default=""),
+        # a bundled profile's name or a profile file (relative to the scenario's folder);
+        # "": the bundled profile of `name` if there is one (none for a urdf)
+        "profile": Field("string", default=""),
         "start_q": Field("vector"),  # its length and limits are the robot's: checked at start
         "allow_outside_limits": Field("boolean", default=False),
     },
-    "object": {
-        "shape": Field("choice", choices=("rounded_rectangle",)),
-        "flat_half_x": _nonnegative("m"),
-        "flat_half_y": _nonnegative("m"),
-        "radius": _positive("m"),
-        "height": _positive("m"),
+    "object": {  # and the size keys of its shape (OBJECT_SHAPES)
+        "shape": Field("choice", choices=tuple(OBJECT_SHAPES)),
         "mass": _positive("kg"),
         "position": Field("vector", size=3, unit="m"),
-        "yaw": Field("number", unit="rad"),
+        # rad: roll, pitch, yaw, R = Rz(yaw) Ry(pitch) Rx(roll) (the URDF convention)
+        "orientation": Field("vector", size=3, unit="rad"),
     },
     "pads": {
         "rest_length": _positive("m"),
@@ -109,21 +146,115 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "weight_finger_distance": _nonnegative(),
         "weight_object_clearance": _nonnegative(),
     },
-    "phases": {
-        "approach_end": _positive("s"),
-        "approach_depth": _nonnegative("m"),
-        "reconfigure_end": _positive("s"),
-        "ramp_duration": _positive("s"),
-        "retreat_offset": Field("vector", size=2, unit="m"),
-        "holding_force": _nonnegative("N"),
-        "sliding_force": _nonnegative("N"),
-        "release_force": _nonnegative("N"),
+}
+"""Every table a scenario file must have: ``{section: {key: Field}}`` (``[object]``: the
+keys of every shape; its size keys are in :data:`OBJECT_SHAPES`).
+
+Each :class:`~wbqp._validate.Field` declares the key's kind, range, unit and (for the keys
+that may be left out) default; :data:`RELATIONS` declares the conditions between keys.
+"""
+
+CONTACT_TYPES = ("fixed", "sliding", "planar_fixed", "planar_sliding")
+"""``[[contacts]] type``: the values of :class:`wbqp.model.contact.ContactType`."""
+
+PHASE_KINDS: dict[str, dict[str, Field]] = {
+    # nothing changes for `duration`
+    "hold": {"duration": _positive("s")},
+    # the tips move to the surface under their fingertip tasks; each contact becomes active
+    # (its type) with `force` when its pad touches; the phase ends when every tip touches
+    "approach": {
+        "tips": _TIPS,
+        "depth": _nonnegative("m"),  # the target lies this far inside the pad's rest length
+        "force": _nonnegative("N"),  # desired force of a tip once it touches
+        "deadline": _positive("s"),  # run time by which every tip should touch (else an event)
+    },
+    # the residual tasks move the sliding contacts to force closure (never given as a
+    # target); ends once eps_f and eps_m are both <= tolerance, or at the deadline
+    "reconfigure": {
+        "deadline": _positive("s"),  # run time at which it ends at the latest
+        "tolerance": _nonnegative(default=0.0),  # 0: at the deadline only
+    },
+    # the tips' desired forces go smoothly (3 s^2 - 2 s^3) from their values to `forces`
+    "ramp": {
+        "tips": _TIPS,
+        "forces": Field("vector", minimum=0.0, unit="N"),  # one per tip
+        "duration": _positive("s"),
+        "fix": Field("strings", default=[]),  # tips whose contacts stop sliding at the start
+        # N: ends early once every tip whose force falls is at or below this (0: never)
+        "stop_below": _nonnegative("N", default=0.0),
+    },
+    # the tips' contacts become inactive: they leave the object
+    "release": {"tips": _TIPS},
+    # the released tips move by `offsets` (world frame, m) under their fingertip tasks
+    "retreat": {
+        "tips": _TIPS,
+        "offsets": Field("vectors", size=3, unit="m"),  # one per tip
+        "duration": _nonnegative("s", default=0.0),  # before the next phase starts
+    },
+    # the object reference moves smoothly to the pose, in `duration`
+    "trajectory": {
+        "duration": _positive("s"),
+        "position": Field("vector", size=3, unit="m"),
+        "orientation": Field("vector", size=3, unit="rad"),  # roll, pitch, yaw
     },
 }
-"""Every section a scenario file must have: ``{section: {key: Field}}``.
+"""The keys of a ``[[phases]]`` entry for each ``kind`` (besides ``kind`` and ``name``)."""
 
-Each :class:`~wbqp._validate.Field` declares the key's kind, range, unit and (for the few
-keys that may be left out) default; :data:`RELATIONS` declares the conditions between keys.
+ARRAY_SCHEMA: dict[str, TableArray] = {
+    "contacts": TableArray(
+        Table(
+            {
+                "tip": Field("string", nonempty=True),  # a fingertip frame of the robot
+                "type": Field("choice", choices=CONTACT_TYPES),
+                "active": Field("boolean"),  # in contact at the start
+                "force": _nonnegative("N", default=0.0),  # desired normal force at the start
+            },
+            relations=(
+                Relation(
+                    "active or force == 0",
+                    ("active", "force"),
+                    lambda active, force: active or force == 0,
+                    "an inactive contact has no force",
+                ),
+            ),
+        ),
+        min_items=1,
+    ),
+    "phases": TableArray(
+        Table(
+            {
+                "kind": Field("choice", choices=tuple(PHASE_KINDS)),
+                "name": Field("string", default=""),  # in events and records ("": the kind)
+            },
+            tag="kind",
+            variants=PHASE_KINDS,
+            relations=(
+                Relation(
+                    "no tip named twice in tips",
+                    ("tips",),
+                    lambda tips: len(set(tips)) == len(tips),
+                    "a phase acts on each tip once",
+                ),
+                Relation(
+                    "len(forces) == len(tips)",
+                    ("tips", "forces"),
+                    lambda tips, forces: len(forces) == len(tips),
+                    "one target force per tip",
+                ),
+                Relation(
+                    "len(offsets) == len(tips)",
+                    ("tips", "offsets"),
+                    lambda tips, offsets: len(offsets) == len(tips),
+                    "one offset per tip",
+                ),
+            ),
+        ),
+        min_items=1,
+    ),
+}
+"""The arrays of tables a scenario file must have (``[[contacts]]``, ``[[phases]]``).
+
+A phase's keys depend on its ``kind`` (:data:`PHASE_KINDS`); the phases run in file order.
 """
 
 OPTIONAL_SCHEMA: dict[str, dict[str, Field]] = {
@@ -165,6 +296,173 @@ OPTIONAL_SCHEMA: dict[str, dict[str, Field]] = {
 """Sections a scenario file may leave out (in whole or in part): ``{section: {key: Field}}``,
 every field with its default."""
 
+TABLES: dict[str, Table] = {
+    **{section: Table(fields) for section, fields in SCHEMA.items()},
+    "object": Table(SCHEMA["object"], tag="shape", variants=OBJECT_SHAPES),
+    **{section: Table(fields) for section, fields in OPTIONAL_SCHEMA.items()},
+}
+"""Every table section as a :class:`~wbqp._validate.Table` (``[object]`` tagged by shape)."""
+
+
+# -- the phase script, walked once without the robot ------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Step:
+    """One phase of the script, with the contacts as it finds them."""
+
+    index: int
+    phase: Mapping[str, Any]
+    active: dict[str, bool]  # per contact tip, before the phase
+    forces: dict[str, float]  # desired forces before the phase (N)
+
+
+def _walk(contacts: list[Mapping[str, Any]], phases: list[Mapping[str, Any]]) -> list[_Step]:
+    """The script's phases with the contacts' activity and desired forces before each.
+
+    Tips the script names that no contact has are skipped (the script relation refuses
+    them before any other relation reads the walk).
+    """
+    active = {c["tip"]: bool(c["active"]) for c in contacts}
+    forces = {c["tip"]: float(c["force"]) for c in contacts}
+    steps = []
+    for i, phase in enumerate(phases):
+        steps.append(_Step(i, phase, dict(active), dict(forces)))
+        tips = [t for t in phase.get("tips", ()) if t in active]
+        if phase["kind"] == "approach":
+            for tip in tips:
+                active[tip], forces[tip] = True, float(phase["force"])
+        elif phase["kind"] == "ramp":
+            for tip, force in zip(phase["tips"], phase["forces"]):
+                if tip in forces:
+                    forces[tip] = float(force)
+        elif phase["kind"] == "release":
+            for tip in tips:
+                active[tip] = False
+    return steps
+
+
+def _script_problem(contacts: list[Mapping[str, Any]], phases: list[Mapping[str, Any]]) -> str:
+    """Where the script names a tip no contact has, or one in a state its phase cannot take."""
+    known = [c["tip"] for c in contacts]
+    need = {
+        "approach": ("tips", False, "inactive (approach takes contacts not yet touching)"),
+        "ramp": ("tips", True, "active (a force needs a contact)"),
+        "release": ("tips", True, "active (only a contact can be released)"),
+        "retreat": ("tips", False, "inactive (released: a tip in contact cannot move off)"),
+    }
+    for step in _walk(contacts, phases):
+        kind, where = step.phase["kind"], f"phases[{step.index}]"
+        for key in ("tips", "fix"):
+            for tip in step.phase.get(key, ()):
+                if tip not in known:
+                    return (
+                        f"{where}.{key} names {tip!r}, which no contact has "
+                        f"(contacts: {', '.join(known)})"
+                    )
+        if kind in need:
+            key, state, what = need[kind]
+            for tip in step.phase[key]:
+                if step.active[tip] != state:
+                    return f"{where}.{key}: {tip!r} must be {what} there"
+        for tip in step.phase.get("fix", ()):
+            if not step.active[tip]:
+                return f"{where}.fix: {tip!r} must be active (only a contact can be fixed)"
+        if kind == "reconfigure" and not any(step.active.values()):
+            return f"{where}: no contact is active there (the residuals need one)"
+    return ""
+
+
+def _schedule(phases: list[Mapping[str, Any]]) -> list[tuple[float, float]]:
+    """Per phase: its nominal ``(start, end)`` times (s) in the script.
+
+    An approach or reconfiguration ends at its deadline at the latest (the nominal end);
+    a timed phase lasts its duration; a release takes no time.
+    """
+    out, t = [], 0.0
+    for phase in phases:
+        start = t
+        t = float(phase["deadline"]) if "deadline" in phase else t + float(phase.get("duration", 0))
+        out.append((start, t))
+    return out
+
+
+def _schedule_problem(phases: list[Mapping[str, Any]], duration: float) -> str:
+    for i, (phase, (start, end)) in enumerate(zip(phases, _schedule(phases))):
+        if "deadline" in phase:
+            if not start < end < duration:
+                return (
+                    f"phases[{i}].deadline = {end:g} s ({phase['kind']}) is not in "
+                    f"({start:g}, {duration:g}) s: after the phases before it, before the end "
+                    "of the run"
+                )
+        elif end > duration:
+            return (
+                f"phases[{i}] ({phase['kind']}) ends at {end:g} s, after scenario.duration = "
+                f"{duration:g} s"
+            )
+    return ""
+
+
+def _lowered(step: _Step) -> list[tuple[str, float, float]]:
+    """A ramp's tips whose force falls: ``(tip, start force, target)``."""
+    return [
+        (tip, step.forces[tip], float(target))
+        for tip, target in zip(step.phase["tips"], step.phase["forces"])
+        if float(target) < step.forces[tip]
+    ]
+
+
+def _stop_problem(contacts: list[Mapping[str, Any]], phases: list[Mapping[str, Any]]) -> str:
+    for step in _walk(contacts, phases):
+        if step.phase["kind"] != "ramp":
+            continue
+        stop = float(step.phase["stop_below"])
+        for tip, start, _ in _lowered(step):
+            if stop >= start:
+                return (
+                    f"phases[{step.index}].stop_below = {stop:g} N is not below {start:g} N, "
+                    f"the force {tip} starts the ramp with"
+                )
+    return ""
+
+
+def _set_forces(
+    contacts: list[Mapping[str, Any]], phases: list[Mapping[str, Any]]
+) -> Iterator[tuple[str, float]]:
+    """Every desired force the script sets: ``(key, value)``."""
+    for i, c in enumerate(contacts):
+        yield f"contacts[{i}].force", float(c["force"])
+    for i, phase in enumerate(phases):
+        if phase["kind"] == "approach":
+            yield f"phases[{i}].force", float(phase["force"])
+        elif phase["kind"] == "ramp":
+            for k, force in enumerate(phase["forces"]):
+                yield f"phases[{i}].forces[{k}]", float(force)
+
+
+def _compression_problem(
+    contacts: list[Mapping[str, Any]],
+    phases: list[Mapping[str, Any]],
+    stiffness: float,
+    rest: float,
+) -> str:
+    for key, force in _set_forces(contacts, phases):
+        if force / stiffness >= rest:
+            return (
+                f"{key} = {force:g} N compresses the pads by {force / stiffness:g} m "
+                f">= pads.rest_length = {rest:g} m (pads.stiffness = {stiffness:g} N/m)"
+            )
+    return ""
+
+
+def _depth_problem(phases: list[Mapping[str, Any]], rest: float) -> str:
+    for i, phase in enumerate(phases):
+        if phase["kind"] == "approach" and not phase["depth"] < rest:
+            return f"phases[{i}].depth = {phase['depth']!r} m >= pads.rest_length = {rest:g} m"
+    return ""
+
+
 # The discrete loop of an equality task, e+ = (1 - K dt) e, is stable for K dt below 2
 # (explicit Euler) or below ~2.78 (classic RK4 on the negative real axis).
 _STABLE_GAIN_DT = {"euler": 2.0, "rk4": 2.78}
@@ -172,36 +470,66 @@ _TASK_GAINS = tuple(
     f"gains.{k}" for k, f in SCHEMA["gains"].items() if f.kind == "number" and f.unit == "1/s"
 )
 
+
+def _planar(contacts: list[Mapping[str, Any]]) -> list[bool]:
+    return [str(c["type"]).startswith("planar_") for c in contacts]
+
+
 RELATIONS: tuple[Relation, ...] = (
     Relation(
-        "0 < phases.approach_end < phases.reconfigure_end < scenario.duration",
-        ("phases.approach_end", "phases.reconfigure_end", "scenario.duration"),
-        lambda a, r, d: 0 < a < r < d,
-        "the phases follow each other within the run",
+        "exactly one of robot.name and robot.urdf is given",
+        ("robot.name", "robot.urdf"),
+        lambda name, urdf: bool(name.strip()) != bool(urdf.strip()),
+        "the robot is a bundled profile or example-robot-data name, or a URDF file",
     ),
     Relation(
-        "phases.reconfigure_end + phases.ramp_duration <= scenario.duration",
-        ("phases.reconfigure_end", "phases.ramp_duration", "scenario.duration"),
-        lambda r, ramp, d: r + ramp <= d,
-        "the force hand-over must finish within the run",
+        "the contacts' tips are distinct",
+        ("contacts",),
+        lambda contacts: len({c["tip"] for c in contacts}) == len(contacts),
+        "one contact per fingertip",
+        lambda contacts: "tips " + ", ".join(c["tip"] for c in contacts),
     ),
     Relation(
-        "phases.release_force < phases.holding_force",
-        ("phases.release_force", "phases.holding_force"),
-        lambda release, hold: release < hold,
-        "otherwise tips 1, 2 let go the moment the hand-over starts",
+        "every contact type is planar (planar_fixed, planar_sliding) or none is",
+        ("contacts",),
+        lambda contacts: len(set(_planar(contacts))) == 1,
+        "a grasp keeps the planar twist rows (x, y, yaw) or all six",
+        lambda contacts: "types " + ", ".join(c["type"] for c in contacts),
     ),
     Relation(
-        "max(phases.holding_force, phases.sliding_force) / pads.stiffness < pads.rest_length",
-        ("phases.holding_force", "phases.sliding_force", "pads.stiffness", "pads.rest_length"),
-        lambda hold, slide, k, rest: max(hold, slide) / k < rest,
+        "the phases name the contacts' tips, in a state they can act on",
+        ("contacts", "phases"),
+        lambda contacts, phases: not _script_problem(contacts, phases),
+        "each phase acts on contacts, touching or not, as its kind needs",
+        _script_problem,
+    ),
+    Relation(
+        "the phases' deadlines follow each other and the phases end within scenario.duration",
+        ("phases", "scenario.duration"),
+        lambda phases, duration: not _schedule_problem(phases, duration),
+        "deadlines are run times; durations add up after them",
+        _schedule_problem,
+    ),
+    Relation(
+        "a ramp's stop_below < the start force of every tip it lowers",
+        ("contacts", "phases"),
+        lambda contacts, phases: not _stop_problem(contacts, phases),
+        "otherwise the ramp stops the moment it starts",
+        _stop_problem,
+    ),
+    Relation(
+        "every force the script sets / pads.stiffness < pads.rest_length",
+        ("contacts", "phases", "pads.stiffness", "pads.rest_length"),
+        lambda *values: not _compression_problem(*values),
         "a pad cannot be compressed by more than its length",
+        _compression_problem,
     ),
     Relation(
-        "phases.approach_depth < pads.rest_length",
-        ("phases.approach_depth", "pads.rest_length"),
-        lambda depth, rest: depth < rest,
+        "every approach depth < pads.rest_length",
+        ("phases", "pads.rest_length"),
+        lambda phases, rest: not _depth_problem(phases, rest),
         "the approach target would lie inside the object",
+        _depth_problem,
     ),
     Relation(
         "limits.link_clearance + limits.link_influence > 1e-4",
@@ -228,25 +556,66 @@ RELATIONS: tuple[Relation, ...] = (
         "0 runs stage 1 every dt; otherwise the range of scenario.dt, in s",
     ),
 )
-"""Conditions between the keys of a scenario (checked once every key is valid)."""
+"""Conditions between the keys of a scenario (checked in order, once every key is valid).
+
+A key is ``section.key``; ``contacts`` and ``phases`` stand for their whole arrays (every
+entry with its defaults filled in).
+"""
+
+
+# -- the object and the robot, from a scenario's sections -----------------------------------
+
+
+def rpy_matrix(roll: float, pitch: float, yaw: float) -> FloatArray:
+    """``Rz(yaw) Ry(pitch) Rx(roll)`` (the URDF convention); exactly ``Rz(yaw)`` when flat."""
+    R = rot_z(float(yaw))
+    if pitch:
+        R = R @ rot_y(float(pitch))
+    if roll:
+        R = R @ rot_x(float(roll))
+    return R
+
+
+def object_surface(obj: Mapping[str, Any]) -> Surface:
+    """The surface of a scenario's ``[object]`` section (:data:`OBJECT_SHAPES`)."""
+    shape = obj["shape"]
+    if shape == "rounded_rectangle":
+        return RoundedRectangle(
+            obj["flat_half_x"], obj["flat_half_y"], obj["radius"], obj["height"]
+        )
+    if shape == "sphere":
+        return Sphere(obj["radius"])
+    if shape == "spheroid":
+        return Spheroid(obj["radius"], obj["polar_radius"])
+    if shape == "cylinder":
+        return Cylinder(obj["radius"], obj["height"])
+    if shape == "rounded_box":
+        return RoundedBox(obj["flat_half_x"], obj["flat_half_y"], obj["flat_half_z"], obj["radius"])
+    raise ScenarioError(f"object.shape = {shape!r} (allowed: {', '.join(OBJECT_SHAPES)})")
+
+
+def object_pose(obj: Mapping[str, Any]) -> tuple[FloatArray, FloatArray]:
+    """``(R, p)`` of a scenario's ``[object]`` section: its rotation and position (m)."""
+    return rpy_matrix(*obj["orientation"]), np.array(obj["position"], dtype=float)
 
 
 @dataclass(frozen=True)
 class Scenario:
-    """A validated scenario: one dictionary per section of the file.
+    """A validated scenario: one entry per section of the file.
 
     Attributes:
         name: The scenario's name.
         path: The file it was read from.
         data: ``{section: {key: value}}`` as in the file (validated), every section of
-            :data:`OPTIONAL_SCHEMA` present with its missing keys at their defaults.
+            :data:`OPTIONAL_SCHEMA` present with its missing keys at their defaults; the
+            arrays of :data:`ARRAY_SCHEMA` as lists of such dictionaries.
     """
 
     name: str
     path: Path
-    data: Mapping[str, Mapping[str, Any]]
+    data: Mapping[str, Any]
 
-    def __getitem__(self, section: str) -> Mapping[str, Any]:
+    def __getitem__(self, section: str) -> Any:
         return self.data[section]
 
     @property
@@ -271,14 +640,93 @@ class Scenario:
         period = float(bullet.get("stage1_period", default)) if plant == "bullet" else 0.0
         if period <= 0.0 or period == self.dt:
             return self
-        data = {section: dict(values) for section, values in self.data.items()}
+        data = self.copied_data()
         data["scenario"]["dt"] = period
         return replace(self, data=data)
+
+    def copied_data(self) -> dict[str, Any]:
+        """A copy of :attr:`data` to edit: every table and array entry copied (one level)."""
+        return {
+            section: [dict(entry) for entry in values] if isinstance(values, list) else dict(values)
+            for section, values in self.data.items()
+        }
 
     @property
     def start_q(self) -> np.ndarray:
         """Approximate start configuration (rad); the exact contact one is solved at start-up."""
         return np.array(self.data["robot"]["start_q"], dtype=float)
+
+    @property
+    def planar(self) -> bool:
+        """Whether the contacts are planar (``planar_fixed``, ``planar_sliding``)."""
+        return all(_planar(self.data["contacts"]))
+
+    def object_surface(self) -> Surface:
+        """The object's surface (:func:`object_surface` of ``[object]``)."""
+        return object_surface(self.data["object"])
+
+    def object_pose(self) -> tuple[FloatArray, FloatArray]:
+        """The object's start pose ``(R, p)`` (:func:`object_pose` of ``[object]``)."""
+        return object_pose(self.data["object"])
+
+    def load_robot(self, **options: Any) -> Any:
+        """The scenario's robot (a :class:`~wbqp.model.robot.Robot`), from ``[robot]``.
+
+        ``name`` is loaded as :meth:`Robot.load <wbqp.model.robot.Robot.load>` loads it,
+        ``urdf`` as a URDF file with the profile's fingertips, pads, palms, couplings and
+        locks; ``profile`` (a bundled profile's name or a ``.toml`` file) replaces the
+        bundled one of ``name``. Relative paths are relative to the scenario's folder.
+
+        Args:
+            **options: Keyword arguments of ``Robot.load`` (``load_collision=False``, ...).
+
+        Raises:
+            ScenarioError: for a URDF or profile file that does not exist, or a name that
+                is neither a bundled profile nor an example-robot-data robot, naming the
+                file, the key and the value.
+        """
+        from .errors import UnknownRobot
+        from .model.loading import robot_from_urdf
+        from .model.profile import bundled_profiles, load_profile
+        from .model.robot import Robot
+
+        robot = self.data["robot"]
+        profile: Any = "auto"
+        if robot["profile"]:
+            profile = robot["profile"]
+            if profile not in bundled_profiles():
+                profile = self._file("robot.profile", profile, "a bundled profile's name or")
+        if robot["urdf"]:
+            urdf = self._file("robot.urdf", robot["urdf"], "")
+            chosen = None if profile == "auto" else load_profile(profile)
+            built, _ = robot_from_urdf(
+                Robot,
+                urdf,
+                chosen.fingertips if chosen else (),
+                chosen.palms if chosen else (),
+                profile=chosen,
+                free_flyer=chosen.free_flyer if chosen else False,
+                locked_joints=chosen.locked_joints if chosen else None,
+                couplings=chosen.couplings if chosen else None,
+                **options,
+            )
+            return built
+        try:
+            return Robot.load(robot["name"], profile=profile, **options)
+        except UnknownRobot as exc:
+            raise ScenarioError(f"{self.path}: robot.name = {robot['name']!r}: {exc}") from exc
+
+    def _file(self, key: str, value: str, what: str) -> Path:
+        """The existing file ``value`` names (relative to the scenario's folder)."""
+        file = Path(value)
+        if not file.is_absolute():
+            file = self.path.parent / file
+        if not file.is_file():
+            raise ScenarioError(
+                f"{self.path}: {key} = {value!r}: no such file ({file}); allowed: {what} "
+                "a file, absolute or relative to the scenario's folder"
+            )
+        return file
 
 
 def bundled_scenarios() -> dict[str, Path]:
@@ -306,54 +754,40 @@ def load_scenario(name_or_path: str | Path) -> Scenario:
     Raises:
         UnknownScenario: if it is neither a bundled name nor an existing file.
         ScenarioError: if the file is not UTF-8 TOML, or a key is unknown, missing, of the
-            wrong type or outside its range (:data:`SCHEMA`), or a :data:`RELATIONS`
+            wrong type or outside its range (:data:`SCHEMA`, :data:`OBJECT_SHAPES`,
+            :data:`ARRAY_SCHEMA`, :data:`OPTIONAL_SCHEMA`), or a :data:`RELATIONS`
             condition fails; the message names the file, the key, the value and what is
             allowed.
     """
     path, data = load_named_toml(name_or_path, bundled_scenarios(), UnknownScenario, ScenarioError)
-    _validate(path, data)
-    filled: dict[str, dict[str, Any]] = {}
-    for section, fields in {**SCHEMA, **OPTIONAL_SCHEMA}.items():
-        given = data.get(section, {})
-        filled[section] = {
-            key: given[key] if key in given else field.default for key, field in fields.items()
-        }
+    filled = _validate(path, data)
     return Scenario(str(filled["scenario"]["name"]), path, filled)
 
 
-def _validate(path: Path, data: Mapping[str, Any]) -> None:
-    """Check ``data`` against :data:`SCHEMA`, :data:`OPTIONAL_SCHEMA` and :data:`RELATIONS`."""
-    schema = {**SCHEMA, **OPTIONAL_SCHEMA}
+def _validate(path: Path, data: Mapping[str, Any]) -> dict[str, Any]:
+    """Check ``data`` against the schema and :data:`RELATIONS`; return it with defaults."""
+    known = [*SCHEMA, *ARRAY_SCHEMA, *OPTIONAL_SCHEMA]
     for section in data:
-        if section not in schema:
-            raise ScenarioError(f"{path}: unknown section [{section}] (known: {', '.join(schema)})")
+        if section not in known:
+            raise ScenarioError(f"{path}: unknown section [{section}] (known: {', '.join(known)})")
+    filled: dict[str, Any] = {}
     values: dict[str, Any] = {}
-    for section, fields in schema.items():
-        if section not in data:
-            if section in SCHEMA:
-                raise ScenarioError(f"{path}: missing section [{section}]")
-            given: Mapping[str, Any] = {}
+    for section in known:
+        spec: Table | TableArray = ARRAY_SCHEMA.get(section) or TABLES[section]
+        if section not in data and section not in OPTIONAL_SCHEMA:
+            what = f"[[{section}]]" if section in ARRAY_SCHEMA else f"[{section}]"
+            raise ScenarioError(f"{path}: missing section {what}")
+        given = data.get(section, {})
+        problem = spec.problem(section, given)
+        if problem is not None:
+            raise ScenarioError(f"{path}: {problem}")
+        filled[section] = spec.filled(given)
+        if section in ARRAY_SCHEMA:
+            values[section] = filled[section]
         else:
-            given = data[section]
-            if not isinstance(given, dict):
-                raise ScenarioError(f"{path}: [{section}] must be a table")
-        for key in given:
-            if key not in fields:
-                raise ScenarioError(
-                    f"{path}: unknown key {section}.{key} (known: {', '.join(fields)})"
-                )
-        for key, field in fields.items():
-            dotted = f"{section}.{key}"
-            if key not in given:
-                if field.required:
-                    raise ScenarioError(f"{path}: missing key {dotted}")
-                values[dotted] = field.default
-                continue
-            problem = field.problem(dotted, given[key])
-            if problem is not None:
-                raise ScenarioError(f"{path}: {problem}")
-            values[dotted] = given[key]
+            values.update({f"{section}.{key}": v for key, v in filled[section].items()})
     for relation in RELATIONS:
         problem = relation.problem(values)
         if problem is not None:
             raise ScenarioError(f"{path}: {problem}")
+    return filled

@@ -110,8 +110,7 @@ def campaign_jobs(
         InvalidInput: for an unknown fault or plant, or ``ticks`` < 1.
         UnknownScenario: for an unknown scenario.
     """
-    from .control.exchange import build_stack
-    from .model.robot import Robot
+    from .control.build import build_stack
     from .scenario import load_scenario
 
     if plant not in PLANT_CHOICES:
@@ -124,7 +123,7 @@ def campaign_jobs(
     cases = []
     for name in scenarios:
         scenario = load_scenario(name)
-        robot = Robot.load(scenario["robot"]["name"], load_collision=False)
+        robot = scenario.load_robot(load_collision=False)
         tasks = [t.name for t in build_stack(scenario, robot).tasks]
         for kind in faults:
             if solver == "projection" and kind in ("backend_failure", "infeasible_constraints"):
@@ -169,7 +168,7 @@ def run_stress_job(job: Job) -> dict[str, Any]:
 
     p = job.params
     base = load_scenario(p["scenario"])
-    data = {section: dict(values) for section, values in base.data.items()}
+    data = base.copied_data()
     data["faults"] = {**data["faults"], **p["faults"]}
     plan = FaultPlan.from_mapping(data["faults"])
     scenario = replace(base, data=data).for_plant(p["plant"])

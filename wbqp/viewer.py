@@ -1138,11 +1138,15 @@ def replay_indices(record: Record, fps: float = 30.0) -> list[int]:
 
 
 def _robot_of(record: Record) -> Any:
-    from .model.robot import Robot
+    """The record's robot, from its ``[robot]`` parameters (paths: from the current folder)."""
+    from .scenario import Scenario
 
     parameters = record.meta.get("parameters") or {}
-    name = (parameters.get("robot") or {}).get("name", "planar_bimanual")
-    robot = Robot.load(name)
+    spec = {"name": "", "urdf": "", "profile": "", **(parameters.get("robot") or {})}
+    if not (spec["name"] or spec["urdf"]):
+        spec["name"] = "planar_bimanual"  # records written before [robot] said
+    name = spec["name"] or spec["urdf"]
+    robot = Scenario("record", Path.cwd() / "record.toml", {"robot": spec}).load_robot()
     q = record["q"]
     if q.ndim != 2 or q.shape[1] != robot.nq:
         raise RecordError(f"the record's q has shape {q.shape}; robot {name!r} has nq = {robot.nq}")

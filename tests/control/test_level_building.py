@@ -7,7 +7,7 @@ import pytest
 
 from tests.helpers import FixedRows, exchange_start
 from wbqp.control import TaskStack
-from wbqp.control.exchange import build_stack
+from wbqp.control.build import build_stack
 from wbqp.control.stack import _row_classes, _stack_rows
 from wbqp.errors import InvalidLevel
 from wbqp.hierarchy import Level

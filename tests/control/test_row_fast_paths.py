@@ -7,7 +7,7 @@ import pytest
 
 from wbqp.constraints import ContactSpeed
 from wbqp.control import Controller
-from wbqp.control.exchange import build_stack
+from wbqp.control.build import build_stack
 from wbqp.model.case_study import case_grasp, case_start_configuration
 from wbqp.model.rotations import _log3_list, log3
 from wbqp.scenario import load_scenario

@@ -5,7 +5,7 @@ import pytest
 
 from tests.helpers import FixedRows, make_state
 from wbqp.control import Controller, TaskStack
-from wbqp.control.exchange import build_stack
+from wbqp.control.build import build_stack
 from wbqp.model.case_study import case_grasp, case_start_configuration
 from wbqp.scenario import load_scenario
 from wbqp.tasks import ManipulabilityTask, ObjectPoseTask, PalmDistanceTask

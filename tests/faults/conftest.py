@@ -13,7 +13,7 @@ from wbqp.scenario import load_scenario
 def with_faults(name: str = "object_exchange", plant: str = "kinematic", **faults: Any) -> Any:
     """The bundled scenario ``name`` as ``plant`` runs it, with these ``[faults]`` keys."""
     base = load_scenario(name)
-    data = {section: dict(values) for section, values in base.data.items()}
+    data = base.copied_data()
     data["faults"].update(faults)
     return replace(base, data=data).for_plant(plant)
 

@@ -55,7 +55,9 @@ def test_the_plant_scenario_moves_the_object_and_scales_the_pads(exchange):
         [1e-3, -2e-3, 0.0],
         atol=1e-15,
     )
-    assert world["object"]["yaw"] == pytest.approx(exchange["object"]["yaw"] + 0.01)
+    roll, pitch, yaw = exchange["object"]["orientation"]
+    assert world["object"]["orientation"] == pytest.approx([roll, pitch, yaw + 0.01])
+    assert exchange["object"]["orientation"] == [0.0, 0.0, 0.0]  # the model's is untouched
     assert world["pads"]["stiffness"] == pytest.approx(1.3 * exchange["pads"]["stiffness"])
     assert plant_scenario(exchange, FaultPlan()) is exchange
 

@@ -8,7 +8,6 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from wbqp.control.exchange import object_surface
 from wbqp.model.robot import Robot
 from wbqp.scenario import Scenario, load_scenario
 
@@ -42,7 +41,7 @@ def tip_gap(robot: Robot, scenario: Scenario, q: np.ndarray, tip: str) -> tuple[
 
     Independent of the plant's pad code: ``signed_distance_2d`` and a finite-difference normal.
     """
-    surface = object_surface(scenario)
+    surface = scenario.object_surface()
     p = robot.frame_position(tip, q)
     gap = surface.signed_distance_2d(p)
     h = 1e-7

@@ -12,6 +12,7 @@ from wbqp.errors import InvalidInput, ObjectLost, SimulationDiverged, SolverFail
 from wbqp.plants import KinematicPlant
 from wbqp.plants.bullet import BulletPlant, bullet_options, make_plant
 from wbqp.record import Record
+from wbqp.scenario import load_scenario
 from wbqp.simulation import simulate
 from wbqp.summary import object_motion
 
@@ -110,7 +111,7 @@ def test_bullet_options_come_from_the_scenario(scenario):
     assert options["friction_velocity"] == 5e-3
     assert options["gains"] == options["gains"].__class__()  # the scenario lists the defaults
     assert options["grasp_force_planner"] is None
-    data = {k: dict(v) for k, v in scenario.data.items()}
+    data = scenario.copied_data()
     data["bullet"].update(substeps=4, friction_holding=0.8, grasp_force_planner=True)
     data["force_control"]["integral"] = 10.0
     changed = bullet_options(type(scenario)(scenario.name, scenario.path, data))
@@ -174,7 +175,7 @@ def test_cli_run_on_bullet(solver, tmp_path, capsys):
     # the plant started at the controller's exact start (not start_q): the first measured
     # q is within one tick of motion of it
     assert np.abs(record["q"][0] - controller.state.q).max() < 5e-3
-    assert np.abs(controller.state.q - controller.phases.scenario.start_q).max() > 1e-4
+    assert np.abs(controller.state.q - load_scenario("object_exchange").start_q).max() > 1e-4
     assert record["object_pose"].shape == (4, 7)
 
 
@@ -212,7 +213,7 @@ def test_for_plant_sets_stage_1_period_on_bullet_only(scenario):
     assert scenario.dt == 0.002 and bullet["bullet"] == scenario["bullet"]
     assert scenario.for_plant("kinematic") is scenario
     assert bullet.for_plant("bullet") is bullet  # idempotent
-    data = {k: dict(v) for k, v in scenario.data.items()}
+    data = scenario.copied_data()
     data["bullet"]["stage1_period"] = 0.0  # stage 1 every dt, as on the ideal plant
     every_dt = type(scenario)(scenario.name, scenario.path, data)
     assert every_dt.for_plant("bullet") is every_dt

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import datetime
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -22,21 +23,78 @@ from hypothesis import strategies as st
 from wbqp._toml import tomllib  # tomli on Python 3.10
 from wbqp._validate import Field
 from wbqp.errors import ScenarioError, WbqpError
-from wbqp.scenario import OPTIONAL_SCHEMA, RELATIONS, SCHEMA, bundled_scenarios, load_scenario
+from wbqp.scenario import (
+    ARRAY_SCHEMA,
+    OPTIONAL_SCHEMA,
+    RELATIONS,
+    SCHEMA,
+    TABLES,
+    bundled_scenarios,
+    load_scenario,
+)
 
 from .strategies import same
 
 SCHEMA_ALL = {**SCHEMA, **OPTIONAL_SCHEMA}
-KEYS = sorted(f"{section}.{key}" for section, fields in SCHEMA_ALL.items() for key in fields)
-RELATION_KEYS = {key for relation in RELATIONS for key in relation.keys}
-FREE_KEYS = [key for key in KEYS if key not in RELATION_KEYS]
+SECTIONS = sorted([*SCHEMA_ALL, *ARRAY_SCHEMA])
 BUNDLED_PATH = bundled_scenarios()["object_exchange"]
 BUNDLED = tomllib.loads(BUNDLED_PATH.read_text(encoding="utf-8"))
+TAGS = {"object.shape", *(f"{name}[{i}].kind" for name in ARRAY_SCHEMA for i in range(9))}
+"""Keys that select the others (a new value asks for other keys, so no relation decides)."""
+
+
+def table_keys(section: str, entry: dict[str, Any]) -> dict[str, Field]:
+    """The keys of one table of the bundled file (an array's entry: ``entry``)."""
+    if section in ARRAY_SCHEMA:
+        return ARRAY_SCHEMA[section].table.keys_of(entry)
+    return TABLES[section].keys_of(entry) if section in BUNDLED else dict(SCHEMA_ALL[section])
+
+
+def bundled_keys() -> dict[str, Field]:
+    """Every key of the bundled exchange (``section.key``, ``array[i].key``): its field."""
+    keys = {}
+    for section in SECTIONS:
+        if section in ARRAY_SCHEMA:
+            for i, entry in enumerate(BUNDLED[section]):
+                for key, field in table_keys(section, entry).items():
+                    keys[f"{section}[{i}].{key}"] = field
+        else:
+            for key, field in table_keys(section, BUNDLED.get(section, {})).items():
+                keys[f"{section}.{key}"] = field
+    return keys
+
+
+FIELDS = bundled_keys()
+KEYS = sorted(FIELDS)
+RELATION_KEYS = {key for relation in RELATIONS for key in relation.keys}
+# an array's entries are read by the relations on their whole array
+FREE_KEYS = [
+    key
+    for key in KEYS
+    if key not in RELATION_KEYS and key not in TAGS and key.split("[")[0] not in RELATION_KEYS
+]
+VALID_KEYS = [key for key in KEYS if key not in TAGS]
 
 
 def field_of(dotted: str) -> Field:
-    section, key = dotted.split(".")
-    return SCHEMA_ALL[section][key]
+    return FIELDS[dotted]
+
+
+def locate(dotted: str) -> tuple[str, int | None, str]:
+    """``section.key`` -> (section, None, key); ``array[i].key`` -> (array, i, key)."""
+    head, key = dotted.split(".")
+    if "[" in head:
+        name, index = head.rstrip("]").split("[")
+        return name, int(index), key
+    return head, None, key
+
+
+def copied(document: dict[str, Any]) -> dict[str, Any]:
+    """A copy of a scenario document: tables and array entries copied (one level)."""
+    return {
+        s: [dict(e) for e in values] if isinstance(values, list) else dict(values)
+        for s, values in document.items()
+    }
 
 
 @pytest.fixture(scope="module")
@@ -101,9 +159,12 @@ def write(folder: Path, document: dict[str, Any], name: str = "random.toml") -> 
 
 
 def with_value(dotted: str, value: Any, base: dict[str, Any] = BUNDLED) -> dict[str, Any]:
-    section, key = dotted.split(".")
-    document = {s: dict(values) for s, values in base.items()}
-    document.setdefault(section, {})[key] = value
+    section, index, key = locate(dotted)
+    document = copied(base)
+    if index is None:
+        document.setdefault(section, {})[key] = value
+    else:
+        document[section][index][key] = value
     return document
 
 
@@ -168,8 +229,12 @@ def valid_values(field: Field) -> st.SearchStrategy[Any]:
         return TEXT.filter(lambda s: s.strip()) if field.nonempty else TEXT
     if kind == "choice":
         return st.sampled_from(field.choices)
+    if kind == "strings":
+        item = TEXT.filter(lambda s: s.strip()) if field.nonempty else TEXT
+        return st.lists(item, min_size=1 if field.nonempty else 0, max_size=4)
     size = field.size
-    return st.lists(numbers_in(field), min_size=size or 0, max_size=size if size else 16)
+    vector = st.lists(numbers_in(field), min_size=size or 0, max_size=size if size else 16)
+    return st.lists(vector, max_size=4) if kind == "vectors" else vector
 
 
 WRONG_TYPES = {  # values of another TOML type than the kind's
@@ -179,6 +244,8 @@ WRONG_TYPES = {  # values of another TOML type than the kind's
     "string": st.one_of(st.integers(), st.floats(), st.booleans(), st.just(["x"]), st.times()),
     "choice": st.one_of(st.integers(), st.booleans(), st.just({"a": 1})),
     "vector": st.one_of(st.integers(), st.floats(), TEXT, st.booleans(), st.just({"x": 1.0})),
+    "strings": st.one_of(st.integers(), TEXT, st.booleans(), st.just([1]), st.just({"a": "b"})),
+    "vectors": st.one_of(st.integers(), TEXT, st.just([1.0, 2.0]), st.just([["a"]])),
 }
 
 
@@ -200,6 +267,10 @@ def invalid_values(field: Field) -> st.SearchStrategy[Any]:
         options.append(st.text(alphabet=" \t\n\r\x0b\x0c\u3000", max_size=3))
     if kind == "choice":
         options.append(TEXT.filter(lambda s: s not in field.choices))
+    if kind == "strings" and field.nonempty:
+        options.append(st.sampled_from(([], [" "], ["a", ""])))
+    if kind == "vectors" and field.size is not None:
+        options.append(st.just([[0.0] * (field.size + 1)]))
     if kind == "vector":
         size = field.size
         good = numbers_in(field, integers=False)
@@ -227,10 +298,10 @@ def invalid_values(field: Field) -> st.SearchStrategy[Any]:
 
 
 @st.composite
-def changed_scenarios(draw, keys=KEYS):
+def changed_scenarios(draw, keys=VALID_KEYS):
     """The bundled exchange with 1 to 3 keys set to values their fields allow."""
     chosen = draw(st.lists(st.sampled_from(keys), min_size=1, max_size=3, unique=True))
-    document = {s: dict(values) for s, values in BUNDLED.items()}
+    document = copied(BUNDLED)
     for dotted in chosen:
         document = with_value(dotted, draw(valid_values(field_of(dotted))), document)
     return chosen, document
@@ -239,13 +310,18 @@ def changed_scenarios(draw, keys=KEYS):
 def check_round_trip(folder: Path, document: dict[str, Any]) -> None:
     """Loaded data = the document (defaults filled); written back as TOML it loads the same."""
     scenario = load_scenario(write(folder, document))
-    for section, fields in SCHEMA_ALL.items():
-        for key, field in fields.items():
-            given_value = document.get(section, {}).get(key, field.default)
-            assert same(scenario.data[section][key], given_value), (section, key)
-    again = load_scenario(
-        write(folder, {s: dict(v) for s, v in scenario.data.items()}, "again.toml")
-    )
+    for section in SECTIONS:
+        tables = (
+            list(zip(document[section], scenario.data[section]))
+            if section in ARRAY_SCHEMA
+            else [(document.get(section, {}), scenario.data[section])]
+        )
+        for entry, loaded in tables:
+            keys = table_keys(section, entry) if entry else dict(SCHEMA_ALL[section])
+            assert set(loaded) == set(keys), section
+            for key, field in keys.items():
+                assert same(loaded[key], entry.get(key, field.default)), (section, key)
+    again = load_scenario(write(folder, copied(dict(scenario.data)), "again.toml"))
     assert same(dict(again.data), dict(scenario.data))
     assert again.name == scenario.name == document["scenario"]["name"]
 
@@ -262,8 +338,17 @@ def test_valid_values_load_and_round_trip_unless_a_relation_on_them_fails(folder
         # that reads a changed key can fail
         message = str(exc)
         assert " must hold " in message, message
-        failed = [r for r in RELATIONS if r.text in message]
-        assert len(failed) == 1 and set(failed[0].keys) & set(chosen), (message, chosen)
+        # a relation on a whole array reads each entry's keys; one of an array's entries
+        # reads the entry's keys (named without the array)
+        read = {locate(k)[0] if "[" in k else k for k in chosen}
+        read |= {f"{locate(k)[0]}.{locate(k)[2]}" for k in chosen if "[" in k}
+        relations = [(r.text, set(r.keys)) for r in RELATIONS] + [
+            (r.text, {f"{name}.{key}" for key in r.keys})
+            for name, array in ARRAY_SCHEMA.items()
+            for r in array.table.relations
+        ]
+        failed = [keys for text, keys in relations if f"{text} must hold" in message]
+        assert len(failed) == 1 and failed[0] & read, (message, chosen)
 
 
 @given(changed_scenarios(FREE_KEYS))
@@ -278,7 +363,7 @@ def test_valid_values_of_keys_no_relation_reads_always_load_and_round_trip(folde
     )
 )
 def test_optional_keys_left_out_take_their_defaults(folder, dropped):
-    document = {s: dict(values) for s, values in BUNDLED.items()}
+    document = copied(BUNDLED)
     for section, keys in dropped.items():
         if section not in document:
             continue  # the bundled file leaves it out already
@@ -298,7 +383,7 @@ def invalid_changes(draw):
     return dotted, draw(invalid_values(field_of(dotted)))
 
 
-@settings(max_examples=150)  # 58 keys
+@settings(max_examples=200)  # 115 keys
 @given(invalid_changes())
 def test_a_value_its_field_refuses_is_a_scenario_error_naming_the_file_and_key(folder, change):
     dotted, value = change
@@ -310,28 +395,36 @@ def test_a_value_its_field_refuses_is_a_scenario_error_naming_the_file_and_key(f
     assert dotted in message, (dotted, message)
 
 
-@given(st.sampled_from(sorted(SCHEMA_ALL)), TEXT, st.integers())
+@given(st.sampled_from(SECTIONS), TEXT, st.integers())
 def test_an_unknown_key_or_section_is_named(folder, section, name, value):
-    document = {s: dict(values) for s, values in BUNDLED.items()}
-    if name not in SCHEMA_ALL[section]:
-        document.setdefault(section, {})[name] = value
+    document = copied(BUNDLED)
+    where = f"{section}[0]" if section in ARRAY_SCHEMA else section
+    table = document[section][0] if section in ARRAY_SCHEMA else document.setdefault(section, {})
+    if name not in table_keys(section, table):
+        table[name] = value
         with pytest.raises(ScenarioError, match="unknown key") as info:
             load_scenario(write(folder, document))
-        assert f"{section}.{name} (known: " in str(info.value)
-    if name not in SCHEMA_ALL:
+        assert f"{where}.{name} (known: " in str(info.value)
+    if name not in SECTIONS:
         document = {**BUNDLED, name: {section: value}}
         with pytest.raises(ScenarioError, match="unknown section") as info:
             load_scenario(write(folder, document))
         assert f"[{name}] (known: " in str(info.value)
 
 
-@given(st.sampled_from([k for k in KEYS if field_of(k).required and k.split(".")[0] in SCHEMA]))
+@given(
+    st.sampled_from(
+        [k for k in KEYS if field_of(k).required and locate(k)[0] not in OPTIONAL_SCHEMA]
+    )
+)
 def test_a_missing_required_key_is_named(folder, dotted):
-    section, key = dotted.split(".")
-    document = {s: dict(values) for s, values in BUNDLED.items()}
-    del document[section][key]
-    with pytest.raises(ScenarioError, match=f"missing key {dotted}$"):
+    section, index, key = locate(dotted)
+    document = copied(BUNDLED)
+    del (document[section] if index is None else document[section][index])[key]
+    with pytest.raises(ScenarioError) as info:
         load_scenario(write(folder, document))
+    message = str(info.value)
+    assert re.search(f"missing key {re.escape(dotted)}( for [a-z]+ = '[a-z_]+')?$", message)
 
 
 # -- anything else: a WbqpError, never another exception -------------------------------------------
@@ -381,7 +474,7 @@ def test_corrupted_bytes_of_the_bundled_file_give_a_wbqp_error(folder, edits):
     load_or_wbqp_error(path)
 
 
-SCHEMA_NAMES = st.sampled_from(sorted({*SCHEMA_ALL, *(k for f in SCHEMA_ALL.values() for k in f)}))
+SCHEMA_NAMES = st.sampled_from(sorted({*SECTIONS, *(locate(k)[2] for k in KEYS)}))
 TOML_SCALARS = st.one_of(
     st.booleans(),
     st.integers(-LARGE, LARGE),
@@ -429,9 +522,9 @@ def test_pathological_values_give_a_wbqp_error(folder, dotted, raw):
     load_or_wbqp_error(path)
 
 
-@given(st.sampled_from(sorted(SCHEMA_ALL)), TOML_VALUES)
+@given(st.sampled_from(SECTIONS), TOML_VALUES)
 def test_a_section_replaced_by_any_value_gives_a_wbqp_error(folder, section, value):
-    document = {s: dict(values) for s, values in BUNDLED.items()}
+    document = copied(BUNDLED)
     document[section] = value
     load_or_wbqp_error(write(folder, document))
 

@@ -3,7 +3,7 @@ import pytest
 
 from wbqp.cli import main
 from wbqp.control import Controller
-from wbqp.control.exchange import smooth_ramp
+from wbqp.control.phases import smooth_ramp
 from wbqp.plants import KinematicPlant
 from wbqp.scenario import load_scenario
 from wbqp.simulation import simulate

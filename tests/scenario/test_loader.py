@@ -45,7 +45,11 @@ def write_variant(tmp_path, old, new, name="bad.toml"):
         ("[pads]", "[padz]", r"unknown section \[padz\]"),
         ("position = [0.0, 0.0, 0.0]", "position = [0.0, 0.0]", r"object\.position must have 3"),
         ("dt = 0.002", "dt = -0.002", r"scenario\.dt must be in \[1e-05, 0\.1\] s, got -0\.002"),
-        ("reconfigure_end = 2.6", "reconfigure_end = 9.0", r"end < phases\.reconfigure_end"),
+        (
+            "deadline = 2.6",
+            "deadline = 9.0",
+            r"phases\[1\]\.deadline = 9 s \(reconfigure\) is not in \(0\.3, 4\.5\) s",
+        ),
         ("dt = 0.002", "dt = 0.002 0.003", r"not valid TOML"),
         ("position = [0.0, 0.0, 0.0]", 'position = [0.0, "a", 0.0]', r"list of numbers"),
         ("duration = 4.5", "duration = true", r"finite number, got True"),

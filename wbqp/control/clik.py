@@ -18,11 +18,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .._validate import FloatArray, as_matrix, as_rotation, as_scalar, as_vector, check_options
-from ..errors import InvalidInput, SolverFailure, UnknownSolver, WbqpError
+from ..errors import InvalidInput, ScenarioError, SolverFailure, UnknownSolver, WbqpError
 from ..hierarchy import AugmentedProjection, HierarchySolver, SupervisedTask, TaskSequencer
 from ..model.grasp import Grasp
 from ..model.state import SystemState
+from ..scenario import Scenario, load_scenario
 from ..tasks.base import Task
+from .build import controller_parts, start_forces
+from .phases import settle
 from .stack import TaskStack
 
 SOLVERS = ("hqp", "projection")
@@ -181,13 +184,12 @@ class Controller:
     ) -> Controller:
         """The controller of a scenario (a name, a path or a loaded ``Scenario``), at its start.
 
-        It carries the scenario's phase supervisor in :attr:`phases`.
+        It carries the scenario's phase supervisor in :attr:`phases`. The same as
+        :func:`build_controller` (with ``cls`` built: a subclass gets its own class).
         """
-        from ..scenario import Scenario, load_scenario
-        from .exchange import build_controller
-
-        loaded = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
-        return build_controller(loaded, solver=solver, backend=backend, integrator=integrator)
+        return build_controller(
+            scenario, solver=solver, backend=backend, integrator=integrator, controller_class=cls
+        )
 
     @property
     def hierarchy_solver(self) -> Any:
@@ -587,6 +589,60 @@ def limits_problem(robot: Any, q: FloatArray) -> str | None:
         f"joint {name!r} (q[{i}]) = {q[i]:.6g} is outside its limits "
         f"[{lower[i]:.6g}, {upper[i]:.6g}]{more}"
     )
+
+
+def build_controller(
+    scenario: Any,
+    solver: str = "hqp",
+    backend: str = "proxqp",
+    integrator: str | None = None,
+    *,
+    controller_class: type[Controller] | None = None,
+) -> Controller:
+    """The controller of a scenario, at its start, with its phase supervisor.
+
+    Builds the parts (:func:`wbqp.control.build.controller_parts`: robot, grasp, stack,
+    options, phase supervisor), checks the start configuration, resets the controller there
+    with the contacts' start forces, makes the start exact (:func:`~wbqp.control.phases.settle`:
+    the main task alone moves the robot until the object pose through the active contacts
+    equals the reference) and starts the phase script (:attr:`Controller.phases`).
+
+    Args:
+        scenario: A bundled scenario's name, a path, or a loaded
+            :class:`~wbqp.scenario.Scenario`.
+        solver: ``"hqp"`` or ``"projection"``.
+        backend: QP backend of the hierarchy.
+        integrator: ``"euler"`` or ``"rk4"`` (default: the scenario's).
+        controller_class: The class built (default :class:`Controller`).
+
+    Raises:
+        ScenarioError: for a ``start_q`` of the wrong length, or outside the joint limits
+            unless ``robot.allow_outside_limits``; for what :meth:`Scenario.load_robot
+            <wbqp.scenario.Scenario.load_robot>` and
+            :func:`~wbqp.control.build.build_grasp` refuse.
+    """
+    loaded = scenario if isinstance(scenario, Scenario) else load_scenario(scenario)
+    parts = controller_parts(loaded, solver=solver, backend=backend, integrator=integrator)
+    controller = (controller_class or Controller)(parts.grasp, parts.stack, **parts.options)
+    robot, start = parts.robot, loaded.start_q
+    if start.shape != (robot.nq,):
+        raise ScenarioError(
+            f"{loaded.path}: robot.start_q must have {robot.nq} numbers (the "
+            f"coordinates of {robot.name!r}), got {start.size}"
+        )
+    allow = bool(loaded["robot"]["allow_outside_limits"])
+    problem = None if allow else limits_problem(robot, start)
+    if problem is not None:
+        raise ScenarioError(
+            f"{loaded.path}: robot.start_q: {problem}; set "
+            "robot.allow_outside_limits = true to start there anyway"
+        )
+    R, p = loaded.object_pose()
+    controller.reset(start, R, p, forces=start_forces(loaded), allow_outside_limits=allow)
+    settle(controller)
+    controller.phases = parts.supervisor
+    parts.supervisor.start(controller)
+    return controller
 
 
 def _with_time(d: Diagnostics, elapsed: float) -> Diagnostics:

@@ -21,14 +21,20 @@ from .plan import FaultPlan
 
 
 def plant_scenario(scenario: Any, plan: FaultPlan) -> Any:
-    """The scenario the plant is built from: object pose and pad stiffness with their errors."""
+    """The scenario the plant is built from: object pose and pad stiffness with their errors.
+
+    ``object_pose_error = (dx, dy, dyaw)`` moves ``[object] position`` by ``(dx, dy, 0)``
+    and turns its ``orientation`` by ``dyaw`` about z (its yaw); ``pad_stiffness_error``
+    scales ``[pads] stiffness``.
+    """
     dx, dy, dyaw = plan.object_pose_error
     if not (dx or dy or dyaw or plan.pad_stiffness_error):
         return scenario
-    data = {section: dict(values) for section, values in scenario.data.items()}
+    data = scenario.copied_data()
     position = [float(v) for v in data["object"]["position"]]
     data["object"]["position"] = [position[0] + dx, position[1] + dy, position[2]]
-    data["object"]["yaw"] = float(data["object"]["yaw"]) + dyaw
+    roll, pitch, yaw = (float(v) for v in data["object"]["orientation"])
+    data["object"]["orientation"] = [roll, pitch, yaw + dyaw]
     data["pads"]["stiffness"] = float(data["pads"]["stiffness"]) * (1.0 + plan.pad_stiffness_error)
     return replace(scenario, data=data)
 

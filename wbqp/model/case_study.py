@@ -1,37 +1,42 @@
 """The planar object-exchange case study (docs/case-study.md): object, start configuration, grasp.
 
-These are the defaults of ``scenarios/object_exchange.toml``; tests and examples use them to
-build the case-study grasp without a scenario file.
+Nothing here is a number of its own: every value is read from the bundled scenario
+``scenarios/object_exchange.toml`` (its ``[robot] start_q``, ``[object]``, ``[pads]`` and
+``[[contacts]]``), the one place the case study is written down. Tests and examples use
+these helpers to build the case-study grasp without the rest of a scenario.
 """
 
 from __future__ import annotations
 
-import numpy as np
-
 from .._validate import FloatArray
 from ..errors import InvalidInput, UnknownFrame
+from ..scenario import load_scenario
 from .contact import Contact, ContactType
 from .grasp import PLANAR_TWIST_ROWS, Grasp
 from .robot import Robot
 from .surfaces import RoundedRectangle
 
-Q_A = np.array([0.587, -1.177, 0.306, 1.404, -1.658, -0.887, 1.597])
+_SCENARIO = load_scenario("object_exchange")
+
+Q_A: FloatArray = _SCENARIO.start_q[:7]
 """Gripper A's approximate start configuration (rad): tips 1, 2 on the flats at x = -0.035."""
 
-Q_B0 = np.array([-0.903, 1.391, -0.013, -1.094, 1.658, 0.757, -1.206])
+Q_B0: FloatArray = _SCENARIO.start_q[7:]
 """Gripper B's start configuration (rad): tips 3, 4 near the right corner arcs."""
 
-CASE_TIPS = ("tip_1", "tip_2", "tip_3", "tip_4")
+CASE_TIPS: tuple[str, ...] = tuple(entry["tip"] for entry in _SCENARIO["contacts"])
 """The fingertips of the case study's contacts, in contact order."""
 
-PAD_REST_LENGTH = 0.005  # m
-PAD_STIFFNESS = 5e4  # N/m
-PAD_DAMPING = 5.0  # N s/m
+PAD_REST_LENGTH: float = _SCENARIO["pads"]["rest_length"]  # m
+PAD_STIFFNESS: float = _SCENARIO["pads"]["stiffness"]  # N/m
+PAD_DAMPING: float = _SCENARIO["pads"]["damping"]  # N s/m
 
 
 def case_object() -> RoundedRectangle:
     """The 0.14 x 0.08 m rounded rectangle, corner radius 0.02 m, extruded 0.04 m."""
-    return RoundedRectangle(flat_half_x=0.05, flat_half_y=0.02, radius=0.02, height=0.04)
+    surface = _SCENARIO.object_surface()
+    assert isinstance(surface, RoundedRectangle)
+    return surface
 
 
 def case_grasp(
@@ -66,4 +71,4 @@ def case_grasp(
 
 def case_start_configuration() -> FloatArray:
     """``[q_A; q_B0]`` (14,), the approximate start of the case study."""
-    return np.concatenate([Q_A, Q_B0])
+    return _SCENARIO.start_q

@@ -62,7 +62,7 @@ from ..control.force import ForceGains, GraspForcePlanner, ParallelForceControll
 from ..errors import InvalidInput, ModelFileError, SimulationDiverged, UnknownPlant
 from ..model.robot import Robot
 from ..model.surfaces import RoundedRectangle, Surface
-from ..scenario import OPTIONAL_SCHEMA
+from ..scenario import OPTIONAL_SCHEMA, object_surface
 from .implicit import StiffForceJacobians, implicit_torques
 from .kinematic import KinematicPlant, Measurement
 
@@ -291,7 +291,7 @@ def make_plant(name: str, scenario: Any, **options: Any) -> KinematicPlant | Bul
         scenario = scenario.for_plant("bullet")
         settings = {**bullet_options(scenario), **options}
         if plan.link_length_error and "robot" not in settings:
-            robot, urdf = plant_robot(Robot.load(str(scenario["robot"]["name"])), plan)
+            robot, urdf = plant_robot(scenario.load_robot(), plan)
             settings.update(robot=robot, urdf_path=urdf)
         return BulletPlant(plant_scenario(scenario, plan), **settings)
     raise UnknownPlant(name, PLANTS)
@@ -302,7 +302,7 @@ class BulletPlant:
 
     Args:
         scenario: A loaded :class:`~wbqp.scenario.Scenario` (robot, object, pads, ``dt``).
-        robot: The Pinocchio robot (default ``Robot.load(scenario["robot"]["name"])``).
+        robot: The Pinocchio robot (default ``scenario.load_robot()``, its ``[robot]``).
         urdf_path: The robot URDF PyBullet loads (default ``robot.urdf_path``).
         q0: Initial joint positions (default the scenario's ``start_q``).
         substeps: Physics steps per control tick (PyBullet's time step is ``dt/substeps``).
@@ -358,7 +358,7 @@ class BulletPlant:
         pybullet = import_pybullet()
         self._p = pybullet
         self.scenario = scenario
-        self.robot = robot if robot is not None else Robot.load(str(scenario["robot"]["name"]))
+        self.robot = robot if robot is not None else scenario.load_robot()
         self.fingertips: tuple[str, ...] = self.robot.fingertips
         n_tips = len(self.fingertips)
         if int(substeps) < 1:
@@ -417,7 +417,13 @@ class BulletPlant:
         obj = scenario["object"]
         self._object_origin = as_vector("object.position", obj["position"], 3)
         self._origin: list[float] = self._object_origin.tolist()
-        self._object_yaw0 = float(obj["yaw"])
+        roll, pitch, yaw = (float(v) for v in obj["orientation"])
+        if roll or pitch:
+            raise InvalidInput(
+                "the PyBullet plant's object turns about z only (a planar chain): "
+                f"object.orientation must be [0, 0, yaw], got {list(obj['orientation'])!r}"
+            )
+        self._object_yaw0 = yaw
 
         urdf = Path(urdf_path) if urdf_path is not None else self.robot.urdf_path
         if urdf is None:
@@ -1056,7 +1062,7 @@ def _per_tip(name: str, value: ArrayLike, n: int) -> FloatArray:
 def _object_surface(obj: Mapping[str, Any]) -> Surface:
     if obj["shape"] != "rounded_rectangle":
         raise InvalidInput(f"the PyBullet plant supports rounded_rectangle objects, got {obj!r}")
-    return RoundedRectangle(obj["flat_half_x"], obj["flat_half_y"], obj["radius"], obj["height"])
+    return object_surface(obj)
 
 
 def _surface_query(surface: Surface, local: FloatArray) -> tuple[float, FloatArray, FloatArray]:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -11,6 +10,7 @@ from numpy.typing import ArrayLike
 
 from .._validate import FloatArray, as_vector
 from ..control.clik import Command
+from ..model.rotations import quaternion_from_matrix
 
 
 @dataclass(frozen=True)
@@ -40,7 +40,8 @@ class KinematicPlant:
     Args:
         start: A :class:`~wbqp.scenario.Scenario` (its start, contacts and object pose), or
             the initial joint positions (nq,).
-        n_contacts: Number of fingertip contacts (only with joint positions; default 4).
+        n_contacts: Number of fingertip contacts (only with joint positions; default 4; a
+            scenario has one per ``[[contacts]]`` entry).
         object_position: Object position (3,) (only with joint positions).
         object_quaternion: Object orientation ``(x, y, z, w)`` (only with joint positions).
     """
@@ -57,11 +58,9 @@ class KinematicPlant:
         from ..scenario import Scenario
 
         if isinstance(start, Scenario):
-            obj = start["object"]
-            q0, n_contacts = start.start_q, 4
-            object_position = obj["position"]
-            yaw = float(obj["yaw"])
-            object_quaternion = [0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]
+            q0, n_contacts = start.start_q, len(start["contacts"])
+            R, object_position = start.object_pose()
+            object_quaternion = quaternion_from_matrix(R)
         else:
             q0 = as_vector("q0", start)
         self._q = q0.copy()

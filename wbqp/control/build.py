@@ -1,0 +1,209 @@
+"""A controller's parts from a scenario: robot, grasp, task stack, options, phase supervisor.
+
+Nothing here is specific to one case study: the contacts come from ``[[contacts]]``, the
+stack from ``[gains]``, ``[limits]`` and ``[projection]`` in the paper's priority order
+(its Fig. 9) over every fingertip and palm of the robot, and the phase supervisor from
+``[[phases]]`` (:mod:`wbqp.control.phases`). :func:`controller_parts` gathers them;
+:func:`wbqp.control.clik.build_controller` (and ``Controller.from_scenario``, which forwards
+to it) builds the controller from them and starts it. This module does not import
+:mod:`wbqp.control.clik`, so there is no import circle between the two.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..constraints import (
+    ContactDomain,
+    ContactSpeed,
+    FingerDistance,
+    JointLimits,
+    ObjectClearance,
+)
+from ..errors import ScenarioError
+from ..model.contact import Contact, ContactType
+from ..model.grasp import PLANAR_TWIST_ROWS, SPATIAL_TWIST_ROWS, Grasp
+from ..model.robot import Robot
+from ..scenario import Scenario
+from ..tasks import (
+    FingertipPositionTask,
+    ForceResidualTask,
+    ManipulabilityTask,
+    MomentResidualTask,
+    ObjectPoseTask,
+    PalmDistanceTask,
+    PostureTask,
+    Task,
+)
+from .phases import PhaseSupervisor
+from .stack import TaskStack
+
+
+def build_grasp(scenario: Scenario, robot: Robot) -> Grasp:
+    """The grasp of ``[[contacts]]``: one contact per entry, in file order.
+
+    Each contact is on the object's surface with the ``[pads]`` values; it is active when
+    its entry says so. Planar contact types keep the planar twist rows (x, y, yaw), the
+    others all six.
+
+    Raises:
+        ScenarioError: for a ``tip`` that is not a fingertip of the robot (naming the file,
+            the key, the value and the robot's fingertips).
+    """
+    pads, surface = scenario["pads"], scenario.object_surface()
+    contacts, active = [], []
+    for i, entry in enumerate(scenario["contacts"]):
+        tip = entry["tip"]
+        if tip not in robot.fingertips:
+            raise ScenarioError(
+                f"{scenario.path}: contacts[{i}].tip = {tip!r} is not a fingertip of robot "
+                f"{robot.name!r} (fingertips: {', '.join(robot.fingertips) or 'none'})"
+            )
+        contacts.append(
+            Contact(
+                tip,
+                surface,
+                ContactType(entry["type"]),
+                pads["rest_length"],
+                pads["stiffness"],
+                pads["damping"],
+            )
+        )
+        active.append(bool(entry["active"]))
+    rows = PLANAR_TWIST_ROWS if scenario.planar else SPATIAL_TWIST_ROWS
+    return Grasp(robot, contacts, active, rows)
+
+
+def build_stack(scenario: Scenario, robot: Robot) -> TaskStack:
+    """The paper's priority order (Fig. 9), then the approach/retreat tasks, then posture.
+
+    The fingertip tasks (one per fingertip of the robot, switched on by the phases that
+    move a free tip) come after the manipulability and palm inequalities: moving a free
+    finger is the least important thing the stack does besides posture, and it must not
+    drive a finger below ``w_bar`` (a retreat would). They act on x, y in the planar case,
+    on x, y, z otherwise.
+    """
+    g, lim = scenario["gains"], scenario["limits"]
+    q0 = scenario.start_q
+    rows = (0, 1) if scenario.planar else (0, 1, 2)
+    fingertips: list[Task] = [
+        FingertipPositionTask(t, np.zeros(3), g["fingertip"], rows=rows) for t in robot.fingertips
+    ]
+    a, b = lim["palm_semi_axes"]
+    tasks: list[Task | list[Task]] = [
+        ObjectPoseTask(g["object_pose"]),
+        ForceResidualTask(g["force_residual"], form=g["residual_form"]),
+        MomentResidualTask(
+            g["moment_residual"], form=g["residual_form"], moment_scale=g["moment_scale"]
+        ),
+        [
+            ManipulabilityTask(
+                t,
+                lim["manipulability_threshold_m2"],
+                g["manipulability"],
+                margin=lim["manipulability_margin"],
+            )
+            for t in robot.fingertips
+        ],
+        [PalmDistanceTask(p, (a, b, math.inf), g["palm"]) for p in robot.palms],
+        fingertips,
+        PostureTask(q0, g["posture"]),
+    ]
+    weights = scenario["projection"]
+    constraints = [
+        JointLimits.band(
+            robot,
+            degrees=lim["joint_band_deg"],
+            k=lim["joint_cost_k"],
+            delta=lim["joint_cost_delta"],
+            weight=weights["weight_joint_limits"],
+        ),
+        FingerDistance(
+            safety_distance=lim["finger_safety_distance"],
+            k=lim["finger_cost_k"],
+            weight=weights["weight_finger_distance"],
+        ),
+        ObjectClearance(
+            min_distance=lim["link_clearance"],
+            influence=lim["link_influence"],
+            weight=weights["weight_object_clearance"],
+        ),
+        ContactDomain(),
+        ContactSpeed(lim["contact_speed"], lim["contact_turn_rate"]),
+    ]
+    return TaskStack(tasks, constraints, dt=scenario.dt)
+
+
+def build_supervisor(scenario: Scenario) -> PhaseSupervisor:
+    """The phase supervisor of ``[[phases]]`` (:mod:`wbqp.control.phases`)."""
+    return PhaseSupervisor(scenario["phases"], moment_scale=scenario["gains"]["moment_scale"])
+
+
+def start_forces(scenario: Scenario) -> list[float]:
+    """The desired normal force of each contact at the start (N), in contact order."""
+    return [float(entry["force"]) for entry in scenario["contacts"]]
+
+
+@dataclass(frozen=True)
+class ControllerParts:
+    """What a scenario's controller is built from.
+
+    Attributes:
+        robot: The scenario's robot (:meth:`Scenario.load_robot`).
+        grasp: :func:`build_grasp`.
+        stack: :func:`build_stack`.
+        options: The keyword arguments of ``Controller`` (period, integrator, the projection
+            law's sequencer options, the failure policy), with the solver and backend.
+        supervisor: :func:`build_supervisor`.
+    """
+
+    robot: Robot
+    grasp: Grasp
+    stack: TaskStack
+    options: dict[str, Any]
+    supervisor: PhaseSupervisor
+
+
+def controller_parts(
+    scenario: Scenario,
+    solver: str = "hqp",
+    backend: str = "proxqp",
+    integrator: str | None = None,
+) -> ControllerParts:
+    """The robot, grasp, stack, ``Controller`` options and phase supervisor of a scenario.
+
+    Args:
+        scenario: A loaded scenario.
+        solver: ``"hqp"`` or ``"projection"``.
+        backend: The QP backend of the hierarchy.
+        integrator: ``"euler"`` or ``"rk4"`` (default: the scenario's).
+    """
+    robot = scenario.load_robot()
+    p = scenario["projection"]
+    policy = scenario.data.get("controller", {})
+    options = {
+        "solver": solver,
+        "backend": backend,
+        "dt": scenario.dt,
+        "integrator": integrator or scenario["scenario"]["integrator"],
+        "sequencer_options": {
+            "C_bar": p["C_bar"],
+            "C_low": p["C_low"],
+            "mu": p["mu"],
+            "k_grad": p["k_grad"],
+            "variant": p["variant"],
+        },
+        "on_failure": policy.get("on_failure", "hold"),
+        "max_hold_time": policy.get("max_hold_time", 0.1),
+    }
+    return ControllerParts(
+        robot,
+        build_grasp(scenario, robot),
+        build_stack(scenario, robot),
+        options,
+        build_supervisor(scenario),
+    )
