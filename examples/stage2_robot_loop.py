@@ -4,15 +4,20 @@ A robot driver gives joint positions ``q``, velocities ``qdot`` and the fingerti
 sensors' normal forces, and takes joint torques. Stage 1
 (:class:`wbqp.Controller`, eq. 12) runs at 100 Hz and plans references ``q_d``, ``qdot_d``
 and desired normal forces ``f_d``; stage 2
-(:class:`wbqp.control.force.ParallelForceController`, eq. 13) runs at the torque loop's rate
-from what the sensors read:
+(:class:`wbqp.control.stage2.Stage2Controller`, eq. 13) takes them once per tick
+(``command``) and runs at the torque loop's rate from what the sensors read (``torques``),
+moving ``q_d`` along the tick:
 
     tau_i = J_i^T (k_P dp_i + f_di + k_F df_ni + k_I int df_ni) - k_d (qdot_i - qdot_di) + g_i
 
 The contact normals stage 2 needs come from stage 1's model (the object surface at the
-planned contact points). Nothing here depends on PyBullet. Stage 2 is explicit: its torques
-are held over its period, so the period must be short for its gains (here 0.5 ms; held over
-2 ms the finger damping ``k_d`` destabilises the fingers, see :mod:`wbqp.control.force`).
+planned contact points). Nothing here depends on PyBullet: this is the call pattern
+:func:`wbqp.simulate` runs on the PyBullet plant (:func:`wbqp.control.stage2.run_tick`),
+with the plant's ``sense()`` and ``step(tau)`` replaced by a driver's. Stage 2 is explicit
+here: its torques are held over its period, so the period must be short for its gains (here
+0.5 ms; held over 2 ms the finger damping ``k_d`` destabilises the fingers, see
+:mod:`wbqp.control.force`; the PyBullet plant takes 2 ms steps as it integrates stage 2's
+``derivatives()`` implicitly).
 
 ``FakeRobot`` stands in for the driver: Pinocchio's forward dynamics of the planar robot,
 the object clamped in place, and each fingertip pad a spring-damper (the scenario's
@@ -28,7 +33,8 @@ import numpy as np
 import pinocchio as pin
 
 import wbqp
-from wbqp.control.force import ForceGains, ParallelForceController
+from wbqp.control.force import ForceGains
+from wbqp.control.stage2 import Stage2Controller
 from wbqp.model.state import SystemState
 
 
@@ -103,25 +109,23 @@ def main(duration: float = 0.3, torque_period: float = 5e-4) -> np.ndarray:
     """Run both stages for ``duration`` s; return the last desired and sensed forces (2, N)."""
     scenario = wbqp.load_scenario("object_exchange").for_plant("bullet")  # stage 1 at 100 Hz
     stage1 = wbqp.Controller.from_scenario(scenario)
-    stage2 = ParallelForceController(
-        stage1.grasp.robot, ForceGains.from_mapping(scenario["force_control"])
-    )
+    gains = ForceGains.from_mapping(scenario["force_control"])
+    stage2 = Stage2Controller(stage1.grasp.robot, gains, period=torque_period)
+    stage2.reset(stage1.state.q)  # q_d starts where the robot is
     robot = FakeRobot(scenario, stage1.state.q, period=torque_period)
     substeps = round(stage1.dt / torque_period)
-    q_ref = stage1.state.q.copy()
+    t = 0.0
     for _ in range(round(duration / stage1.dt)):
         if stage1.phases is not None:  # the scenario's phase script: approach, reconfigure ...
             stage1.phases.update(stage1.state.time, stage1)
         command = stage1.step()  # q_d, qdot_d, f_d of the next 10 ms
-        normals = contact_normals(stage1, command.state)
-        for k in range(1, substeps + 1):  # the torque loop
+        normals = contact_normals(stage1, command.state).tolist()
+        stage2.command(command, steps=substeps)  # q_d moves along the tick's steps
+        for _ in range(substeps):  # the torque loop
             q, qdot, sensed = robot.read()
-            q_d = q_ref + (k / substeps) * (command.q - q_ref)  # q_d along the tick
-            tau = stage2.torques(
-                q, qdot, q_d, command.qdot, command.forces, sensed, normals, torque_period
-            )
-            robot.send(tau)
-        q_ref = command.q
+            robot.send(stage2.torques(t, q, qdot, sensed.tolist(), normals))
+            t += torque_period
+    q_ref = command.q
     q, _, sensed = robot.read()
     model = stage1.grasp.robot
     tip_error = max(

@@ -16,6 +16,7 @@ import numpy as np
 from ._validate import Field
 from .constraints import JointLimits, ObjectClearance
 from .control.clik import Command, Controller
+from .control.stage2 import Stage2Controller, run_tick
 from .errors import InvalidInput, WbqpError
 from .faults import FaultInjector, FaultPlan
 from .interrupts import StopSignals, signal_name
@@ -140,6 +141,7 @@ def simulate(
     stop_on_signal: bool = False,
     on_controller_error: str = "raise",
     on_command: Callable[[Command], None] | None = None,
+    stage2: Stage2Controller | None = None,
 ) -> Record:
     """Run the closed loop and record every tick.
 
@@ -147,6 +149,13 @@ def simulate(
     :meth:`Controller.from_scenario`) and ``on_tick`` run; a plant with a ``sync(controller)``
     method (:class:`~wbqp.plants.BulletPlant`: friction and holding tips from the grasp) is
     synced after stage 1's step, before it applies the command.
+
+    Stage 2: on a torque-controlled plant (one with ``sense()`` and ``step()``,
+    :class:`~wbqp.plants.BulletPlant`) ``stage2`` (default the plant's own ``stage2``) runs
+    at the physics rate between stage-1 ticks, from the plant's sensed joint states and
+    forces (:func:`~wbqp.control.stage2.run_tick`), and hands the plant its torques (and
+    derivatives, for the plant's linearly implicit step). Any other plant ``apply``-s the
+    command.
 
     If the plant or ``on_measurement`` raises a :class:`~wbqp.errors.WbqpError` mid-run
     (e.g. :class:`~wbqp.errors.SimulationDiverged`, :class:`~wbqp.errors.ObjectLost`), the
@@ -206,6 +215,9 @@ def simulate(
         on_command: Callback with each tick's :class:`~wbqp.control.clik.Command` (its
             ``diagnostics``: status, level violations, hard-row violation, solve time),
             before the plant applies it.
+        stage2: The :class:`~wbqp.control.stage2.Stage2Controller` that drives a
+            torque-controlled plant (default ``plant.stage2``); it is synced with the grasp
+            each tick. Reset it (``stage2.reset(q)``) with the plant.
 
     Raises:
         InvalidInput: for a ``duration`` that is not a finite number > 0, a ``max_ticks``
@@ -249,8 +261,14 @@ def simulate(
         iterator = tqdm(iterator, desc=f"{controller.solver} run", unit="tick", leave=False)
     solver_events: list[tuple[float, str]] = []
     sync = getattr(plant, "sync", None)
+    if stage2 is None:
+        stage2 = getattr(plant, "stage2", None)
+    elif not (hasattr(plant, "sense") and hasattr(plant, "step")):
+        raise InvalidInput(f"the {plant.name} plant takes no stage-2 torques (no sense/step)")
     signals = StopSignals() if stop_on_signal else None
     injector = _fault_injector(scenario, controller, plant)
+    hooks = _Hooks(on_tick, on_record, on_measurement, stop_when, sync, injector, on_command,
+                   stage2, stage2 is not getattr(plant, "stage2", None))  # fmt: skip
     started = time.perf_counter()
     try:
         with signals if signals is not None else contextlib.nullcontext():
@@ -260,7 +278,7 @@ def simulate(
                 plant,
                 observer,
                 iterator,
-                _Hooks(on_tick, on_record, on_measurement, stop_when, sync, injector, on_command),
+                hooks,
                 solver_events,
                 signals,
                 on_controller_error == "stop",
@@ -287,6 +305,8 @@ class _Hooks(NamedTuple):
     sync: Any
     faults: FaultInjector | None
     on_command: Callable[[Command], None] | None
+    stage2: Stage2Controller | None
+    sync_stage2: bool  # a stage 2 the plant's sync does not reach
 
 
 def _fault_injector(scenario: Any, controller: Controller, plant: Plant) -> FaultInjector | None:
@@ -333,7 +353,12 @@ def _loop(
         try:
             if hooks.sync is not None:
                 hooks.sync(controller)
-            plant.apply(command)
+            if hooks.stage2 is not None:
+                if hooks.sync_stage2:
+                    hooks.stage2.sync(controller)
+                run_tick(hooks.stage2, plant, command)  # type: ignore[arg-type]
+            else:
+                plant.apply(command)
             measured = plant.measure()
         except WbqpError as exc:
             record.meta["error"] = _error(exc, command.time)

@@ -5,7 +5,6 @@ from __future__ import annotations
 from dataclasses import replace
 
 import numpy as np
-import pinocchio as pin
 import pytest
 
 from wbqp.constraints.object_clearance import ObjectClearance
@@ -62,13 +61,13 @@ def _forces(plant: BulletPlant, command, x: np.ndarray, v: np.ndarray):
     if x.size > nv:  # the object chain's coordinates (a fixed object has none)
         plant._object_state, plant._object_rate = x[nv:].tolist(), v[nv:].tolist()
     evaluation = plant._evaluate()
-    law = plant.controller._law(command.q, command.qdot, command.forces, plant.time_step)
-    kept = list(plant.controller._integral)
-    sensed = plant._sense(evaluation.pad)
-    tau = law(plant._q, plant._qdot, sensed, evaluation.pad.normal, evaluation.tips,
-              evaluation.positions)  # fmt: skip
-    plant.controller._integral = kept
-    robot, obj = plant._pad_generalized_forces(evaluation.pad, evaluation.tips.jacobians)
+    stage2 = plant.stage2
+    stage2.command(command)  # one step: q_d is the command's
+    kept = list(stage2.force._integral)
+    reading = plant.sense()
+    tau = stage2.torques(reading.time, reading.q, reading.qdot, reading.forces, reading.normals)
+    stage2.force._integral = kept
+    robot, obj = plant._pad_generalized_forces(evaluation.pad, evaluation.jacobians)
     robot -= plant._joint_damping * plant._qdot
     return np.concatenate([tau + robot, obj[: x.size - nv]]), evaluation
 
@@ -80,22 +79,18 @@ def _jacobians(plant: BulletPlant, command):
     x0 = np.concatenate([plant._q, plant._object_state[:n_chain]])
     v0 = np.concatenate([plant._qdot, plant._object_rate[:n_chain]])
     try:
-        _, evaluation = _forces(plant, command, x0, v0)
+        _, evaluation = _forces(plant, command, x0, v0)  # stage 2's last step: at x0, v0
         pad = evaluation.pad
         assert plant._stiff is not None
-        data = plant.controller._data
-        pin.crba(plant.robot.model, data, x0[: plant.robot.nv])
-        upper = np.triu(data.M)
         K, D = plant._stiff(
-            upper + np.triu(upper, 1).T,
-            evaluation.tips.jacobians,
+            evaluation.jacobians,
             plant.pads,
             pad.normal,
             pad.normal_force,
             pad.relative_velocity,
             pad.offset,
             pad.gap,
-            np.asarray(command.forces) > 0,
+            *plant.stage2.derivatives(),
         )
         n, eps = x0.size, 1e-7
         K_fd, D_fd = np.zeros((n, n)), np.zeros((n, n))

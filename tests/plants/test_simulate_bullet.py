@@ -129,7 +129,7 @@ def test_make_plant_bullet_follows_the_scenario_and_the_grasp(scenario):
         plant.reset(controller.state.q)
         plant.sync(controller)  # tips 1, 2 fixed and active, 3, 4 sliding
         assert plant.pads.friction == (0.5, 0.5, 0.0, 0.0)
-        assert plant._holding.tolist() == [True, True, False, False]
+        assert plant.stage2.holding.tolist() == [True, True, False, False]
 
 
 def test_bullet_exchange_start_with_the_planner(scenario):

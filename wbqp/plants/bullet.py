@@ -1,4 +1,4 @@
-"""PyBullet as the plant: rigid-body dynamics, elastic fingertip pads, force sensors, stage 2.
+"""PyBullet as the plant: rigid-body dynamics, elastic fingertip pads, force sensors.
 
 :class:`BulletPlant` simulates the robot of a scenario in PyBullet (DIRECT mode) from the
 same URDF as the Pinocchio model, plus a generated URDF of the object: for the planar case a
@@ -6,25 +6,29 @@ body on a planar chain (prismatic x, prismatic y, revolute z) with the scenario'
 rounded-box collision shape. PyBullet's default velocity motors are disabled and every joint
 is torque controlled.
 
-Each control tick (``dt``, the scenario's period: stage 1's, which :func:`make_plant` sets
-to ``[bullet] stage1_period``) is split into ``substeps`` physics steps, and stage 2 runs
-in each on a ``q_d`` interpolated along the tick.
-In each substep the plant
+The plant is physics only: stage 2 is a controller
+(:class:`~wbqp.control.stage2.Stage2Controller`, eq. 13) that the simulation loop runs at
+the physics rate from what the plant senses (:func:`~wbqp.control.stage2.run_tick`). Each
+control tick (``dt``, the scenario's period: stage 1's, which :func:`make_plant` sets to
+``[bullet] stage1_period``) is split into ``substeps`` physics steps. After each step
+the plant
 
 1. reads the joint and object states from PyBullet;
 2. evaluates the elastic pad of every fingertip itself (PyBullet's own contact between the
    pad spheres and the object is disabled, as its ``contactStiffness`` is not a true
    stiffness): the gap from the pad centre to the object surface along the surface normal,
    the compression ``dl = l - gap`` and the normal force ``f_n = max(0, k dl + d dl_dot)``,
-   plus a regularised Coulomb friction ``f_t = -mu f_n tanh(|v_t| / v_eps) v_t / |v_t|``;
-3. runs stage 2 (:class:`~wbqp.control.force.ParallelForceController`, eq. 13:
-   ``tau_i = J_i^T (k_P dp_i + f_di + k_F df_ni + k_I int df_ni) - k_d qdot_i + g_i(q_i)``)
-   with the sensed normal forces;
-4. applies the motor torques plus the generalized forces of the pad forces (``J^T f`` on the
-   robot, the opposite wrench on the object's chain joints) with ``TORQUE_CONTROL`` and steps.
-   With ``integration="implicit"`` (the default) these forces are first made linearly
-   implicit in the stiff terms (:mod:`wbqp.plants.implicit`): steps of 2 ms are then
-   stable, where explicit ones must stay at or below 0.25 ms.
+   plus a regularised Coulomb friction ``f_t = -mu f_n tanh(|v_t| / v_eps) v_t / |v_t|``.
+
+:meth:`BulletPlant.sense` reads the joints and force sensors there (and the contact normals
+stage 2 uses); :meth:`BulletPlant.step` applies stage 2's motor torques plus the
+generalized forces of the pad forces (``J^T f`` on the robot, the opposite wrench on the
+object's chain joints) with ``TORQUE_CONTROL`` and steps. With ``integration="implicit"``
+(the default) these forces are first made linearly implicit in the stiff terms
+(:mod:`wbqp.plants.implicit`; the pads', and stage 2's from its ``derivatives()``): steps
+of 2 ms are then stable, where explicit ones must stay at or below 0.25 ms.
+:meth:`BulletPlant.apply` runs one tick of the plant's own :attr:`BulletPlant.stage2` (a
+convenience for scripts).
 
 URDFs are loaded with their own inertias and exact cylinders (``URDF_USE_IMPLICIT_CYLINDER``):
 PyBullet's default convex hulls put the object's rounded corners up to 1 mm beyond the
@@ -58,7 +62,8 @@ import pinocchio as pin
 from numpy.typing import ArrayLike
 
 from .._validate import FloatArray, as_scalar, as_vector
-from ..control.force import ForceGains, GraspForcePlanner, ParallelForceController, TipKinematics
+from ..control.force import ForceGains, GraspForcePlanner, ParallelForceController
+from ..control.stage2 import Reading, Stage2Controller
 from ..errors import InvalidInput, ModelFileError, SimulationDiverged, UnknownPlant
 from ..model.robot import Robot
 from ..model.surfaces import RoundedRectangle, Surface
@@ -298,7 +303,10 @@ def make_plant(name: str, scenario: Any, **options: Any) -> KinematicPlant | Bul
 
 
 class BulletPlant:
-    """A PyBullet plant running stage 2 (eq. 13) on elastic fingertip pads.
+    """A torque-controlled PyBullet plant with elastic fingertip pads and force sensors.
+
+    Driven by :meth:`sense` and :meth:`step` (stage 2's torques); :meth:`apply` runs one
+    stage-1 tick of its own :attr:`stage2`.
 
     Args:
         scenario: A loaded :class:`~wbqp.scenario.Scenario` (robot, object, pads, ``dt``).
@@ -311,7 +319,7 @@ class BulletPlant:
             :mod:`wbqp.plants.implicit`), stable at the 2 ms tick. ``"explicit"``: the forces
             are held over each step; the pads are stiff (``sqrt(k / m_tip)`` ~ 2e3 rad/s),
             so keep ``dt/substeps`` at 0.25 ms or below.
-        gains: Stage-2 gains (default :class:`~wbqp.control.force.ForceGains`).
+        gains: Gains of :attr:`stage2` (default :class:`~wbqp.control.force.ForceGains`).
         friction: Pad Coulomb coefficient, one value or one per fingertip.
         friction_velocity: ``v_eps`` of the friction regularisation (m/s).
         force_noise: Standard deviation of the force sensors' Gaussian noise (N).
@@ -323,9 +331,10 @@ class BulletPlant:
         object_mass: Override the scenario's object mass (kg).
         friction_holding, friction_sliding: Friction coefficients :meth:`sync` gives fixed
             and sliding (or inactive) contacts; default: no switching.
-        grasp_force_planner: If given, each tick the desired forces of the holding tips
-            (fixed active contacts, set by :meth:`sync`) come from it: zero net wrench on
-            the object with the sensed forces of the other tips (:attr:`planned_forces`).
+        grasp_force_planner: The grasp force planner of :attr:`stage2`: if given, each
+            tick the desired forces of the holding tips (fixed active contacts, set by
+            :meth:`sync`) come from it: zero net wrench on the object with the sensed forces
+            of the other tips (:attr:`planned_forces`).
 
     Raises:
         ModelFileError: if PyBullet cannot load the robot URDF.
@@ -399,16 +408,22 @@ class BulletPlant:
                 as_scalar("friction_sliding", friction_sliding, nonnegative=True),
             )
         )
-        self.planner = grasp_force_planner
-        self._holding = np.zeros(n_tips, dtype=bool)
-        self.planned_forces = np.zeros(n_tips)
-        """Desired forces stage 2 used in the last tick (the planner's, else the command's)."""
         self._rng = np.random.default_rng(seed)
         self.surface = _object_surface(scenario["object"])
         self.fixed_object = bool(fixed_object)
         if self.fixed_object:
             gains = replace(gains or ForceGains(), internal_integral=False)
-        self.controller = ParallelForceController(self.robot, gains, self.fingertips)
+        self.stage2 = Stage2Controller(
+            self.robot,
+            gains,
+            self.fingertips,
+            period=self.time_step,
+            grasp_force_planner=grasp_force_planner,
+        )
+        """The stage 2 :meth:`apply` runs (and :func:`~wbqp.simulate`, unless given another):
+        built from ``gains`` and ``grasp_force_planner`` on the plant's robot."""
+        self._data = self.robot.model.createData()  # the plant's own: kinematics, M, c
+        self._frame_ids = [self.robot.frame_id(t) for t in self.fingertips]
         self._object_mass = as_scalar(
             "object_mass",
             scenario["object"]["mass"] if object_mass is None else object_mass,
@@ -446,15 +461,15 @@ class BulletPlant:
         self._tau = np.zeros(self.robot.nv)
         self._pad: _PadState | None = None
         self._evaluation: _Evaluation | None = None  # of the current state, None when stale
-        self._sensed = [0.0] * n_tips
+        self._reading: Reading | None = None
         self.faults: PlantFaults | None = None
         """Injected faults (None: none). A tip whose contact :meth:`PlantFaults.lost` names
         has no pad force (nor friction); a missing reading (NaN from
-        :meth:`PlantFaults.sense`) switches stage 2's force feedback of that tip off for
-        the step (its desired force stands for the reading) and the measurement keeps the
-        tip's last reading; each such step is counted in :attr:`fault_counts`."""
+        :meth:`PlantFaults.sense`) is NaN in :meth:`sense` (stage 2 then switches that
+        tip's force feedback off for the step) and the measurement keeps the tip's last
+        reading; each such step is counted in :attr:`fault_counts`."""
         self.torque_limit = math.inf
-        """Saturation of stage 2's motor torques (N m, each joint); every step that
+        """Saturation of the motor torques :meth:`step` is given (N m, each joint); every step that
         saturates a joint is counted in :attr:`fault_counts` (``"torque_saturated"``)."""
         self.fault_counts: dict[str, int] = {"sensor_dropout": 0, "torque_saturated": 0}
         """Physics steps in which a reading was missing / a torque saturated."""
@@ -531,7 +546,7 @@ class BulletPlant:
             [p.getJointInfo(self._robot_id, j, physicsClientId=cid)[6] for j in self._joints]
         )
         self._stiff = (
-            StiffForceJacobians(self.controller, n_chain, self._joint_damping)
+            StiffForceJacobians(self.robot.nv, n_chain, self._joint_damping)
             if self.integration == "implicit"
             else None
         )
@@ -602,7 +617,8 @@ class BulletPlant:
     ) -> Measurement:
         """Put the robot at ``q`` (at rest unless ``qdot``), the object at its start pose.
 
-        Also clears the stage-2 integrators. Returns the measurement there.
+        Also resets :attr:`stage2` (its integrators; ``q_d`` from ``q``). Returns the
+        measurement there.
 
         Raises:
             InvalidInput: for a wrong shape or a non-finite value.
@@ -617,13 +633,13 @@ class BulletPlant:
             )
         for joint in self._object_joints:
             p.resetJointState(self._object_id, joint, 0.0, 0.0, physicsClientId=cid)
-        self.controller.reset()
-        self._last_q_ref = q_arr.copy()  # stage 2 interpolates from here to the next q_d
+        self.stage2.reset(q_arr)
         self._time = float(time)
         self._tau = np.zeros(self.robot.nv)
         self._evaluation = None
         self._read_state()
-        self._sensed = self._sense(self._evaluate().pad)
+        self._evaluate()
+        self.sense()
         return self.measure()
 
     @property
@@ -654,12 +670,38 @@ class BulletPlant:
 
     @property
     def torques(self) -> FloatArray:
-        """Stage-2 motor torques of the last substep (nv,) (N m), eq. 13 as evaluated.
+        """Motor torques of the last :meth:`step` (nv,) (N m), after the saturation.
 
         Excluded: the pad forces and the implicit step's correction, which the plant adds
         before handing the torques to PyBullet.
         """
         return self._tau.copy()
+
+    @property
+    def controller(self) -> ParallelForceController:
+        """The eq. 13 law of :attr:`stage2` (``stage2.force``)."""
+        return self.stage2.force
+
+    @property
+    def planner(self) -> GraspForcePlanner | None:
+        """The grasp force planner of :attr:`stage2` (None: none)."""
+        return self.stage2.planner
+
+    @property
+    def planned_forces(self) -> FloatArray:
+        """Desired forces of :attr:`stage2`'s last tick (the planner's, else the command's)."""
+        return self.stage2.planned_forces
+
+    @property
+    def needs_derivatives(self) -> bool:
+        """Whether :meth:`step` uses stage 2's derivatives (the implicit integration)."""
+        return self._stiff is not None
+
+    @property
+    def reading(self) -> Reading:
+        """The last :meth:`sense` result (the reset's, or that of the last tick's end)."""
+        assert self._reading is not None  # reset in __init__ senses
+        return self._reading
 
     def object_pose(self) -> tuple[FloatArray, float]:
         """The simulated object pose: position (3,) (m) and yaw (rad)."""
@@ -690,88 +732,114 @@ class BulletPlant:
         """Follow the controller's grasp (:func:`wbqp.simulate` calls it before each tick).
 
         A fixed active contact is *holding*: it gets ``friction_holding`` (when given) and
-        its desired force from the grasp force planner (when there is one); every other
-        tip gets ``friction_sliding``.
+        every other tip ``friction_sliding``; :attr:`stage2` is synced too (its planner
+        chooses the holding tips' desired forces).
         """
-        grasp = controller.grasp
-        holding = np.zeros(len(self.fingertips), dtype=bool)
-        for contact, active in zip(grasp.contacts, grasp.active):
-            if contact.tip in self.fingertips:
-                holding[self.fingertips.index(contact.tip)] = (
-                    active and not contact.contact_type.sliding
-                )
-        self._holding = holding
+        self.stage2.sync(controller)
         if self._friction_by_type is not None:
             hold, slide = self._friction_by_type
-            self.set_friction(np.where(holding, hold, slide))
+            self.set_friction(np.where(self.stage2._holding, hold, slide))
 
     # ----------------------------------------------------------------------------- stepping
 
-    def apply(self, command: References) -> None:
+    def apply(self, command: References, stage2: Stage2Controller | None = None) -> None:
         """Run stage 2 on the command's references for one tick (``substeps`` steps).
 
-        Stage 2's ``q_d`` moves linearly over the tick's steps from the last command's (or
-        the reset's) to this one's, as stage 1's Euler step does; ``qdot_d`` and ``f_d`` hold.
-        The references, desired forces and gains are read once per step (the controller's
-        per-step law); the fingertip kinematics and pads are evaluated once per state, after
-        each step, and the first substep reuses those of the state the tick starts from
-        (unless the pad model or the surface changed since, e.g. :meth:`set_friction`).
+        A convenience for scripts: :func:`~wbqp.control.stage2.run_tick` of ``stage2``
+        (default :attr:`stage2`) on this plant, as :func:`~wbqp.simulate` runs it. Stage
+        2's ``q_d`` moves linearly over the tick's steps from the last command's (or the
+        reset's) to this one's, as stage 1's Euler step does; ``qdot_d`` and ``f_d`` hold.
 
         Args:
             command: A stage-1 :class:`~wbqp.control.clik.Command` (or anything with ``q``,
                 ``qdot`` and ``forces``).
+            stage2: The stage 2 to run (default :attr:`stage2`).
 
         Raises:
             InvalidInput: if the references have the wrong shape or a non-finite value.
             SimulationDiverged: if the state becomes non-finite or a pad is compressed
                 beyond its rest length; the plant keeps the state of the failing substep.
         """
+        from ..control.stage2 import run_tick
+
+        self._require()
+        run_tick(self.stage2 if stage2 is None else stage2, self, command)
+
+    def sense(self) -> Reading:
+        """What the sensors read at the current state (also kept as :attr:`reading`).
+
+        The joint states, each pad's normal force with the sensor bias, noise and injected
+        faults (NaN: a missing reading; :meth:`measure` keeps the tip's last reading), and
+        the contact normals, points, which pads touch and the object pose (from the pad
+        model), as stage 2 and its grasp force planner use them.
+        """
+        self._require()
+        pad = self._current().pad
+        position, yaw = self.object_pose()
+        self._reading = Reading(
+            self._time, self._q, self._qdot, self._sense(pad), pad.normal, pad.point,
+            pad.touching, position, yaw,
+        )  # fmt: skip
+        return self._reading
+
+    def step(
+        self,
+        tau: ArrayLike,
+        dtau_dq: FloatArray | None = None,
+        dtau_dv: FloatArray | None = None,
+        dtau_dforce: FloatArray | None = None,
+    ) -> None:
+        """One physics step (``time_step``) with the motor torques ``tau`` held over it.
+
+        The torques are saturated at :attr:`torque_limit`; the plant adds the pad forces.
+        With ``integration="implicit"`` the step is linearly implicit in the stiff forces
+        (:mod:`wbqp.plants.implicit`): the pads' and, when given, the torque law's
+        (:meth:`~wbqp.control.stage2.Stage2Controller.derivatives`: ``dtau/dq``,
+        ``dtau/dv`` at fixed sensed forces and ``dtau/df_m``, chained here through the
+        pads' ``df_m/dq``, ``df_m/dv``).
+
+        Args:
+            tau: Motor torques (nv,) (N m).
+            dtau_dq: ``dtau/dq`` (nv, nv) of the torque law, or None.
+            dtau_dv: ``dtau/dv`` (nv, nv), or None.
+            dtau_dforce: ``dtau/df_m`` (nv, N) on the sensed normal forces, or None.
+
+        Raises:
+            InvalidInput: for torques of the wrong shape.
+            SimulationDiverged: if the state becomes non-finite or a pad is compressed
+                beyond its rest length; the plant keeps the state of the failed step.
+        """
         p, cid = self._p, self._require()
-        q_ref = as_vector("command.q", command.q, self.robot.nq)
-        qdot_ref = as_vector("command.qdot", command.qdot, self.robot.nv)
-        f_d = as_vector("command.forces", command.forces, len(self.fingertips))
-        if self.planner is not None and self._pad is not None:
-            pad, (origin, yaw) = self._pad, self.object_pose()
-            f_d = self.planner.plan(
-                pad.point, pad.normal, self._sensed, f_d, self._holding & (f_d > 0.0),
-                active=pad.touching, object_position=origin, object_yaw=yaw,
-            )  # fmt: skip
-        self.planned_forces = f_d.copy()
-        torque_mode, h = p.TORQUE_CONTROL, self.time_step
-        robot, joints = self._robot_id, self._joints
-        body, body_joints = self._object_id, self._object_joints
+        tau_arr = np.asarray(tau, dtype=float)
+        if tau_arr.shape != (self.robot.nv,):
+            raise InvalidInput(f"tau must have shape ({self.robot.nv},), got {tau_arr.shape}")
+        if self.torque_limit < math.inf and np.abs(tau_arr).max() > self.torque_limit:
+            tau_arr = np.clip(tau_arr, -self.torque_limit, self.torque_limit)
+            self.fault_counts["torque_saturated"] += 1
+        self._tau = tau_arr
         evaluation = self._current()
-        start, steps = self._last_q_ref, self.substeps
-        for step in range(1, steps + 1):
-            # q_d along the tick, from the last reference to this one (exact for Euler)
-            q_step = q_ref if step == steps else start + (step / steps) * (q_ref - start)
-            law = self.controller._law(q_step, qdot_ref, f_d, h)
-            tips, pad = evaluation.tips, evaluation.pad
-            self._sensed = self._sense(pad, f_d)
-            self._tau = law(
-                self._q, self._qdot, self._sensed, pad.normal, tips, evaluation.positions
+        torque_mode, h = p.TORQUE_CONTROL, self.time_step
+        robot_force, object_force = self._pad_generalized_forces(
+            evaluation.pad, evaluation.jacobians
+        )
+        total = tau_arr + robot_force
+        if self._stiff is not None:
+            total, object_force = self._implicit(
+                total, object_force, evaluation, h, dtau_dq, dtau_dv, dtau_dforce
             )
-            if self.torque_limit < math.inf and np.abs(self._tau).max() > self.torque_limit:
-                self._tau = np.clip(self._tau, -self.torque_limit, self.torque_limit)
-                self.fault_counts["torque_saturated"] += 1
-            robot_force, object_force = self._pad_generalized_forces(pad, tips.jacobians)
-            total = self._tau + robot_force
-            if self._stiff is not None:
-                total, object_force = self._implicit(total, object_force, evaluation, f_d, h)
+        p.setJointMotorControlArray(
+            self._robot_id, self._joints, torque_mode, forces=total.tolist(), physicsClientId=cid
+        )
+        if self._object_joints:
             p.setJointMotorControlArray(
-                robot, joints, torque_mode, forces=total.tolist(), physicsClientId=cid
-            )
-            if body_joints:
-                p.setJointMotorControlArray(
-                    body, body_joints, torque_mode, forces=object_force, physicsClientId=cid
-                )
-            p.stepSimulation(physicsClientId=cid)
-            self._time += h
-            self._evaluation = None
-            self._read_state()
-            evaluation = self._evaluate()
-        self._sensed = self._sense(evaluation.pad, f_d)
-        self._last_q_ref = q_ref.copy()
+                self._object_id, self._object_joints, torque_mode, forces=object_force,
+                physicsClientId=cid,
+            )  # fmt: skip
+        p.stepSimulation(physicsClientId=cid)
+        self._time += h
+        self._evaluation = None
+        self._read_state()
+        self._evaluate()
 
     # ----------------------------------------------------------------------------- internals
 
@@ -780,30 +848,34 @@ class BulletPlant:
         robot_force: FloatArray,
         object_force: list[float],
         evaluation: _Evaluation,
-        desired_forces: FloatArray,
         h: float,
+        dtau_dq: FloatArray | None,
+        dtau_dv: FloatArray | None,
+        dtau_dforce: FloatArray | None,
     ) -> tuple[FloatArray, list[float]]:
         """The step's generalized forces made linearly implicit in the stiff forces.
 
-        Stage 2 has just run at this state (its Pinocchio data holds ``M(q)`` from ``crba``);
-        see :func:`~wbqp.plants.implicit.implicit_torques`.
+        See :func:`~wbqp.plants.implicit.implicit_torques`; ``M(q)`` and ``c(q, v)`` from
+        the plant's own Pinocchio data.
         """
         stiff = self._stiff
         assert stiff is not None
-        model, data, nv = self.controller._model, self.controller._data, self.robot.nv
+        model, data, nv = self.robot.model, self._data, self.robot.nv
         mass = self._mass
+        pin.crba(model, data, self._q)
         mass[:nv, :nv] = np.where(self._lower, data.M.T, data.M)  # crba fills the upper half
         pad = evaluation.pad
         K, D = stiff(
-            mass[:nv, :nv],
-            evaluation.tips.jacobians,
+            evaluation.jacobians,
             self.pads,
             pad.normal,
             pad.normal_force,
             pad.relative_velocity,
             pad.offset,
             pad.gap,
-            desired_forces > 0.0,
+            dtau_dq,
+            dtau_dv,
+            dtau_dforce,
         )
         bias = self._bias  # c(q, v) and the joint damping: what PyBullet adds to the torques
         bias[:nv] = pin.nonLinearEffects(model, data, self._q, self._qdot)
@@ -835,14 +907,21 @@ class BulletPlant:
 
     def _evaluate(self) -> _Evaluation:
         """Fingertip kinematics and pads at the state just read, checked; kept until a step."""
-        tips = self.controller.kinematics(self._q, self._qdot)
-        positions = tips.positions.tolist()
-        pad = self._pad_contacts(positions, tips.velocities.tolist())
+        model, data, q = self.robot.model, self._data, self._q
+        pin.computeJointJacobians(model, data, q)
+        frames = self._frame_ids
+        positions = np.array([pin.updateFramePlacement(model, data, f).translation for f in frames])
+        jacobians = np.array(
+            [pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED) for f in frames]
+        )
+        velocities = jacobians[:, :3, :] @ self._qdot
+        position_list = positions.tolist()
+        pad = self._pad_contacts(position_list, velocities.tolist())
         if self.faults is not None:
             pad = self._without_contact(pad, self.faults.lost(self._time))
         self._pad = pad
         self._check(pad)
-        self._evaluation = _Evaluation(tips, positions, pad, self.pads, self.surface)
+        self._evaluation = _Evaluation(jacobians, position_list, pad, self.pads, self.surface)
         return self._evaluation
 
     def _current(self) -> _Evaluation:
@@ -865,12 +944,11 @@ class BulletPlant:
                     f"{rest * 1e3:.2f} mm, at t = {self._time:.4f} s"
                 )
 
-    def _sense(self, pad: _PadState, desired: ArrayLike | None = None) -> list[float]:
-        """The force readings stage 2 uses (N): sensor bias, noise and injected faults.
+    def _sense(self, pad: _PadState) -> list[float]:
+        """The force readings (N): sensor bias, noise and injected faults.
 
-        A missing reading (an injected dropout) is replaced by the tip's desired force
-        ``desired`` (0 without one): stage 2's feedback of that tip is off for the step.
-        :meth:`measure` reports the last reading of each tip.
+        A missing reading (an injected dropout) is NaN. :meth:`measure` reports the last
+        reading of each tip.
         """
         forces = [f + b for f, b in zip(pad.normal_force, self._force_bias)]
         if self.force_noise > 0.0:
@@ -881,9 +959,8 @@ class BulletPlant:
             missing = ~np.isfinite(readings)
             if missing.any():
                 self.fault_counts["sensor_dropout"] += 1
-                stand_in = np.zeros(len(forces)) if desired is None else np.asarray(desired)
                 self._readings = np.where(missing, self._readings, readings).tolist()
-                return np.where(missing, stand_in, readings).tolist()
+                return np.where(missing, math.nan, readings).tolist()
             forces = readings.tolist()
         self._readings = forces
         return forces
@@ -1041,8 +1118,8 @@ class _PadState:
 class _Evaluation(NamedTuple):
     """Fingertip kinematics and pads at the plant's current state, and what they assumed."""
 
-    tips: TipKinematics
-    positions: list[list[float]]  # tips.positions as lists
+    jacobians: FloatArray  # fingertip twist Jacobians (N, 6, nv), LOCAL_WORLD_ALIGNED
+    positions: list[list[float]]  # fingertip positions
     pad: _PadState
     pads: PadModel
     surface: Surface

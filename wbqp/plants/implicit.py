@@ -20,11 +20,14 @@ which PyBullet applies itself): :func:`implicit_torques`.
 :class:`StiffForceJacobians` builds ``K`` and ``D`` of the plant's forces over the robot's
 and the object chain's velocities: pads along the contact normal (``-k n n^T``,
 ``-d n n^T`` on the relative motion of fingertip and object), the friction (its viscous
-part, and its magnitude following the normal force), stage 2's ``k_F`` feedback of the
-sensed force, its ``k_P`` fingertip stiffness, finger damping, the arm's computed-torque
-gains and the URDF's joint damping. Omitted, as they are not stiff: the turning of the
-contact normal with the motion (terms ``f_n dn/dq``), gravity's dependence on the
-configuration, and the force integral's step (``k_I h``, a sixth of ``k_F``).
+part, and its magnitude following the normal force) and the URDF's joint damping; and, from
+the torque law's own derivatives
+(:meth:`~wbqp.control.stage2.Stage2Controller.derivatives`), stage 2's ``k_P`` fingertip
+stiffness, finger damping, the arm's computed-torque gains and its ``k_F`` feedback of the
+sensed force, chained through the pads (``dtau/df_m df_m/dq``). Omitted, as they are not
+stiff: the turning of the contact normal with the motion (terms ``f_n dn/dq``), gravity's
+dependence on the configuration, and the force integral's step (``k_I h``, a sixth of
+``k_F``).
 """
 
 from __future__ import annotations
@@ -36,7 +39,6 @@ from typing import Protocol
 import numpy as np
 
 from .._validate import FloatArray, as_vector
-from ..control.force import ParallelForceController
 
 __all__ = ["PadParameters", "StiffForceJacobians", "implicit_torques"]
 
@@ -98,53 +100,29 @@ class StiffForceJacobians:
     """``K = dF/dq`` and ``D = dF/dv`` of the plant's stiff forces (see the module).
 
     Coordinates: the robot's ``nv`` velocities, then the object chain's (x, y, yaw) if the
-    object is free. ``F`` is stage 2's torques, the pads' generalized forces and the joint
-    damping ``-d qdot`` the simulator applies (eq. 13 and the pad model of
-    :mod:`wbqp.plants.bullet`; docs/math.md, "The PyBullet plant").
+    object is free. ``F`` is the motor torques, the pads' generalized forces and the joint
+    damping ``-d qdot`` the simulator applies (the pad model of :mod:`wbqp.plants.bullet`;
+    docs/math.md, "The PyBullet plant").
 
     Args:
-        controller: Stage 2 (its gains, finger and arm columns).
+        nv: The robot's velocity dimension.
         object_dofs: 3 for the planar object chain, 0 for a fixed object.
         joint_damping: The robot's joint damping (nv,) (N m s/rad) that the simulator
             applies itself (the URDF's ``<dynamics damping>``); default none.
     """
 
-    def __init__(
-        self,
-        controller: ParallelForceController,
-        object_dofs: int,
-        joint_damping: FloatArray | None = None,
-    ):
-        self.controller = controller
-        nv = controller.robot.nv
+    def __init__(self, nv: int, object_dofs: int, joint_damping: FloatArray | None = None):
+        self.nv = int(nv)
         self.object_dofs = int(object_dofs)
-        self.size = nv + self.object_dofs
+        self.size = self.nv + self.object_dofs
         self.joint_damping = (
-            np.zeros(nv)
+            np.zeros(self.nv)
             if joint_damping is None
-            else as_vector("joint_damping", joint_damping, nv).copy()
+            else as_vector("joint_damping", joint_damping, self.nv).copy()
         )
-        self._finger_masks = controller._finger_mask  # (N, nv): tip k's finger joints
-        self._finger_rows = controller._finger_rows  # (3N, nv): the same per row x, y, z
-        self._arm_columns = np.zeros(nv)
-        self._arm_columns[controller.arm_joints] = 1.0
-        self._arm_pairs = np.outer(self._arm_columns, self._arm_columns)  # arm-arm entries
-        self._gains: object = None  # the gains the next two were made from
-        self._push_masks = self._finger_damping = np.zeros(0)
-
-    def _follow_gains(self) -> None:
-        """The gain-dependent matrices, rebuilt when the controller's gains are replaced."""
-        gains = self.controller.gains
-        if gains is self._gains:
-            return
-        masks = self._finger_masks
-        self._push_masks = masks + self._arm_columns if gains.arm_force_feedforward else masks
-        self._finger_damping = np.diag(gains.damping * self.controller._finger_columns)
-        self._gains = gains
 
     def __call__(
         self,
-        mass: FloatArray,
         jacobians: FloatArray,
         pads: PadParameters,
         normals: Sequence[Sequence[float]],
@@ -152,12 +130,13 @@ class StiffForceJacobians:
         relative_velocities: Sequence[Sequence[float]],
         offsets: Sequence[Sequence[float]],
         gaps: Sequence[float],
-        force_controlled: np.ndarray,
+        dtau_dq: FloatArray | None = None,
+        dtau_dv: FloatArray | None = None,
+        dtau_dforce: FloatArray | None = None,
     ) -> tuple[FloatArray, FloatArray]:
         """``(K, D)``, each (n, n), at one state.
 
         Args:
-            mass: The robot's joint-space mass matrix (nv, nv), for the arm's gains.
             jacobians: Fingertip twist Jacobians (N, 6, nv) (linear rows used).
             pads: The pad model: stiffness, damping, friction coefficients (N,), ``v_eps``.
             normals: Outward unit contact normals (N, 3).
@@ -166,10 +145,12 @@ class StiffForceJacobians:
                 the pad centre (N, 3).
             offsets: Pad centre minus the object origin (N, 3).
             gaps: Pad centre to the surface (N,): the friction acts at the surface point.
-            force_controlled: Tips whose stage-2 law feeds back the sensed force (N,) bool.
+            dtau_dq: The torque law's ``dtau/dq`` at fixed sensed forces (nv, nv), or None.
+            dtau_dv: Its ``dtau/dv`` (nv, nv), or None.
+            dtau_dforce: Its ``dtau/df_m`` on the sensed normal forces (nv, N), or None;
+                chained through the pads (the sensed force is the pad's).
         """
-        self._follow_gains()
-        gains, nv, n = self.controller.gains, self.controller.robot.nv, self.size
+        nv, n = self.nv, self.size
         n_tips = len(normals)
         J = jacobians[:, :3, :]  # (N, 3, nv)
         A = np.zeros((n_tips, 3, n))  # d(relative motion)/d(coordinates), per tip
@@ -181,10 +162,10 @@ class StiffForceJacobians:
             A[:, 1, nv + 2] = -offset[:, 0]
         on = np.asarray(normal_forces, dtype=float) > 0.0
         u = np.einsum("kij,ki->kj", A, np.asarray(normals, dtype=float))  # A_k^T n_k
-        # the pad on both bodies, stage 2's feedback of the sensed force on the robot only
+        # the pad on both bodies, the torque law's feedback of the sensed force on the robot
         left = u * on[:, None]
-        feedback = gains.force * (on & force_controlled)
-        left[:, :nv] += (feedback[:, None] * self._push_masks) * u[:, :nv]
+        if dtau_dforce is not None:
+            left[:, :nv] += dtau_dforce.T * on[:, None]
         normal_part = left.T @ u
         K = normal_part * -pads.stiffness
         D = normal_part * -pads.damping
@@ -217,12 +198,10 @@ class StiffForceJacobians:
             follows = (t_applied * magnitude[:, None]).T @ u
             K += pads.stiffness * follows
             D += pads.damping * follows
-        J_rows = J.reshape(3 * n_tips, nv)
-        arm_mass = mass * self._arm_pairs
-        K[:nv, :nv] -= gains.position * ((J_rows * self._finger_rows).T @ J_rows) + (
-            gains.arm_stiffness * arm_mass
-        )
-        D[:nv, :nv] -= self._finger_damping + gains.arm_damping * arm_mass
+        if dtau_dq is not None:
+            K[:nv, :nv] += dtau_dq
+        if dtau_dv is not None:
+            D[:nv, :nv] += dtau_dv
         D[range(nv), range(nv)] -= self.joint_damping
         return K, D
 
@@ -239,7 +218,7 @@ class StiffForceJacobians:
         The fingertip's point: ``J_p - [a]x J_w``; the object's: its planar chain's
         columns at the shifted offset.
         """
-        nv = self.controller.robot.nv
+        nv = self.nv
         a = -np.asarray(gaps, dtype=float)[:, None] * np.asarray(normals, dtype=float)
         J_w = jacobians[:, 3:, :]
         out = A.copy()
