@@ -130,7 +130,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "finger_cost_k": _nonnegative(),
         "manipulability_threshold_m2": _nonnegative("m^2"),
         "manipulability_margin": _nonnegative(),
-        "palm_semi_axes": Field("vector", size=2, exclusive_minimum=0.0, unit="m"),
+        # (a, b): the ellipse around the object (its z axis dropped); (a, b, c) in 3-D
+        "palm_semi_axes": Field("vector", exclusive_minimum=0.0, unit="m"),
         "link_clearance": _nonnegative("m"),
         "link_influence": _positive("m"),
         "contact_speed": _positive("m/s"),
@@ -495,6 +496,15 @@ RELATIONS: tuple[Relation, ...] = (
         lambda contacts: len(set(_planar(contacts))) == 1,
         "a grasp keeps the planar twist rows (x, y, yaw) or all six",
         lambda contacts: "types " + ", ".join(c["type"] for c in contacts),
+    ),
+    Relation(
+        "limits.palm_semi_axes has 2 entries, or 3 with 3-D contacts",
+        ("limits.palm_semi_axes", "contacts"),
+        lambda axes, contacts: len(axes) == 2 or (len(axes) == 3 and not any(_planar(contacts))),
+        "(a, b): the elliptic cylinder around the object's z axis; (a, b, c): an ellipsoid",
+        lambda axes, contacts: (
+            f"{len(axes)} entries, " + ("planar" if all(_planar(contacts)) else "3-D") + " contacts"
+        ),
     ),
     Relation(
         "the phases name the contacts' tips, in a state they can act on",

@@ -15,8 +15,10 @@ def test_bundled_scenarios_are_listed_and_valid():
     for name in BUNDLED:
         scenario = load_scenario(name)
         assert scenario.name == name
-        assert scenario.start_q.shape == (14,)
-        assert scenario.duration == pytest.approx(4.5)
+        # the planar exchanges on 14 joints, 4.5 s; Alex's 3-D hold on 29 coordinates, 3 s
+        size, duration = (14, 4.5) if scenario.planar else (29, 3.0)
+        assert scenario.start_q.shape == (size,)
+        assert scenario.duration == pytest.approx(duration)
         assert scenario.dt == pytest.approx(0.002)
 
 

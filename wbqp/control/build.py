@@ -21,9 +21,12 @@ from ..constraints import (
     ContactDomain,
     ContactSpeed,
     FingerDistance,
+    HandClearance,
     JointLimits,
     ObjectClearance,
 )
+from ..constraints.base import Constraint
+from ..constraints.finger_distance import CAN_MEET
 from ..errors import ScenarioError
 from ..model.contact import Contact, ContactType
 from ..model.grasp import PLANAR_TWIST_ROWS, SPATIAL_TWIST_ROWS, Grasp
@@ -78,6 +81,10 @@ def build_grasp(scenario: Scenario, robot: Robot) -> Grasp:
     return Grasp(robot, contacts, active, rows)
 
 
+HAND_CLEARANCE = (0.005, 0.01)
+"""``(d_min, influence)`` (m) of the hands' clearance in 3-D (ALEX.md: >= 5 mm between hands)."""
+
+
 def build_stack(scenario: Scenario, robot: Robot) -> TaskStack:
     """The paper's priority order (Fig. 9), then the approach/retreat tasks, then posture.
 
@@ -86,14 +93,28 @@ def build_stack(scenario: Scenario, robot: Robot) -> TaskStack:
     finger is the least important thing the stack does besides posture, and it must not
     drive a finger below ``w_bar`` (a retreat would). They act on x, y in the planar case,
     on x, y, z otherwise.
+
+    With 3-D contacts the stack is the same order over the six twist rows of every
+    contact (the object pose task, eq. 21), with three changes: the manipulability rows
+    use the fingertips' x, y, z (eq. 24 on the 3-row position Jacobian in actuated
+    coordinates: ``|J|`` (m) for a 1-DOF coupled finger, ``sigma_1 sigma_2`` (m^2) for a
+    2-DOF thumb); the fingertip distances keep the pairs that can meet
+    (:data:`~wbqp.constraints.finger_distance.CAN_MEET`); and a robot with two palms and a
+    collision model also keeps its hands :data:`HAND_CLEARANCE` apart
+    (:class:`~wbqp.constraints.HandClearance`, weighed as the finger distances). The palm
+    surface ``S`` is ``limits.palm_semi_axes``: ``(a, b)`` an elliptic cylinder about the
+    object's z axis (the planar case), ``(a, b, c)`` an ellipsoid (eq. 26), about the
+    palm frame's origin either way.
     """
     g, lim = scenario["gains"], scenario["limits"]
     q0 = scenario.start_q
-    rows = (0, 1) if scenario.planar else (0, 1, 2)
+    planar = scenario.planar
+    rows = (0, 1) if planar else (0, 1, 2)
     fingertips: list[Task] = [
         FingertipPositionTask(t, np.zeros(3), g["fingertip"], rows=rows) for t in robot.fingertips
     ]
-    a, b = lim["palm_semi_axes"]
+    axes = tuple(lim["palm_semi_axes"])
+    semi_axes = (axes[0], axes[1], math.inf) if len(axes) == 2 else axes
     tasks: list[Task | list[Task]] = [
         ObjectPoseTask(g["object_pose"]),
         ForceResidualTask(g["force_residual"], form=g["residual_form"]),
@@ -106,15 +127,16 @@ def build_stack(scenario: Scenario, robot: Robot) -> TaskStack:
                 lim["manipulability_threshold_m2"],
                 g["manipulability"],
                 margin=lim["manipulability_margin"],
+                rows=(0, 1) if planar else rows,
             )
             for t in robot.fingertips
         ],
-        [PalmDistanceTask(p, (a, b, math.inf), g["palm"]) for p in robot.palms],
+        [PalmDistanceTask(p, semi_axes, g["palm"]) for p in robot.palms],
         fingertips,
         PostureTask(q0, g["posture"]),
     ]
     weights = scenario["projection"]
-    constraints = [
+    constraints: list[Constraint] = [
         JointLimits.band(
             robot,
             degrees=lim["joint_band_deg"],
@@ -126,6 +148,7 @@ def build_stack(scenario: Scenario, robot: Robot) -> TaskStack:
             safety_distance=lim["finger_safety_distance"],
             k=lim["finger_cost_k"],
             weight=weights["weight_finger_distance"],
+            pairs=None if planar else CAN_MEET,
         ),
         ObjectClearance(
             min_distance=lim["link_clearance"],
@@ -135,6 +158,12 @@ def build_stack(scenario: Scenario, robot: Robot) -> TaskStack:
         ContactDomain(),
         ContactSpeed(lim["contact_speed"], lim["contact_turn_rate"]),
     ]
+    if not planar and len(robot.palms) == 2 and robot.collision_model is not None:
+        d_min, influence = HAND_CLEARANCE
+        constraints.insert(
+            3,
+            HandClearance(d_min, influence, weight=weights["weight_finger_distance"]),
+        )
     return TaskStack(tasks, constraints, dt=scenario.dt)
 
 
