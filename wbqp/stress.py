@@ -19,7 +19,8 @@ how it ended and what the controller did:
   ``retried_ticks`` and the plant's counts (dropped readings, saturated torque steps).
 
 Faults of the physics (:data:`wbqp.faults.PLANT_ONLY`) run on PyBullet only; with
-``plant="both"`` the others run on both plants.
+``plant="both"`` the others run on both plants. A scenario whose object PyBullet does not
+simulate yet (:data:`wbqp.plants.bullet.BULLET_SHAPES`) runs on the ideal plant only.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ import numpy as np
 from .campaign import Column, Job, run_campaign, write_report
 from .errors import InvalidInput, WbqpError
 from .faults import KINDS, PLANT_ONLY, FaultPlan
+from .plants.bullet import BULLET_SHAPES
 
 PLANT_CHOICES = ("kinematic", "bullet", "both")
 """What ``--plant`` may be."""
@@ -129,6 +131,8 @@ def campaign_jobs(
             if solver == "projection" and kind in ("backend_failure", "infeasible_constraints"):
                 continue  # no QP hierarchy, no hard rows
             for where in _plants(kind, plant):
+                if where == "bullet" and scenario["object"]["shape"] not in BULLET_SHAPES:
+                    continue  # no PyBullet plant for this object yet
                 run = scenario.for_plant(where)
                 length = math.ceil(run.duration / run.dt - 1e-9)
                 cases.append((scenario.name, kind, where, length, robot.fingertips, tasks))

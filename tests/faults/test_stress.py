@@ -70,3 +70,9 @@ def test_the_command_writes_the_report(tmp_path, capsys):
     data = json.loads((out / "results.json").read_text())
     (result,) = data["results"]
     assert result["completed"] and result["retried_ticks"] > 0 and result["events"] > 0
+
+
+def test_a_scenario_pybullet_does_not_simulate_yet_runs_on_the_ideal_plant_only():
+    jobs = campaign_jobs(["alex_bimanual_hold"], list(KINDS), ticks=1)
+    assert {j.params["plant"] for j in jobs} == {"kinematic"}
+    assert {j.params["fault"] for j in jobs} == set(KINDS) - set(PLANT_ONLY)

@@ -1136,8 +1136,12 @@ def _per_tip(name: str, value: ArrayLike, n: int) -> FloatArray:
     return array
 
 
+BULLET_SHAPES = ("rounded_rectangle",)
+"""Object shapes the PyBullet plant simulates (the planar case; 3-D objects: issue 15)."""
+
+
 def _object_surface(obj: Mapping[str, Any]) -> Surface:
-    if obj["shape"] != "rounded_rectangle":
+    if obj["shape"] not in BULLET_SHAPES:
         raise InvalidInput(f"the PyBullet plant supports rounded_rectangle objects, got {obj!r}")
     return object_surface(obj)
 
