@@ -97,7 +97,11 @@ FIELD_CASES = [
     ("joint_band_deg = 110.0", "joint_band_deg = 0.0", ("limits.joint_band_deg", "(0, 180] deg")),
     ("joint_band_deg = 110.0", "joint_band_deg = 400.0", ("limits.joint_band_deg", "400.0")),
     ("palm_semi_axes", "palm_semi_axes = [0.10, -0.07]", ("limits.palm_semi_axes", "> 0 m")),
-    ("palm_semi_axes", "palm_semi_axes = [0.10]", ("limits.palm_semi_axes", "must have 2")),
+    (
+        "palm_semi_axes",
+        "palm_semi_axes = [0.10]",
+        ("limits.palm_semi_axes", "has 2 entries, or 3 with 3-D contacts", "1 entries"),
+    ),
     ("contact_speed = 0.05", "contact_speed = 0.0", ("limits.contact_speed", "> 0 m/s")),
     (
         "finger_safety_distance",
