@@ -24,6 +24,8 @@ class RunSummary:
         eps_f, eps_m: Smallest residuals while all contacts were active (NaN if never).
         all_contacts: Whether all contacts were active at some tick.
         final_contacts: Indices (0-based) of the contacts active at the end.
+        contact_names: The fingertip of each contact (the scenario's ``[[contacts]]``; for a
+            record without them, ``contact 1``, ``contact 2``, ...).
         pose_error_m, pose_error_rad: Worst object pose error through any active chain.
         joint_band_margin_rad: Smallest distance to the safe band.
         finger_distance_margin_m: Smallest fingertip distance minus ``d_s``.
@@ -65,6 +67,7 @@ class RunSummary:
     object_motion_rad: float
     force_rms_n: float
     wall_per_simulated_s: float
+    contact_names: tuple[str, ...] = ()
     held_ticks: int = 0
     retried_ticks: int = 0
     faults: tuple[str, ...] = ()
@@ -102,11 +105,21 @@ def summarize(record: Record) -> RunSummary:
         force_rms_n=_force_rms(record) if measured else math.nan,
         wall_per_simulated_s=float(record.meta.get("wall_time", np.nan))
         / max(float(record["t"][-1]), 1e-12),
+        contact_names=_contact_names(record, active.shape[1]),
         held_ticks=sum(1 for _, text in events if str(text).startswith("held")),
         retried_ticks=sum(1 for _, text in events if str(text).startswith("retried cold")),
         faults=tuple(record.meta.get("faults", {}).get("enabled", ())),
         fault_counts=tuple(sorted(record.meta.get("fault_counts", {}).items())),
     )
+
+
+def _contact_names(record: Record, n: int) -> tuple[str, ...]:
+    """The fingertip of each of the record's ``n`` contacts, from the scenario's contacts."""
+    contacts = record.meta.get("parameters", {}).get("contacts")
+    if isinstance(contacts, list) and len(contacts) == n:
+        if all(isinstance(c, dict) and isinstance(c.get("tip"), str) for c in contacts):
+            return tuple(c["tip"] for c in contacts)
+    return tuple(f"contact {i + 1}" for i in range(n))
 
 
 def _extreme(values: np.ndarray, largest: bool = False) -> float:
@@ -153,12 +166,17 @@ def _shown(*values: tuple[float, str]) -> str:
 def format_summary(summary: RunSummary, title: str) -> str:
     """A small text table of a summary; a value that does not apply to the run is ``n/a``."""
     s = summary
+    n = len(s.contact_names)
+
+    def name(i: int) -> str:
+        return s.contact_names[i] if i < n else f"contact {i + 1}"
+
     tick_ms = (s.tick_median_s * 1e3, s.tick_p95_s * 1e3)
     tick = "n/a" if math.isnan(sum(tick_ms)) else f"{tick_ms[0]:.3g} / {tick_ms[1]:.3g} ms"
     rows = [
-        ("force closure eps_f (4 contacts, min)", _shown((s.eps_f, ""))),
-        ("force closure eps_m (4 contacts, min, m^2)", _shown((s.eps_m, ""))),
-        ("contacts active at the end", ", ".join(f"tip_{i + 1}" for i in s.final_contacts)),
+        (f"force closure eps_f ({n} contacts, min)", _shown((s.eps_f, ""))),
+        (f"force closure eps_m ({n} contacts, min, m^2)", _shown((s.eps_m, ""))),
+        ("contacts active at the end", ", ".join(map(name, s.final_contacts)) or "none"),
         ("worst object pose error", _shown((s.pose_error_m, "m"), (s.pose_error_rad, "rad"))),
         ("joint band margin (min)", _shown((np.degrees(s.joint_band_margin_rad), "deg"))),
         ("fingertip distance - d_s (min)", _shown((s.finger_distance_margin_m * 1e3, "mm"))),
