@@ -95,3 +95,11 @@ def test_perturbed_links_are_longer_or_shorter_by_the_error(tmp_path):
     (tmp_path / "again").mkdir()
     again = perturbed_urdf(nominal.urdf_path, 2e-3, seed=3, folder=tmp_path / "again")
     assert again.read_bytes() == path.read_bytes()
+
+
+def test_the_ideal_plant_reports_its_objects_orientation(exchange):
+    from wbqp.plants import KinematicPlant
+
+    world = plant_scenario(exchange, FaultPlan(object_pose_error=(0.0, 0.0, 0.2)))
+    quaternion = KinematicPlant(world).measure().object_quaternion
+    assert np.allclose(quaternion, [0.0, 0.0, np.sin(0.1), np.cos(0.1)], atol=1e-15)

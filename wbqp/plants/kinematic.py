@@ -37,6 +37,9 @@ class Measurement:
 class KinematicPlant:
     """Joints at the commanded positions, forces equal to the desired ones, object still.
 
+    The object stays at its start pose (position and orientation), which :meth:`measure`
+    reports.
+
     Args:
         start: A :class:`~wbqp.scenario.Scenario` (its start, contacts and object pose), or
             the initial joint positions (nq,).
@@ -93,5 +96,5 @@ class KinematicPlant:
             self._qdot.copy(),
             self._forces.copy(),
             self._object_position.copy(),
-            np.array([0.0, 0.0, 0.0, 1.0]),
+            self._object_quaternion.copy(),
         )
