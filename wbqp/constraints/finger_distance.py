@@ -169,7 +169,7 @@ class FingerDistance(Constraint):
             )
         self._query = DistanceQuery()
         self._serial = instance_key()
-        self._plan_for: int | None = None
+        self._plan_for: Robot | None = None
         self._tip_pairs: tuple[tuple[str, str], ...] = ()
         self._tip_frames: tuple[int, ...] = ()  # frame ids of the tips of the pairs
         self._pair_tips: tuple[IntArray, IntArray] = (np.zeros(0, np.intp), np.zeros(0, np.intp))
@@ -178,7 +178,7 @@ class FingerDistance(Constraint):
     # -------------------------------------------------------------------------------- plan
 
     def _plan(self, robot: Robot) -> None:
-        if self._plan_for == id(robot):
+        if self._plan_for is robot:
             return
         if self.can_meet:
             tip_pairs = tip_pairs_that_can_meet(robot, self.safety_distance + self.influence_margin)
@@ -207,7 +207,7 @@ class FingerDistance(Constraint):
             np.array([tips.index(a) for a, _ in tip_pairs], dtype=np.intp),
             np.array([tips.index(b) for _, b in tip_pairs], dtype=np.intp),
         )
-        self._plan_for = id(robot)
+        self._plan_for = robot
 
     def distances(self, grasp: Grasp, state: SystemState) -> tuple[PairDistance, ...]:
         """Distances and their gradients over ``q~`` of every pair (cached in ``state``)."""

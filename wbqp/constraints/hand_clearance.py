@@ -119,7 +119,7 @@ class HandClearance(Constraint):
         )
         self._query = DistanceQuery()
         self._serial = instance_key()
-        self._plan_for: int | None = None
+        self._plan_for: Robot | None = None
         self._pairs: tuple[tuple[LinkGeometry, LinkGeometry], ...] = ()
         self._geometries: tuple[LinkGeometry, ...] = ()
         self._bounds: FloatArray = np.zeros((0, 4))  # per geometry: local centre, radius
@@ -138,7 +138,7 @@ class HandClearance(Constraint):
         return self._pairs
 
     def _plan(self, robot: Robot) -> None:
-        if self._plan_for == id(robot):
+        if self._plan_for is robot:
             return
         if self.groups is None:
             if len(robot.palms) != 2:
@@ -167,7 +167,7 @@ class HandClearance(Constraint):
             np.array([a for a, _ in pairs], dtype=np.intp),
             np.array([b for _, b in pairs], dtype=np.intp),
         )
-        self._plan_for = id(robot)
+        self._plan_for = robot
 
     # ---------------------------------------------------------------------------- distances
 

@@ -85,7 +85,7 @@ class JointLimits(Constraint):
         self.k = as_scalar(f"{name}.k", k, nonnegative=True)
         self.delta = as_scalar(f"{name}.delta", delta, positive=True)
         self.gain = check_gain(f"{name}.gain", gain)
-        self._resolved: tuple[int, FloatArray, FloatArray, FloatArray] | None = None
+        self._resolved: tuple[Robot, FloatArray, FloatArray, FloatArray] | None = None
 
     @classmethod
     def band(cls, robot: Robot, degrees: float = 110.0, **kwargs: Any) -> JointLimits:
@@ -112,7 +112,7 @@ class JointLimits(Constraint):
         One entry per joint of :attr:`Robot.scalar_joints` (every joint of a fixed-base
         robot; a free-flyer root has no limits and gets no row).
         """
-        if self._resolved is not None and self._resolved[0] == id(robot):
+        if self._resolved is not None and self._resolved[0] is robot:
             return self._resolved[1], self._resolved[2], self._resolved[3]
         q_indices, v_indices = robot.scalar_joints
         nv = v_indices.size
@@ -136,7 +136,7 @@ class JointLimits(Constraint):
             velocity = _fit(self.name, "velocity_limits", self.velocity_limits, nv)
         for array in (lower, upper, velocity):
             array.setflags(write=False)
-        self._resolved = (id(robot), lower, upper, velocity)
+        self._resolved = (robot, lower, upper, velocity)
         return lower, upper, velocity
 
     def compute_rows(self, grasp: Grasp, state: SystemState, dt: float) -> TaskRows:

@@ -173,9 +173,9 @@ class ObjectClearance(Constraint):
         )
         self._user_shape = object_shape
         self._serial = instance_key()
-        self._geometries: tuple[int, tuple[LinkGeometry, ...]] | None = None
+        self._geometries: tuple[Robot, tuple[LinkGeometry, ...]] | None = None
         self._shapes: dict[tuple[int, bool], Any] = {}
-        self._scene: tuple[int, Any, pin.GeometryModel, pin.GeometryData] | None = None
+        self._scene: tuple[Robot, Any, pin.GeometryModel, pin.GeometryData] | None = None
 
     @property
     def safety_distance(self) -> float:
@@ -184,13 +184,13 @@ class ObjectClearance(Constraint):
 
     def geometries(self, robot: Robot) -> tuple[LinkGeometry, ...]:
         """The link geometries checked against the object (resolved once per robot)."""
-        if self._geometries is None or self._geometries[0] != id(robot):
+        if self._geometries is None or self._geometries[0] is not robot:
             chosen = (
                 finger_link_geometries(robot)
                 if self.links is None
                 else select_geometries(robot, self.links)
             )
-            self._geometries = (id(robot), tuple(chosen))
+            self._geometries = (robot, tuple(chosen))
         return self._geometries[1]
 
     def shape(self, grasp: Grasp) -> Any:
@@ -251,7 +251,7 @@ class ObjectClearance(Constraint):
         evaluates every clearance in one call, at the placements ``oMi * placement`` that
         :func:`~wbqp.constraints._common.geometry_transform` gives.
         """
-        if self._scene is not None and self._scene[0] == id(robot) and self._scene[1] is shape:
+        if self._scene is not None and self._scene[0] is robot and self._scene[1] is shape:
             return self._scene[2], self._scene[3]
         model = pin.GeometryModel()
         model.addGeometryObject(pin.GeometryObject("object", 0, 0, pin.SE3.Identity(), shape))
@@ -269,7 +269,7 @@ class ObjectClearance(Constraint):
             if self.gjk_tolerance is not None:
                 request.gjk_tolerance = self.gjk_tolerance
             data.distanceRequests[pair] = request
-        self._scene = (id(robot), shape, model, data)
+        self._scene = (robot, shape, model, data)
         return model, data
 
     def compute_rows(self, grasp: Grasp, state: SystemState, dt: float) -> TaskRows:

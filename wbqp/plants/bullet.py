@@ -63,7 +63,7 @@ from numpy.typing import ArrayLike
 
 from .._validate import FloatArray, as_scalar, as_vector
 from ..control.force import ForceGains, GraspForcePlanner, ParallelForceController
-from ..control.stage2 import Reading, Stage2Controller
+from ..control.stage2 import Reading, References, Stage2Controller
 from ..errors import InvalidInput, ModelFileError, SimulationDiverged, UnknownPlant
 from ..model.robot import Robot
 from ..model.surfaces import RoundedRectangle, Surface
@@ -160,22 +160,6 @@ class PlantFaults(Protocol):
 
     def lost(self, t: float) -> tuple[int, ...]:
         """Indices of the fingertips whose contact is lost at ``t`` (the tip slipped off)."""
-
-
-class References(Protocol):
-    """What the plant reads from a stage-1 command (:class:`~wbqp.control.clik.Command`)."""
-
-    @property
-    def q(self) -> FloatArray:
-        """Joint position references ``q_d`` (nq,)."""
-
-    @property
-    def qdot(self) -> FloatArray:
-        """Joint velocity references ``qdot_d`` (nv,)."""
-
-    @property
-    def forces(self) -> FloatArray:
-        """Desired normal forces ``f_d`` (N,)."""
 
 
 @dataclass(frozen=True)
