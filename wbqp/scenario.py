@@ -136,6 +136,9 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "link_influence": _positive("m"),
         "contact_speed": _positive("m/s"),
         "contact_turn_rate": _positive("rad/s"),
+        # every joint's speed bound (hard rows): the URDF's velocity limit where smaller,
+        # 0 for the URDF's alone
+        "joint_speed": _nonnegative("rad/s", default=0.0),
     },
     "projection": {
         "C_bar": _positive(),

@@ -1,8 +1,8 @@
 """The bundled 3-D scenario ``alex_bimanual_hold`` on the ideal plant (issue 14, item 4).
 
 Alex holds a sphere with thumb, index and middle of both hands (ALEX.md section 2) and
-carries it; here the first 0.4 s of the 3 s run with the hierarchy, the acceptance
-quantities asserted over it (the full run's numbers: docs/scenarios.md).
+carries it 5 cm up while turning it 30 degrees: the whole 3 s run with the hierarchy, every
+acceptance quantity of issue 14 asserted at every tick (:mod:`tests.scenario.alex_runs`).
 """
 
 from __future__ import annotations
@@ -11,14 +11,13 @@ import numpy as np
 import pytest
 
 from wbqp.constraints import FingerDistance, HandClearance
-from wbqp.control import Controller
 from wbqp.control.build import HAND_CLEARANCE, build_stack
 from wbqp.errors import ScenarioError
 from wbqp.model import erd
-from wbqp.plants import KinematicPlant
 from wbqp.scenario import bundled_scenarios, load_scenario
-from wbqp.simulation import simulate
 from wbqp.tasks import ManipulabilityTask, PalmDistanceTask
+
+from . import alex_runs
 
 pytestmark = pytest.mark.skipif(not erd.is_installed(), reason="needs example-robot-data")
 
@@ -67,31 +66,16 @@ def test_the_3d_stack():
 
 
 @pytest.fixture(scope="module")
-def short_run():
-    scenario = load_scenario(NAME)
-    controller = Controller.from_scenario(scenario, solver="hqp")
-    record = simulate(scenario, controller, KinematicPlant(scenario), duration=0.4, progress=False)
-    return scenario, controller, record
+def whole_run():
+    return alex_runs.run(NAME)
 
 
-def test_a_short_run_meets_the_acceptance(short_run):
-    scenario, controller, record = short_run
-    lim = scenario["limits"]
-    assert record["contact_active"].all()
-    pose = record["pose_error"]
-    late = record["t"] >= 0.3
-    assert np.nanmax(pose[late, :, 0]) <= 2e-4 and np.nanmax(pose[late, :, 1]) <= 2e-3
-    assert record["joint_band_margin"].min() >= -1e-9  # ring and pinky q1 start on 0
-    assert record["finger_distance_min"].min() >= lim["finger_safety_distance"]
-    assert record["link_clearance_min"].min() >= lim["link_clearance"]
-    assert np.nanmin(record["manipulability"]) >= lim["manipulability_threshold_m2"]
-    assert record["palm_sigma"].min() >= 0.0
-    assert not record.meta["solver_events"]  # no tick held or fallen back
-    # the object reference moved along the trajectory; the residual falls (equilibrium)
-    assert record["object_pose_ref"][-1, 2] > record["object_pose_ref"][0, 2]
-    assert record["eps_f"][-1] < 0.7 * record["eps_f"][0]
-    # the hands' clearance (not in the record): the last state's hand pairs
-    grasp, state = controller.grasp, controller.state
-    (hc,) = [c for c in controller.stack.constraints if isinstance(c, HandClearance)]
-    smallest = hc.smallest(grasp, state)
-    assert smallest is None or smallest.distance >= hc.min_distance
+def test_the_whole_run_meets_the_acceptance(whole_run):
+    alex_runs.assert_acceptance(whole_run)
+    record = whole_run.record
+    assert record["contact_active"].all()  # all six tips hold throughout
+    # the object reference moved 5 cm up and turned 30 degrees about y
+    ref = record["object_pose_ref"]
+    np.testing.assert_allclose(ref[-1, :3] - ref[0, :3], [0.0, 0.0, 0.05], atol=1e-6)
+    # the residual tasks reach the equilibrium of the six contacts
+    assert record["eps_f"][-1] <= 5e-9 and record["eps_m"][-1] <= 5e-11

@@ -8,6 +8,7 @@ from wbqp.errors import ScenarioError, UnknownScenario
 from wbqp.scenario import bundled_scenarios, load_scenario
 
 BUNDLED = bundled_scenarios()
+DURATIONS = {"alex_bimanual_hold": 3.0, "alex_hand_over": 3.5}
 
 
 def test_bundled_scenarios_are_listed_and_valid():
@@ -15,8 +16,9 @@ def test_bundled_scenarios_are_listed_and_valid():
     for name in BUNDLED:
         scenario = load_scenario(name)
         assert scenario.name == name
-        # the planar exchanges on 14 joints, 4.5 s; Alex's 3-D hold on 29 coordinates, 3 s
-        size, duration = (14, 4.5) if scenario.planar else (29, 3.0)
+        # the planar exchanges on 14 joints, 4.5 s; Alex's 3-D hold (3 s) and hand-over (3.5 s)
+        # on 29 coordinates
+        size, duration = (14, 4.5) if scenario.planar else (29, DURATIONS[name])
         assert scenario.start_q.shape == (size,)
         assert scenario.duration == pytest.approx(duration)
         assert scenario.dt == pytest.approx(0.002)

@@ -27,6 +27,7 @@ from ..constraints import (
 )
 from ..constraints.base import Constraint
 from ..constraints.finger_distance import CAN_MEET
+from .._validate import FloatArray
 from ..errors import ScenarioError
 from ..model.contact import Contact, ContactType
 from ..model.grasp import PLANAR_TWIST_ROWS, SPATIAL_TWIST_ROWS, Grasp
@@ -143,6 +144,7 @@ def build_stack(scenario: Scenario, robot: Robot) -> TaskStack:
             k=lim["joint_cost_k"],
             delta=lim["joint_cost_delta"],
             weight=weights["weight_joint_limits"],
+            velocity_limits=_joint_speeds(robot, lim["joint_speed"]),
         ),
         FingerDistance(
             safety_distance=lim["finger_safety_distance"],
@@ -165,6 +167,19 @@ def build_stack(scenario: Scenario, robot: Robot) -> TaskStack:
             HandClearance(d_min, influence, weight=weights["weight_finger_distance"]),
         )
     return TaskStack(tasks, constraints, dt=scenario.dt)
+
+
+def _joint_speeds(robot: Robot, bound: float) -> FloatArray | None:
+    """Each joint's speed limit: its URDF limit, or ``bound`` (rad/s) where smaller (0: none).
+
+    A bound keeps the hierarchy from buying a lower level's progress with joint rates an
+    explicit Euler step cannot follow (near a singular finger chain, ``alex_bimanual_hold``).
+    """
+    if bound <= 0.0:
+        return None
+    urdf = robot.velocity_limits[robot.scalar_joints[1]].astype(float)
+    urdf[~(np.isfinite(urdf) & (urdf > 0.0))] = np.inf
+    return np.minimum(urdf, bound)
 
 
 def build_supervisor(scenario: Scenario) -> PhaseSupervisor:
