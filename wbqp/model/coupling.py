@@ -134,6 +134,7 @@ class ActuationMap:
             dtype=np.intp,
         )
         self._ratios = np.array([c.ratio for c in self.couplings], dtype=float)
+        self._distinct_drivers = len(set(self._driver_v.tolist())) == self._driver_v.size
         self._offsets = np.array([c.offset for c in self.couplings], dtype=float)
         selection = np.zeros((self.model_nv, self.nv))
         selection[self._kept_v, np.arange(self.nv)] = 1.0
@@ -175,6 +176,9 @@ class ActuationMap:
         if self.identity:
             return J
         out = J[:, self._kept_v]
+        if self._distinct_drivers:  # one coupled joint per driver: one vectorised update
+            out[:, self._driver_v] += J[:, self._coupled_v] * self._ratios
+            return out
         for coupled, driver, ratio in zip(self._coupled_v, self._driver_v, self._ratios):
             out[:, driver] += ratio * J[:, coupled]
         return out
