@@ -1,6 +1,9 @@
-"""Run both exchange scenarios with both solvers and print the README's comparison table.
+"""Run scenarios with both solvers and print the README's comparison table.
 
-    PYTHONPATH=. python benchmarks/exchange_summary.py [--plots DIR]
+    PYTHONPATH=. python benchmarks/exchange_summary.py [--plots DIR] [SCENARIO ...]
+
+The scenarios default to the two planar exchanges (the README's first table); the 3-D table
+is ``alex_bimanual_hold alex_hand_over``.
 
 One closed-loop run per (scenario, solver) on the ideal plant; the numbers are those of
 ``wbqp run`` (:func:`wbqp.summary.summarize`). With ``--plots`` the paper's figures of each
@@ -24,7 +27,7 @@ from wbqp.summary import summarize
 ROWS = (
     ("eps_f at force closure", lambda s: f"{s.eps_f:.1e}"),
     ("eps_m at force closure (m^2)", lambda s: f"{s.eps_m:.1e}"),
-    ("tips holding at the end", lambda s: ", ".join(str(i + 1) for i in s.final_contacts)),
+    ("tips holding at the end", lambda s: ", ".join(_tip(s, i) for i in s.final_contacts)),
     (
         "worst pose error (mm / mrad)",
         lambda s: f"{s.pose_error_m * 1e3:.3f} / {s.pose_error_rad * 1e3:.3f}",
@@ -42,12 +45,24 @@ ROWS = (
 )
 
 
+def _tip(summary: object, i: int) -> str:
+    """A contact by its tip's short name (``tip_3``: 3, ``Left_thumb_anchor``: L thumb)."""
+    names = getattr(summary, "contact_names", ())
+    if i >= len(names) or names[i].startswith("tip_"):
+        return str(i + 1)
+    side, finger = names[i].split("_")[:2]
+    return f"{side[0]} {finger}"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--plots", type=Path, help="write the overlaid figures here")
+    parser.add_argument(
+        "scenarios", nargs="*", default=["object_exchange", "object_exchange_tight"]
+    )
     args = parser.parse_args()
     columns, summaries = [], []
-    for name in ("object_exchange", "object_exchange_tight"):
+    for name in args.scenarios:
         scenario = load_scenario(name)
         records = []
         for solver in ("hqp", "projection"):

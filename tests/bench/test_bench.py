@@ -42,7 +42,12 @@ def test_files_and_structure(tiny: tuple[Path, dict]) -> None:
                 assert key in row
             assert len(row["gap_per_level"]) == len(entry["level_labels"])
     assert set(results["closed_loop"]) == {"hqp-proxqp-warm", "projection", "weighted-daqp"}
-    assert "split" in results["closed_loop"]["hqp-proxqp-warm"]
+    for name in ("hqp-proxqp-warm", "projection"):  # both controllers' own solvers: split
+        split = results["closed_loop"][name]["split"]
+        assert set(split) == {"kinematics+rows", "solve", "rest", "tick"}
+        assert split["solve"]["median_us"] > 0.0
+    assert "Where a stage-1 tick goes (projection, closed loop)" in text
+    assert "level_sizes" in results["sets"]["real"]  # the captured set's sizes per level
     assert set(results["ik_loop"]) == {"hqp-proxqp-warm", "pink"}
     assert "Closed loop: Alex fingertip IK" in text
     assert (out / "results.json").stat().st_size < 50_000

@@ -4,10 +4,11 @@ Each run is ``wbqp.simulate`` of the scenario with ``KinematicPlant``; the solve
 controller cannot build by name (cold ProxSuite, DAQP's native hierarchy, the weighted QP)
 take the place of its hierarchy solver (same ``solve(levels, constraints)`` interface).
 
-Tick split (HQP): ``stack.solver_levels`` (kinematics, task and constraint rows, levels)
-and the hierarchy solve are timed inside ``Controller.step``; the rest (diagnostics,
-integration, bookkeeping) is the tick time minus both. ``benchmarks/tick_profile.py`` has
-a finer split and cProfile.
+Tick split (:class:`TickSplit`): the rows (HQP: ``stack.solver_levels``, kinematics, task
+and constraint rows, levels; the projection law: its main rows, group tasks and constraint
+costs) and the solve (the hierarchy solve, or the augmented projection) are timed inside
+``Controller.step``; the rest (diagnostics, integration, bookkeeping) is the tick time
+minus both. ``benchmarks/tick_profile.py`` has a finer split and cProfile.
 """
 
 from __future__ import annotations
@@ -27,48 +28,73 @@ NEGATIVE_MARGIN = -1e-9
 """A margin below this counts as a violated constraint."""
 
 
+ROW_METHODS = ("projection_inputs", "main_rows", "group_task", "total_cost", "total_cost_gradient")
+"""The stack's methods the projection law's tick computes its rows and costs with."""
+LAW_METHODS = ("compute", "null_projector", "pinv")
+"""The augmented projection's methods (eqs. 14, 21; the supervisor's layers 2-3)."""
+
+
 class TickSplit:
-    """Per-tick time of ``stack.solver_levels`` and of the hierarchy solve (wrapped calls)."""
+    """Per-tick time of the rows and of the solve of a controller's ticks (wrapped calls).
+
+    HQP: ``stack.solver_levels`` (kinematics, task and constraint rows, levels) and the
+    hierarchy solver's ``solve``. Projection law: the stack's :data:`ROW_METHODS` (the main
+    rows, each priority group's task, the constraint cost and its gradient) and the
+    augmented projection's :data:`LAW_METHODS`. A call made inside another wrapped call
+    counts once, in the part of the outermost.
+    """
 
     def __init__(self, controller: Any) -> None:
         self.stack_s: list[float] = []
         self.solve_s: list[float] = []
-        self._stack = 0.0
-        self._solve = 0.0
+        self._totals = [0.0, 0.0]  # kinematics+rows, solve
+        self._depth = 0
         stack = controller.stack
-        build = stack.solver_levels
         solver = controller.hierarchy_solver
-        solve = solver.solve
+        if solver is not None:
+            rows, solve = [(stack, "solver_levels")], [(solver, "solve")]
+        else:  # the controller keeps its law private: wrap the object the sequencer uses
+            law = controller._projection
+            rows = [(stack, name) for name in ROW_METHODS]
+            solve = [(law, name) for name in LAW_METHODS]
+        for part, targets in enumerate((rows, solve)):
+            for owner, name in targets:
+                setattr(owner, name, self._timed(getattr(owner, name), part))
 
-        def timed_build(*args: Any, **kwargs: Any) -> Any:
+    def _timed(self, function: Callable[..., Any], part: int) -> Callable[..., Any]:
+        def timed(*args: Any, **kwargs: Any) -> Any:
+            if self._depth:
+                return function(*args, **kwargs)
+            self._depth += 1
             start = time.perf_counter()
             try:
-                return build(*args, **kwargs)
+                return function(*args, **kwargs)
             finally:
-                self._stack += time.perf_counter() - start
+                self._totals[part] += time.perf_counter() - start
+                self._depth -= 1
 
-        def timed_solve(*args: Any, **kwargs: Any) -> Any:
-            start = time.perf_counter()
-            try:
-                return solve(*args, **kwargs)
-            finally:
-                self._solve += time.perf_counter() - start
+        return timed
 
-        stack.solver_levels = timed_build
-        solver.solve = timed_solve
+    def clear(self) -> None:
+        """Forget what was timed since the last tick (calls made outside a tick)."""
+        self._totals = [0.0, 0.0]
 
-    def mark(self, _row: dict[str, Any]) -> None:
+    def mark(self, _row: dict[str, Any] | None = None) -> None:
         """End of a tick (``simulate``'s ``on_record``): store and reset the accumulators."""
-        self.stack_s.append(self._stack)
-        self.solve_s.append(self._solve)
-        self._stack = self._solve = 0.0
+        self.stack_s.append(self._totals[0])
+        self.solve_s.append(self._totals[1])
+        self.clear()
 
     def summary(self, tick_s: np.ndarray) -> dict[str, Any]:
-        """Median of each part (us) and its share of the total time."""
+        """Median of each part (us) and its share of the total time.
+
+        Args:
+            tick_s: Time of each marked tick (s), in order.
+        """
         stack, solve = np.array(self.stack_s), np.array(self.solve_s)
         rest = tick_s - stack - solve
         total = float(tick_s.sum())
-        parts = {"kinematics+rows": stack, "hierarchy solve": solve, "rest": rest}
+        parts = {"kinematics+rows": stack, "solve": solve, "rest": rest}
         return {
             name: {"median_us": float(np.median(v) * 1e6), "share": float(v.sum() / total)}
             for name, v in parts.items()
@@ -84,7 +110,8 @@ def run_closed_loop(
         name: A solver name (:func:`wbqp.bench.solvers.closed_loop_solver`).
         config: Duration and scenario.
         progress: Show ``simulate``'s progress bar.
-        split: Also measure the tick split (hierarchy solvers only).
+        split: Also measure the tick split (``hqp-proxqp-warm`` and ``projection``: the
+            controller's own solver).
 
     Returns:
         Task errors, constraint margins (negative: violated), the largest jump of the
@@ -102,7 +129,7 @@ def run_closed_loop(
     controller = Controller.from_scenario(scenario, solver=solver, backend=backend)
     if replacement is not None:
         controller.use_hierarchy_solver(replacement, name)
-    splitter = TickSplit(controller) if split and solver == "hqp" else None
+    splitter = TickSplit(controller) if split and replacement is None else None
     on_record: Callable[[dict[str, Any]], None] | None = splitter.mark if splitter else None
     duration = scenario.duration if config.duration_s is None else config.duration_s
     try:

@@ -4,8 +4,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-SETS = ("random", "real", "closed-loop", "ik")
-"""The test sets: random hierarchies, captured real problems, closed-loop runs, Alex IK."""
+SETS = ("random", "real", "closed-loop", "ik", "scenarios")
+"""The test sets: random hierarchies, captured real problems, closed-loop runs, Alex IK, and
+one set per 3-D scenario of :attr:`BenchConfig.scenario_sets`."""
+
+SCENARIO_SETS = ("alex_bimanual_hold", "alex_hand_over")
+"""The scenarios of the ``scenarios`` sets (a missing one is skipped, with a note)."""
 
 
 @dataclass(frozen=True)
@@ -28,6 +32,16 @@ class BenchConfig:
         ik_ticks: Ticks of the ``ik`` set's capture run and of each of its closed loops.
         ik_loop_solvers: Solvers run in closed loop on the ``ik`` problem (``pink``: when
             installed).
+        scenario_sets: Scenarios (bundled names or paths) of the ``scenarios`` sets: levels
+            captured from an HQP run, and the stage-1 tick of HQP and of the projection law
+            (:mod:`wbqp.bench.scenario_set`).
+        scenario_durations: ``(name, seconds)``: the simulated time of a scenario set's runs
+            when it is not the scenario's duration.
+        scenario_duration_s: Cap on the simulated time of every scenario set (s); ``None``:
+            none.
+        scenario_window: Consecutive ticks captured per window of a scenario set.
+        scenario_period: A window starts every this many ticks (and after every event of
+            the phase script).
     """
 
     name: str
@@ -49,6 +63,11 @@ class BenchConfig:
         "weighted-daqp",
         "pink",
     )
+    scenario_sets: tuple[str, ...] = SCENARIO_SETS
+    scenario_durations: tuple[tuple[str, float], ...] = ()
+    scenario_duration_s: float | None = None
+    scenario_window: int = 10
+    scenario_period: int = 50
 
 
 FULL = BenchConfig(
@@ -77,8 +96,12 @@ QUICK = BenchConfig(
     capture_period=50,
     closed_loop_solvers=("hqp-proxqp-warm", "daqp-native", "projection", "weighted-daqp"),
     ik_ticks=400,
+    scenario_duration_s=0.3,
+    scenario_window=3,
+    scenario_period=25,
 )
-"""``wbqp bench --quick``: every set, fewer ticks (under three minutes on two cores)."""
+"""``wbqp bench --quick``: every set, fewer ticks (under three minutes on two cores); the
+scenario sets cover the first 0.3 s of each scenario only."""
 
 TINY = BenchConfig(
     name="tiny",
@@ -89,5 +112,9 @@ TINY = BenchConfig(
     closed_loop_solvers=("hqp-proxqp-warm", "projection", "weighted-daqp"),
     ik_ticks=5,
     ik_loop_solvers=("hqp-proxqp-warm", "pink"),
+    scenario_sets=(),
+    scenario_duration_s=0.01,
+    scenario_window=2,
+    scenario_period=3,
 )
-"""A smoke configuration for the tests (seconds)."""
+"""A smoke configuration for the tests (seconds; no scenario set: ``tests/bench`` adds one)."""

@@ -115,6 +115,7 @@ def markdown(results: dict[str, Any]) -> str:
         "",
     ]
     lines += _headline(results)
+    lines += _scenario_headline(results)
     lines += _definitions()
     for entry in results["sets"].values():
         lines += _set_table(entry)
@@ -143,6 +144,8 @@ def _campaign_lines(results: dict[str, Any]) -> list[str]:
             )
     for key, error in results.get("failed", {}).items():
         lines.append(f"- **Failed unit** `{key}`: {error}")
+    for key, why in results.get("skipped", {}).items():
+        lines.append(f"- Skipped set `{key}`: {why}.")
     return lines
 
 
@@ -224,7 +227,150 @@ def _set_table(entry: dict[str, Any]) -> list[str]:
             f"| {_f(r.get('ratio'), '.2f')} |"
         )
     info = ", ".join(f"{k}: {v}" for k, v in entry["info"].items())
-    return [*lines, "", f"Set: {info}.", ""]
+    lines += ["", f"Set: {info}.", ""]
+    if entry.get("level_sizes"):
+        lines += _sizes_table(entry["level_sizes"])
+    if len(entry.get("phase_sizes", {})) > 1:
+        lines += _phase_sizes_table(entry["phase_sizes"])
+    if entry.get("timing"):
+        lines += _timing_table(entry["timing"])
+    return lines
+
+
+def _span(values: list[int] | None) -> str:
+    """``"lo-hi"``, or ``"v"`` when both are equal."""
+    if not values:
+        return "-"
+    lo, hi = values
+    return f"{lo}" if lo == hi else f"{lo}-{hi}"
+
+
+def _sizes_table(sizes: list[dict[str, Any]]) -> list[str]:
+    lines = [
+        "| level | problems | columns | rows | equalities | inequalities |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
+    for s in sizes:
+        lines.append(
+            f"| {s['level']} | {s['problems']} | {_span(s.get('columns'))} "
+            f"| {_span(s.get('rows'))} | {_span(s.get('equalities'))} "
+            f"| {_span(s.get('inequalities'))} |"
+        )
+    return [
+        *lines,
+        "",
+        "Sizes over the captured problems (min-max; a level absent from a problem is not "
+        "counted there): columns = variables (q~ = [q; eta]: the joints and the free contact "
+        "coordinates), equalities = rows with lower = upper; hard rows: every constraint's "
+        "rows, one level.",
+        "",
+    ]
+
+
+def _phase_sizes_table(by_phase: dict[str, list[dict[str, Any]]]) -> list[str]:
+    labels = [s["level"] for s in next(iter(by_phase.values()))]
+    lines = [
+        "| phase | problems | columns | " + " | ".join(f"{label} rows" for label in labels) + " |",
+        "|---|---:|---:|" + "---:|" * len(labels),
+    ]
+    for phase, sizes in by_phase.items():
+        hard = sizes[-1]
+        cells = " | ".join(_span(s.get("rows")) for s in sizes)
+        lines.append(f"| {phase} | {hard['problems']} | {_span(hard.get('columns'))} | {cells} |")
+    return [*lines, "", "Rows per level in each phase (min-max; -: the level is off there).", ""]
+
+
+def _timing_table(timing: dict[str, Any]) -> list[str]:
+    lines = [
+        "| stage 1 | ticks run | timed | held | tick median us | p95 us | p99 us "
+        "| kinematics+rows median us (share) | solve median us (share) "
+        "| rest median us (share) | stopped |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|",
+    ]
+    for solver, r in timing.items():
+        t, split = r["tick"], r.get("split", {})
+
+        def part(name: str, split: dict[str, Any] = split) -> str:
+            v = split.get(name)
+            return "-" if v is None else f"{v['median_us']:.0f} ({_pct(v['share'])})"
+
+        stopped = r.get("stopped")
+        why = "-" if not stopped else f"t = {stopped['time']:.3f} s: {stopped['type']}"
+        lines.append(
+            f"| {solver} | {r['ticks']} | {r['timed']} | {r['held']} "
+            f"| {_f(t['median_us'], '.0f')} | {_f(t['p95_us'], '.0f')} "
+            f"| {_f(t['p99_us'], '.0f')} | {part('kinematics+rows')} | {part('solve')} "
+            f"| {part('rest')} | {why} |"
+        )
+    return [
+        *lines,
+        "",
+        *_phase_timing_lines(timing),
+        "Stage-1 tick on the ideal plant, both solvers run one after the other in this unit "
+        "(hqp: ProxSuite, warm; projection: the paper's law with its supervisor): "
+        "time.perf_counter around Controller.step (the phase script runs before it, "
+        "untimed); the HQP run's captured ticks are not timed. kinematics+rows: "
+        "`TaskStack.solver_levels` (hqp) or the stack's main rows, group tasks and "
+        "constraint costs (projection); solve: `HierarchySolver.solve` (hqp) or the "
+        "augmented projection (projection); rest: the tick minus both (integration, "
+        "diagnostics, contact rebasing). Share: of the summed tick time. Held: ticks the "
+        "controller could not solve (references held); stopped: the failure that ended the "
+        "run early.",
+        "",
+    ]
+
+
+def _phase_timing_lines(timing: dict[str, Any]) -> list[str]:
+    """Tick median and p95 (us) of each solver in each phase (only with several phases)."""
+    phases = list(dict.fromkeys(p for r in timing.values() for p in r.get("by_phase", {})))
+    if len(phases) < 2:
+        return []
+    head = " | ".join(f"{solver} ticks | {solver} median us | {solver} p95 us" for solver in timing)
+    lines = [f"| phase | {head} |", "|---|" + "---:|" * (3 * len(timing))]
+    for phase in phases:
+        cells = []
+        for r in timing.values():
+            v = r.get("by_phase", {}).get(phase)
+            if v is None:
+                cells += ["0", "-", "-"]
+            else:
+                cells += [str(v["timed"]), _f(v["median_us"], ".0f"), _f(v["p95_us"], ".0f")]
+        lines.append(f"| {phase} | {' | '.join(cells)} |")
+    return [*lines, ""]
+
+
+def _scenario_headline(results: dict[str, Any]) -> list[str]:
+    """Stage-1 tick of both solvers on every scenario set, with its split."""
+    entries = [e for e in results["sets"].values() if e.get("timing")]
+    if not entries:
+        return []
+    lines = [
+        "### Stage-1 tick on the 3-D scenarios (ideal plant)",
+        "",
+        "| scenario | stage 1 | ticks | tick median ms | p95 ms | kinematics+rows ms "
+        "| solve ms | rest ms | levels (rows) | columns |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---|---:|",
+    ]
+    for entry in entries:
+        sizes = {s["level"]: s for s in entry.get("level_sizes", [])}
+        levels = ", ".join(
+            f"{label} {_span(sizes.get(label, {}).get('rows'))}"
+            for label in [*entry["level_labels"], "hard rows"]
+            if sizes.get(label, {}).get("problems")
+        )
+        columns = _span(sizes.get("hard rows", {}).get("columns"))
+        for solver, r in entry["timing"].items():
+            t, split = r["tick"], r.get("split", {})
+            parts = [
+                _f(split[name]["median_us"] / 1e3, ".3f") if name in split else "-"
+                for name in ("kinematics+rows", "solve", "rest")
+            ]
+            lines.append(
+                f"| {entry['info']['scenario']} | {solver} | {r['timed']} "
+                f"| {_f(t['median_us'] / 1e3, '.3f')} | {_f(t['p95_us'] / 1e3, '.3f')} "
+                f"| {' | '.join(parts)} | {levels} | {columns} |"
+            )
+    return [*lines, "", "Split medians: each part's own median (they need not add up).", ""]
 
 
 def _closed_loop_table(loop: dict[str, Any], results: dict[str, Any]) -> list[str]:
@@ -316,8 +462,10 @@ def _split_table(loop: dict[str, Any]) -> list[str]:
         lines += [
             "",
             "kinematics+rows: `TaskStack.solver_levels` (Pinocchio kinematics, every task's "
-            "and constraint's rows, the Levels); hierarchy solve: `HierarchySolver.solve`; "
-            "rest: Controller.step minus both (diagnostics, integration, state update). "
+            "and constraint's rows, the Levels), or for the projection law the stack's main "
+            "rows, group tasks and constraint costs; solve: `HierarchySolver.solve`, or the "
+            "augmented projection (`compute`, and the supervisor's projectors); rest: the "
+            "tick minus both (diagnostics, state update). "
             "`benchmarks/tick_profile.py --profile` splits it further.",
             "",
         ]

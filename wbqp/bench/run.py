@@ -2,11 +2,11 @@
 
 ``wbqp bench`` calls :func:`cli_main`; scripts call :func:`run_benchmark`. The independent
 units of a run (each random set, the real set, each closed-loop run, the ik set, each ik
-loop) are the jobs of one :func:`wbqp.campaign.run_campaign` (:func:`bench_job`); a set is
-one unit because its solvers are interleaved problem by problem (fair ratios, meaningful
-warm starts). By default one worker process runs them one after the other, so that the
-timings are taken as they were in one process; with more workers (or a Dask cluster) units
-run concurrently, and the report says so.
+loop, each scenario set) are the jobs of one :func:`wbqp.campaign.run_campaign`
+(:func:`bench_job`); a set is one unit because its solvers are interleaved problem by
+problem (fair ratios, meaningful warm starts). By default one worker process runs them one
+after the other, so that the timings are taken as they were in one process; with more
+workers (or a Dask cluster) units run concurrently, and the report says so.
 """
 
 from __future__ import annotations
@@ -26,6 +26,8 @@ from .sets import TestSet, capture_real_set, random_set
 from .solvers import REFERENCE, make_solver, solver_names
 
 DEFAULT_OUT = Path("benchmarks/results")
+SPLIT_SOLVERS = ("hqp-proxqp-warm", "projection")
+"""The closed-loop runs whose tick is split (kinematics and rows, solve, rest)."""
 
 
 class Progress:
@@ -62,7 +64,7 @@ def bench_set(
 
     Returns:
         ``{"title", "info", "level_labels", "solvers": {name: row}}`` (see
-        :meth:`~wbqp.bench.metrics.Tally.summary`).
+        :meth:`~wbqp.bench.metrics.Tally.summary`) and the set's ``extra`` entries.
     """
     solvers = [make_solver(name, config) for name in names]
     columns = len(test_set.level_labels)
@@ -90,6 +92,7 @@ def bench_set(
         "info": test_set.info,
         "level_labels": list(test_set.level_labels),
         "solvers": rows,
+        **test_set.extra,
     }
 
 
@@ -133,7 +136,8 @@ def run_benchmark(
 
     Returns:
         The results (what ``results.json`` holds); ``"failed"`` maps the key of each unit
-        that raised to its error.
+        that raised to its error, ``"skipped"`` the key of each scenario set whose scenario
+        does not exist (yet) to why.
 
     Raises:
         ValueError: on an unknown set or solver name, or a bad ``workers``.
@@ -162,6 +166,7 @@ def run_benchmark(
         "closed_loop": {},
     }
     jobs = bench_jobs(config, sets, names, per_tick)
+    skipped = skipped_scenarios(config) if "scenarios" in sets else {}
     rows = run_campaign(
         bench_job,
         jobs,
@@ -202,6 +207,8 @@ def run_benchmark(
         )
     if failed:
         results["failed"] = failed
+    if skipped:
+        results["skipped"] = skipped
     results["wall_time_s"] = time.perf_counter() - started
     write_report(results, out_dir)
     return results
@@ -235,14 +242,28 @@ def bench_jobs(
         for name in (n for n in config.ik_loop_solvers if n in names):
             params = {**common, "unit": "ik-loop", "solver": name}
             jobs.append(Job(f"ik/loop/{name}", config.seed, params))
+    if "scenarios" in sets:
+        skipped = skipped_scenarios(config)
+        for name in (n for n in config.scenario_sets if f"scenario/{n}" not in skipped):
+            params = {**common, "unit": "scenario", "scenario": name}
+            jobs.append(Job(f"scenario/{name}", config.seed, params))
     return jobs
+
+
+def skipped_scenarios(config: BenchConfig) -> dict[str, str]:
+    """``{"scenario/<name>": why}`` for each scenario set whose scenario does not exist."""
+    from .scenario_set import scenario_available
+
+    found = {f"scenario/{n}": scenario_available(n) for n in config.scenario_sets}
+    return {key: why for key, why in found.items() if why is not None}
 
 
 def bench_job(job: Job) -> dict[str, Any]:
     """Run one unit of :func:`bench_jobs` (in a worker process); ``{"result", "set"}``.
 
-    The result is a set's entry (:func:`bench_set`; ``"set"``: its key), a closed-loop
-    run (:func:`~wbqp.bench.closed_loop.run_closed_loop`) or an ik loop
+    The result is a set's entry (:func:`bench_set`; ``"set"``: its key; a scenario set:
+    :func:`~wbqp.bench.scenario_set.capture_scenario_set`), a closed-loop run
+    (:func:`~wbqp.bench.closed_loop.run_closed_loop`) or an ik loop
     (:func:`~wbqp.bench.ik_set.run_ik_loop`).
     """
     p = job.params
@@ -271,7 +292,9 @@ def bench_job(job: Job) -> dict[str, Any]:
         from .closed_loop import run_closed_loop
 
         name = p["solver"]
-        return {"result": run_closed_loop(name, config, show, name == "hqp-proxqp-warm")}
+        return {"result": run_closed_loop(name, config, show, name in SPLIT_SOLVERS)}
+    if unit == "scenario":
+        return _scenario_unit(p["scenario"], names, config, show)
     from .ik_set import capture_ik_set, run_ik_loop
 
     if unit == "ik":
@@ -282,6 +305,24 @@ def bench_job(job: Job) -> dict[str, Any]:
     if unit == "ik-loop":
         return {"result": run_ik_loop(p["solver"], config, config.ik_ticks)}
     raise ValueError(f"unknown bench unit {unit!r}")
+
+
+def _scenario_unit(
+    name: str, names: Sequence[str], config: BenchConfig, show: bool
+) -> dict[str, Any]:
+    """The set of scenario ``name`` (captured, both solvers timed), solved by ``names``."""
+    from ..scenario import load_scenario
+    from .scenario_set import SOLVERS as TIMED
+    from .scenario_set import capture_scenario_set, scenario_duration
+
+    scenario = load_scenario(name)
+    duration = scenario_duration(config, name, scenario.duration)
+    bar = Progress(show, len(TIMED) * max(1, round(duration / scenario.dt)), f"{name} runs")
+    test_set = capture_scenario_set(
+        name, duration, config.scenario_window, config.scenario_period, bar.update
+    )
+    bar.close()
+    return {"set": test_set.key, "result": bench_set(test_set, names, config, show)}
 
 
 def config_from_dict(data: dict[str, Any]) -> BenchConfig:

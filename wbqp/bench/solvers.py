@@ -9,7 +9,7 @@ Names (``wbqp bench --solver NAME``):
   reference of the compiled kernels (:mod:`wbqp.hierarchy.compiled`);
 * ``hqp-<backend>``: the same cascade through each installed qpsolvers backend;
 * ``daqp-native``: DAQP's hierarchical mode with residual variables (the reference);
-* ``projection``: the paper's augmented projection (real set and closed loop only);
+* ``projection``: the paper's augmented projection (captured sets and closed loop only);
 * ``weighted-proxqp`` / ``weighted-daqp``: one weighted QP (:mod:`.weighted`);
 * ``pink``: pink's ``solve_ik`` from the state of an ``ik`` set tick (when pin-pink is
   installed; its time is its whole tick, kinematics included: :mod:`.pink_peer`).
