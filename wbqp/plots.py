@@ -5,6 +5,12 @@ the finger; line style: the run, when several are overlaid; Fig. 9: a colour bar
 with nothing to show for the runs given (no force error on the ideal plant, whose sensed
 forces are the desired ones; a palm function that never goes below zero) says so in the
 panel instead of drawing a flat line.
+
+Fingers are named by the record's ``meta``: the contact axis (Figs. 5, 6) by
+``meta["contacts"]`` (else the scenario's ``[[contacts]]``), the fingertip axis (Fig. 8) by
+``meta["fingertips"]``; a suffix all names share (``_anchor`` on Alex) is left out. Records
+without the names say ``finger 1``, ``finger 2``, ... The planar exchange has 4 contacts of
+4 fingertips; the 3-D hold on Alex 6 contacts of 10 fingertips.
 """
 
 from __future__ import annotations
@@ -96,6 +102,43 @@ def plot_paper_figures(records: Record | Sequence[Record], out_dir: str | Path) 
 # ----------------------------------------------------------------------------- helpers
 
 
+def _names(record: Record, key: str, n: int) -> list[str]:
+    """The ``n`` names of ``meta[key]`` (``"contacts"``, ``"fingertips"``), shortened.
+
+    Falls back to the scenario's ``[[contacts]]`` tips for the contacts, then to
+    ``finger 1`` ... ``finger n``. A suffix every name shares (from its last ``_``, e.g.
+    ``_anchor``) is dropped.
+    """
+    names = record.meta.get(key)
+    if key == "contacts" and not isinstance(names, list):
+        contacts = record.meta.get("parameters", {}).get("contacts")
+        if isinstance(contacts, list) and all(isinstance(c, dict) for c in contacts):
+            names = [c.get("tip") for c in contacts]
+    if not (isinstance(names, list) and len(names) == n and all(isinstance(x, str) for x in names)):
+        return [f"finger {i + 1}" for i in range(n)]
+    suffix = "_" + names[0].rsplit("_", 1)[-1] if "_" in names[0] else ""
+    if n > 1 and suffix and all(x.endswith(suffix) and x != suffix for x in names):
+        return [x[: -len(suffix)] for x in names]
+    return list(names)
+
+
+def _contact_names(rec: Record, i: int) -> str:
+    return _names(rec, "contacts", rec["contact_active"].shape[1])[i]
+
+
+def _contact_colour(rec: Record, i: int) -> int:
+    """The colour index of contact ``i``: its fingertip's (the same finger, one colour)."""
+    tips, contacts = rec.meta.get("fingertips"), rec.meta.get("contacts")
+    if isinstance(tips, list) and isinstance(contacts, list) and i < len(contacts):
+        if contacts[i] in tips:
+            return tips.index(contacts[i])
+    return i
+
+
+def _tip_names(rec: Record, i: int) -> str:
+    return _names(rec, "fingertips", rec["manipulability"].shape[1])[i]
+
+
 def _figure(
     runs: Sequence[Record], nrows: int, ncols: int, width: float, height: float
 ) -> tuple[Any, list[Any]]:
@@ -104,7 +147,13 @@ def _figure(
 
     fig = Figure(figsize=(width, height), layout="tight")
     axes = fig.subplots(nrows, ncols, squeeze=False).ravel()
-    scenarios = sorted({str(r.meta.get("scenario") or "run") for r in runs})
+    scenarios = sorted(
+        {
+            str(r.meta.get("scenario") or "run")
+            + (f" ({r.meta['robot']})" if isinstance(r.meta.get("robot"), str) else "")
+            for r in runs
+        }
+    )
     shown = ", ".join(f"{_label(r)} on the {r.meta.get('plant', '?')} plant" for r in runs)
     fig.suptitle(f"{', '.join(scenarios)}: {shown}", fontsize=9)
     return fig, list(axes)
@@ -133,11 +182,14 @@ def _per_finger(
     log: bool = False,
     name: str = "finger",
     names: Callable[[Record, int], str] | None = None,
+    colours: Callable[[Record, int], int] | None = None,
 ) -> int:
     """Plot column ``i`` of ``values_of(run)`` in colour ``Ci``, one line style per run.
 
+    ``names`` and ``colours`` give column ``i``'s label and colour index instead.
+
     Runs whose values are None or have nothing to show are left out. Returns the number of
-    lines drawn (a legend is added when there is any).
+    lines drawn (a legend is added when there is any: beside the axes past 6 lines).
     """
     drawn = 0
     for k, rec in enumerate(runs):
@@ -151,11 +203,20 @@ def _per_finger(
             if len(runs) > 1:
                 label += f", {_label(rec, runs)}"
             plot = ax.semilogy if log else ax.plot
-            plot(rec["t"], values[:, i], _STYLES[k % 4], color=f"C{i}", label=label)
+            colour = colours(rec, i) if colours is not None else i
+            plot(rec["t"], values[:, i], _STYLES[k % 4], color=f"C{colour % 10}", label=label)
             drawn += 1
     if drawn:
-        ax.legend(fontsize=7, ncols=2 if drawn > 4 else 1)
+        _legend(ax, drawn)
     return drawn
+
+
+def _legend(ax: Any, entries: int) -> None:
+    """A legend in the axes, or beside them (right) when it has more than 6 entries."""
+    if entries > 6:
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)
+    else:
+        ax.legend(fontsize=7, ncols=2 if entries > 4 else 1)
 
 
 # ----------------------------------------------------------------------------- figures
@@ -169,7 +230,9 @@ def _fig5_pose_error(runs: Sequence[Record]) -> Any:
         def component(rec: Record, j: int = j) -> np.ndarray:
             return np.asarray(rec["pose_error"][:, :, j], dtype=float)
 
-        if not _per_finger(ax, runs, component, log=True):
+        if not _per_finger(
+            ax, runs, component, log=True, names=_contact_names, colours=_contact_colour
+        ):
             _nothing_to_show(ax, runs, "no contact was active,\nor the error was zero throughout")
         ax.set(xlabel=_TIME_LABEL, ylabel=quantity)
     axes[0].set_title("Fig. 5: object position error through each finger")
@@ -185,7 +248,7 @@ def _fig6_force_error(runs: Sequence[Record]) -> Any:
             return None
         return np.where(rec["contact_active"], rec["force"] - rec["force_ref"], np.nan)
 
-    if not _per_finger(ax, runs, error):
+    if not _per_finger(ax, runs, error, names=_contact_names, colours=_contact_colour):
         ideal = all(r.meta.get("plant") in IDEAL_PLANTS for r in runs)
         _nothing_to_show(
             ax,
@@ -240,16 +303,18 @@ def _fig8_manipulability_palm(runs: Sequence[Record]) -> Any:
     threshold = (
         runs[0].meta.get("parameters", {}).get("limits", {}).get("manipulability_threshold_m2")
     )
-    drawn = _per_finger(axes[0], runs, lambda rec: np.asarray(rec["manipulability"]))
+    drawn = _per_finger(
+        axes[0], runs, lambda rec: np.asarray(rec["manipulability"]), names=_tip_names
+    )
     if threshold is not None:
         axes[0].axhline(threshold, color="k", lw=0.8, label="threshold w_bar")
-        axes[0].legend(fontsize=7)
+        _legend(axes[0], drawn + 1)
     if not drawn:
         _nothing_to_show(axes[0], runs, "manipulability 0 throughout")
     axes[0].set(
         title="Fig. 8: manipulability of each finger",
         xlabel=_TIME_LABEL,
-        ylabel="manipulability w_i (m^2)",
+        ylabel=f"manipulability w_i (m^{_position_rows(runs[0])})",
     )
 
     def sigma(rec: Record) -> np.ndarray | None:
@@ -271,6 +336,17 @@ def _fig8_manipulability_palm(runs: Sequence[Record]) -> Any:
         ylabel="sigma_P (dimensionless, < 0 inside S)",
     )
     return fig
+
+
+def _position_rows(record: Record) -> int:
+    """How many position rows the manipulability has (its unit is m^rows): 2 planar, 3 in 3-D.
+
+    From ``meta["twist_rows"]``; records without it are planar (2).
+    """
+    rows = record.meta.get("twist_rows")
+    if isinstance(rows, list) and rows:
+        return sum(1 for r in rows if isinstance(r, int) and 0 <= r < 3)
+    return 2
 
 
 def _fig9_stack_status(runs: Sequence[Record]) -> Any:

@@ -95,6 +95,11 @@ FIELD_SPECS: dict[str, FieldSpec] = {
 
 META_ENTRIES: dict[str, tuple[type | tuple[type, ...], str]] = {
     "scenario": ((str, type(None)), "a string or null"),
+    "robot": (str, "a string (the robot's name)"),
+    "fingertips": (list, "a list of fingertip frame names (the tip_pos columns)"),
+    "contacts": (list, "a list of fingertip frame names (one per contact)"),
+    "joint_names": (list, "a list of joint names (URDF order: the columns of q)"),
+    "twist_rows": (list, "a list of twist rows (0-5) the tasks keep"),
     "solver": (str, "a string"),
     "backend": (str, "a string"),
     "plant": (str, "a string"),
@@ -104,7 +109,17 @@ META_ENTRIES: dict[str, tuple[type | tuple[type, ...], str]] = {
     "events": (list, "a list"),
     "solver_events": (list, "a list"),
 }
-"""Entries of ``meta`` that readers rely on, checked when present (older files lack some)."""
+"""Entries of ``meta`` that readers rely on, checked when present (older files lack some).
+
+``fingertips`` names the fingertips in the order of the ``"tips"`` axis (``tip_pos``,
+``manipulability``) and ``contacts`` the fingertip of each contact, in the order of the
+``"N"`` axis (``contact_active``, ``contact_pos``, ``force``, ...); both are checked against
+those sizes. ``joint_names`` are the URDF's joints whose coordinates are the columns of
+``q`` and ``q_ref`` (one each, a free flyer's seven).
+"""
+
+NAME_LISTS = {"fingertips": "tip_pos", "contacts": "contact_active"}
+"""The ``meta`` lists of names and the field whose second axis they name."""
 
 _SIZE_NAMES = {
     "nq": "joint coordinates",
@@ -200,7 +215,9 @@ class Record:
 
         Raises:
             RecordError: naming the file and the field, if the file is missing, not an
-                ``.npz`` archive or truncated; if ``meta`` is not a JSON object; if a field
+                ``.npz`` archive or truncated; if ``meta`` is not a JSON object, or an
+                entry of :data:`META_ENTRIES` has the wrong type or (``fingertips``,
+                ``contacts``) not one name per column of its field; if a field
                 is missing, has the wrong type or shape (:data:`FIELD_SPECS`), a non-finite
                 entry where it must be finite, or another number of ticks than ``t``; or
                 if ``t`` does not increase.
@@ -230,6 +247,12 @@ class Record:
                 f"{task_names.dtype} of shape {task_names.shape}"
             )
         _check_fields(path, arrays, {"tasks": len(task_names)})
+        for key, field_name in NAME_LISTS.items():
+            if key in meta and len(meta[key]) != arrays[field_name].shape[1]:
+                raise RecordError(
+                    f"{path}: meta {key!r} names {len(meta[key])} fingertips, field "
+                    f"{field_name!r} has {arrays[field_name].shape[1]}"
+                )
         record = cls(meta, {"task_names": task_names})
         record._rows = {k: list(v) for k, v in arrays.items()}
         record._arrays = arrays
@@ -256,6 +279,9 @@ def _read_meta(path: Path, entry: np.ndarray) -> dict[str, Any]:
     for key, (kinds, what) in META_ENTRIES.items():
         if key in meta and not (isinstance(meta[key], kinds) and not isinstance(meta[key], bool)):
             raise RecordError(f"{path}: meta {key!r} must be {what}, got {meta[key]!r}")
+    for key in ("fingertips", "contacts", "joint_names"):
+        if key in meta and not all(isinstance(name, str) for name in meta[key]):
+            raise RecordError(f"{path}: meta {key!r} must be a list of strings, got {meta[key]!r}")
     parameters = meta.get("parameters", {})
     for section, values in parameters.items():
         entries = values if isinstance(values, list) else [values]

@@ -202,7 +202,9 @@ def simulate(
             fields), e.g. a live viewer.
         on_measurement: Callback ``(measurement, controller)`` after each plant step and
             its record row, before the next tick, e.g. an
-            :class:`~wbqp.control.object_feedback.ObjectPoseFeedback`.
+            :class:`~wbqp.control.object_feedback.ObjectPoseFeedback`; its
+            ``before_tick(t, controller)``, if it has one, runs before each stage-1 step
+            (after the phase supervisor and ``on_tick``).
         stop_when: Stopping rule ``row -> bool`` on each tick's record row (a dict of the
             record's fields, e.g. ``row["t"]``, ``row["eps_f"]``, ``row["force"]``); True
             ends the run after that tick (None: run the whole duration).
@@ -243,6 +245,7 @@ def simulate(
     observer = Observer(controller)
     meta = {
         "scenario": getattr(scenario, "name", None),
+        **record_names(controller),
         "solver": controller.solver,
         "backend": controller.backend,
         "plant": plant.name,
@@ -309,6 +312,27 @@ class _Hooks(NamedTuple):
     sync_stage2: bool  # a stage 2 the plant's sync does not reach
 
 
+def record_names(controller: Controller) -> dict[str, Any]:
+    """The record's ``meta`` entries that name what its axes hold.
+
+    ``robot`` (the robot's name), ``fingertips`` (the fingertip frames: the order of the
+    ``tip_pos`` and ``manipulability`` columns), ``contacts`` (the fingertip of each contact:
+    the order of the N axis of ``contact_active``, ``contact_pos``, ``force``, ...),
+    ``joint_names`` (the URDF's joints in URDF order, locked ones included: the columns of
+    ``q`` and ``q_ref``) and ``twist_rows`` (the twist rows the tasks keep: ``[0, 1, 5]``
+    planar, ``[0, ..., 5]`` in 3-D; its position rows are those of ``manipulability``).
+    """
+    grasp = controller.grasp
+    robot = grasp.robot
+    return {
+        "robot": str(robot.name),
+        "fingertips": [str(tip) for tip in robot.fingertips],
+        "contacts": [str(contact.tip) for contact in grasp.contacts],
+        "joint_names": list(robot.urdf_joint_names),
+        "twist_rows": [int(row) for row in grasp.twist_rows],
+    }
+
+
 def _fault_injector(scenario: Any, controller: Controller, plant: Plant) -> FaultInjector | None:
     """The injector of the scenario's ``[faults]``, or None when none is on."""
     data = getattr(scenario, "data", None)
@@ -338,6 +362,9 @@ def _loop(
             controller.phases.update(t, controller)
         if hooks.on_tick is not None:
             hooks.on_tick(t, controller)
+        before = getattr(hooks.on_measurement, "before_tick", None)
+        if before is not None:  # e.g. ObjectPoseFeedback: correct what the phase just set
+            before(t, controller)
         if faults is not None:
             faults.before_tick(t)
         try:
@@ -445,8 +472,8 @@ class Observer:
         activity = command.diagnostics.task_activity
         return {
             "t": command.time,
-            "q": measured.q,
-            "q_ref": command.q,
+            "q": robot.urdf_configuration(measured.q),  # every joint, URDF order
+            "q_ref": robot.urdf_configuration(command.q),
             "eta": eta,
             "object_pose": np.concatenate([measured.object_position, measured.object_quaternion]),
             "object_pose_ref": np.concatenate(

@@ -258,7 +258,9 @@ def _limit_excursion(record: Any, controller: Any) -> float:
     if len(record) == 0:
         return 0.0
     robot = controller.grasp.robot
-    q = np.asarray(record["q"])
+    q = np.asarray(record["q"])  # every URDF joint: back to the robot's coordinates
+    if not robot.urdf_layout.is_identity or not robot.actuation.identity:
+        q = np.array([robot.configuration_from_urdf(row) for row in q])
     beyond = np.maximum(robot.lower_limits - q, q - robot.upper_limits)
     return float(max(0.0, beyond.max()))
 

@@ -2,14 +2,25 @@
 
 The scene, in the world frame (Meshcat's up axis is +z, as Pinocchio's):
 
-- the robot, from the visual geometry of its URDF (cylinders, spheres, boxes, capsules, in
-  the URDF's colours), one Meshcat node per joint so that a frame is one transform per joint;
-- the object, an extruded rounded rectangle (or a sphere / cylinder) at ``object_pose``;
+- the robot, from the visual geometry of its URDF (cylinders, spheres, boxes, capsules and
+  meshes, in the URDF's colours: :mod:`wbqp.viewer_robot`), one Meshcat node per joint so
+  that a frame is one transform per joint; Alex's 44 meshes come from example-robot-data's
+  installed files (no network), each sent once;
+- the object (:mod:`wbqp.viewer_shapes`: rounded rectangle, sphere, spheroid, cylinder,
+  rounded box) at ``object_pose``;
 - the desired object pose ``object_pose_ref`` as a translucent ghost, carrying the palm
-  surface ``S`` (the ellipse ``limits.palm_semi_axes`` in the desired object frame);
+  surface ``S`` (``limits.palm_semi_axes`` in the desired object frame: an ellipse, or the
+  three principal ellipses of the ellipsoid with 3-D contacts);
 - per fingertip contact: a sphere at ``contact_pos``, the outward normal ``contact_normal``
   (a thin cyan line) and the sensed normal force ``force`` as an arrow pushing on the object
   (magenta, ``force_scale`` metres per newton), shown only while ``contact_active``.
+
+Planar robots are seen from above; others from a 3/4 view (in front of the robot, to its
+right, above) that frames its joints, fingertips and the object.
+
+``q`` may be the robot's coordinates (a controller's ``state.q``) or every URDF joint in
+URDF order (a record's ``q``): :meth:`RobotDrawing.model_configuration
+<wbqp.viewer_robot.RobotDrawing.model_configuration>`.
 
 Three ways to show it:
 
@@ -23,7 +34,8 @@ Three ways to show it:
   simulated time) with Meshcat's JavaScript inlined; it plays from ``file://`` with no
   server and has Meshcat's animation controls (play/pause, time, speed).
 
-Meshcat (and Pinocchio's geometry parser) are imported only here, never by ``import wbqp``.
+Meshcat (and Pinocchio's geometry parser) are imported only by the viewer's modules (this
+one, :mod:`wbqp.viewer_robot`, :mod:`wbqp.viewer_shapes`), never by ``import wbqp``.
 Meshcat's own ``zmqserver`` binds its web server on every interface; the server started here
 (``python -m wbqp.viewer``) forces 127.0.0.1, and the ngrok tunnel is never used.
 """
@@ -46,6 +58,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .errors import InvalidInput, RecordError, WbqpError
+from .viewer_robot import RobotDrawing, ViewerError, framing
+from .viewer_shapes import (  # noqa: F401 - rounded_rectangle_outline, prism_obj: API
+    ellipse_loops,
+    object_geometry,
+    prism_obj,
+    rounded_rectangle_outline,
+)
 
 if TYPE_CHECKING:
     from .record import Record
@@ -79,81 +98,9 @@ SERVER_START_TIMEOUT = 20.0
 """Seconds to wait for the Meshcat server to print its URLs."""
 
 
-class ViewerError(WbqpError):
-    """The viewer could not start or reach its Meshcat server."""
-
-
 # ---------------------------------------------------------------------------------------------
 # Geometry helpers (pure numpy)
 # ---------------------------------------------------------------------------------------------
-
-
-def rounded_rectangle_outline(
-    flat_half_x: float, flat_half_y: float, radius: float, segments_per_arc: int = 12
-) -> FloatArray:
-    """Counter-clockwise outline of a rounded rectangle in its x-y plane.
-
-    The shape is the Minkowski sum of the rectangle ``[-a, a] x [-b, b]`` and a disc of
-    radius ``r`` (outer half-sizes ``a + r``, ``b + r``), as
-    :class:`wbqp.model.surfaces.RoundedRectangle`.
-
-    Args:
-        flat_half_x: Half-length ``a`` of the flats parallel to x (m).
-        flat_half_y: Half-length ``b`` of the flats parallel to y (m).
-        radius: Corner radius ``r`` (m), positive.
-        segments_per_arc: Straight segments per quarter circle.
-
-    Returns:
-        ``(4 * (segments_per_arc + 1), 2)`` points, no point repeated at the end.
-    """
-    if not radius > 0:
-        raise InvalidInput(f"radius must be positive, got {radius!r}")
-    corners = [
-        (flat_half_x, flat_half_y),
-        (-flat_half_x, flat_half_y),
-        (-flat_half_x, -flat_half_y),
-        (flat_half_x, -flat_half_y),
-    ]
-    points = []
-    for k, (cx, cy) in enumerate(corners):
-        for angle in np.linspace(k * math.pi / 2, (k + 1) * math.pi / 2, segments_per_arc + 1):
-            points.append((cx + radius * math.cos(angle), cy + radius * math.sin(angle)))
-    return np.array(points)
-
-
-def prism_obj(outline: FloatArray, height: float) -> str:
-    """Wavefront OBJ text of a convex outline extruded along z over ``[-h/2, h/2]``.
-
-    Caps have normals -z / +z; the side has per-vertex normals (smooth shading on the arcs).
-
-    Args:
-        outline: ``(n, 2)`` counter-clockwise convex outline.
-        height: Extrusion height ``h`` (m).
-
-    Returns:
-        The OBJ text (vertices, normals, triangular faces; 1-based indices).
-    """
-    n = len(outline)
-    h = height / 2.0
-    lines = [f"v {x:.6g} {y:.6g} {z:.6g}" for z in (-h, h) for x, y in outline]
-    lines += [f"v 0 0 {-h:.6g}", f"v 0 0 {h:.6g}"]
-    # Side normals: bisector of the adjacent edges' outward normals.
-    edges = np.roll(outline, -1, axis=0) - outline
-    edge_normals = np.column_stack([edges[:, 1], -edges[:, 0]])
-    edge_normals /= np.linalg.norm(edge_normals, axis=1, keepdims=True)
-    vertex_normals = edge_normals + np.roll(edge_normals, 1, axis=0)
-    vertex_normals /= np.linalg.norm(vertex_normals, axis=1, keepdims=True)
-    lines += [f"vn {nx:.6g} {ny:.6g} 0" for nx, ny in vertex_normals]
-    lines += ["vn 0 0 -1", "vn 0 0 1"]
-    bottom_center, top_center, down, up = 2 * n + 1, 2 * n + 2, n + 1, n + 2
-    for i in range(n):
-        j = (i + 1) % n
-        b0, b1, t0, t1 = i + 1, j + 1, n + i + 1, n + j + 1
-        lines.append(f"f {b0}//{i + 1} {b1}//{j + 1} {t1}//{j + 1}")
-        lines.append(f"f {b0}//{i + 1} {t1}//{j + 1} {t0}//{i + 1}")
-        lines.append(f"f {bottom_center}//{down} {b1}//{down} {b0}//{down}")
-        lines.append(f"f {top_center}//{up} {t0}//{up} {t1}//{up}")
-    return "\n".join(lines) + "\n"
 
 
 def pose_matrix(pose: ArrayLikeF) -> FloatArray:
@@ -198,11 +145,15 @@ def object_spec(parameters: Mapping[str, Any] | None) -> dict[str, Any]:
     return section
 
 
-def palm_semi_axes(parameters: Mapping[str, Any] | None) -> tuple[float, float]:
-    """``limits.palm_semi_axes`` of a run's parameters (default 0.10, 0.07 m)."""
+def palm_semi_axes(parameters: Mapping[str, Any] | None) -> tuple[float, ...]:
+    """``limits.palm_semi_axes`` of a run's parameters (default 0.10, 0.07 m).
+
+    Two semi-axes (the planar case: an ellipse in the object's x-y plane) or three (3-D
+    contacts: an ellipsoid).
+    """
     limits = (parameters or {}).get("limits") or {}
     axes = limits.get("palm_semi_axes", DEFAULT_PALM_SEMI_AXES)
-    return float(axes[0]), float(axes[1])
+    return tuple(float(a) for a in axes[:3]) if len(axes) >= 3 else (float(axes[0]), float(axes[1]))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -210,64 +161,12 @@ def palm_semi_axes(parameters: Mapping[str, Any] | None) -> tuple[float, float]:
 # ---------------------------------------------------------------------------------------------
 
 
-class _RobotDrawing:
-    """Visual geometry of a Pinocchio model as Meshcat nodes, one node per joint."""
-
-    def __init__(self, robot: Any):
-        import pinocchio as pin
-
-        from .model.loading import default_package_dirs
-
-        self.pin = pin
-        self.robot = robot
-        self.model = robot.model
-        self.data = self.model.createData()
-        if robot.urdf_path is None:
-            raise ViewerError(f"robot {robot.name!r} has no URDF file: nothing to draw")
-        self.visual_model = pin.buildGeomFromUrdf(
-            self.model,
-            str(robot.urdf_path),
-            pin.GeometryType.VISUAL,
-            package_dirs=[str(d) for d in default_package_dirs(robot.urdf_path)],
-        )
-        self.moving_joints = sorted(
-            {g.parentJoint for g in self.visual_model.geometryObjects if g.parentJoint > 0}
-        )
-
-    @staticmethod
-    def joint_path(joint: int) -> str:
-        return f"{ROOT}/robot/joint_{joint}"
-
-    def send_geometry(self, vis: Any) -> None:
-        """Set every visual geometry once, at its fixed placement in its joint's node."""
-        import meshcat.geometry as mg
-
-        for index, geom in enumerate(self.visual_model.geometryObjects):
-            shape, correction = _meshcat_shape(geom.geometry)
-            if shape is None:
-                continue
-            r, g, b, a = (float(c) for c in geom.meshColor)
-            material = mg.MeshPhongMaterial(color=_rgb_int(r, g, b), opacity=a)
-            node = vis[f"{self.joint_path(geom.parentJoint)}/{index}_{geom.name}"]
-            node.set_object(shape, material)
-            node.set_transform(geom.placement.homogeneous @ correction)
-
-    def joint_transforms(self, q: FloatArray) -> dict[str, FloatArray]:
-        """World transform of every joint node that carries geometry, at ``q``.
-
-        ``q`` is in the robot's coordinates: coupled joints follow their drivers.
-        """
-        q_model = self.robot.model_configuration(np.asarray(q, dtype=float))
-        self.pin.forwardKinematics(self.model, self.data, q_model)
-        return {self.joint_path(j): self.data.oMi[j].homogeneous for j in self.moving_joints}
-
-
 class _Frames:
     """Per-frame transforms of the scene (shared by the viewer and the live server)."""
 
     def __init__(self, robot: Any, force_scale: float):
-        self.drawing = _RobotDrawing(robot)
-        self.n_contacts = len(getattr(robot, "fingertips", ())) or 4
+        self.drawing = RobotDrawing(robot)
+        self.n_contacts = len(getattr(robot, "fingertips", ())) or 4  # contacts <= fingertips
         self.force_scale = float(force_scale)
 
     def frame(
@@ -307,48 +206,6 @@ class _Frames:
             scale[1, 1] = length
             transforms[f"{base}/force"] = scale
         return transforms, visible
-
-
-def _rgb_int(r: float, g: float, b: float) -> int:
-    return (round(255 * r) << 16) | (round(255 * g) << 8) | round(255 * b)
-
-
-def _meshcat_shape(shape: Any) -> tuple[Any, FloatArray]:
-    """Meshcat geometry of a coal shape and the fix-up transform (Meshcat's y-axis cylinders)."""
-    import meshcat.geometry as mg
-
-    name = type(shape).__name__
-    identity = np.eye(4)
-    y_to_z = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])
-    if name == "Cylinder":
-        return mg.Cylinder(2 * shape.halfLength, shape.radius), y_to_z
-    if name == "Sphere":
-        return mg.Sphere(shape.radius), identity
-    if name == "Box":
-        return mg.Box(list(2 * np.asarray(shape.halfSide))), identity
-    if name == "Capsule":  # drawn as its cylinder: the caps are within the pads' tolerance
-        return mg.Cylinder(2 * shape.halfLength + 2 * shape.radius, shape.radius), y_to_z
-    return None, identity
-
-
-def _object_geometry(spec: Mapping[str, Any]) -> Any:
-    """Meshcat geometry of the scenario's object."""
-    import meshcat.geometry as mg
-
-    shape = spec.get("shape", "rounded_rectangle")
-    if shape == "rounded_rectangle":
-        outline = rounded_rectangle_outline(
-            float(spec["flat_half_x"]), float(spec["flat_half_y"]), float(spec["radius"])
-        )
-        return mg.MeshGeometry(prism_obj(outline, float(spec["height"])), "obj")
-    if shape == "sphere":
-        return mg.Sphere(float(spec["radius"]))
-    if shape == "cylinder":  # extruded along the object z axis
-        outline = rounded_rectangle_outline(0.0, 0.0, float(spec["radius"]), 16)
-        return mg.MeshGeometry(prism_obj(outline, float(spec["height"])), "obj")
-    raise InvalidInput(
-        f"cannot draw object shape {shape!r} (known: rounded_rectangle, sphere, cylinder)"
-    )
 
 
 def row_from_record(record: Record, index: int) -> dict[str, Any]:
@@ -641,7 +498,8 @@ def _serve() -> None:
                 from .model.robot import Robot
 
                 setup = json.loads(frames[2].decode("utf-8"))
-                LoopbackBridge.frames_of = _Frames(Robot.load(setup["robot"]), setup["force_scale"])
+                robot = Robot.load(setup["robot"], load_collision=False)
+                LoopbackBridge.frames_of = _Frames(robot, setup["force_scale"])
                 LoopbackBridge.visible = {}
                 self.zmq_socket.send(b"ok")
             elif command == "wbqp_frame":
@@ -710,10 +568,17 @@ class Viewer:
             time, at most 60).
         force_scale: Length of the force arrows per newton (m/N).
         view: ``"top"`` (looking down on the x-y plane), ``"three_quarter"`` or ``"auto"``
-            (top for a planar robot).
+            (top for a planar robot). The 3/4 view frames the robot at its start
+            (``parameters["robot"]["start_q"]``) and the object.
         threaded: Send live frames from a background thread (the control loop only swaps a
             reference); False sends them in the caller's thread.
         quiet: Do not print the URL.
+
+    Attributes:
+        planar: Whether the top view is used.
+        scene_offset: Translation of the ``wbqp`` node in Meshcat (m): zero in the top
+            view, minus the framed centre in the 3/4 view (Meshcat's camera looks at the
+            origin). The transforms of :meth:`frame` are in the world frame either way.
     """
 
     def __init__(
@@ -739,7 +604,7 @@ class Viewer:
         if isinstance(robot, str):
             from .model.robot import Robot
 
-            robot = Robot.load(robot)
+            robot = Robot.load(robot, load_collision=False)  # drawing only
         self.robot = robot
         self.parameters = dict(parameters or {})
         self.force_scale = float(force_scale)
@@ -773,6 +638,7 @@ class Viewer:
         self.frames_dropped = 0
         self._thread: threading.Thread | None = None
         self.planar = self._is_planar() if view == "auto" else view == "top"
+        self.scene_offset = np.zeros(3)
         self._remote = False
         self._build_scene()
         if self.server is not None:
@@ -816,20 +682,20 @@ class Viewer:
         vis[ROOT].delete()
         self._drawing.send_geometry(vis)
         spec = object_spec(self.parameters)
-        shape = _object_geometry(spec)
+        shape = object_geometry(spec)
         vis[f"{ROOT}/object"].set_object(shape, mg.MeshPhongMaterial(color=OBJECT_COLOR))
         vis[f"{ROOT}/object_ref/ghost"].set_object(
             shape, mg.MeshPhongMaterial(color=GHOST_COLOR, opacity=0.3, depthWrite=False)
         )
-        a, b = palm_semi_axes(self.parameters)
-        angles = np.linspace(0.0, 2 * math.pi, 96, endpoint=False)
-        ellipse = np.vstack([a * np.cos(angles), b * np.sin(angles), np.zeros_like(angles)])
-        vis[f"{ROOT}/object_ref/palm_surface"].set_object(
-            mg.LineLoop(
-                mg.PointsGeometry(ellipse.astype(np.float32)),
-                mg.LineBasicMaterial(color=PALM_SURFACE_COLOR),
+        loops = ellipse_loops(palm_semi_axes(self.parameters))
+        for k, loop in enumerate(loops):  # planar: one ellipse; 3-D: the ellipsoid's three
+            path = f"{ROOT}/object_ref/palm_surface" + (f"/{k}" if len(loops) > 1 else "")
+            vis[path].set_object(
+                mg.LineLoop(
+                    mg.PointsGeometry(loop.astype(np.float32)),
+                    mg.LineBasicMaterial(color=PALM_SURFACE_COLOR),
+                )
             )
-        )
         shaft_radius, head_radius = 0.0025, 0.006
         for i in range(self.n_contacts):
             base = f"{ROOT}/contacts/{i}"
@@ -851,25 +717,40 @@ class Viewer:
             vis[f"{force}/head"].set_transform(_translation(0.0, 0.125, 0.0))
             vis[base].set_property("visible", False)
             self._visible[base] = False
-        self._set_camera()
         q0 = np.asarray(getattr(self.robot, "neutral", lambda: np.zeros(self.robot.model.nq))())
         start = self.parameters.get("robot", {}).get("start_q") if self.parameters else None
         if start is not None and len(start) == len(q0):
             q0 = np.asarray(start, dtype=float)
+        self._set_camera(q0, spec)
         self.show(q0)
 
-    def _set_camera(self) -> None:
+    def _set_camera(self, q0: FloatArray, spec: Mapping[str, Any]) -> None:
+        """Background, grid and camera: the top view, or the 3/4 view framing the scene.
+
+        Meshcat's camera always looks at the origin of the scene (its orbit controls'
+        target), so the 3/4 view shifts the whole scene (the ``wbqp`` node and the grid) by
+        minus the centre of what it frames: the robot's joints and fingertips at ``q0`` and
+        the object at its start (:func:`~wbqp.viewer_robot.framing`). Transforms below
+        ``wbqp`` stay in the world frame.
+        """
         vis = self.vis
         vis["/Background"].set_property("top_color", [0.97, 0.97, 0.97])
         vis["/Background"].set_property("bottom_color", [0.85, 0.86, 0.88])
-        vis["/Grid"].set_transform(_translation(0.0, 0.0, -0.05))
         vis["/Axes"].set_property("visible", False)
         vis["/Cameras/default"].set_transform(np.eye(4))
-        # The camera's position is in Meshcat's y-up frame: (x, y, z)_world -> (x, z, -y).
         if self.planar:
-            position = [0.0, 0.7, 1e-3]  # above the origin, screen up = world +y
+            vis["/Grid"].set_transform(_translation(0.0, 0.0, -0.05))
+            camera = np.array([0.0, -1e-3, 0.7])  # above the origin, screen up = world +y
         else:
-            position = [0.9, 0.7, 0.9]  # 3/4 view from (0.9, -0.9, 0.7)
+            points = self._drawing.points(q0)
+            centre, _, camera_world = framing([points, _object_points(spec)])
+            vis[ROOT].set_transform(_translation(*(-centre)))
+            self.scene_offset = -centre
+            floor = float(points[:, 2].min()) - centre[2] - 0.05
+            vis["/Grid"].set_transform(_translation(0.0, 0.0, floor))
+            camera = camera_world - centre
+        # The camera's position is in Meshcat's y-up frame: (x, y, z)_world -> (x, z, -y).
+        position = [float(camera[0]), float(camera[2]), float(-camera[1])]
         vis["/Cameras/default/rotated/<object>"].set_property("position", position)
 
     def frame(
@@ -926,7 +807,8 @@ class Viewer:
 
         Args:
             t: Simulated time (s) (for the caller's bookkeeping; the rate is wall time).
-            q: Joint positions (nq,).
+            q: Joint positions: the robot's coordinates (nq,), or every URDF joint in URDF
+                order (a record's ``q``).
             row: Record fields of this tick (see :func:`row_from_record`), a callable giving
                 them, or None (robot only).
 
@@ -1097,12 +979,21 @@ _FRAME_FIELDS = (
 )
 
 
+def _object_points(spec: Mapping[str, Any]) -> FloatArray:
+    """Corners of a box around the scenario's object at its start position (for framing)."""
+    sizes = [float(v) for k, v in spec.items() if k != "mass" and isinstance(v, (int, float))]
+    extent = sum(sorted(sizes)[-2:]) if sizes else 0.05  # the two largest: a loose bound
+    centre = np.asarray(spec.get("position", (0.0, 0.0, 0.0)), dtype=float)
+    corners = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+    return centre + extent * corners
+
+
 def _is_bundled(name: str) -> bool:
     """Whether the live server can load the robot by name (else frames go one by one)."""
     from .model.robot import Robot
 
     try:
-        robot = Robot.load(name)
+        robot = Robot.load(name, load_collision=False)
     except WbqpError:
         return False
     return robot.urdf_path is not None
@@ -1146,10 +1037,15 @@ def _robot_of(record: Record) -> Any:
     if not (spec["name"] or spec["urdf"]):
         spec["name"] = "planar_bimanual"  # records written before [robot] said
     name = spec["name"] or spec["urdf"]
-    robot = Scenario("record", Path.cwd() / "record.toml", {"robot": spec}).load_robot()
+    scenario = Scenario("record", Path.cwd() / "record.toml", {"robot": spec})
+    robot = scenario.load_robot(load_collision=False)  # the drawing needs no collision
     q = record["q"]
-    if q.ndim != 2 or q.shape[1] != robot.nq:
-        raise RecordError(f"the record's q has shape {q.shape}; robot {name!r} has nq = {robot.nq}")
+    sizes = {robot.urdf_layout.nq, robot.nq}  # every URDF joint, or (older records) the robot's
+    if q.ndim != 2 or q.shape[1] not in sizes:
+        raise RecordError(
+            f"the record's q has shape {q.shape}; robot {name!r} has {robot.urdf_layout.nq} "
+            f"joint coordinates in its URDF ({robot.nq} without its coupled and locked joints)"
+        )
     return robot
 
 

@@ -204,9 +204,13 @@ def test_manipulability_gradient_of_a_coupled_chain(coupled: Robot, tip: str, ro
     assert np.any(gradient[coupled.chain_indices(tip)] != 0.0)
 
 
-def test_jacobian_derivative_of_a_coupled_chain(coupled: Robot) -> None:
-    """dJ_a/dq_a[:, :, k] equals the central difference of J_a along q_a[chain[k]]."""
-    tip = "Left_index_anchor"
+@pytest.mark.parametrize("tip", ["Left_index_anchor", "Left_thumb_anchor", "Right_thumb_anchor"])
+def test_jacobian_derivative_of_a_coupled_chain(coupled: Robot, tip: str) -> None:
+    """dJ_a/dq_a[:, :, k] equals the central difference of J_a along q_a[chain[k]].
+
+    The thumbs have no coupled joint but sit after the coupled fingers in the model: their
+    controller columns are not the model's (the derivative was 0.15-0.56 off before).
+    """
     q = _random_q(coupled, 8)
     chain = coupled.chain_indices(tip)
     dJ = coupled.jacobian_derivative(tip, (0, 1, 2), q)
@@ -226,5 +230,5 @@ def test_batched_manipulability_of_coupled_chains_equals_the_single_path(coupled
     assert all(valid)
     for tip, w, gradient in zip(tips, ws, gradients):
         w1, g1 = coupled._manipulability_and_gradient(tip, (0, 1, 2))
-        assert w == w1
-        np.testing.assert_array_equal(gradient, g1)
+        assert w == pytest.approx(w1, rel=1e-13)
+        np.testing.assert_allclose(gradient, g1, rtol=0, atol=1e-13 * np.abs(g1).max())

@@ -110,3 +110,25 @@ def scene_problems(image: np.ndarray, min_pixels: int = 150) -> list[str]:
         if count < min_pixels:
             problems.append(f"missing {name}: {count} pixels in its region")
     return problems
+
+
+def alex_scene_problems(image: np.ndarray, min_pixels: int = 400) -> list[str]:
+    """What is wrong with a screenshot of Alex holding the object (empty: all good).
+
+    Expects Alex's left arm and hand (steel blue), its right ones (orange) and the object
+    (sea green) somewhere in the 3/4 view.
+    """
+    if float(image.astype(float).std()) < 3.0:
+        return ["blank page"]
+    masks = colour_masks(image)
+    names = {
+        "gripper A (steel blue)": "left arm (steel blue)",
+        "gripper B (orange)": "right arm (orange)",
+        "object (sea green)": "object (sea green)",
+    }
+    problems = []
+    for key, name in names.items():
+        count = int(masks[key].sum())
+        if count < min_pixels:
+            problems.append(f"missing {name}: {count} pixels")
+    return problems

@@ -42,6 +42,7 @@ from .profile import (
     load_profile,
     lock_coordinates,
 )
+from .urdf_layout import UrdfLayout
 
 if TYPE_CHECKING:
     from .robot import Robot
@@ -99,6 +100,9 @@ class LoadedModel:
         unlocked_nv: Controller velocity size the couplings leave without the locks.
         collision_fits: The shape fitted to each collision mesh the profile's
             ``[collision]`` section replaced (:mod:`wbqp.model.collision`), by geometry name.
+        urdf_layout: Where the coordinates of ``model`` sit in the configuration of the
+            model before locking (:class:`~wbqp.model.urdf_layout.UrdfLayout`); None: the
+            same (no lock).
     """
 
     urdf_path: Path
@@ -117,6 +121,7 @@ class LoadedModel:
     unlocked_nq: int
     unlocked_nv: int
     collision_fits: Mapping[str, ShapeFit] = field(default_factory=dict)
+    urdf_layout: UrdfLayout | None = None
 
 
 @dataclass(frozen=True)
@@ -317,6 +322,7 @@ def load_urdf_model(
         unlocked_nq=unlocked.nq if unlocked is not None else int(full.nq),
         unlocked_nv=unlocked.nv if unlocked is not None else int(full.nv),
         collision_fits=collision_fits,
+        urdf_layout=UrdfLayout.of_models(full, model, locks) if locks else None,
     )
 
 
@@ -367,6 +373,8 @@ def robot_from_urdf(
         profile=profile,
     )
     robot.collision_fits = dict(loaded.collision_fits)
+    if loaded.urdf_layout is not None:
+        robot.urdf_layout = loaded.urdf_layout
     return robot, loaded
 
 

@@ -35,6 +35,7 @@ from ..errors import (
     UnknownJoint,
 )
 from .coupling import ActuationMap, JointCoupling
+from .urdf_layout import UrdfLayout
 
 if TYPE_CHECKING:
     from .collision import ShapeFit
@@ -85,6 +86,11 @@ class _BatchPlan:
     pair_list: tuple[tuple[int, int], ...]
     partial_sums: FloatArray  # (3N, 2N) block-diagonal partial_sums of the frames
     lifted_rows: IntArray  # rows of [E; F] (6, N) that hold A^-1 J
+    # a robot with coupled joints: the sums run over the model's chain columns (N_m of
+    # them; partial_sums is then (3 N_m, 2 N_m)) and S maps them to the controller's
+    model_columns: IntArray | None = None  # (N_m,) model v index of each model column
+    model_finger: IntArray | None = None  # (N_m,) frame index of each model column
+    selection: FloatArray | None = None  # (N_m, N) block-diagonal S of the chains
 
 
 class Robot:
@@ -107,6 +113,9 @@ class Robot:
         velocity_limits: Velocity limits, shape (nv,) [rad/s or m/s].
         fingertips: Fingertip frame names.
         palms: Palm frame names.
+        urdf_layout: Where the model's coordinates sit in the URDF's full configuration
+            (locked joints put back; :mod:`wbqp.model.urdf_layout`): see
+            :meth:`urdf_configuration`.
     """
 
     def __init__(
@@ -147,6 +156,7 @@ class Robot:
         self.urdf_path = urdf_path
         self.name = name
         self.profile = profile
+        self.urdf_layout = UrdfLayout.identity(model)  # the loaders set the locked one
         self.actuation = ActuationMap(model, couplings)
         self.couplings: tuple[JointCoupling, ...] = self.actuation.couplings
         self.nq: int = self.actuation.nq
@@ -486,6 +496,35 @@ class Robot:
         """
         return self.actuation.model_configuration(as_vector("q", q, self.nq))
 
+    @property
+    def urdf_joint_names(self) -> tuple[str, ...]:
+        """The URDF's moving joints in URDF order (Pinocchio's), locked ones included."""
+        return self.urdf_layout.joint_names
+
+    def urdf_configuration(self, q: ArrayLike) -> FloatArray:
+        """The URDF's full configuration of a configuration: every joint, in URDF order.
+
+        Coupled joints follow their drivers (``S q + o``), locked joints take their locked
+        values; the order is :attr:`urdf_joint_names` (each joint's coordinates at its
+        ``idx_q`` in ``pinocchio.buildModelFromUrdf``). On a robot with neither couplings nor
+        locks it is ``q`` itself. Alex: 29 coordinates in, 39 out (neck included).
+
+        Raises:
+            InvalidInput: if ``q`` has the wrong shape or a non-finite entry.
+        """
+        return self.urdf_layout.full_configuration(self.model_configuration(q))
+
+    def configuration_from_urdf(self, q_urdf: ArrayLike) -> FloatArray:
+        """The robot's configuration (nq,) of a full URDF configuration (the inverse map).
+
+        Keeps the drivers' entries; the coupled and locked joints' entries are not read.
+
+        Raises:
+            InvalidInput: if ``q_urdf`` has the wrong shape or a non-finite entry.
+        """
+        q_model = self.urdf_layout.model_configuration(q_urdf)
+        return np.array(self.actuation.reduce_configuration(q_model), dtype=float)
+
     def actuated_columns(self, J: FloatArray) -> FloatArray:
         """A (k, model nv) Jacobian in the controller's columns, ``J S`` (chain rule).
 
@@ -675,7 +714,9 @@ class Robot:
         The contraction is done in O(n) rather than through the (m, n, n) tensor: with
         ``P = A^-1 J`` lifted to 3-vectors ``E_j`` (linear rows) and ``F_j`` (angular rows),
         ``dw/dq_k = w [Jp_k . sum_{j<k} E_j x omega_j + omega_k . (sum_{j>=k} Jp_j x E_j
-        + sum_{j>k} omega_j x F_j)]`` (chain positions are ordered root to tip).
+        + sum_{j>k} omega_j x F_j)]`` (chain positions are ordered root to tip). On a chain
+        with coupled joints (``q = S q_a + o``, ``J_a = J S``) the same sums run over the
+        model's chain with ``P = A^-1 J_a S^T``, and ``dw/dq_a = S^T dw/dq``.
 
         The gradient of ``w`` does not exist where ``w = 0`` (``w`` behaves like ``|s|``
         there); below ``min_manipulability`` this method raises instead of returning
@@ -705,8 +746,13 @@ class Robot:
                 f"the exact Jacobian derivative needs 1-DOF joints; {plan.multi_dof_joint!r} "
                 f"on the chain of {tip!r} is not"
             )
-        chain_columns = self._frame(self.frame_id(tip))[2][:, plan.chain]  # (6, n): [Jp; omega]
-        J = chain_columns[plan.rows]
+        S = plan.chain_selection
+        if S is None:
+            chain_columns = self._frame(self.frame_id(tip))[2][:, plan.chain]  # (6, n): [Jp; omega]
+            J = chain_columns[plan.rows]
+        else:  # the model chain's columns; J_a = J S in the controller's coordinates
+            chain_columns = np.concatenate(self._chain_columns(tip, plan))
+            J = chain_columns[plan.rows] @ S
         det, A_inv = _det_and_inverse(J @ J.T, invert=True)
         w = float(np.sqrt(max(det, 0.0)))
         if not w >= min_manipulability or A_inv is None:
@@ -715,14 +761,13 @@ class Robot:
                 f"w = {w:.3e} < min_manipulability = {min_manipulability:.1e}; "
                 "the gradient of w does not exist there"
             )
-        if plan.chain_selection is not None:  # coupled chain: the tensor contraction
-            dJ, _ = self._jacobian_derivative(tip, plan)
-            gradient = np.zeros(self.nv)
-            gradient[plan.chain] = w * np.einsum("rjk,rj->k", dJ, A_inv @ J)
-            return w, gradient
-        n = plan.chain.size
-        lifted = np.zeros((_TWIST_ROWS, n))  # [E; F]: A^-1 J placed on its rows
-        lifted[plan.rows] = A_inv @ J
+        # On a coupled chain (q = S q_a + o) the same contraction runs over the model chain
+        # with P = A^-1 J_a S^T, since dw/dq_b = w tr(A^-1 (dJ/dq_b) S J_a^T); then
+        # dw/dq_a = S^T dw/dq.
+        P = A_inv @ J if S is None else A_inv @ J @ S.T
+        n = P.shape[1]
+        lifted = np.zeros((_TWIST_ROWS, n))  # [E; F]: P placed on its rows
+        lifted[plan.rows] = P
         point, angular = chain_columns[:3], chain_columns[3:]
         # one batched cross product [E x omega | Jp x E | omega x F], (3, 3n), then the three
         # partial sums over j as one product with the 0/1 matrix plan.partial_sums (3n, 2n):
@@ -733,8 +778,9 @@ class Robot:
         )
         sums = products @ plan.partial_sums
         terms = (np.concatenate((point, angular), axis=1) * sums).sum(axis=0)
+        chain_gradient = w * (terms[:n] + terms[n:])
         gradient = np.zeros(self.nv)
-        gradient[plan.chain] = w * (terms[:n] + terms[n:])
+        gradient[plan.chain] = chain_gradient if S is None else S.T @ chain_gradient
         return w, gradient
 
     def _manipulability_batch(
@@ -752,13 +798,21 @@ class Robot:
             InvalidInput: if a chain contains a joint with more than one degree of freedom.
         """
         bp = self._batch_plan(tuple(tips), rows)
-        if any(plan.chain_selection is not None for plan in bp.plans):
-            return self._manipulability_each(tips, rows, min_manipulability)
         F = len(bp.plans)
-        cols = np.concatenate(
-            [self._frame(fid)[2][:, c] for fid, c in zip(bp.frame_ids, bp.columns)], axis=1
-        )  # (6, N): [Jp; omega] of every chain
-        J = cols[bp.rows]  # (m, N)
+        S = bp.selection
+        if S is None:
+            cols = np.concatenate(
+                [self._frame(fid)[2][:, c] for fid, c in zip(bp.frame_ids, bp.columns)], axis=1
+            )  # (6, N): [Jp; omega] of every chain
+            J = cols[bp.rows]  # (m, N)
+        else:  # the model's chain columns (N_m), then J_a = J S
+            assert bp.model_columns is not None and bp.model_finger is not None
+            twists = self.data.J[:, bp.model_columns]  # world joint twists, Pinocchio WORLD
+            origins = np.array([self._frame(fid)[1] for fid in bp.frame_ids]).T
+            cols = np.concatenate(
+                (twists[:3] + _cross3(twists[3:], origins[:, bp.model_finger]), twists[3:])
+            )
+            J = cols[bp.rows] @ S  # (m, N)
         m = bp.rows.size
         r_idx, s_idx = bp.pair_rows
         gram = ((J[r_idx] * J[s_idx]) @ bp.indicator).T.tolist()  # F lists of Gram entries
@@ -779,7 +833,11 @@ class Robot:
         # every column's A^-1 (m*m, N) (the 0/1 indicator copies it exactly), then A^-1 J
         inv_cols = (np.array(inverses).T @ bp.indicator.T).reshape(m, m, -1)
         P = (inv_cols * J).sum(axis=1)
-        N = bp.chain.size
+        finger = bp.finger
+        if S is not None:  # P = A^-1 J_a S^T on the model columns (see the single path)
+            assert bp.model_finger is not None
+            P, finger = P @ S.T, bp.model_finger
+        N = P.shape[1]
         lifted = np.zeros((_TWIST_ROWS, N))
         lifted[bp.lifted_rows] = P
         point, angular = cols[:3], cols[3:]
@@ -789,27 +847,9 @@ class Robot:
         )
         sums = products @ bp.partial_sums
         terms = (np.concatenate((point, angular), axis=1) * sums).sum(axis=0)
+        chain_gradient = np.array(ws)[finger] * (terms[:N] + terms[N:])
         gradients = np.zeros((F, self.nv))
-        gradients[bp.finger, bp.chain] = np.array(ws)[bp.finger] * (terms[:N] + terms[N:])
-        return ws, gradients, valid
-
-    def _manipulability_each(
-        self, tips: Sequence[str], rows: Sequence[int], min_manipulability: float
-    ) -> tuple[list[float], FloatArray, list[bool]]:
-        """:meth:`_manipulability_batch` one frame at a time (chains with coupled joints)."""
-        ws: list[float] = []
-        valid: list[bool] = []
-        gradients = np.zeros((len(tips), self.nv))
-        for index, tip in enumerate(tips):
-            try:
-                w, gradients[index] = self._manipulability_and_gradient(
-                    tip, rows, min_manipulability
-                )
-                ws.append(w)
-                valid.append(True)
-            except InvalidInput:
-                ws.append(self.manipulability(tip, rows))
-                valid.append(False)
+        gradients[bp.finger, bp.chain] = chain_gradient if S is None else chain_gradient @ S
         return ws, gradients, valid
 
     def _support_masks(self) -> FloatArray:
@@ -850,15 +890,24 @@ class Robot:
         row_array = plans[0].rows if plans else np.array(key[1], dtype=np.intp)
         m = row_array.size
         r_idx, s_idx = np.triu_indices(m)
-        partial = np.zeros((3 * N, 2 * N))
-        offset = 0
-        for n in sizes:
-            block = _partial_sum_matrix(n)
-            for b, out in ((0, 0), (1, 1), (2, 1)):
-                partial[
-                    b * N + offset : b * N + offset + n, out * N + offset : out * N + offset + n
-                ] = block[b * n : (b + 1) * n, out * n : (out + 1) * n]
-            offset += n
+        model_columns = model_finger = selection = None
+        if not self.actuation.identity:
+            blocks = [
+                (self.actuation.model_columns(p.chain), np.eye(p.chain.size))
+                if p.model_chain is None
+                else (p.model_chain, p.chain_selection)
+                for p in plans
+            ]
+            model_columns = np.concatenate([c for c, _ in blocks]).astype(np.intp)
+            model_sizes = [c.size for c, _ in blocks]
+            model_finger = np.repeat(np.arange(len(tips)), model_sizes).astype(np.intp)
+            selection = np.zeros((model_columns.size, N))
+            row = col = 0
+            for (c, block), n in zip(blocks, sizes):
+                selection[row : row + c.size, col : col + n] = block
+                row, col = row + c.size, col + n
+            sizes = model_sizes
+        partial = _block_partial_sums(sizes)
         bp = _BatchPlan(
             plans=plans,
             frame_ids=tuple(self.frame_id(t) for t in tips),
@@ -871,6 +920,9 @@ class Robot:
             pair_list=tuple(zip(r_idx.tolist(), s_idx.tolist())),
             partial_sums=partial,
             lifted_rows=row_array,
+            model_columns=model_columns,
+            model_finger=model_finger,
+            selection=selection,
         )
         self._batch_plans[key] = bp
         return bp
@@ -994,7 +1046,13 @@ class Robot:
                 f"the exact Jacobian derivative needs 1-DOF joints; {plan.multi_dof_joint!r} "
                 f"on the chain of {tip!r} is not"
             )
-        columns = plan.chain if plan.model_chain is None else plan.model_chain
+        # the model's columns: a chain without coupled joints may still sit after some
+        # (Alex's thumbs), so its controller columns are not the model's
+        columns = (
+            self.actuation.model_columns(plan.chain)
+            if plan.model_chain is None
+            else plan.model_chain
+        )
         twists = self.data.J[:, columns]  # world-frame joint twists (6, n), Pinocchio WORLD
         angular = twists[3:]  # (3, n); twists[:3] is the velocity of the point at the origin
         origin = self._frame(self.frame_id(tip))[1]
@@ -1093,6 +1151,21 @@ def _partial_sum_matrix(n: int) -> FloatArray:
     matrix[n : 2 * n, n:] = j >= k
     matrix[2 * n :, n:] = j > k
     return matrix
+
+
+def _block_partial_sums(sizes: Sequence[int]) -> FloatArray:
+    """:func:`_partial_sum_matrix` of chains side by side: (3N, 2N), block-diagonal per chain."""
+    N = sum(sizes)
+    partial = np.zeros((3 * N, 2 * N))
+    offset = 0
+    for n in sizes:
+        block = _partial_sum_matrix(n)
+        for b, out in ((0, 0), (1, 1), (2, 1)):
+            partial[
+                b * N + offset : b * N + offset + n, out * N + offset : out * N + offset + n
+            ] = block[b * n : (b + 1) * n, out * n : (out + 1) * n]
+        offset += n
+    return partial
 
 
 def _det_and_inverse(A: FloatArray, *, invert: bool) -> tuple[float, FloatArray | None]:

@@ -35,10 +35,12 @@ class Measurement:
 
 
 class KinematicPlant:
-    """Joints at the commanded positions, forces equal to the desired ones, object still.
+    """Joints at the commanded positions, forces equal to the desired ones, object on its reference.
 
-    The object stays at its start pose (position and orientation), which :meth:`measure`
-    reports.
+    The grasp is ideal: the object is where stage 1's reference puts it. It starts at its
+    start pose and, after each command, :meth:`measure` reports the command's reference pose
+    (``command.state``), so a trajectory phase moves it (a held object reference keeps it
+    still).
 
     Args:
         start: A :class:`~wbqp.scenario.Scenario` (its start, contacts and object pose), or
@@ -87,6 +89,8 @@ class KinematicPlant:
         self._qdot = command.qdot.copy()
         self._forces = command.forces.copy()
         self._time = command.time
+        self._object_position = np.array(command.state.object_position, dtype=float)
+        self._object_quaternion = quaternion_from_matrix(command.state.object_rotation)
 
     def measure(self) -> Measurement:
         """The current (ideal) measurement."""
