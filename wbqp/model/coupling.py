@@ -168,6 +168,10 @@ class ActuationMap:
         """The controller's entries of a model velocity (the coupled joints dropped)."""
         return v_model if self.identity else v_model[self._kept_v]
 
+    def model_columns(self, columns: IntArray) -> IntArray:
+        """The model velocity index of each controller velocity index in ``columns``."""
+        return columns if self.identity else self._kept_v[columns]
+
     def actuated_columns(self, J: FloatArray) -> FloatArray:
         """The chain rule ``J S``: a (k, model nv) Jacobian in the controller's columns.
 
