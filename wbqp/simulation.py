@@ -442,9 +442,11 @@ class Observer:
 
         The quantities of the measured configuration come first: those of the reference
         state (``command.state``, whose configuration is the next tick's) then leave the
-        robot there, and the state's cached grasp kinematics give the contact points.
+        robot there. They are computed on a copy of that state with a cache of its own: in
+        the state's own cache they would be the next tick's contact kinematics, done here,
+        outside the tick's timing (``tick_time`` would leave them out).
         """
-        grasp, state = self.controller.grasp, command.state
+        grasp, state = self.controller.grasp, command.state.replace()
         robot = grasp.robot
         robot.update(measured.q)
         tips = np.array([robot.frame_position(t) for t in robot.fingertips])
