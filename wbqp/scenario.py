@@ -273,6 +273,8 @@ OPTIONAL_SCHEMA: dict[str, dict[str, Field]] = {
         "arm_damping": _nonnegative("1/s", default=80.0),
         "arm_force_feedforward": Field("boolean", default=True),  # J_a^T of the fingers' forces
         "internal_integral": Field("boolean", default=True),  # integrate internal errors only
+        # ... but a holding (fixed) tip integrates its whole error: friction takes the net
+        "holding_integral": Field("boolean", default=False),
     },
     # the PyBullet plant (wbqp.plants.bullet.BulletPlant)
     "bullet": {
@@ -288,6 +290,9 @@ OPTIONAL_SCHEMA: dict[str, dict[str, Field]] = {
         "seed": Field("integer", minimum=0, default=0),  # of the sensor noise
         "grasp_force_planner": Field("boolean", default=False),  # holding tips' forces planned
         "object_feedback": _nonnegative("1/s", default=5.0),  # stage 1 on the measured object
+        # the pads' friction law: "viscous" (regularised Coulomb), "elastic" (stick-slip);
+        # "auto": viscous on the planar chain, elastic on a free (3-D) object
+        "friction_model": Field("choice", choices=("auto", "viscous", "elastic"), default="auto"),
     },
     # stage 1's response to a tick it cannot solve (wbqp.control.clik.Controller)
     "controller": {

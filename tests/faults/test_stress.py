@@ -72,7 +72,12 @@ def test_the_command_writes_the_report(tmp_path, capsys):
     assert result["completed"] and result["retried_ticks"] > 0 and result["events"] > 0
 
 
-def test_a_scenario_pybullet_does_not_simulate_yet_runs_on_the_ideal_plant_only():
+def test_a_3d_scenario_runs_on_both_plants():
+    """PyBullet simulates 3-D objects (issue 15): Alex's hold is a case on both plants."""
     jobs = campaign_jobs(["alex_bimanual_hold"], list(KINDS), ticks=1)
-    assert {j.params["plant"] for j in jobs} == {"kinematic"}
-    assert {j.params["fault"] for j in jobs} == set(KINDS) - set(PLANT_ONLY)
+    assert {j.params["plant"] for j in jobs} == {"kinematic", "bullet"}
+    on_bullet = {j.params["fault"] for j in jobs if j.params["plant"] == "bullet"}
+    assert set(PLANT_ONLY) <= on_bullet
+    assert {j.params["fault"] for j in jobs if j.params["plant"] == "kinematic"} == set(
+        KINDS
+    ) - set(PLANT_ONLY)

@@ -26,13 +26,24 @@ def write(tmp_path, text, name="variant.toml"):
     return path
 
 
+TUNED = {"alex_bimanual_hold": {"force_control": {"holding_integral"}}}
+"""Optional keys a bundled scenario sets away from the default (each says why in its file)."""
+
+
 def test_bundled_files_list_every_optional_key_at_its_default():
     for name, path in BUNDLED.items():
         text = path.read_text()
         scenario = load_scenario(name)
         for section, keys in OPTIONAL_SCHEMA.items():
             assert f"[{section}]" in text, (name, section)
-            assert dict(scenario[section]) == DEFAULTS[section], (name, section)
+            tuned = TUNED.get(name, {}).get(section, set())
+            values = {k: v for k, v in scenario[section].items() if k not in tuned}
+            assert values == {k: v for k, v in DEFAULTS[section].items() if k not in tuned}, (
+                name,
+                section,
+            )
+            for key in tuned:
+                assert scenario[section][key] != DEFAULTS[section][key], (name, section, key)
             for key in keys:
                 assert re.search(rf"^{key} = ", text, re.M), (name, section, key)
 

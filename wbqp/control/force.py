@@ -42,6 +42,17 @@ from Pinocchio, ``tau = M_aa (k_a e + d_a edot) + g_a``, plus (by default) the f
 ``J_a^T`` of the fingers' force terms, so that the arm does not yield under the contact
 loads the fingers are asked to produce.
 
+With ``ForceGains.holding_integral`` a *holding* tip (a fixed contact, which grips with
+friction) integrates its whole error and the internal part is taken over the other touching
+tips: the friction of a hold takes the net wrench of the normal-force errors (Alex holding a
+sphere under gravity: with the internal part only, the tips kept up to 0.16 N RMS of error).
+
+On a robot with joint couplings ``q = S q_a + o`` (Alex's fingers) the law runs in the
+controller's (actuated) coordinates: ``J_i`` is the chain rule ``J S`` (a coupled finger's
+one column), the gravity torques ``S^T g(S q_a + o)`` and the arm's mass block that of
+``S^T M S``. A finger's torque acts on its driver; the plant passes it on to the coupled
+joint through the linkage (:mod:`wbqp.plants.bullet_robot`).
+
 The controller is plain numpy/Pinocchio; a plant (``wbqp.plants.bullet``) calls it at its
 own rate with the measured state, forces and contact normals.
 
@@ -65,7 +76,14 @@ from .._validate import FloatArray, as_scalar, as_vector
 from ..errors import InvalidInput
 from ..model.robot import Robot
 
-__all__ = ["ForceGains", "GraspForcePlanner", "ParallelForceController", "TipKinematics"]
+__all__ = [
+    "ForceGains",
+    "GraspForcePlanner",
+    "ParallelForceController",
+    "TipKinematics",
+    "pad_offsets",
+    "shift_to_pads",
+]
 
 
 @dataclass(frozen=True)
@@ -83,6 +101,12 @@ class ForceGains:
         arm_force_feedforward: Add ``J_a^T`` of the fingers' force terms on the arm joints.
         internal_integral: Integrate only the internal part of the touching tips' force
             errors (:func:`internal_force_error`); False: each tip its own error (eq. 13).
+        holding_integral: With ``internal_integral``: a *holding* tip (a fixed active
+            contact, :attr:`ParallelForceController.holding`) integrates its own whole
+            error, the internal part is taken over the other touching tips only. A fixed
+            contact grips with friction, which takes the net wrench of the normal-force
+            errors (a friction hold under gravity: Alex's 3-D holds); sliding tips are
+            frictionless and still leave it to the object's dynamics.
     """
 
     position: float = 200.0
@@ -94,6 +118,7 @@ class ForceGains:
     arm_damping: float = 80.0
     arm_force_feedforward: bool = True
     internal_integral: bool = True
+    holding_integral: bool = False
 
     def __post_init__(self) -> None:
         for item in fields(self):
@@ -187,8 +212,16 @@ class ParallelForceController:
         rows, cols = np.meshgrid(self.arm_joints, self.arm_joints, indexing="ij")
         self._arm_upper = (np.minimum(rows, cols), np.maximum(rows, cols))
         self._integral = [0.0] * len(self.fingertips)
+        self.holding: list[bool] = [False] * len(self.fingertips)
+        """Which tips hold (fixed active contacts; set by
+        :meth:`~wbqp.control.stage2.Stage2Controller.sync`), for ``holding_integral``."""
         self._ref_key = b""
         self._ref_positions = np.zeros((len(self.fingertips), 3))
+        self._actuation = robot.actuation
+        self._coupled = not robot.actuation.identity
+        self._pad_offsets = pad_offsets(robot, self.fingertips)
+        self._mass = np.zeros((robot.nv, robot.nv))  # of the last law call, symmetric
+        self._lower = np.tri(robot.nv, k=-1, dtype=bool)
 
     def reset(self) -> None:
         """Clear the force integrators."""
@@ -209,23 +242,66 @@ class ParallelForceController:
         q_arr = np.asarray(q, dtype=float)
         v_arr = np.asarray(qdot, dtype=float)
         model, data = self._model, self._data
-        pin.computeJointJacobians(model, data, q_arr)
+        pin.computeJointJacobians(model, data, self._model_configuration(q_arr))
         frames = self._frame_ids
         positions = np.array([pin.updateFramePlacement(model, data, f).translation for f in frames])
         jacobians = np.array(
             [pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED) for f in frames]
         )
+        if self._pad_offsets:
+            shift_to_pads(self._pad_offsets, data, frames, positions, jacobians)
+        if self._coupled:  # the chain rule J S: torques act on the actuated coordinates
+            columns = self._actuation.actuated_columns
+            jacobians = np.array([columns(J) for J in jacobians])
         velocities = jacobians[:, :3, :] @ v_arr
         return TipKinematics(positions, velocities, jacobians)
+
+    def _model_configuration(self, q: FloatArray) -> FloatArray:
+        """The Pinocchio model's configuration ``S q + o`` of a controller configuration."""
+        return self._actuation.model_configuration(q) if self._coupled else q
+
+    def mass_matrix(self) -> FloatArray:
+        """The mass matrix (nv, nv) of the last law evaluation, in the controller's coordinates.
+
+        ``S^T M S`` of the model's ``M`` at the measured configuration (the coupled joints'
+        inertia reaches their drivers through the coupling); ``M`` itself without couplings.
+        """
+        if self._coupled:
+            return self._mass
+        M = self._data.M  # crba fills the upper triangle
+        return np.where(self._lower, M.T, M)
+
+    def _arm_mass_and_gravity(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """The arm block of the mass matrix (upper pairs) and the gravity torques at ``q``.
+
+        Both in the controller's coordinates: ``S^T M S`` and ``S^T g`` with couplings.
+        """
+        model, data = self._model, self._data
+        if not self._coupled:
+            pin.crba(model, data, q)
+            mass = data.M[self._arm_upper]  # symmetric (crba fills the upper triangle)
+            return mass, pin.computeGeneralizedGravity(model, data, q)
+        q_model = self._actuation.model_configuration(q)
+        pin.crba(model, data, q_model)
+        M = np.triu(data.M) + np.triu(data.M, 1).T
+        S = self._actuation.selection
+        self._mass = S.T @ M @ S
+        gravity = S.T @ pin.computeGeneralizedGravity(model, data, q_model)
+        return self._mass[self._arm_upper], gravity
 
     def reference_positions(self, q_ref: ArrayLike) -> FloatArray:
         """Fingertip positions at the reference configuration ``q_d`` (N, 3), cached."""
         q_arr = np.asarray(q_ref, dtype=float)
         key = q_arr.tobytes()
         if key != self._ref_key:
-            pin.framesForwardKinematics(self._model, self._ref_data, q_arr)
+            pin.framesForwardKinematics(
+                self._model, self._ref_data, self._model_configuration(q_arr)
+            )
             for k, fid in enumerate(self._frame_ids):
                 self._ref_positions[k] = self._ref_data.oMf[fid].translation
+            for k, offset in self._pad_offsets:
+                frame = self._ref_data.oMf[self._frame_ids[k]]
+                self._ref_positions[k] += frame.rotation @ offset
             self._ref_key = key
         return self._ref_positions
 
@@ -335,6 +411,8 @@ class _TickLaw:
         integrand = error
         if g.internal_integral:
             touching = [d > 0.0 and m > 0.0 for d, m in zip(demand, sensed)]
+            if g.holding_integral:  # holding tips keep their whole error (not in the set)
+                touching = [t and not h for t, h in zip(touching, ctrl.holding)]
             integrand = _internal_part(error, positions, normals, touching)
         integral = [
             min(max(i + x * dt, -bound), bound) if d > 0.0 else 0.0
@@ -351,12 +429,11 @@ class _TickLaw:
             fx, fy, fz = -push * nx, -push * ny, -push * nz
             normal_force += (fx, fy, fz)
             force += (k_p * (x_d - x) + fx, k_p * (y_d - y) + fy, k_p * (z_d - z) + fz)
-        model, data, arm = ctrl._model, ctrl._data, ctrl.arm_joints
+        arm = ctrl.arm_joints
         J = tips.jacobians[:, :3, :].reshape(-1, ctrl.robot.nv)  # (3N, nv), rows as in force
         tau = np.array(force) @ (J * ctrl._finger_rows)  # J_i^T (...) on finger i's joints
         tau -= self._damping * (qdot - self._qdot_ref)
-        pin.crba(model, data, q)
-        mass = data.M[ctrl._arm_upper]  # the arm block, symmetric (crba fills the upper triangle)
+        mass, gravity = ctrl._arm_mass_and_gravity(q)  # the arm block, and g
         k_a, d_a, q_list, qdot_list = g.arm_stiffness, g.arm_damping, q.tolist(), qdot.tolist()
         error_arm = [
             k_a * (r - q_list[j]) + d_a * (r_dot - qdot_list[j])
@@ -366,7 +443,45 @@ class _TickLaw:
         if g.arm_force_feedforward:
             arm_tau += np.array(normal_force) @ J[:, arm]
         tau[arm] += arm_tau
-        return tau + pin.computeGeneralizedGravity(model, data, q)
+        return tau + gravity
+
+
+def pad_offsets(robot: Robot, fingertips: Sequence[str]) -> list[tuple[int, FloatArray]]:
+    """``(k, p_pad)`` of each fingertip ``k`` whose pad frame is offset from it.
+
+    The pad frames of the robot's profile (:meth:`~wbqp.model.profile.RobotProfile.pad_frame`,
+    as the grasp's contacts use them, :mod:`wbqp.model.grasp`); none without a profile.
+    """
+    profile = getattr(robot, "profile", None)
+    if profile is None:
+        return []
+    out = []
+    for k, tip in enumerate(fingertips):
+        if tip in profile.fingertips:
+            offset = np.array(profile.pad_frame(tip).offset, dtype=float)
+            if offset.any():
+                out.append((k, offset))
+    return out
+
+
+def shift_to_pads(
+    offsets: Sequence[tuple[int, FloatArray]],
+    data: Any,
+    frames: Sequence[int],
+    positions: FloatArray,
+    jacobians: FloatArray,
+) -> None:
+    """Move fingertip positions and twist Jacobians to the pad frames' origins (in place).
+
+    ``o_P = o_F + R_F p_pad`` and ``J_P = [[I, -S(R_F p_pad)], [0, I]] J_F`` (the grasp's pad
+    frames, :mod:`wbqp.model.grasp`), with ``R_F`` from ``data.oMf`` (placements updated).
+    """
+    for k, offset in offsets:
+        lever = data.oMf[frames[k]].rotation @ offset
+        positions[k] += lever
+        (r0, r1, r2) = lever.tolist()
+        S = np.array(((0.0, -r2, r1), (r2, 0.0, -r0), (-r1, r0, 0.0)))
+        jacobians[k, :3] -= S @ jacobians[k, 3:]
 
 
 def internal_force_error(

@@ -19,6 +19,14 @@ With the desired pose ``(p_d, R_d)`` (held by the scenario) and the measured one
 the main task (:meth:`Controller.set_object_reference`). It is an integral action: in
 steady state the measured pose equals the desired one whatever the offset between the
 real object and stage 1's model of it.
+
+The desired pose follows the phase script: when something else moved the controller's
+object reference since the feedback last set it (a ``trajectory`` phase sets one every tick,
+:mod:`wbqp.control.phases`), that reference becomes the desired pose ``(p_d, R_d)`` and its
+twist ``\dot x_d`` the feedforward, ``\dot x_r = \dot x_d + k e``.
+:func:`wbqp.simulate` calls :meth:`ObjectPoseFeedback.before_tick` after the phase
+supervisor and before stage 1's step (so the correction reaches a reference the phase has
+just set) and the feedback itself after each measurement.
 """
 
 from __future__ import annotations
@@ -72,10 +80,13 @@ class ObjectPoseFeedback:
             raise InvalidInput(f"desired_rotation must be a finite (3, 3) matrix, got {R!r}")
         self.desired_rotation = R.copy()
         self.desired_position = as_vector("desired_position", desired_position, 3).copy()
+        self.desired_velocity = np.zeros(6)
+        """``xdot_d`` (6,) (m/s, rad/s): the desired pose's twist (the phase script's)."""
         self.correction = np.zeros(6)
         """``c = [c_p; c_o]`` (6,) (m, rad): the reference's offset from the desired pose."""
         self.error = np.zeros(6)
         """The last measured error ``e`` (6,) (m, rad)."""
+        self._applied: tuple[FloatArray, FloatArray] | None = None  # the reference last set
 
     @classmethod
     def at_reference(cls, controller: Any, gain: float) -> ObjectPoseFeedback:
@@ -87,7 +98,39 @@ class ObjectPoseFeedback:
         """Stage 1's object reference ``(R_r, p_r, xdot_r)`` from the current correction."""
         R = exp3(self.correction[3:]) @ self.desired_rotation
         p = self.desired_position + self.correction[:3]
-        return R, p, self.gain * self.error
+        xdot = self.gain * self.error
+        if self.desired_velocity.any():
+            xdot = xdot + self.desired_velocity
+        return R, p, xdot
+
+    def follow(self, controller: Any) -> bool:
+        """Take the controller's object reference as the desired pose if another moved it.
+
+        Returns whether it did: the reference is not the one the feedback set last (nor,
+        before the first, the desired pose it started with).
+        """
+        state = controller.state
+        R, p = state.object_rotation, state.object_position
+        seen = self._applied or (self.desired_rotation, self.desired_position)
+        if (R is seen[0] or np.array_equal(R, seen[0])) and (
+            p is seen[1] or np.array_equal(p, seen[1])
+        ):
+            return False
+        self.desired_rotation = np.array(R, dtype=float)
+        self.desired_position = np.array(p, dtype=float)
+        self.desired_velocity = np.array(state.object_velocity, dtype=float)
+        return True
+
+    def before_tick(self, t: float, controller: Any) -> None:
+        """Before stage 1's step at ``t``: correct a reference the phase script just moved."""
+        if self.follow(controller):
+            self._set(controller)
+
+    def _set(self, controller: Any) -> None:
+        R, p, xdot = self.reference()
+        controller.set_object_reference(R, p, xdot)
+        state = controller.state
+        self._applied = (state.object_rotation, state.object_position)
 
     def update(self, position: ArrayLike, quaternion: ArrayLike) -> None:
         """Advance the integral with a measured pose (position, quaternion x, y, z, w).
@@ -109,10 +152,13 @@ class ObjectPoseFeedback:
         self.correction = self.correction + self.gain * self.dt * self.error
 
     def __call__(self, measurement: Any, controller: Any) -> None:
-        """The ``on_measurement`` hook of :func:`wbqp.simulate`: update, then set the reference."""
+        """The ``on_measurement`` hook of :func:`wbqp.simulate`: update, then set the reference.
+
+        The error is measured against the desired pose of the tick (:meth:`follow`).
+        """
+        self.follow(controller)
         self.update(measurement.object_position, measurement.object_quaternion)
-        R, p, xdot = self.reference()
-        controller.set_object_reference(R, p, xdot)
+        self._set(controller)
 
 
 def object_feedback_from_scenario(scenario: Any, controller: Any) -> ObjectPoseFeedback | None:

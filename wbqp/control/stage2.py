@@ -52,6 +52,8 @@ class Reading(NamedTuple):
         touching: Whether each tip touches (for the planner).
         object_position: Object position (3,) (m) (for the planner).
         object_yaw: Object yaw (rad) (for the planner).
+        object_rotation: Object orientation (3, 3), world frame (None: a planar plant's,
+            the rotation about z by ``object_yaw``).
     """
 
     time: float
@@ -63,6 +65,7 @@ class Reading(NamedTuple):
     touching: Sequence[bool]
     object_position: FloatArray
     object_yaw: float
+    object_rotation: FloatArray | None = None
 
 
 class References(Protocol):
@@ -154,7 +157,6 @@ class Stage2Controller:
         self._steps = self._step = 0
         self._tips: TipKinematics | None = None
         self._normals: Sequence[Sequence[float]] = ()
-        self._lower = np.tri(nv, k=-1, dtype=bool)
         self._arm_columns = np.zeros(nv)
         self._arm_columns[self.force.arm_joints] = 1.0
         self._arm_pairs = np.outer(self._arm_columns, self._arm_columns)
@@ -197,6 +199,7 @@ class Stage2Controller:
             if contact.tip in tips:
                 holding[tips.index(contact.tip)] = active and not contact.contact_type.sliding
         self._holding = holding
+        self.force.holding = holding.tolist()
 
     def command(self, command: References, reading: Reading | None = None, steps: int = 1) -> None:
         """Take stage 1's references for the next ``steps`` torque-loop steps.
@@ -278,8 +281,7 @@ class Stage2Controller:
             raise InvalidInput("stage 2 has not run a step yet: no derivatives")
         self._follow_gains()
         force, gains = self.force, self.force.gains
-        data = force._data  # crba of the last step's law: M(q), upper triangle
-        mass = np.where(self._lower, data.M.T, data.M)
+        mass = force.mass_matrix()  # of the last step's law, M(q) (S^T M S with couplings)
         arm_mass = mass * self._arm_pairs
         J = tips.jacobians[:, :3, :]
         J_rows = J.reshape(-1, force.robot.nv)

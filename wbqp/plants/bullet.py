@@ -1,10 +1,29 @@
 """PyBullet as the plant: rigid-body dynamics, elastic fingertip pads, force sensors.
 
 :class:`BulletPlant` simulates the robot of a scenario in PyBullet (DIRECT mode) from the
-same URDF as the Pinocchio model, plus a generated URDF of the object: for the planar case a
-body on a planar chain (prismatic x, prismatic y, revolute z) with the scenario's mass and a
-rounded-box collision shape. PyBullet's default velocity motors are disabled and every joint
-is torque controlled.
+same URDF as the Pinocchio model, plus the object: for the planar case (a
+``rounded_rectangle``) a generated URDF of a body on a planar chain (prismatic x, prismatic
+y, revolute z) with the scenario's mass and a rounded-box collision shape; any 3-D shape
+(sphere, spheroid, cylinder, rounded box) is a free rigid body with 6 DOF under gravity, a
+uniform solid of the scenario's mass (:mod:`wbqp.plants.bullet_object`), on which the pads'
+wrench acts as an external force and torque about its centre of mass. PyBullet's default
+velocity motors are disabled and every joint is torque controlled.
+
+The robot (:mod:`wbqp.plants.bullet_robot`) is loaded from its installed URDF (PyBullet
+finds example-robot-data's meshes from there, offline). Frames without ``<inertial>``
+(Alex's ten ``*_anchor`` fingertip frames, which PyBullet would give 1 kg each, enough for
+torque control to diverge) get a negligible mass (1e-6 kg) at load time; rotational
+inertias PyBullet rejects as non-physical (Alex's palms) are zeroed in the plant's own
+Pinocchio model as PyBullet zeroes them, so that the implicit steps integrate the mass
+matrix PyBullet does. The plant's coordinates are every moving joint of the URDF: locked
+joints (Alex's neck) are held by stiff springs, and each joint coupling ``q_c = r q_d + o``
+(Alex's finger linkages) is enforced by the linkage's stiffness, a spring-damper on the
+coupling error between the coupled joint and its driver, integrated implicitly with the
+rest; stage 2's torques act on the controller's (actuated) coordinates, a finger's on its
+driver, and reach the coupled joint through the linkage, so the simulated fingers move as
+the controller's coupled model says (tested: 0.5 mrad of coupling error under a 1.5 N pad
+force). :meth:`BulletPlant.measure` and :meth:`BulletPlant.sense` report the controller's
+coordinates.
 
 The plant is physics only: stage 2 is a controller
 (:class:`~wbqp.control.stage2.Stage2Controller`, eq. 13) that the simulation loop runs at
@@ -14,25 +33,32 @@ control tick (``dt``, the scenario's period: stage 1's, which :func:`make_plant`
 the plant
 
 1. reads the joint and object states from PyBullet;
-2. evaluates the elastic pad of every fingertip itself (PyBullet's own contact between the
-   pad spheres and the object is disabled, as its ``contactStiffness`` is not a true
-   stiffness): the gap from the pad centre to the object surface along the surface normal,
-   the compression ``dl = l - gap`` and the normal force ``f_n = max(0, k dl + d dl_dot)``,
-   plus a regularised Coulomb friction ``f_t = -mu f_n tanh(|v_t| / v_eps) v_t / |v_t|``.
+2. evaluates the elastic pad of every fingertip itself, on the scenario's contact tips (the
+   pad frames' origins of the robot profile; PyBullet's own contact between the pads and
+   the object is disabled, as its ``contactStiffness`` is not a true stiffness): the gap
+   from the pad centre to the object surface along the surface normal, the compression
+   ``dl = l - gap`` and the normal force ``f_n = max(0, k dl + d dl_dot)``, plus the
+   friction of ``friction_model``: ``"viscous"``, a regularised Coulomb friction
+   ``f_t = -mu f_n tanh(|v_t| / v_eps) v_t / |v_t|`` (the planar default), or
+   ``"elastic"``, stick-slip: a tangential spring-damper (the pad's ``k``, ``d``) from the
+   point where the pad gripped, capped at ``mu f_n`` (its anchor slides beyond), which
+   holds a static load without creeping (the 3-D default: the viscous law let Alex's sphere
+   creep down 4 mm/s under its weight, and with a small ``v_eps`` it chattered).
 
 :meth:`BulletPlant.sense` reads the joints and force sensors there (and the contact normals
 stage 2 uses); :meth:`BulletPlant.step` applies stage 2's motor torques plus the
 generalized forces of the pad forces (``J^T f`` on the robot, the opposite wrench on the
-object's chain joints) with ``TORQUE_CONTROL`` and steps. With ``integration="implicit"``
-(the default) these forces are first made linearly implicit in the stiff terms
-(:mod:`wbqp.plants.implicit`; the pads', and stage 2's from its ``derivatives()``): steps
-of 2 ms are then stable, where explicit ones must stay at or below 0.25 ms.
-:meth:`BulletPlant.apply` runs one tick of the plant's own :attr:`BulletPlant.stage2` (a
-convenience for scripts).
+object) and of the springs with ``TORQUE_CONTROL`` and steps. With
+``integration="implicit"`` (the default) these forces are first made linearly implicit in
+the stiff terms (:mod:`wbqp.plants.implicit`; the pads', their friction's, the springs' and
+stage 2's from its ``derivatives()``): steps of 2 ms are then stable, where explicit ones
+must stay at or below 0.25 ms. :meth:`BulletPlant.apply` runs one tick of the plant's own
+:attr:`BulletPlant.stage2` (a convenience for scripts).
 
 URDFs are loaded with their own inertias and exact cylinders (``URDF_USE_IMPLICIT_CYLINDER``):
 PyBullet's default convex hulls put the object's rounded corners up to 1 mm beyond the
 model's surface, enough for a finger link the controller keeps clear to push the object.
+PyBullet keeps the URDF's joint limits as hard stops.
 
 The force sensors report the pad model's normal force (optionally with a bias and Gaussian
 noise). A non-finite state, or a pad compressed beyond its rest length (the rigid fingertip
@@ -62,13 +88,29 @@ import pinocchio as pin
 from numpy.typing import ArrayLike
 
 from .._validate import FloatArray, as_scalar, as_vector
-from ..control.force import ForceGains, GraspForcePlanner, ParallelForceController
+from ..control.force import (
+    ForceGains,
+    GraspForcePlanner,
+    ParallelForceController,
+    pad_offsets,
+    shift_to_pads,
+)
 from ..control.stage2 import Reading, References, Stage2Controller
 from ..errors import InvalidInput, ModelFileError, SimulationDiverged, UnknownPlant
 from ..model.robot import Robot
+from ..model.rotations import quaternion_from_matrix
 from ..model.surfaces import RoundedRectangle, Surface
-from ..scenario import OPTIONAL_SCHEMA, object_surface
-from .implicit import StiffForceJacobians, implicit_torques
+from ..scenario import OBJECT_SHAPES, OPTIONAL_SCHEMA, object_surface, rpy_matrix
+from .bullet_object import FreeObject, cross_rows, nearest_points
+from .bullet_robot import (
+    COUPLING_DAMPING,
+    COUPLING_STIFFNESS,
+    LOCK_DAMPING,
+    LOCK_STIFFNESS,
+    BulletRobot,
+    load_bullet_robot,
+)
+from .implicit import ElasticFriction, StiffForceJacobians, implicit_torques
 from .kinematic import KinematicPlant, Measurement
 
 __all__ = ["PLANTS", "BulletPlant", "PadContact", "PadModel", "bullet_options", "make_plant"]
@@ -78,6 +120,10 @@ PLANTS = ("kinematic", "bullet")
 
 INTEGRATIONS: tuple[str, ...] = OPTIONAL_SCHEMA["bullet"]["integration"].choices
 """How :class:`BulletPlant` steps its stiff forces (``[bullet] integration``)."""
+
+FRICTION_MODELS: tuple[str, ...] = OPTIONAL_SCHEMA["bullet"]["friction_model"].choices
+"""The pads' friction laws (``[bullet] friction_model``): ``auto`` is ``viscous`` on the
+planar chain, ``elastic`` on a free object."""
 
 EXPLICIT_STEP_LIMIT = 2.5e-4
 """s: the longest explicit physics step the stiff pads and finger damping tolerate."""
@@ -232,7 +278,11 @@ def bullet_options(scenario: Any) -> dict[str, Any]:
         return {k: given.get(k, f.default) for k, f in OPTIONAL_SCHEMA[name].items()}
 
     b = section("bullet")
-    friction = (b["friction_holding"],) * 2 + (b["friction_sliding"],) * 2
+    contacts = data.get("contacts", []) if hasattr(data, "get") else []
+    holding = [not str(c.get("type", "")).endswith("sliding") for c in contacts]
+    if not contacts:  # a scenario built by hand without contacts: the planar case's four
+        holding = [True, True, False, False]
+    friction = tuple(b["friction_holding"] if h else b["friction_sliding"] for h in holding)
     return {
         "substeps": int(b["substeps"]),
         "integration": str(b["integration"]),
@@ -245,6 +295,7 @@ def bullet_options(scenario: Any) -> dict[str, Any]:
         "force_bias": float(b["force_bias"]),
         "seed": int(b["seed"]),
         "grasp_force_planner": GraspForcePlanner() if b["grasp_force_planner"] else None,
+        "friction_model": str(b["friction_model"]),
     }
 
 
@@ -290,7 +341,11 @@ class BulletPlant:
     """A torque-controlled PyBullet plant with elastic fingertip pads and force sensors.
 
     Driven by :meth:`sense` and :meth:`step` (stage 2's torques); :meth:`apply` runs one
-    stage-1 tick of its own :attr:`stage2`.
+    stage-1 tick of its own :attr:`stage2`. On a robot with couplings or locked joints
+    (Alex), PyBullet simulates every joint of the URDF: links without inertia get a
+    negligible mass at load time, locked joints are held by springs and couplings by the
+    linkage's stiffness (see the module and :mod:`wbqp.plants.bullet_robot`); torques,
+    measurements and readings are in the controller's coordinates.
 
     Args:
         scenario: A loaded :class:`~wbqp.scenario.Scenario` (robot, object, pads, ``dt``).
@@ -318,11 +373,20 @@ class BulletPlant:
         grasp_force_planner: The grasp force planner of :attr:`stage2`: if given, each
             tick the desired forces of the holding tips (fixed active contacts, set by
             :meth:`sync`) come from it: zero net wrench on the object with the sensed forces
-            of the other tips (:attr:`planned_forces`).
+            of the other tips (:attr:`planned_forces`). Planar objects only.
+        friction_model: ``"viscous"``, ``"elastic"`` (stick-slip; 3-D objects) or
+            ``"auto"``: viscous on the planar chain, elastic on a free object (the module).
+        coupling_stiffness: The linkage stiffness that enforces each joint coupling
+            (N m/rad; :data:`~wbqp.plants.bullet_robot.COUPLING_STIFFNESS`).
+        coupling_damping: Its damper (N m s/rad).
+        lock_stiffness: The spring that holds each locked joint (N m/rad).
+        lock_damping: Its damper (N m s/rad).
 
     Raises:
-        ModelFileError: if PyBullet cannot load the robot URDF.
-        InvalidInput: for a non-planar object or invalid options.
+        ModelFileError: if PyBullet cannot load the robot URDF, or the URDF's moving joints
+            are neither the model's nor locked by its profile.
+        InvalidInput: for a planar object turned about x or y, a grasp force planner or the
+            elastic friction with the other kind of object, or invalid options.
     """
 
     name = "bullet"
@@ -347,12 +411,23 @@ class BulletPlant:
         friction_holding: float | None = None,
         friction_sliding: float | None = None,
         grasp_force_planner: GraspForcePlanner | None = None,
+        friction_model: str = "auto",
+        coupling_stiffness: float = COUPLING_STIFFNESS,
+        coupling_damping: float = COUPLING_DAMPING,
+        lock_stiffness: float = LOCK_STIFFNESS,
+        lock_damping: float = LOCK_DAMPING,
     ):
         pybullet = import_pybullet()
         self._p = pybullet
         self.scenario = scenario
         self.robot = robot if robot is not None else scenario.load_robot()
-        self.fingertips: tuple[str, ...] = self.robot.fingertips
+        contacts = scenario["contacts"] if "contacts" in getattr(scenario, "data", {}) else []
+        self.fingertips: tuple[str, ...] = (
+            tuple(str(c["tip"]) for c in contacts) if contacts else self.robot.fingertips
+        )
+        """The tips with a pad and a force sensor: the scenario's contacts, in their order."""
+        for tip in self.fingertips:
+            self.robot.frame_id(tip)
         n_tips = len(self.fingertips)
         if int(substeps) < 1:
             raise InvalidInput(f"substeps must be >= 1, got {substeps!r}")
@@ -394,6 +469,25 @@ class BulletPlant:
         )
         self._rng = np.random.default_rng(seed)
         self.surface = _object_surface(scenario["object"])
+        self.planar = isinstance(self.surface, RoundedRectangle)
+        """Whether the object is planar (on a chain: x, y, yaw), else a free body (6 DOF)."""
+        if grasp_force_planner is not None and not self.planar:
+            raise InvalidInput(
+                "the grasp force planner balances planar wrenches: the PyBullet plant takes "
+                f"it with a rounded_rectangle object, not a {scenario['object']['shape']}"
+            )
+        if friction_model not in FRICTION_MODELS:
+            raise InvalidInput(
+                f"friction_model must be one of {', '.join(FRICTION_MODELS)}, got "
+                f"{friction_model!r}"
+            )
+        if friction_model == "auto":
+            friction_model = "viscous" if self.planar else "elastic"
+        if friction_model == "elastic" and self.planar:
+            raise InvalidInput("the elastic friction model takes a 3-D object (a free body)")
+        self.friction_model = friction_model
+        """``"viscous"`` (regularised Coulomb) or ``"elastic"`` (stick-slip), see the class."""
+        self._anchors = np.full((n_tips, 3), np.nan)  # elastic friction: object-frame anchors
         self.fixed_object = bool(fixed_object)
         if self.fixed_object:
             gains = replace(gains or ForceGains(), internal_integral=False)
@@ -406,8 +500,13 @@ class BulletPlant:
         )
         """The stage 2 :meth:`apply` runs (and :func:`~wbqp.simulate`, unless given another):
         built from ``gains`` and ``grasp_force_planner`` on the plant's robot."""
-        self._data = self.robot.model.createData()  # the plant's own: kinematics, M, c
-        self._frame_ids = [self.robot.frame_id(t) for t in self.fingertips]
+        self._springs_options = {
+            "coupling_stiffness": as_scalar("coupling_stiffness", coupling_stiffness,
+                                            nonnegative=True),
+            "coupling_damping": as_scalar("coupling_damping", coupling_damping, nonnegative=True),
+            "lock_stiffness": as_scalar("lock_stiffness", lock_stiffness, nonnegative=True),
+            "lock_damping": as_scalar("lock_damping", lock_damping, nonnegative=True),
+        }  # fmt: skip
         self._object_mass = as_scalar(
             "object_mass",
             scenario["object"]["mass"] if object_mass is None else object_mass,
@@ -417,12 +516,14 @@ class BulletPlant:
         self._object_origin = as_vector("object.position", obj["position"], 3)
         self._origin: list[float] = self._object_origin.tolist()
         roll, pitch, yaw = (float(v) for v in obj["orientation"])
-        if roll or pitch:
+        if self.planar and (roll or pitch):
             raise InvalidInput(
-                "the PyBullet plant's object turns about z only (a planar chain): "
+                "the PyBullet plant's planar object turns about z only (a planar chain): "
                 f"object.orientation must be [0, 0, yaw], got {list(obj['orientation'])!r}"
             )
         self._object_yaw0 = yaw
+        self._object_rotation0 = rpy_matrix(roll, pitch, yaw)
+        self._free: FreeObject | None = None  # the 3-D object
 
         urdf = Path(urdf_path) if urdf_path is not None else self.robot.urdf_path
         if urdf is None:
@@ -437,8 +538,9 @@ class BulletPlant:
             self.close()
             raise
 
-        self._q = np.zeros(self.robot.nq)
-        self._qdot = np.zeros(self.robot.nv)
+        nv = self._body.coordinates.nv
+        self._q = np.zeros(nv)  # plant coordinates: every moving joint of the URDF
+        self._qdot = np.zeros(nv)
         self._object_state = [0.0, 0.0, 0.0]  # x, y, yaw offsets of the chain
         self._object_rate = [0.0, 0.0, 0.0]
         self._time = 0.0
@@ -458,85 +560,83 @@ class BulletPlant:
         self.fault_counts: dict[str, int] = {"sensor_dropout": 0, "torque_saturated": 0}
         """Physics steps in which a reading was missing / a torque saturated."""
         self._readings = [0.0] * n_tips  # the last reading of every tip (N)
-        self.reset(self.scenario.start_q if q0 is None else q0)
+        # the scenario's start_q is approximate (the controller solves the exact contact
+        # start, where the caller resets the plant): a pad pressed in there is not checked
+        self._checking = q0 is not None
+        try:
+            self.reset(self.scenario.start_q if q0 is None else q0)
+        finally:
+            self._checking = True
 
     # ------------------------------------------------------------------------------ set-up
 
     def _build(self, urdf: Path) -> None:
         p, cid = self._p, self._cid
-        if not urdf.is_file():
-            raise ModelFileError(f"robot description not found: {urdf}")
         p.setGravity(*_GRAVITY, physicsClientId=cid)
         p.setTimeStep(self.time_step, physicsClientId=cid)
-        try:
-            self._robot_id = int(
-                p.loadURDF(
-                    str(urdf),
-                    useFixedBase=True,
-                    flags=_urdf_flags(p),
-                    physicsClientId=cid,
-                )
-            )
-        except p.error as exc:
-            raise ModelFileError(f"PyBullet cannot load robot description {urdf}: {exc}") from exc
-        names: dict[str, int] = {}
-        links: dict[str, int] = {}
-        for j in range(p.getNumJoints(self._robot_id, physicsClientId=cid)):
-            info = p.getJointInfo(self._robot_id, j, physicsClientId=cid)
-            links[info[12].decode()] = j
-            if info[2] != p.JOINT_FIXED:
-                names[info[1].decode()] = j
-        missing = [n for n in self.robot.joint_names if n not in names]
-        if missing or len(names) != self.robot.nv:
-            raise ModelFileError(
-                f"{urdf}: PyBullet's moving joints {sorted(names)} do not match the model's "
-                f"{self.robot.joint_names}"
-            )
-        # Bullet joint index of each Pinocchio v coordinate.
-        order = [self.robot.joint_index(n) for n in self.robot.joint_names]
-        bullet = [names[n] for n in self.robot.joint_names]
-        self._joints = [b for _, b in sorted(zip(order, bullet))]
-        self._tip_links = [links[t] for t in self.fingertips if t in links]
+        body = load_bullet_robot(p, cid, self.robot, urdf, _urdf_flags(p), **self._springs_options)
+        self._body: BulletRobot = body
+        """The robot in PyBullet: its plant model, coordinates, locks and couplings."""
+        self._robot_id = body.body
+        self._joints = body.joints  # PyBullet joint of each plant coordinate
+        model = body.model
+        self._model = model
+        self._data = model.createData()  # the plant's own: kinematics, M, c
+        self._frame_ids = (
+            [self.robot.frame_id(t) for t in self.fingertips]
+            if model is self.robot.model
+            else [_frame_id(model, t) for t in self.fingertips]
+        )
+        self._tip_links = [body.links[t] for t in self.fingertips if t in body.links]
+        self._pad_offsets = pad_offsets(self.robot, self.fingertips)
         _disable_motors_and_damping(p, cid, self._robot_id, self._joints)
 
-        self._object_file = _write_object_urdf(
-            self.scenario["object"],
-            self._object_mass,
-            self._object_yaw0,
-            fixed=self.fixed_object,
-        )
-        try:
-            self._object_id = int(
-                p.loadURDF(
-                    self._object_file,
-                    basePosition=self._object_origin.tolist(),
-                    useFixedBase=True,
-                    flags=_urdf_flags(p),
-                    physicsClientId=cid,
-                )
+        if self.planar:
+            self._object_file = _write_object_urdf(
+                self.scenario["object"],
+                self._object_mass,
+                self._object_yaw0,
+                fixed=self.fixed_object,
             )
-        except p.error as exc:  # pragma: no cover - generated file
-            raise ModelFileError(f"PyBullet cannot load the object description: {exc}") from exc
-        n_obj = p.getNumJoints(self._object_id, physicsClientId=cid)
-        self._object_joints = [
-            j
-            for j in range(n_obj)
-            if p.getJointInfo(self._object_id, j, physicsClientId=cid)[2] != p.JOINT_FIXED
-        ]
-        _disable_motors_and_damping(p, cid, self._object_id, self._object_joints)
-        n_chain = len(self._object_joints)
+            try:
+                self._object_id = int(
+                    p.loadURDF(
+                        self._object_file,
+                        basePosition=self._object_origin.tolist(),
+                        useFixedBase=True,
+                        flags=_urdf_flags(p),
+                        physicsClientId=cid,
+                    )
+                )
+            except p.error as exc:  # pragma: no cover - generated file
+                raise ModelFileError(f"PyBullet cannot load the object description: {exc}") from exc
+            n_obj = p.getNumJoints(self._object_id, physicsClientId=cid)
+            self._object_joints = [
+                j
+                for j in range(n_obj)
+                if p.getJointInfo(self._object_id, j, physicsClientId=cid)[2] != p.JOINT_FIXED
+            ]
+            _disable_motors_and_damping(p, cid, self._object_id, self._object_joints)
+            n_chain = len(self._object_joints)
+        else:
+            self._free = FreeObject(
+                p, cid, self.surface, self._object_mass, self._object_rotation0,
+                self._object_origin, fixed=self.fixed_object,
+            )  # fmt: skip
+            self._object_id = self._free.body
+            self._object_joints = []
+            n_obj = 0
+            n_chain = self._free.dofs
         # the URDF's joint damping, which PyBullet applies itself (-d qdot in each step)
-        self._joint_damping = np.array(
-            [p.getJointInfo(self._robot_id, j, physicsClientId=cid)[6] for j in self._joints]
-        )
+        self._joint_damping = body.joint_damping
+        nv = body.coordinates.nv
         self._stiff = (
-            StiffForceJacobians(self.robot.nv, n_chain, self._joint_damping)
+            StiffForceJacobians(nv, n_chain, self._joint_damping)
             if self.integration == "implicit"
             else None
         )
-        nv = self.robot.nv
-        self._mass = np.zeros((nv + n_chain, nv + n_chain))  # robot, object chain: no coupling
-        if n_chain:  # constant: the body's centre of mass is on the yaw axis
+        self._mass = np.zeros((nv + n_chain, nv + n_chain))  # robot, object: no coupling
+        if n_chain and self.planar:  # constant: the body's centre of mass is on the yaw axis
             chain = [0.0] * n_chain
             self._mass[nv:, nv:] = p.calculateMassMatrix(
                 self._object_id, chain, physicsClientId=cid
@@ -611,12 +711,17 @@ class BulletPlant:
         p, cid = self._p, self._require()
         q_arr = as_vector("q", q, self.robot.nq)
         v_arr = np.zeros(self.robot.nv) if qdot is None else as_vector("qdot", qdot, self.robot.nv)
+        # the plant's coordinates: coupled joints on their curves, locked ones at their values
+        q_plant, v_plant = self._body.configuration(q_arr), self._body.velocity(v_arr)
         for k, joint in enumerate(self._joints):
             p.resetJointState(
-                self._robot_id, joint, float(q_arr[k]), float(v_arr[k]), physicsClientId=cid
+                self._robot_id, joint, float(q_plant[k]), float(v_plant[k]), physicsClientId=cid
             )
         for joint in self._object_joints:
             p.resetJointState(self._object_id, joint, 0.0, 0.0, physicsClientId=cid)
+        if self._free is not None:
+            self._free.reset()
+        self._anchors[:] = np.nan
         self.stage2.reset(q_arr)
         self._time = float(time)
         self._tau = np.zeros(self.robot.nv)
@@ -688,20 +793,58 @@ class BulletPlant:
         return self._reading
 
     def object_pose(self) -> tuple[FloatArray, float]:
-        """The simulated object pose: position (3,) (m) and yaw (rad)."""
+        """The simulated object pose: position (3,) (m) and yaw (rad).
+
+        The yaw of a 3-D object is that of its x axis, ``atan2(R_yx, R_xx)``
+        (:meth:`object_transform` has its whole orientation).
+        """
+        if self._free is not None:
+            R = self._free.rotation
+            return self._free.position.copy(), math.atan2(R[1, 0], R[0, 0])
         x, y, yaw = self._object_state
         return self._object_origin + np.array([x, y, 0.0]), self._object_yaw0 + float(yaw)
 
-    def measure(self) -> Measurement:
-        """Measured joints, sensed normal forces and the simulated object pose."""
+    def object_transform(self) -> tuple[FloatArray, FloatArray]:
+        """The simulated object pose ``(R, p)``: rotation (3, 3) and position (3,) (m)."""
+        if self._free is not None:
+            return self._free.rotation.copy(), self._free.position.copy()
         position, yaw = self.object_pose()
+        return rpy_matrix(0.0, 0.0, yaw), position
+
+    @property
+    def coupling_errors(self) -> dict[str, float]:
+        """How far each coupled or locked joint is from its coupling or lock (rad)."""
+        springs = self._body.springs
+        if springs is None:
+            return {}
+        return dict(zip(springs.names, springs.errors(self._q).tolist()))
+
+    @property
+    def plant_configuration(self) -> FloatArray:
+        """Every moving joint of the URDF (:attr:`plant_joint_names` order), a copy."""
+        return self._q.copy()
+
+    @property
+    def plant_joint_names(self) -> tuple[str, ...]:
+        """The plant's coordinates: every moving joint of the URDF PyBullet simulates."""
+        return self._body.coordinates.names
+
+    def measure(self) -> Measurement:
+        """Measured joints (the controller's coordinates), sensed forces and the object pose."""
+        coordinates = self._body.coordinates
+        if self._free is not None:
+            position = self._free.position.copy()
+            quaternion = quaternion_from_matrix(self._free.rotation)
+        else:
+            position, yaw = self.object_pose()
+            quaternion = np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)])
         return Measurement(
             self._time,
-            self._q.copy(),
-            self._qdot.copy(),
+            coordinates.reduce(self._q).copy(),
+            coordinates.reduce(self._qdot).copy(),
             np.array(self._readings),
             position,
-            np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)]),
+            quaternion,
         )
 
     def set_friction(self, friction: ArrayLike) -> None:
@@ -760,9 +903,11 @@ class BulletPlant:
         self._require()
         pad = self._current().pad
         position, yaw = self.object_pose()
+        coordinates = self._body.coordinates
+        rotation = None if self._free is None else self._free.rotation.copy()
         self._reading = Reading(
-            self._time, self._q, self._qdot, self._sense(pad), pad.normal, pad.point,
-            pad.touching, position, yaw,
+            self._time, coordinates.reduce(self._q), coordinates.reduce(self._qdot),
+            self._sense(pad), pad.normal, pad.point, pad.touching, position, yaw, rotation,
         )  # fmt: skip
         return self._reading
 
@@ -775,8 +920,11 @@ class BulletPlant:
     ) -> None:
         """One physics step (``time_step``) with the motor torques ``tau`` held over it.
 
-        The torques are saturated at :attr:`torque_limit`; the plant adds the pad forces.
-        With ``integration="implicit"`` the step is linearly implicit in the stiff forces
+        The torques are saturated at :attr:`torque_limit`; the plant adds the pad forces
+        and the springs of the locked and coupled joints (:mod:`wbqp.plants.bullet_robot`).
+        ``tau`` and the derivatives are in the controller's coordinates (the robot's
+        actuated joints); on a robot with couplings or locks they act on those joints of the
+        plant. With ``integration="implicit"`` the step is linearly implicit in the stiff forces
         (:mod:`wbqp.plants.implicit`): the pads' and, when given, the torque law's
         (:meth:`~wbqp.control.stage2.Stage2Controller.derivatives`: ``dtau/dq``,
         ``dtau/dv`` at fixed sensed forces and ``dtau/df_m``, chained here through the
@@ -806,8 +954,15 @@ class BulletPlant:
         robot_force, object_force = self._pad_generalized_forces(
             evaluation.pad, evaluation.jacobians
         )
-        total = tau_arr + robot_force
+        coordinates, springs = self._body.coordinates, self._body.springs
+        total = coordinates.expand(tau_arr) + robot_force
+        if springs is not None:
+            total += springs.torques(self._q, self._qdot)
         if self._stiff is not None:
+            if not coordinates.identity:
+                dtau_dq = coordinates.expand_square(dtau_dq)
+                dtau_dv = coordinates.expand_square(dtau_dv)
+                dtau_dforce = coordinates.expand_rows(dtau_dforce)
             total, object_force = self._implicit(
                 total, object_force, evaluation, h, dtau_dq, dtau_dv, dtau_dforce
             )
@@ -819,6 +974,8 @@ class BulletPlant:
                 self._object_id, self._object_joints, torque_mode, forces=object_force,
                 physicsClientId=cid,
             )  # fmt: skip
+        elif self._free is not None:
+            self._free.apply(np.asarray(object_force, dtype=float))
         p.stepSimulation(physicsClientId=cid)
         self._time += h
         self._evaluation = None
@@ -840,14 +997,46 @@ class BulletPlant:
         """The step's generalized forces made linearly implicit in the stiff forces.
 
         See :func:`~wbqp.plants.implicit.implicit_torques`; ``M(q)`` and ``c(q, v)`` from
-        the plant's own Pinocchio data.
+        the plant's own Pinocchio model, the free object's from its Newton-Euler equations
+        (:class:`~wbqp.plants.bullet_object.FreeObject`); the springs of the locked and
+        coupled joints are stiff forces too.
         """
         stiff = self._stiff
         assert stiff is not None
-        model, data, nv = self.robot.model, self._data, self.robot.nv
+        model, data, nv = self._model, self._data, self._body.coordinates.nv
         mass = self._mass
         pin.crba(model, data, self._q)
         mass[:nv, :nv] = np.where(self._lower, data.M.T, data.M)  # crba fills the upper half
+        K, D = self._stiff_jacobians(evaluation, dtau_dq, dtau_dv, dtau_dforce)
+        bias = self._bias  # c(q, v) and the joint damping: what PyBullet adds to the torques
+        bias[:nv] = pin.nonLinearEffects(model, data, self._q, self._qdot)
+        bias[:nv] += self._joint_damping * self._qdot
+        n_chain = stiff.object_dofs
+        free = self._free
+        if free is not None and n_chain:
+            mass[nv:, nv:] = free.mass_matrix()
+            bias[nv:] = free.bias()
+            velocity = np.concatenate([self._qdot, free.twist])
+        else:
+            velocity = np.concatenate([self._qdot, self._object_rate[:n_chain]])
+        forces = np.concatenate([robot_force, object_force[:n_chain]])
+        out = implicit_torques(h, mass, bias, forces, K, D, velocity)
+        return out[:nv], out[nv:].tolist()
+
+    def _stiff_jacobians(
+        self,
+        evaluation: _Evaluation,
+        dtau_dq: FloatArray | None,
+        dtau_dv: FloatArray | None,
+        dtau_dforce: FloatArray | None,
+    ) -> tuple[FloatArray, FloatArray]:
+        """``K = dF/dx`` and ``D = dF/dv`` of the step's stiff forces (plant coordinates).
+
+        The pads and their friction, the torque law's derivatives (plant coordinates) and
+        the springs of the locked and coupled joints.
+        """
+        stiff = self._stiff
+        assert stiff is not None
         pad = evaluation.pad
         K, D = stiff(
             evaluation.jacobians,
@@ -860,15 +1049,13 @@ class BulletPlant:
             dtau_dq,
             dtau_dv,
             dtau_dforce,
+            elastic=pad.elastic,
         )
-        bias = self._bias  # c(q, v) and the joint damping: what PyBullet adds to the torques
-        bias[:nv] = pin.nonLinearEffects(model, data, self._q, self._qdot)
-        bias[:nv] += self._joint_damping * self._qdot
-        n_chain = stiff.object_dofs
-        velocity = np.concatenate([self._qdot, self._object_rate[:n_chain]])
-        forces = np.concatenate([robot_force, object_force[:n_chain]])
-        out = implicit_torques(h, mass, bias, forces, K, D, velocity)
-        return out[:nv], out[nv:].tolist()
+        springs, nv = self._body.springs, self._body.coordinates.nv
+        if springs is not None:
+            K[:nv, :nv] += springs.stiffness
+            D[:nv, :nv] += springs.damping
+        return K, D
 
     def _require(self) -> int:
         if self._cid < 0:
@@ -886,18 +1073,22 @@ class BulletPlant:
             self._object_state = [s[0] for s in obj]
             self._object_rate = [s[1] for s in obj]
             values += self._object_state
+        elif self._free is not None:
+            values += self._free.read()
         if not all(map(math.isfinite, values)):
             raise SimulationDiverged(f"non-finite plant state at t = {self._time:.4f} s")
 
     def _evaluate(self) -> _Evaluation:
         """Fingertip kinematics and pads at the state just read, checked; kept until a step."""
-        model, data, q = self.robot.model, self._data, self._q
+        model, data, q = self._model, self._data, self._q
         pin.computeJointJacobians(model, data, q)
         frames = self._frame_ids
         positions = np.array([pin.updateFramePlacement(model, data, f).translation for f in frames])
         jacobians = np.array(
             [pin.getFrameJacobian(model, data, f, pin.LOCAL_WORLD_ALIGNED) for f in frames]
         )
+        if self._pad_offsets:  # the pads' centres: the profile's pad frames
+            shift_to_pads(self._pad_offsets, data, frames, positions, jacobians)
         velocities = jacobians[:, :3, :] @ self._qdot
         position_list = positions.tolist()
         pad = self._pad_contacts(position_list, velocities.tolist())
@@ -920,6 +1111,8 @@ class BulletPlant:
         return kept
 
     def _check(self, pad: _PadState) -> None:
+        if not self._checking:
+            return
         rest = self.pads.rest_length
         for tip, dl in zip(self.fingertips, pad.compression):
             if not dl <= rest:  # NaN counts as beyond
@@ -960,9 +1153,15 @@ class BulletPlant:
         for k in lost:
             gap[k], dl[k], dl_dot[k] = max(gap[k], rest), min(dl[k], 0.0), 0.0
             f_n[k], touching[k], friction[k] = 0.0, False, (0.0, 0.0, 0.0)
+        elastic = pad.elastic
+        if elastic is not None:
+            off = np.zeros(len(touching), dtype=bool)
+            off[list(lost)] = True
+            self._anchors[off] = np.nan
+            elastic = elastic._replace(stick=elastic.stick & ~off, slip=elastic.slip & ~off)
         return replace(
             pad, gap=gap, compression=dl, compression_rate=dl_dot, normal_force=f_n,
-            friction=friction, touching=touching,
+            friction=friction, touching=touching, elastic=elastic,
         )  # fmt: skip
 
     def _pad_contacts(
@@ -972,17 +1171,22 @@ class BulletPlant:
         if isinstance(self.surface, RoundedRectangle):
             return self._pad_contacts_planar(positions, velocities)
         pads = self.pads
-        origin, yaw = self.object_pose()
-        c, s = math.cos(yaw), math.sin(yaw)
-        R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        free = self._free
+        if free is not None:
+            R, origin = free.rotation, free.position
+            linear, angular = free.velocity, free.angular_velocity
+        else:  # the planar chain (a surface seen through its chart alone)
+            origin, yaw = self.object_pose()
+            R = rpy_matrix(0.0, 0.0, yaw)
+            vx, vy, wz = self._object_rate
+            linear, angular = np.array([vx, vy, 0.0]), np.array([0.0, 0.0, wz])
         offset = np.array(positions) - origin
-        gap, n_local, c_local = _surface_query_batch(self.surface, offset @ R)
+        local = offset @ R  # pad centres in the object frame
+        gap, n_local, c_local = nearest_points(self.surface, local)
         normal = n_local @ R.T
         point = origin + c_local @ R.T
-        vx, vy, wz = self._object_rate
-        relative = np.array(velocities)  # tip velocity minus the object's material velocity there
-        relative[:, 0] -= vx - wz * offset[:, 1]
-        relative[:, 1] -= vy + wz * offset[:, 0]
+        # tip velocity minus the object's material velocity there, v + omega x r
+        relative = np.array(velocities) - linear - cross_rows(angular, offset)
         normal_rate = np.einsum("ij,ij->i", normal, relative)
         dl = pads.rest_length - gap
         dl_dot = -normal_rate
@@ -990,18 +1194,63 @@ class BulletPlant:
         f_n = np.where(touching, np.maximum(0.0, pads.stiffness * dl + pads.damping * dl_dot), 0.0)
         friction = np.zeros_like(relative)
         mu = self._friction
-        if mu.any():
-            tangential = relative - normal_rate[:, None] * normal
+        tangential = relative - normal_rate[:, None] * normal
+        elastic = None
+        if self.friction_model == "elastic":
+            friction, elastic = self._elastic_friction(R, local, normal, tangential, f_n, mu)
+        elif mu.any():
             speed = np.sqrt(np.einsum("ij,ij->i", tangential, tangential))
             safe = np.where(speed > 1e-12, speed, 1.0)
             scale = mu * f_n * np.tanh(speed / pads.friction_velocity) / safe
             friction = -np.where(speed > 1e-12, scale, 0.0)[:, None] * tangential
         return _PadState(
-            *(
-                a.tolist()
-                for a in (gap, dl, dl_dot, normal, point, f_n, friction, touching, relative, offset)
-            )
-        )
+            gap.tolist(), dl.tolist(), dl_dot.tolist(), normal.tolist(), point.tolist(),
+            f_n.tolist(), friction.tolist(), touching.tolist(), relative.tolist(),
+            offset.tolist(), elastic,
+        )  # fmt: skip
+
+    def _elastic_friction(
+        self,
+        R: FloatArray,
+        local: FloatArray,
+        normal: FloatArray,
+        tangential: FloatArray,
+        f_n: FloatArray,
+        mu: FloatArray,
+    ) -> tuple[FloatArray, ElasticFriction]:
+        """Stick-slip friction of every pad (``friction_model="elastic"``; see the class).
+
+        A touching pad sticks to the point of the object where it touched (its anchor: the
+        pad centre then, in the object frame): the tangential stretch ``delta = P R (x - a)``
+        (``x`` the pad centre now, object frame; ``P = I - n n^T``) pulls it back with the
+        trial force
+        ``f = -k delta - d v_t`` (the pads' stiffness and damping, ``v_t`` the tangential
+        relative velocity). Within the cone, ``|f| <= mu f_n``, that is the friction;
+        beyond it the pad slips, the friction is ``mu f_n f / |f|`` and the anchor moves so
+        that the spring alone holds it (``-k delta = f``). A pad that stops touching forgets
+        its anchor. Updates the anchors (one call per physics step).
+        """
+        pads = self.pads
+        k_t, d_t = pads.stiffness, pads.damping
+        anchors = self._anchors
+        on = (f_n > 0.0) & (mu > 0.0)
+        fresh = on & np.isnan(anchors[:, 0])
+        anchors[fresh] = local[fresh]
+        anchors[~on] = np.nan
+        stretch = np.where(on[:, None], (local - np.where(on[:, None], anchors, 0.0)) @ R.T, 0.0)
+        stretch -= np.einsum("ij,ij->i", stretch, normal)[:, None] * normal
+        trial = -k_t * stretch - d_t * tangential
+        size = np.sqrt(np.einsum("ij,ij->i", trial, trial))
+        limit = mu * f_n
+        slip = on & (size > limit)
+        scale = np.where(slip, limit / np.where(size > 0.0, size, 1.0), 1.0)
+        friction = np.where(on[:, None], trial * scale[:, None], 0.0)
+        if slip.any():  # the anchor follows: the spring holds the friction alone
+            held = friction[slip] / -k_t  # the stretch that gives it, world frame
+            anchors[slip] = local[slip] - held @ R
+        direction = np.where(slip[:, None], trial / np.where(size > 0.0, size, 1.0)[:, None], 0.0)
+        return friction, ElasticFriction(k_t, d_t, on & ~slip, slip, np.where(slip, scale, 0.0),
+                                         direction)  # fmt: skip
 
     def _pad_contacts_planar(
         self, positions: list[list[float]], velocities: list[list[float]]
@@ -1059,13 +1308,16 @@ class BulletPlant:
     def _pad_generalized_forces(
         self, pad: _PadState, jacobians: FloatArray
     ) -> tuple[FloatArray, list[float]]:
-        """Generalized forces of the pad forces on the robot (nv,) and the object chain (3,).
+        """Generalized forces of the pad forces on the robot (nv,) and the object (3 or 6,).
 
         On each fingertip the force ``f_n n + f_t`` and the moment of the friction about the
         pad centre (friction acts at the surface point, ``-gap n`` from the centre); on the
-        object the opposite force at the surface point. Per tip on Python floats, then one
-        product with the stacked twist Jacobians.
+        object the opposite force at the surface point: on the planar chain's (x, y, yaw),
+        on a free object the wrench ``[f; m]`` about its centre of mass (world frame). Per
+        tip on Python floats (planar), then one product with the stacked twist Jacobians.
         """
+        if self._free is not None:
+            return self._pad_wrenches_3d(pad, jacobians)
         x, y, _ = self._object_state
         ox, oy = self._origin[0] + x, self._origin[1] + y
         wrenches: list[float] = []  # [force; moment] on every fingertip, (6 N,)
@@ -1082,6 +1334,22 @@ class BulletPlant:
         robot_force = np.array(wrenches) @ jacobians.reshape(-1, jacobians.shape[-1])
         return robot_force, [-fx_sum, -fy_sum, -mz_sum]
 
+    def _pad_wrenches_3d(
+        self, pad: _PadState, jacobians: FloatArray
+    ) -> tuple[FloatArray, list[float]]:
+        """:meth:`_pad_generalized_forces` on a free object, in array arithmetic."""
+        free = self._free
+        assert free is not None
+        normal = np.asarray(pad.normal, dtype=float)
+        friction = np.asarray(pad.friction, dtype=float)
+        force = np.asarray(pad.normal_force, dtype=float)[:, None] * normal + friction
+        arm = -np.asarray(pad.gap, dtype=float)[:, None] * normal  # pad centre -> surface
+        wrenches = np.concatenate([force, cross_rows(arm, friction)], axis=1)
+        robot_force = wrenches.reshape(-1) @ jacobians.reshape(-1, jacobians.shape[-1])
+        lever = np.asarray(pad.point, dtype=float) - free.position
+        on_object = np.concatenate([-force.sum(axis=0), -cross_rows(lever, force).sum(axis=0)])
+        return robot_force, on_object.tolist()
+
 
 @dataclass(frozen=True)
 class _PadState:
@@ -1097,6 +1365,7 @@ class _PadState:
     touching: list[bool]
     relative_velocity: Sequence[Sequence[float]]  # tip minus object material velocity there
     offset: Sequence[Sequence[float]]  # pad centre minus the object origin
+    elastic: ElasticFriction | None = None  # the stick-slip state (friction_model "elastic")
 
 
 class _Evaluation(NamedTuple):
@@ -1120,62 +1389,25 @@ def _per_tip(name: str, value: ArrayLike, n: int) -> FloatArray:
     return array
 
 
-BULLET_SHAPES = ("rounded_rectangle",)
-"""Object shapes the PyBullet plant simulates (the planar case; 3-D objects: issue 15)."""
+BULLET_SHAPES: tuple[str, ...] = tuple(OBJECT_SHAPES)
+"""Object shapes the PyBullet plant simulates: ``rounded_rectangle`` on the planar chain,
+every other as a free 6-DOF body (:mod:`wbqp.plants.bullet_object`)."""
 
 
 def _object_surface(obj: Mapping[str, Any]) -> Surface:
     if obj["shape"] not in BULLET_SHAPES:
-        raise InvalidInput(f"the PyBullet plant supports rounded_rectangle objects, got {obj!r}")
+        raise InvalidInput(
+            f"the PyBullet plant supports {', '.join(BULLET_SHAPES)} objects, got {obj!r}"
+        )
     return object_surface(obj)
 
 
-def _surface_query(surface: Surface, local: FloatArray) -> tuple[float, FloatArray, FloatArray]:
-    """Gap along the normal, outward normal and nearest point of a point (object frame).
-
-    Closed form for a :class:`RoundedRectangle` (its side walls, the planar case); any other
-    surface through its chart (``project`` then ``evaluate``).
-    """
-    if isinstance(surface, RoundedRectangle):
-        x, y = float(local[0]), float(local[1])
-        gap, nx, ny = surface.nearest_in_plane(x, y)
-        half = surface.height / 2
-        z = min(max(float(local[2]), -half), half)
-        normal = np.array([nx, ny, 0.0])
-        return gap, normal, np.array([x - gap * nx, y - gap * ny, z])
-    xi = surface.project(local)
-    sp = surface.evaluate(xi)
-    return float(sp.normal @ (local - sp.point)), sp.normal, sp.point
-
-
-def _surface_query_batch(
-    surface: Surface, local: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """:func:`_surface_query` for points (N, 3): gaps (N,), normals (N, 3), points (N, 3)."""
-    if not isinstance(surface, RoundedRectangle):
-        results = [_surface_query(surface, p) for p in local]
-        return (
-            np.array([r[0] for r in results]),
-            np.array([r[1] for r in results]),
-            np.array([r[2] for r in results]),
-        )
-    half = np.array([surface.flat_half_x, surface.flat_half_y])
-    r = surface.radius
-    xy = local[:, :2]
-    offset = xy - np.clip(xy, -half, half)
-    d = np.sqrt(np.einsum("ij,ij->i", offset, offset))
-    outside = d > 1e-12
-    normal = np.zeros_like(local)
-    gap = d - r
-    normal[:, :2] = offset / np.where(outside, d, 1.0)[:, None]
-    if not outside.all():
-        for k in np.flatnonzero(~outside):
-            g, n, _ = _surface_query(surface, local[k])
-            gap[k], normal[k] = g, n
-    point = np.empty_like(local)
-    point[:, :2] = xy - gap[:, None] * normal[:, :2]
-    point[:, 2] = np.clip(local[:, 2], -surface.height / 2, surface.height / 2)
-    return gap, normal, point
+def _frame_id(model: pin.Model, name: str) -> int:
+    """A frame's index in ``model`` (Pinocchio returns ``nframes`` for an unknown name)."""
+    index = int(model.getFrameId(name))
+    if index >= int(model.nframes):
+        raise ModelFileError(f"the plant's model has no frame {name!r}")
+    return index
 
 
 def _disable_motors_and_damping(p: Any, cid: int, body: int, joints: list[int]) -> None:

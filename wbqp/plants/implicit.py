@@ -34,13 +34,39 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
 from .._validate import FloatArray, as_vector
+from ..errors import InvalidInput
 
-__all__ = ["PadParameters", "StiffForceJacobians", "implicit_torques"]
+__all__ = ["ElasticFriction", "PadParameters", "StiffForceJacobians", "implicit_torques"]
+
+
+class ElasticFriction(NamedTuple):
+    """The stick-slip state of the pads' elastic friction at one instant (per tip).
+
+    The friction of a sticking pad is ``-k_t delta - d_t v_t`` (``delta`` the tangential
+    stretch from its anchor, ``v_t`` the tangential relative velocity); that of a slipping
+    pad ``mu f_n g`` along the unit direction ``g`` of that trial force
+    (:meth:`wbqp.plants.bullet.BulletPlant`, ``friction_model="elastic"``).
+
+    Attributes:
+        stiffness: ``k_t`` (N/m).
+        damping: ``d_t`` (N s/m).
+        stick: Which pads stick (N,) bool.
+        slip: Which pads slip (N,) bool.
+        slip_scale: ``mu f_n / |trial|`` of each slipping pad (N,), 0 elsewhere.
+        slip_direction: ``g`` of each slipping pad (N, 3), 0 elsewhere.
+    """
+
+    stiffness: float
+    damping: float
+    stick: np.ndarray
+    slip: np.ndarray
+    slip_scale: FloatArray
+    slip_direction: FloatArray
 
 
 class PadParameters(Protocol):
@@ -99,20 +125,23 @@ def implicit_torques(
 class StiffForceJacobians:
     """``K = dF/dq`` and ``D = dF/dv`` of the plant's stiff forces (see the module).
 
-    Coordinates: the robot's ``nv`` velocities, then the object chain's (x, y, yaw) if the
-    object is free. ``F`` is the motor torques, the pads' generalized forces and the joint
-    damping ``-d qdot`` the simulator applies (the pad model of :mod:`wbqp.plants.bullet`;
+    Coordinates: the robot's ``nv`` velocities, then the object's: the planar chain's
+    (x, y, yaw), or a free body's ``[v; omega]`` (world frame), or none when it is fixed.
+    ``F`` is the motor torques, the pads' generalized forces and the joint damping
+    ``-d qdot`` the simulator applies (the pad model of :mod:`wbqp.plants.bullet`;
     docs/math.md, "The PyBullet plant").
 
     Args:
         nv: The robot's velocity dimension.
-        object_dofs: 3 for the planar object chain, 0 for a fixed object.
+        object_dofs: 3 for the planar object chain, 6 for a free body, 0 for a fixed object.
         joint_damping: The robot's joint damping (nv,) (N m s/rad) that the simulator
             applies itself (the URDF's ``<dynamics damping>``); default none.
     """
 
     def __init__(self, nv: int, object_dofs: int, joint_damping: FloatArray | None = None):
         self.nv = int(nv)
+        if int(object_dofs) not in (0, 3, 6):
+            raise InvalidInput(f"object_dofs must be 0, 3 or 6, got {object_dofs!r}")
         self.object_dofs = int(object_dofs)
         self.size = self.nv + self.object_dofs
         self.joint_damping = (
@@ -133,6 +162,7 @@ class StiffForceJacobians:
         dtau_dq: FloatArray | None = None,
         dtau_dv: FloatArray | None = None,
         dtau_dforce: FloatArray | None = None,
+        elastic: ElasticFriction | None = None,
     ) -> tuple[FloatArray, FloatArray]:
         """``(K, D)``, each (n, n), at one state.
 
@@ -149,6 +179,8 @@ class StiffForceJacobians:
             dtau_dv: Its ``dtau/dv`` (nv, nv), or None.
             dtau_dforce: Its ``dtau/df_m`` on the sensed normal forces (nv, N), or None;
                 chained through the pads (the sensed force is the pad's).
+            elastic: The stick-slip state of an elastic friction (its Jacobians replace the
+                viscous friction's), or None.
         """
         nv, n = self.nv, self.size
         n_tips = len(normals)
@@ -156,10 +188,7 @@ class StiffForceJacobians:
         A = np.zeros((n_tips, 3, n))  # d(relative motion)/d(coordinates), per tip
         A[:, :, :nv] = J
         if self.object_dofs:
-            offset = np.asarray(offsets, dtype=float)
-            A[:, 0, nv] = A[:, 1, nv + 1] = -1.0
-            A[:, 0, nv + 2] = offset[:, 1]
-            A[:, 1, nv + 2] = -offset[:, 0]
+            self._object_columns(A, np.asarray(offsets, dtype=float))
         on = np.asarray(normal_forces, dtype=float) > 0.0
         u = np.einsum("kij,ki->kj", A, np.asarray(normals, dtype=float))  # A_k^T n_k
         # the pad on both bodies, the torque law's feedback of the sensed force on the robot
@@ -169,10 +198,17 @@ class StiffForceJacobians:
         normal_part = left.T @ u
         K = normal_part * -pads.stiffness
         D = normal_part * -pads.damping
-        terms = [
-            self._friction_terms(mu, f_n, r, n_k, pads.friction_velocity)
-            for mu, f_n, r, n_k in zip(pads.friction, normal_forces, relative_velocities, normals)
-        ]
+        if elastic is not None:
+            terms: list[tuple[float, float, float, tuple[float, float, float]]] = []
+            if elastic.stick.any() or elastic.slip.any():
+                self._elastic_terms(K, D, A, u, elastic, pads, jacobians, offsets, normals, gaps)
+        else:
+            terms = [
+                self._friction_terms(mu, f_n, r, n_k, pads.friction_velocity)
+                for mu, f_n, r, n_k in zip(
+                    pads.friction, normal_forces, relative_velocities, normals
+                )
+            ]
         if any(a > 0.0 for a, _, _, _ in terms):
             # the viscous part: D -= sum_k A_k^T (a_k P_k + b_k t_k t_k^T) A_k, with
             # P_k A_k = A_k - n_k u_k^T; the magnitude mu f_n tanh(s / v_eps) follows f_n:
@@ -205,6 +241,50 @@ class StiffForceJacobians:
         D[range(nv), range(nv)] -= self.joint_damping
         return K, D
 
+    def _elastic_terms(
+        self,
+        K: FloatArray,
+        D: FloatArray,
+        A: FloatArray,
+        u: FloatArray,
+        elastic: ElasticFriction,
+        pads: PadParameters,
+        jacobians: FloatArray,
+        offsets: Sequence[Sequence[float]],
+        normals: Sequence[Sequence[float]],
+        gaps: Sequence[float],
+    ) -> None:
+        """Add the elastic friction's ``K``, ``D`` (in place).
+
+        Measured at the pad centre (``A``), applied at the surface point (``A_s``), with
+        ``P A = A - n u^T``: a sticking pad ``-(k_t, d_t) A_s^T P A``; a slipping one
+        ``s (k_t, d_t) (A_s^T g g^T A - A_s^T P A)`` (``s = mu f_n / |trial|``: the force
+        turns with the trial force but keeps its size) and ``-mu (k, d) A_s^T g u^T`` (its
+        size follows the normal force).
+        """
+        n_tips, n = A.shape[0], A.shape[2]
+        normal = np.asarray(normals, dtype=float)
+        applied = self._at_surface(A, jacobians, offsets, normals, gaps)
+        u_applied = np.einsum("kij,ki->kj", applied, normal)
+        weight = np.where(elastic.stick, 1.0, elastic.slip_scale)
+        # sum_k w_k A_s^T P A = sum_k w_k (A_s^T A - u_s u^T)
+        left = np.concatenate(
+            [applied.reshape(3 * n_tips, n) * np.repeat(weight, 3)[:, None],
+             u_applied * -weight[:, None]]
+        )  # fmt: skip
+        tangent = left.T @ np.concatenate([A.reshape(3 * n_tips, n), u])
+        if elastic.slip.any():
+            g = elastic.slip_direction
+            g_applied = np.einsum("kij,ki->kj", applied, g)
+            g_measured = np.einsum("kij,ki->kj", A, g)
+            tangent -= (g_applied * elastic.slip_scale[:, None]).T @ g_measured
+            mu = np.asarray(pads.friction, dtype=float) * elastic.slip
+            follows = (g_applied * mu[:, None]).T @ u
+            K -= pads.stiffness * follows
+            D -= pads.damping * follows
+        K -= elastic.stiffness * tangent
+        D -= elastic.damping * tangent
+
     def _at_surface(
         self,
         A: FloatArray,
@@ -227,10 +307,32 @@ class StiffForceJacobians:
         out[:, 1, :nv] -= a[:, 2, None] * J_w[:, 0] - a[:, 0, None] * J_w[:, 2]
         out[:, 2, :nv] -= a[:, 0, None] * J_w[:, 1] - a[:, 1, None] * J_w[:, 0]
         if self.object_dofs:
-            surface = np.asarray(offsets, dtype=float) + a
-            out[:, 0, nv + 2] = surface[:, 1]
-            out[:, 1, nv + 2] = -surface[:, 0]
+            self._object_columns(out, np.asarray(offsets, dtype=float) + a)
         return out
+
+    def _object_columns(self, A: FloatArray, r: FloatArray) -> None:
+        """Fill the object's columns of ``A``: minus the material velocity at ``o + r``.
+
+        Planar chain (x, y, yaw): ``-(vx - wz r_y, vy + wz r_x)``. Free body
+        (``[v; omega]``, world frame, :class:`~wbqp.plants.bullet_object.FreeObject`):
+        ``-(v + omega x r) = -v + [r]x omega``.
+        """
+        nv = self.nv
+        if self.object_dofs == 3:
+            A[:, 0, nv] = A[:, 1, nv + 1] = -1.0
+            A[:, 0, nv + 2] = r[:, 1]
+            A[:, 1, nv + 2] = -r[:, 0]
+            return
+        A[:, 0, nv] = A[:, 1, nv + 1] = A[:, 2, nv + 2] = -1.0
+        A[:, 0, nv + 3] = 0.0
+        A[:, 0, nv + 4] = -r[:, 2]
+        A[:, 0, nv + 5] = r[:, 1]
+        A[:, 1, nv + 3] = r[:, 2]
+        A[:, 1, nv + 4] = 0.0
+        A[:, 1, nv + 5] = -r[:, 0]
+        A[:, 2, nv + 3] = -r[:, 1]
+        A[:, 2, nv + 4] = r[:, 0]
+        A[:, 2, nv + 5] = 0.0
 
     @staticmethod
     def _friction_terms(
@@ -258,5 +360,6 @@ class StiffForceJacobians:
             return scale / v_eps, 0.0, 0.0, (0.0, 0.0, 0.0)
         ratio = math.tanh(s / v_eps)
         across = scale * ratio / s
-        slope = scale / (v_eps * math.cosh(s / v_eps) ** 2)
+        x = s / v_eps
+        slope = scale / (v_eps * math.cosh(x) ** 2) if x < 350.0 else 0.0  # sech^2 underflows
         return across, slope - across, mu * ratio, (tx / s, ty / s, tz / s)
