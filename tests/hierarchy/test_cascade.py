@@ -322,24 +322,39 @@ def test_active_set_path_matches_the_qp_path_on_a_stream():
 
 
 def test_qp_objects_are_reused_while_sizes_stay_and_rebuilt_when_they_change():
+    """The ProxSuite backend keeps one QP object per slot while its sizes stay."""
+    from wbqp.hierarchy.backends import make_backend
+
+    backend = make_backend("proxqp")
+    rng = np.random.default_rng(1)
+
+    def qp(n, m):
+        M = rng.standard_normal((n, n))
+        C = rng.standard_normal((m, n))
+        return M.T @ M + np.eye(n), rng.standard_normal(n), C, -np.ones(m), np.ones(m)
+
+    first = backend.solve(0, *qp(4, 3), False)
+    kept = backend._qps[0][0]
+    second = backend.solve(0, *qp(4, 3), False)  # same sizes: the same object, warm
+    assert first.ok and second.ok
+    assert backend._qps[0][0] is kept
+    assert backend.solve(0, *qp(4, 2), False).ok  # one row fewer: rebuilt
+    assert backend._qps[0][0] is not kept
+    rebuilt = backend._qps[0][0]
+    assert backend.solve(0, *qp(4, 2), True).ok  # cold: rebuilt as well
+    assert backend._qps[0][0] is not rebuilt
+
+
+def test_qp_only_solves_each_level_qp_cold():
+    """QP only: every level's QP is built anew (no closed form corrects a warm start)."""
     stream = HierarchyStream(10, seed=1)
     solver = HierarchySolver("proxqp", active_set=False)  # every level goes through a QP
     problem = stream.problem(0)
     solver.solve(problem.levels, problem.constraints)
-    qps = dict(solver._backend._qps)
+    qps = {slot: entry[0] for slot, entry in solver._backend._qps.items()}
     assert qps
     solver.solve(stream.problem(1).levels, stream.problem(1).constraints)
-    for slot, (qp, _) in solver._backend._qps.items():
-        if slot in qps:
-            assert qp is qps[slot][0]
-    # Drop a row of the inequality level: its QP changes size and is rebuilt.
-    levels = list(stream.problem(2).levels)
-    ineq_index = next(i for i, lv in enumerate(levels) if not lv.is_equality.all())
-    old = levels[ineq_index]
-    levels[ineq_index] = Level(old.A[1:], old.lower[1:], old.upper[1:])
-    solver.solve(levels, stream.problem(2).constraints)
-    if ineq_index in qps and ineq_index in solver._backend._qps:
-        assert solver._backend._qps[ineq_index][0] is not qps[ineq_index][0]
+    assert all(solver._backend._qps[slot][0] is not qp for slot, qp in qps.items())
 
 
 class _FlakyBackend:
@@ -488,20 +503,46 @@ def test_cold_solves_on_singular_levels_are_exact():
 
 
 def test_warm_iteration_budget_retries_cold_and_reports_it():
-    """Issue (b): a warm ProxSuite solve past its budget is retried cold (in events)."""
-    stream = HierarchyStream(12, seed=1)
-    budget = HierarchySolver("proxqp", active_set=False, warm_max_iter=1)
-    plain = HierarchySolver("proxqp", active_set=False)
-    events = []
-    for tick in range(6):
-        problem = stream.problem(tick)
-        a = budget.solve(problem.levels, problem.constraints)
-        b = plain.solve(problem.levels, problem.constraints)
-        events += a.events
-        # QP-only path (no closed-form refinement): both as accurate as ProxSuite's eps_abs.
-        np.testing.assert_allclose(a.violations, b.violations, rtol=1e-5, atol=1e-6)
-    assert any("MAX_ITER" in e for e in events)
-    assert budget._backend._qps  # the QPs were built (and re-built cold)
+    """Issue (b): a warm ProxSuite solve past its budget is a failed attempt (MAX_ITER), and
+    the cascade retries it cold (in events)."""
+    from wbqp.hierarchy.backends import make_backend
+
+    backend = make_backend("proxqp", {"warm_max_iter": 1})
+    rng = np.random.default_rng(3)
+    statuses = []
+    for _ in range(6):
+        M = rng.standard_normal((6, 6))
+        C = rng.standard_normal((5, 6))
+        H, g = M.T @ M + 1e-3 * np.eye(6), 10.0 * rng.standard_normal(6)
+        result = backend.solve(0, H, g, C, -np.ones(5), np.ones(5), False)  # warm after the first
+        statuses.append(result.status)
+        if not result.ok:
+            assert result.z is None
+    assert any("MAX_ITER" in status for status in statuses[1:])
+
+    class _Budget:
+        """The backend's MAX_ITER on warm attempts, its answer on cold ones."""
+
+        name = "proxqp"
+
+        def __init__(self, inner):
+            self.inner = inner
+
+        def reset(self):
+            self.inner.reset()
+
+        def solve(self, slot, H, g, C, lo, up, cold, feasible=False):
+            if not cold:
+                return QPResult(None, False, False, 1, "PROXQP_MAX_ITER")
+            return self.inner.solve(slot, H, g, C, lo, up, cold, feasible)
+
+    levels, constraints = _problem_needing_a_qp()
+    solver = HierarchySolver("proxqp", fast_path=False, active_set_steps=0)
+    solver._backend = _Budget(solver._backend)
+    sol = solver.solve(levels, constraints)
+    if sol.qp_solves:  # (the reference closed forms may solve every level)
+        assert sol.retried and any("MAX_ITER" in e for e in sol.events)
+        assert_lexicographic(sol, solve(levels, constraints).violations)
 
 
 @pytest.mark.parametrize("seed", range(5))

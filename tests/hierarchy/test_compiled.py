@@ -1,9 +1,11 @@
 """The compiled path (numba kernels) against the pure-Python reference.
 
 The kernel of the dual active-set search must propose the sets the reference search
-proposes (same steps, same ties), and the whole cascade must give the same ``x`` with
-either path on the random, real and ik benchmark sets (to 1e-12; bit for bit where the
-proposals agree, which is everywhere on these sets).
+proposes (same steps, same ties), and the compiled cascade (:func:`.kernels.cascade_kernel`)
+must take the pure path's decisions (the same closed forms, the same QPs) and give its ``x``
+to round-off: to 1e-12 on the random and real benchmark sets; on the ik set, as closely as a
+one-ulp change of the inputs moves the pure path itself (its factorisations are its own
+loops, not LAPACK's, so not bit for bit).
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ import numpy as np
 import pytest
 
 from wbqp.errors import InvalidInput
-from wbqp.hierarchy import HierarchySolver, compiled
+from wbqp.hierarchy import HierarchySolver, Level, cascade, compiled, kernels, search
 from wbqp.hierarchy.active_set import ActiveSet
 from wbqp.hierarchy.fast import InForce
 from wbqp.hierarchy.search import find_active_set
@@ -73,6 +75,22 @@ def test_kernel_proposes_the_reference_set() -> None:
     assert holding >= 60 and given_up >= 10
 
 
+def test_kernel_constants_are_the_pure_paths() -> None:
+    from wbqp.hierarchy import active_set, fast, linalg
+
+    assert kernels.PRIMAL_TOLERANCE == active_set.PRIMAL_TOLERANCE
+    assert kernels.DUAL_TOLERANCE == active_set.DUAL_TOLERANCE
+    assert kernels.DEGENERATE == fast._DEGENERATE
+    assert kernels.CLEAR == fast._CLEAR
+    assert kernels.SAFE == fast._SAFE
+    assert kernels.K_REGULAR == fast._K_REGULAR
+    assert kernels.AMBIGUITY == linalg._AMBIGUITY
+    assert kernels.CONSTANT_ROW == cascade.CONSTANT_ROW
+    assert kernels.BINDING_TOLERANCE == cascade.BINDING_TOLERANCE
+    assert kernels.SEARCH_REGULARIZATION == search.REGULARIZATION
+    assert kernels.DEPENDENT == search._DEPENDENT
+
+
 def test_switch_and_its_errors(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("WBQP_COMPILED", raising=False)
     assert HierarchySolver().compiled is True  # default: on when numba is installed
@@ -89,48 +107,76 @@ def test_switch_and_its_errors(monkeypatch: pytest.MonkeyPatch) -> None:
     assert compiled.warm_up() == 0.0  # already compiled or loaded in this process
 
 
-def _compare(problems: list, monkeypatch: pytest.MonkeyPatch) -> tuple[float, int, int]:
-    """Solve in stream order with both paths; worst |dx|, bitwise-equal count, kernel calls."""
+def _compare(problems: list, monkeypatch: pytest.MonkeyPatch) -> dict:
+    """Solve in stream order with both paths: the worst differences, and what both did.
+
+    Both paths must take the same decisions (the same number of closed-form levels and of
+    QPs on every problem); returns the worst ``|dx|``, the worst difference of a level's
+    violation (relative to ``1 + v``), per problem ``|dx|``, the pure search's calls and
+    the problems that went through a QP (the compiled cascade stopped and Python went on).
+    """
     calls = []
-    original = compiled.find_active_set
+    original = search.find_active_set
 
     def counting(*args, **kwargs):
         calls.append(1)
         return original(*args, **kwargs)
 
-    monkeypatch.setattr(compiled, "find_active_set", counting)
+    monkeypatch.setattr(cascade, "find_active_set", counting)
     pure, fast = HierarchySolver(compiled=False), HierarchySolver(compiled=True)
-    worst, same = 0.0, 0
+    assert fast._memory is not None and pure._memory is None
+    dx, dv, qp = [], 0.0, 0
     for levels, hard in problems:
-        a = pure.solve(levels, hard).x
-        b = fast.solve(levels, hard).x
-        worst = max(worst, float(np.abs(a - b).max()))
-        same += a.tobytes() == b.tobytes()
-    return worst, same, len(calls)
+        a = pure.solve(levels, hard)
+        b = fast.solve(levels, hard)
+        assert (a.closed_form_solves, a.qp_solves) == (b.closed_form_solves, b.qp_solves)
+        assert a.status == b.status and a.events == b.events
+        dx.append(float(np.abs(a.x - b.x).max()))
+        dv = max(dv, float((np.abs(a.violations - b.violations) / (1.0 + a.violations)).max()))
+        dv = max(dv, abs(a.constraint_violation - b.constraint_violation))
+        qp += b.qp_solves > 0
+    return {"dx": max(dx), "dv": dv, "each": np.array(dx), "calls": len(calls), "qp": qp}
 
 
 def test_both_paths_agree_on_the_random_set(monkeypatch: pytest.MonkeyPatch) -> None:
     from wbqp.bench.sets import random_set
+    from wbqp.hierarchy.random_problems import HierarchyStream
 
     problems = [(p.levels, p.constraints) for p in random_set(22, 40, 0).problems]
     problems += [(p.levels, p.constraints) for p in random_set(40, 10, 0, seed=3).problems]
-    worst, same, _ = _compare(problems, monkeypatch)
-    assert worst <= 1e-12
-    assert same == len(problems)
+    # a stream whose levels take every closed form, and a QP now and then (the compiled
+    # cascade stops before such a level and the Python path goes on with its state)
+    stream = HierarchyStream(22, seed=2)
+    problems += [(p.levels, p.constraints) for p in map(stream.problem, range(20))]
+    got = _compare(problems, monkeypatch)
+    assert got["dx"] <= 1e-12 and got["dv"] <= 1e-12
+    assert got["qp"] >= 3
 
 
-def test_both_paths_agree_on_the_real_set(monkeypatch: pytest.MonkeyPatch) -> None:
-    from wbqp.bench.sets import capture_real_set
+def test_both_paths_agree_on_the_real_set(monkeypatch, real_set) -> None:
+    problems = [(p.levels, p.constraints) for p in real_set.problems]
+    assert len({p.phase for p in real_set.problems}) >= 3  # every part of the exchange
+    got = _compare(problems, monkeypatch)
+    assert got["dx"] <= 1e-12 and got["dv"] <= 1e-12
 
-    captured = capture_real_set("object_exchange", None, 1, 120)
-    problems = [(p.levels, p.constraints) for p in captured.problems]
-    assert len({p.phase for p in captured.problems}) >= 3  # every part of the exchange
-    worst, same, _ = _compare(problems, monkeypatch)
-    assert worst <= 1e-12
-    assert same == len(problems)
+
+def _one_ulp(levels: tuple, rng: np.random.Generator) -> list:
+    """The levels with every entry of their rows moved by about one unit in the last place."""
+    return [
+        Level(lv.A * (1.0 + 2.0**-52 * rng.standard_normal(lv.A.shape)), lv.lower, lv.upper)
+        for lv in levels
+    ]
 
 
 def test_both_paths_agree_on_the_ik_set_with_conflicts(monkeypatch: pytest.MonkeyPatch) -> None:
+    """On the ik set the paths agree to round-off as amplified by the problem itself.
+
+    Its level 2 is nearly singular (singular values down to ~1e-7 kept above the absolute
+    cutoff): a round-off change of the inputs moves ``x`` by up to ~1e-8 on the pure path
+    itself. The compiled factorisations are not LAPACK's, so the paths can agree only to
+    that: their difference is measured against the pure path's own response to a one-ulp
+    change of every row entry, on the same problems.
+    """
     from wbqp.bench.ik_set import capture_ik_set
     from wbqp.model.erd import installed_urdfs
 
@@ -138,7 +184,61 @@ def test_both_paths_agree_on_the_ik_set_with_conflicts(monkeypatch: pytest.Monke
         pytest.skip("needs example-robot-data's alex_psyonic_hands")
     captured = capture_ik_set(240, 0)  # the level-2 target leaves reach from tick 180 on
     problems = [(p.levels, p.constraints) for p in captured.problems]
-    worst, same, calls = _compare(problems, monkeypatch)
-    assert calls >= len(problems) // 2  # the compiled search did run
-    assert worst <= 1e-12
-    assert same == len(problems)
+    got = _compare(problems, monkeypatch)
+    assert got["calls"] >= len(problems) // 2  # the search ran (pure path; same decisions)
+    rng = np.random.default_rng(0)
+    pure, moved = HierarchySolver(compiled=False), HierarchySolver(compiled=False)
+    response = np.array(
+        [
+            float(
+                np.abs(
+                    pure.solve(levels, hard).x - moved.solve(_one_ulp(levels, rng), hard).x
+                ).max()
+            )
+            for levels, hard in problems
+        ]
+    )
+    # (measured: |dx| median 2.5e-12, largest 1.4e-8; the one-ulp response 3.0e-12 and
+    # 6.8e-9; both are 1e-12 or less on half of the ticks only)
+    assert got["dx"] <= 5.0 * float(response.max())
+    assert float(np.median(got["each"])) <= 3.0 * float(np.median(response)) + 1e-13
+    assert got["dv"] <= 1e-8  # the levels' violations (1e-15 on levels 1 and 2)
+
+
+def _edge_cases() -> list:
+    rng = np.random.default_rng(7)
+    n = 6
+    A = rng.standard_normal((3, n))
+    box = Level.box(n, -0.3, 0.3)
+    eq = Level.equality(A, rng.standard_normal(3), name="task")
+    lower_only = Level.inequality(rng.standard_normal((2, n)), lower=[1.0, 2.0], name="lower")
+    mixed = Level(rng.standard_normal((3, n)), [0.5, -np.inf, -1.0], [0.5, 0.2, 1.0], name="mixed")
+    empty = Level(np.zeros((0, n)), np.zeros(0), np.zeros(0), name="empty")
+    posture = Level.equality(np.eye(n), rng.uniform(-1, 1, n), name="posture")
+    hard_eq = Level(np.ones((1, n)), [0.1], [0.1], name="sum")
+    free_row = Level(np.ones((1, n)), [-np.inf], [np.inf], name="free")
+    return [
+        ([eq, lower_only, posture], [box], {}),
+        ([eq, empty, mixed, posture], [box, free_row], {}),
+        ([eq, lower_only, posture], None, {}),  # no hard rows
+        ([], [box], {}),  # hard rows only
+        ([mixed, eq], [box], {"regularization": 0.0}),
+        ([eq, mixed, posture], [box, hard_eq], {}),  # hard equality: the Python path
+        ([eq, lower_only, mixed, posture], [box], {"warm_start": False}),
+    ]
+
+
+@pytest.mark.parametrize("case", range(len(_edge_cases())))
+def test_both_paths_agree_on_edge_cases(case: int) -> None:
+    """Empty levels, no hard rows, no levels, free rows, mixed levels, hard equalities."""
+    levels, hard, options = _edge_cases()[case]
+    pure = HierarchySolver(compiled=False, **options)
+    fast = HierarchySolver(compiled=True, **options)
+    for _ in range(3):  # warm: the stored sets are used from the second solve on
+        a = pure.solve(levels, hard)
+        b = fast.solve(levels, hard)
+        np.testing.assert_allclose(b.x, a.x, rtol=0.0, atol=1e-12)
+        np.testing.assert_allclose(b.violations, a.violations, rtol=0.0, atol=1e-12)
+        assert b.constraint_violation <= a.constraint_violation + 1e-12
+        assert (a.closed_form_solves, a.qp_solves) == (b.closed_form_solves, b.qp_solves)
+        assert b.level_names == a.level_names

@@ -123,7 +123,7 @@ def test_every_closed_form_path_runs_and_matches_the_reference(monkeypatch):
     for name in ("_decoupled", "_stacked", "_coupled", "_square"):
         counting(name)
     stream = HierarchyStream(22, seed=2)  # a stream on which all four occur
-    lean = HierarchySolver("proxqp")
+    lean = HierarchySolver("proxqp", compiled=False)  # the Python lean path (fast.*)
     reference = HierarchySolver("proxqp", fast_path=False)
     for tick in range(40):
         problem = stream.problem(tick)

@@ -217,6 +217,17 @@ def detect(data: LevelData, y: FloatArray) -> ActiveSet:
     with multipliers of the right sign (a degenerate vertex has more near-active rows than
     variables; holding all of them would make the closed form impossible).
     """
+    return detect_with_multipliers(data, y)[0]
+
+
+def detect_with_multipliers(data: LevelData, y: FloatArray) -> tuple[ActiveSet, FloatArray]:
+    """:func:`detect`, and the multipliers of its held rows in force.
+
+    The multipliers are the non-negative least-squares weights of the fit, signed as those
+    of the closed forms (order of :attr:`ActiveSet.held`: rows at their lower bound ``>=
+    0``, at their upper bound ``<= 0``), so that the cost gradient is ``sum_i lam_i c_i``
+    (``c_i`` the rows of ``CZ``) up to the fit's residual.
+    """
     below = above = _NONE
     if data.AZ is not None and data.l_I is not None and data.u_I is not None:
         az = data.AZ @ y
@@ -224,19 +235,20 @@ def detect(data: LevelData, y: FloatArray) -> ActiveSet:
         above = np.flatnonzero(az > _widen(data.u_I, ACTIVE_TOLERANCE))
     k = data.CZ.shape[0]
     if not k:
-        return ActiveSet(below=below, above=above)
+        return ActiveSet(below=below, above=above), _NO_MULTIPLIERS
     cz = data.CZ @ y
     near_lo = np.flatnonzero(cz <= _widen(data.lo, ACTIVE_TOLERANCE))
     near_up = np.flatnonzero(cz >= _widen(data.up, -ACTIVE_TOLERANCE))
     if not (near_lo.size or near_up.size):
-        return ActiveSet(below=below, above=above)
+        return ActiveSet(below=below, above=above), _NO_MULTIPLIERS
     B, t = _cost(data, ActiveSet(below=below, above=above))
     gradient = y - t if B is None else B.T @ (B @ y - t)
     columns = np.concatenate([data.CZ[near_lo], -data.CZ[near_up]]).T
     weights, _ = nnls(columns, gradient)
     strong = weights > 1e-12 * (1.0 + float(weights.max(initial=0.0)))
     n_lo = near_lo.size
-    return ActiveSet(near_lo[strong[:n_lo]], near_up[strong[n_lo:]], below, above)
+    lam = np.concatenate((weights[:n_lo][strong[:n_lo]], -weights[n_lo:][strong[n_lo:]]))
+    return ActiveSet(near_lo[strong[:n_lo]], near_up[strong[n_lo:]], below, above), lam
 
 
 def constrained_lstsq(

@@ -35,10 +35,16 @@ that later levels keep a feasible set with an interior (``_Run._fix_binding``).
 Bounded guessing. Each level first tries the active set of its last solve; when it fails
 (the set moves: a saturated level chattering between limits), a level without inequality
 rows of its own runs a bounded, warm-started dual active-set search (:mod:`.search`) and
-is solved in closed form on the set found. The QP comes only after. The search runs as a
-compiled kernel when numba is installed (:mod:`.compiled`; ``compiled=False``: the
-pure-Python :mod:`.search`, the reference), so a level in conflict that takes a hundred
-steps costs about a hundred microseconds, not a few ticks.
+is solved in closed form on the set found. The QP comes only after.
+
+Compiled path. When numba is installed (``compiled=None`` or ``True``), the whole lean path
+of a tick runs in one compiled kernel (:func:`.kernels.cascade_kernel`: every level's
+factorisations, closed forms, KKT checks, null-space and binding-row updates, the search,
+the final step, the violations), the same algorithm as this module's Python path
+(``compiled=False``, the reference) with its own factorisation loops: results agree to
+round-off. When a level needs its QP, the kernel stops before it and the Python path goes
+on from there with the kernel's state and stored sets (:class:`.compiled.SetMemory`). A
+level in conflict that takes a hundred search steps costs microseconds, not ticks.
 
 Reproducibility. A level's solution comes from a closed form on an active set (LAPACK
 through scipy, a fixed sequence of calls), so the same inputs give the same bits in every
@@ -57,6 +63,7 @@ solved raises :class:`~wbqp.errors.SolverFailure`. A returned ``x`` is always fi
 from __future__ import annotations
 
 import importlib.util
+import itertools
 import math
 import os
 import time
@@ -68,7 +75,15 @@ from numpy.typing import NDArray
 
 from ..errors import InfeasibleConstraints, InvalidInput, SolverFailure, UnknownBackend
 from . import fast
-from .active_set import EMPTY, PRIMAL_TOLERANCE, ActiveSet, LevelData, detect, solve_from
+from .active_set import (
+    EMPTY,
+    PRIMAL_TOLERANCE,
+    ActiveSet,
+    LevelData,
+    detect,
+    detect_with_multipliers,
+    solve_from,
+)
 from .backends import QPBackend, QPResult, available_backends, default_fallback, make_backend
 from .level import Level
 from .linalg import RowSpace
@@ -92,6 +107,9 @@ BINDING_TOLERANCE = 1e-6
 """A row in force (or a level row held violated) is fixed as an equality for the later
 levels when its multiplier (its violation) exceeds this, relative to ``1 + the largest``
 of the level (see ``_Run._fix_binding``)."""
+COMPLEMENTARITY = 1e-6
+"""Relative tolerance of the complementarity check of a QP's multipliers (QP only, see
+``_complementary``)."""
 LevelsArg = Sequence[Level]
 ConstraintsArg = Level | Sequence[Level] | None
 _QPArrays = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
@@ -123,17 +141,21 @@ class HierarchySolver:
         active_set: Solve levels in closed form on a guessed active set (KKT-checked)
             before using a QP: the sets of the last solves, then (levels without inequality
             rows of their own) the set found by a bounded active-set search; ``False``
-            sends every constrained level to the QP backend (and fixes no binding rows).
+            sends every constrained level to the QP backend (QP only: the rows that bind at
+            each QP's optimum, detected with their multipliers, are still fixed for the
+            later levels).
         active_set_steps: Corrections of a stored active set tried before the search.
         fast_path: Use the lean closed-form implementation (:mod:`.fast`) first; ``False``
             keeps only the reference one (:mod:`.active_set`). Same results either way.
-        compiled: Run the hot loops in compiled kernels (:mod:`.compiled`, numba): the
-            active-set search. ``None`` (default): when numba is installed, unless the
-            environment variable ``WBQP_COMPILED`` is ``0``; ``False``: the
-            pure-Python reference (:mod:`.search`); ``True``: required (raises
-            :class:`~wbqp.errors.InvalidInput` without numba). The kernels propose the same
-            active sets, on which the same closed forms give ``x``: the results agree to
-            round-off (bit for bit whenever the proposals agree).
+        compiled: Run the cascade in compiled kernels (:mod:`.compiled`, numba): with
+            ``fast_path``, a tick's whole lean path in one kernel call (the Python path goes
+            on from a level that needs a QP); otherwise the active-set search. ``None``
+            (default): when numba is installed, unless the environment variable
+            ``WBQP_COMPILED`` is ``0``; ``False``: the pure-Python reference; ``True``:
+            required (raises :class:`~wbqp.errors.InvalidInput` without numba). The same
+            decisions (sets, closed forms, QPs) and the same ``x`` to round-off (the
+            kernels factorise with their own loops, not LAPACK: not bit for bit; each path
+            is reproducible on its own).
         **settings: Backend settings (ProxSuite: ``eps_abs``, ``eps_rel``, ``max_iter``, any
             ``qp.settings`` attribute; qpsolvers: the solver's own keys).
 
@@ -198,6 +220,18 @@ class HierarchySolver:
         self.active_set_steps = int(active_set_steps)
         self.fast_path = bool(fast_path) and self.active_set
         self.compiled, self._find_active_set = _search_function(compiled)
+        # The compiled cascade (the whole lean path of a tick in one kernel call) and the
+        # stored active sets it keeps (handed to the dicts below when a level goes on in
+        # Python).
+        self._memory: Any = None
+        self._kernel: Any = None
+        if self.compiled and self.fast_path:
+            from .compiled import SetMemory, run_kernel
+            from .kernels import DONE, NOT_STARTED
+
+            self._memory = SetMemory()
+            self._kernel = (run_kernel, DONE, NOT_STARTED)
+        self._wide = self.fix_tolerance + PRIMAL_TOLERANCE
         # Widening of the rows in force (relative to 1 + |bound|), and of their check bounds:
         # further by PRIMAL_TOLERANCE (to first order in the tolerances, which are far below
         # the round-off allowance they model).
@@ -225,6 +259,8 @@ class HierarchySolver:
         self._active_sets.clear()
         self._unsettled.clear()
         self._older_sets.clear()
+        if self._memory is not None:
+            self._memory.clear()
         if self._fallback is not None:
             self._fallback.reset()
 
@@ -246,8 +282,14 @@ class HierarchySolver:
         start = time.perf_counter()
         if not self.warm_start:
             self.reset()
+        if self._memory is not None:
+            return self._solve_compiled(levels, constraints, start)
         run = _Run(self, levels, constraints)
         x = run.execute()
+        return self._solution(run, x, start)
+
+    def _solution(self, run: _Run, x: FloatArray, start: float) -> Solution:
+        """The :class:`Solution` of a run of the Python path."""
         violations, hard = _violations(run.levels, run.constraints, x)
         if run.fallback_used:
             status = SOLVED_BY_FALLBACK
@@ -275,6 +317,84 @@ class HierarchySolver:
             level_names=tuple([lv.name for lv in run.levels]),
             events=tuple(run.events),
         )
+
+    def _solve_compiled(
+        self, levels: LevelsArg, constraints: ConstraintsArg, start: float
+    ) -> Solution:
+        """:meth:`solve` through the compiled cascade (:func:`.kernels.cascade_kernel`).
+
+        The kernel runs the lean path of every level; when a level's closed forms fail (its
+        QP decides) it stops before that level and the cascade goes on in Python from
+        there, with the kernel's state (``x``, ``Z``, the rows in force) and its stored
+        active sets.
+        """
+        run_kernel, DONE, NOT_STARTED = self._kernel
+        level_list, hard, n, capacity = _checked(levels, constraints)
+        memory = self._memory
+        hard_equalities = any(c.equality_rows.size for c in hard)
+        if hard_equalities or n == 0:  # the Python path eliminates hard equalities
+            return self._solve_python_from(level_list, hard, 0, None, start)
+        p = len(level_list)
+        sizes = [lv.A.shape[0] for lv in level_list]
+        starts = np.array([0, *itertools.accumulate(sizes)], dtype=np.int64)
+        # The hard rows, then the levels', stacked (writable, C-contiguous float64 copies:
+        # one signature, one compilation).
+        blocks = hard + level_list
+        A_all = np.concatenate([b.A for b in blocks])
+        lower_all = np.concatenate([b.lower for b in blocks])
+        upper_all = np.concatenate([b.upper for b in blocks])
+        m_hard = A_all.shape[0] - int(starts[-1])
+        HA, hl, hu = A_all[:m_hard], lower_all[:m_hard], upper_all[:m_hard]
+        A, lower, upper = A_all[m_hard:], lower_all[m_hard:], upper_all[m_hard:]
+        memory.ensure(p + 1, 4 + 2 * (capacity + max(sizes, default=0)))
+        buffers = self._run_buffers
+        if buffers is None or buffers.C.shape != (capacity, n):
+            buffers = _RunBuffers(capacity, n)
+            self._run_buffers = buffers
+        result = run_kernel(
+            A, lower, upper, starts, HA, hl, hu, buffers.C, buffers.LU, buffers.chk, memory,
+            self.sv_tolerance, self._fix_widening, self._wide, self.active_set_steps,
+            self.regularization > 0.0,
+        )  # fmt: skip
+        if result.status == NOT_STARTED:
+            return self._solve_python_from(level_list, hard, 0, None, start)
+        if result.status != DONE:
+            return self._solve_python_from(level_list, hard, result.level, result, start)
+        violations = result.violations
+        return Solution(
+            x=result.x,
+            violations=violations,
+            met=violations <= self.met_tolerance,
+            constraint_violation=result.hard,
+            status=SOLVED,
+            iterations=0,
+            solve_time=time.perf_counter() - start,
+            backend=self.backend_name,
+            backends_used=(self.backend_name,),
+            retried=False,
+            fallback=False,
+            qp_solves=0,
+            closed_form_solves=result.closed_form,
+            level_names=tuple([lv.name for lv in level_list]),
+            events=(),
+        )
+
+    def _solve_python_from(
+        self, levels: list[Level], hard: list[Level], first: int, state: Any, start: float
+    ) -> Solution:
+        """The Python cascade from level ``first`` (``state``: the kernel's, None: from the start).
+
+        The stored sets of the slots from ``first`` on are handed to the Python path and
+        taken back after it (also when it raises).
+        """
+        memory = self._memory
+        memory.load(self, first)
+        try:
+            run = _Run(self, levels, hard)
+            x = run.execute(first, state)
+        finally:
+            memory.save(self, first)
+        return self._solution(run, x, start)
 
     # ------------------------------------------------------------------ helpers
     def _buffers(self, slot: int, r: int, m_slack: int, k: int) -> _QPArrays:
@@ -428,6 +548,22 @@ def _same_set(a: ActiveSet, b: ActiveSet) -> bool:
     )
 
 
+def _complementary(duals: FloatArray, cz: FloatArray, l: FloatArray, u: FloatArray) -> bool:
+    """Whether a QP's multipliers sit only on rows at the matching bound.
+
+    ProxSuite's convention (``H z + g + C^T y = 0``): ``y_i < 0`` at a lower bound, ``y_i >
+    0`` at an upper one. A multiplier above :data:`COMPLEMENTARITY` ``(1 + max |y|)`` on a row
+    farther than ``COMPLEMENTARITY (1 + |bound|)`` from that bound fails: warm-started,
+    ProxSuite 0.8 reports SOLVED for such points (small primal and dual residuals, a
+    multiplier on an inactive row), 1e-5 above the level's optimum on the planar exchange.
+    """
+    tol = COMPLEMENTARITY * (1.0 + float(np.abs(duals).max()))
+    with np.errstate(invalid="ignore"):  # infinite bounds: never active
+        off_lower = (duals < -tol) & (cz - l > COMPLEMENTARITY * (1.0 + np.abs(l)))
+        off_upper = (duals > tol) & (u - cz > COMPLEMENTARITY * (1.0 + np.abs(u)))
+    return not (np.count_nonzero(off_lower) or np.count_nonzero(off_upper))
+
+
 def _search_steps(k: int, r: int) -> int:
     """Step budget of the active-set search.
 
@@ -481,6 +617,38 @@ def _as_level_list(constraints: ConstraintsArg) -> list[Level]:
     return result
 
 
+def _checked(
+    levels: LevelsArg, constraints: ConstraintsArg
+) -> tuple[list[Level], list[Level], int, int]:
+    """The levels and hard blocks as lists, the number of variables and the rows in force.
+
+    The capacity counts every inequality row (hard ones, then the fixed ones of solved
+    levels: the most rows in force a run can have).
+
+    Raises:
+        InvalidInput: for an item that is not a :class:`Level`, no item at all, or levels
+            that disagree on the number of variables.
+    """
+    levels = list(levels)
+    hard = _as_level_list(constraints)
+    for item in levels:
+        if not isinstance(item, Level):
+            raise InvalidInput(f"levels must be Level objects, got {type(item).__name__}")
+    every = hard + levels
+    if not every:
+        raise InvalidInput("solve() needs at least one level or constraint")
+    n = every[0].A.shape[1]
+    capacity = 0
+    for item in every:
+        if item.A.shape[1] != n:
+            raise InvalidInput(
+                f"all levels must have the same number of variables: {every[0]!r} has "
+                f"{n}, {item!r} has {item.n}"
+            )
+        capacity += item.inequality_rows.size
+    return levels, hard, n, capacity
+
+
 class _RunBuffers:
     """Arrays of the rows in force of a run, kept by the solver for its next run of the same sizes.
 
@@ -514,25 +682,7 @@ class _Run:
     """State of one cascade solve: the inequality rows in force, counters and notes."""
 
     def __init__(self, solver: HierarchySolver, levels: LevelsArg, constraints: ConstraintsArg):
-        levels = list(levels)
-        hard = _as_level_list(constraints)
-        for item in levels:
-            if not isinstance(item, Level):
-                raise InvalidInput(f"levels must be Level objects, got {type(item).__name__}")
-        every = hard + levels
-        if not every:
-            raise InvalidInput("solve() needs at least one level or constraint")
-        n = every[0].A.shape[1]
-        # Inequality rows in force (hard ones, then the fixed ones of solved levels), with
-        # their bounds widened by the round-off allowance (what the QPs and checks see).
-        capacity = 0
-        for item in every:
-            if item.A.shape[1] != n:
-                raise InvalidInput(
-                    f"all levels must have the same number of variables: {every[0]!r} has "
-                    f"{n}, {item!r} has {item.n}"
-                )
-            capacity += item.inequality_rows.size
+        levels, hard, n, capacity = _checked(levels, constraints)
         self.solver = solver
         self.levels = levels
         self.constraints = hard
@@ -576,8 +726,23 @@ class _Run:
         self._binding_level: NDArray[np.intp] = _NO_ROWS
 
     # ------------------------------------------------------------------ main loop
-    def execute(self) -> FloatArray:
+    def execute(self, first: int = 0, state: Any = None) -> FloatArray:
+        """Solve the levels from ``first`` on (and the final step); returns ``x``.
+
+        ``state`` (a :class:`.compiled.KernelResult`): where the compiled cascade stopped,
+        before level ``first`` (its rows in force are in the run buffers). None: from the
+        start (``first`` is then 0).
+        """
         solver = self.solver
+        if state is not None:
+            x0 = state.x
+            Z = state.Z
+            self.k = state.k
+            self.feasible_point_known = state.feasible
+            self.closed_form = state.closed_form
+            if state.at_origin:
+                self._origin = x0
+            return self._levels_from(first, x0, Z)
         n = self.n
         x0 = np.zeros(n)
         Z = solver._eye(n)
@@ -616,8 +781,13 @@ class _Run:
             self.feasible_point_known = origin_feasible
             self._cx, self._cx_for = np.zeros(k), x0
             self._origin = x0
+        return self._levels_from(0, x0, Z)
 
-        for index, level in enumerate(self.levels):
+    def _levels_from(self, first: int, x0: FloatArray, Z: FloatArray) -> FloatArray:
+        """The levels from ``first`` on, then the final step (see :meth:`execute`)."""
+        solver = self.solver
+        for index in range(first, len(self.levels)):
+            level = self.levels[index]
             if not level.A.shape[0] or not Z.shape[1]:
                 continue
             if level.inequality_rows.size:
@@ -877,6 +1047,17 @@ class _Run:
                 self._note_binding(found[1], found[2])
                 self.closed_form += 1
                 return found[0]
+        if not solver.active_set and M is not None and space is not None:
+            # QP only: the QP's cost is the rank-p part of M (the absolute singular-value
+            # cutoff of the closed forms). Rows below it would otherwise be scaled up to
+            # unit curvature by _scale_objective (round-off made a direction: ProxSuite
+            # then reports the level infeasible); without rank nothing moves.
+            if not space.rank and A_I is None:
+                self._note_binding(EMPTY, None)
+                return np.zeros(r)
+            if space.rank < M.shape[0]:
+                Q1 = space.Q[:, : space.rank]
+                M = M.dot(Q1).dot(Q1.T)
         if M is not None and rhs is not None:
             np.matmul(M.T, M, out=H[:r, :r])
             np.matmul(rhs, M, out=g[:r])
@@ -891,6 +1072,12 @@ class _Run:
         solver._unsettled[slot] = True
         z, _ = self._solve_qp(slot, H, g, C, l, u, x0)
         y = z[:r]
+        if not solver.active_set:
+            # QP only: no closed form, but the rows that bind at the QP's optimum (rows in
+            # force with a positive multiplier, level rows held violated) are still fixed
+            # for the later levels (_fix_binding), or those are left a set without interior.
+            self._note_binding(*detect_with_multipliers(data, y))
+            return y
         if solver.active_set:
             # The QP's solution is only accurate to its tolerance: refine it in closed form on
             # its active set, with corrections enough to cross a degenerate vertex (a level
@@ -940,7 +1127,11 @@ class _Run:
         self.qp_solves += 1
         attempts: list[tuple[str, QPResult]] = []
         feasible = self.feasible_point_known
-        for cold in (False, True):
+        # QP only: every attempt cold (no closed form corrects a warm start's inaccuracy:
+        # warm, ProxSuite 0.8 stopped up to 1e-6 above a level's optimum on the planar
+        # exchange); the second attempt is then a cold retry as well.
+        for retry in (False, True):
+            cold = retry or not solver.active_set
             result = solver._backend.solve(slot, H, g, C, l, u, cold, feasible)
             self.iterations += result.iterations
             label = solver._backend.name + (" cold" if cold else "")
@@ -972,7 +1163,12 @@ class _Run:
         raise SolverFailure(f"QP of level {slot} could not be solved ({summary})")
 
     def _accept(self, result: QPResult, C: FloatArray, l: FloatArray, u: FloatArray) -> bool:
-        """A backend's ``z`` is used only if finite and within ``check_tolerance`` of ``[l, u]``."""
+        """A backend's ``z`` is used only if finite and within ``check_tolerance`` of ``[l, u]``.
+
+        QP only (``active_set=False``, no closed form refines the answer): also only if its
+        multipliers, when the backend gives them, are complementary (see
+        :func:`_complementary`).
+        """
         z = result.z
         if not result.ok or z is None or not np.isfinite(z).all():
             return False
@@ -980,7 +1176,11 @@ class _Run:
             return True
         cz = C @ z
         worst = max(float((l - cz).max()), float((cz - u).max()))
-        return worst <= self.solver.check_tolerance * (1.0 + float(np.abs(cz).max()))
+        if worst > self.solver.check_tolerance * (1.0 + float(np.abs(cz).max())):
+            return False
+        if not self.solver.active_set and result.duals is not None:
+            return _complementary(result.duals, cz, l, u)
+        return True
 
     # ------------------------------------------------------------------ linear algebra
     def _lstsq(self, M: FloatArray, rhs: FloatArray) -> tuple[FloatArray, FloatArray]:

@@ -1,22 +1,23 @@
-r"""Compiled kernels of the cascade (numba, cached on disk): the dual active-set search.
+r"""The compiled path of the cascade (numba kernels, cached on disk): the Python side.
 
-The pure-Python modules stay the reference (:mod:`.search`); this module compiles the
-hottest loop of a tick, the bounded dual active-set search of a level without inequality
-rows of its own (Goldfarb and Idnani, Math. Programming 27, 1983; :mod:`.search` describes
-the least-distance form it works on). The Python search spends ~20-30 us of numpy and LAPACK
-call overhead per step; a level whose binding set moves far (levels in conflict with each
-other and with the joint limits) takes up to ~130 steps, i.e. several ticks' worth of time.
-Compiled, a step costs about a microsecond at these sizes, so the worst tick stays within a
-small multiple of the median (issue 16, item 3).
+The pure-Python modules stay the reference (:mod:`.cascade`, :mod:`.fast`, :mod:`.linalg`,
+:mod:`.search`); the kernels themselves are in :mod:`.kernels` (one module, one on-disk
+cache). Two entry points:
 
-Same algorithm, step for step: the same working set, the same partial steps, the same
-choice of the most violated row (first index on ties, as ``numpy.argmax``), the same
-Cholesky factor of ``N^T N`` grown by one row when a row joins and refactored when one
-leaves; only the summation order of the dot products differs (loops instead of BLAS), so a
-set found can differ from the reference's only where a decision is a tie to round-off.
-The search only *proposes* a set: the cascade solves the level in closed form on it (the
-same code for both paths) and checks its KKT conditions, so a proposal the pure search also
-makes gives the same bits of ``x``.
+* :func:`find_active_set`: the bounded dual active-set search of a level without inequality
+  rows of its own (Goldfarb and Idnani, Math. Programming 27, 1983), the compiled
+  :func:`.search.find_active_set`: the same working set, the same partial steps, the same
+  choice of the most violated row (first index on ties, as ``numpy.argmax``), the same
+  Cholesky factor of ``N^T N`` grown by one row when a row joins and refactored when one
+  leaves; only the summation order of the dot products differs (loops instead of BLAS).
+  The Python cascade (``compiled=True`` when it goes on in Python after a QP) calls it.
+* :func:`.kernels.cascade_kernel`, called by :class:`~wbqp.hierarchy.HierarchySolver`: a
+  whole tick's cascade in one call (every level's factorisations, closed forms, KKT checks,
+  null-space and binding-row updates, the final step, the violations), the same algorithm
+  as the lean pure path. The stored active sets of the levels live in a :class:`SetMemory`
+  (arrays the kernel updates); when a level needs a QP, the kernel stops before it and the
+  cascade goes on in Python from there (:meth:`SetMemory.load` / :meth:`SetMemory.save`
+  hand the sets over).
 
 numba is optional: :data:`AVAILABLE` says whether it is installed; the kernels are
 compiled on first use (``cache=True``: later processes load them from ``__pycache__``).
@@ -24,51 +25,32 @@ compiled on first use (``cache=True``: later processes load them from ``__pycach
 
 from __future__ import annotations
 
-import math
 import time
-from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from . import kernels
 from .active_set import ActiveSet
 from .fast import InForce
-from .search import _DEPENDENT, _least_distance
+from .search import _least_distance
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .cascade import HierarchySolver
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 
-_F = TypeVar("_F", bound=Callable[..., Any])
-
-try:
-    import numba
-except ImportError:  # pragma: no cover - numba is a dependency; kept optional here
-    numba = None  # type: ignore[assignment]
-
-AVAILABLE = numba is not None
+AVAILABLE = kernels.numba is not None
 """Whether numba is installed (the compiled path can be switched on)."""
 
-
-CACHED = True
+CACHED = kernels.CACHED
 """Whether the kernels are cached on disk (False when no cache directory is writable: numba
 then compiles them in every process; ``NUMBA_CACHE_DIR`` chooses another directory)."""
 _warm = False
-
-
-def _jit(function: _F) -> _F:
-    """``numba.njit(cache=True)``: compiled on first call, cached on disk (identity if no numba).
-
-    The cache sits in ``__pycache__`` beside this file, or numba's user-wide cache directory
-    when the package directory is read-only.
-    """
-    global CACHED
-    if numba is None:  # pragma: no cover
-        return function
-    try:
-        return numba.njit(cache=True, nogil=True)(function)  # type: ignore[return-value]
-    except RuntimeError:  # pragma: no cover - no writable cache location
-        CACHED = False
-        return numba.njit(nogil=True)(function)  # type: ignore[return-value]
+WARM_UP_SECONDS = 0.0
+"""How long this process's :func:`warm_up` took (compiling, or loading from the cache)."""
 
 
 def warm_up() -> float:
@@ -77,7 +59,7 @@ def warm_up() -> float:
     :class:`~wbqp.hierarchy.HierarchySolver` calls it when it is built with the compiled
     path, so that no solve pays for it. Returns the seconds it took (0 when already done).
     """
-    global _warm
+    global _warm, WARM_UP_SECONDS
     if _warm:
         return 0.0
     _warm = True
@@ -87,8 +69,223 @@ def warm_up() -> float:
     up = np.array([np.inf, np.inf])
     work = np.zeros(2, dtype=np.int64)
     sides = np.zeros(2, dtype=np.int64)
-    _search_kernel(U, np.zeros(2), bounds, up, bounds, up, work, sides, 0, 10)
-    return time.perf_counter() - start
+    kernels.search_kernel(U, np.zeros(2), bounds, up, bounds, up, work, sides, 0, 10)
+    # The cascade on a two-variable problem: the argument types of every real call.
+    n = 2
+    A = np.array([[1.0, 0.0], [0.0, 1.0]])
+    memory = SetMemory()
+    memory.ensure(3, 16)
+    run_kernel(
+        A, np.array([1.0, -np.inf]), np.array([1.0, 0.5]), np.array([0, 1, 2], dtype=np.int64),
+        np.eye(n), np.full(n, -2.0), np.full(n, 2.0), np.empty((3, n)), np.empty((3, 2)),
+        np.empty((2, 3)), memory, 1e-9, 1e-9, 1e-9 + 1e-10, 4, True,
+    )  # fmt: skip
+    WARM_UP_SECONDS = time.perf_counter() - start
+    return WARM_UP_SECONDS
+
+
+class KernelResult:
+    """What :func:`run_kernel` returns (arrays owned by the caller afterwards).
+
+    Attributes:
+        status: :data:`.kernels.DONE`, :data:`.kernels.STOPPED` or
+            :data:`.kernels.NOT_STARTED`.
+        level: The level the kernel stopped before (``len(levels)``: the final step).
+        x: The solution (done), or ``x`` before ``level``.
+        Z: The basis before ``level`` (``n x r``).
+        k: Rows in force before ``level`` (in the run buffers).
+        feasible: Whether ``x`` is known to meet every row in force.
+        closed_form: Levels solved in closed form so far.
+        at_origin: ``x`` is still the starting ``x = 0`` (no level moved it).
+        violations: Per level, its violation norm at ``x`` (done only).
+        hard: Largest violation of a hard row (done only).
+    """
+
+    __slots__ = (
+        "Z", "at_origin", "closed_form", "feasible", "hard", "k", "level", "status",
+        "violations", "x",
+    )  # fmt: skip
+
+    def __init__(self, info: IntArray, x: FloatArray, Zt: FloatArray, violations: FloatArray,
+                 hard: float) -> None:  # fmt: skip
+        self.status = int(info[0])
+        self.level = int(info[1])
+        r = int(info[2])
+        self.Z = Zt[:r].T
+        self.k = int(info[3])
+        self.feasible = bool(info[4])
+        self.closed_form = int(info[5])
+        self.at_origin = bool(info[6])
+        self.x = x
+        self.violations = violations
+        self.hard = hard
+
+
+def run_kernel(
+    A: FloatArray,
+    lower: FloatArray,
+    upper: FloatArray,
+    starts: IntArray,
+    HA: FloatArray,
+    hard_lower: FloatArray,
+    hard_upper: FloatArray,
+    C: FloatArray,
+    LU: FloatArray,
+    chk: FloatArray,
+    memory: SetMemory,
+    sv_tol: float,
+    fix: float,
+    wide: float,
+    steps: int,
+    regularize: bool,
+) -> KernelResult:
+    """One call of :func:`.kernels.cascade_kernel` (argument types fixed: one compilation).
+
+    Args:
+        A: The levels' rows stacked, C-contiguous float64.
+        lower: Their lower bounds.
+        upper: Their upper bounds.
+        starts: Level ``j`` has rows ``starts[j]:starts[j + 1]`` (int64).
+        HA: The hard rows stacked.
+        hard_lower: Their lower bounds.
+        hard_upper: Their upper bounds.
+        C: The run buffer of the rows in force (written).
+        LU: Their widened bounds (written).
+        chk: Their check bounds (written).
+        memory: The stored active sets (updated).
+        sv_tol: Absolute singular-value cutoff.
+        fix: Widening of the rows in force.
+        wide: Widening of their check bounds.
+        steps: Corrections of a stored set.
+        regularize: Run the final ``min |x|^2`` step.
+    """
+    n = A.shape[1]
+    x = np.empty(n)
+    Zt = np.empty((n, n))
+    info = np.zeros(7, dtype=np.int64)
+    violations = np.zeros(starts.shape[0] - 1)
+    hard = np.zeros(1)
+    kernels.cascade_kernel(
+        A, lower, upper, starts, HA, hard_lower, hard_upper, C, LU, chk, x, Zt, info,
+        violations, hard, memory.arrays, float(sv_tol), float(fix), float(wide), int(steps),
+        bool(regularize),
+    )  # fmt: skip
+    return KernelResult(info, x, Zt, violations, float(hard[0]))
+
+
+class SetMemory:
+    """The stored active sets of a solver's levels, as arrays the kernel reads and updates.
+
+    Per slot (level index; the final step's slot is ``len(levels)``): the set of its last
+    solve with its signature ``(r, k, equality rows, inequality rows)``, the set it replaced
+    (the older one), and whether the slot's set is moving (:mod:`.cascade`). A set is one
+    int64 row ``[n_lower, n_upper, n_below, n_above, lower..., upper..., below...,
+    above...]``.
+    """
+
+    def __init__(self) -> None:
+        self.arrays: tuple[Any, ...] = ()
+        self._allocate(0, 4)
+
+    def _allocate(self, slots: int, cap: int) -> None:
+        old = self.arrays
+        sig_a = np.zeros((slots, 4), dtype=np.int64)
+        valid_a = np.zeros(slots, dtype=np.bool_)
+        sets_a = np.zeros((slots, cap), dtype=np.int64)
+        sig_o = np.zeros((slots, 4), dtype=np.int64)
+        valid_o = np.zeros(slots, dtype=np.bool_)
+        sets_o = np.zeros((slots, cap), dtype=np.int64)
+        unsettled = np.zeros(slots, dtype=np.bool_)
+        new = (sig_a, valid_a, sets_a, sig_o, valid_o, sets_o, unsettled)
+        for target, source in zip(new, old):
+            target[tuple(slice(0, size) for size in source.shape)] = source
+        self.arrays = new
+
+    @property
+    def slots(self) -> int:
+        """Number of slots held."""
+        return int(self.arrays[1].shape[0])
+
+    @property
+    def capacity(self) -> int:
+        """Length of a set row."""
+        return int(self.arrays[2].shape[1])
+
+    def ensure(self, slots: int, cap: int) -> None:
+        """Grow to at least ``slots`` slots and sets of ``cap`` entries (keeping the sets)."""
+        if slots > self.slots or cap > self.capacity:
+            self._allocate(max(slots, self.slots), max(cap, self.capacity))
+
+    def clear(self) -> None:
+        """Forget every set."""
+        for array in self.arrays:
+            array[...] = 0
+
+    @staticmethod
+    def _to_set(row: IntArray) -> ActiveSet:
+        counts = row[:4].tolist()
+        parts = []
+        start = 4
+        for count in counts:
+            parts.append(row[start : start + count].astype(np.intp))
+            start += count
+        return ActiveSet(*parts)
+
+    def _from_set(self, guess: ActiveSet) -> IntArray:
+        parts = (guess.lower, guess.upper, guess.below, guess.above)
+        sizes = [p.size for p in parts]
+        need = 4 + sum(sizes)
+        if need > self.capacity:
+            self._allocate(self.slots, need)
+        row = np.zeros(self.capacity, dtype=np.int64)
+        row[:4] = sizes
+        if need > 4:
+            row[4:need] = np.concatenate(parts)
+        return row
+
+    def load(self, solver: HierarchySolver, first: int) -> None:
+        """Hand the sets of slots ``first..`` to the solver's Python path (its dicts)."""
+        sig_a, valid_a, sets_a, sig_o, valid_o, sets_o, unsettled = self.arrays
+        for store in (solver._active_sets, solver._older_sets, solver._unsettled):
+            for slot in [s for s in store if s >= first]:
+                del store[slot]
+        for slot in range(first, self.slots):
+            if valid_a[slot]:
+                signature = tuple(sig_a[slot].tolist())
+                solver._active_sets[slot] = (signature, self._to_set(sets_a[slot]))
+            if valid_o[slot]:
+                signature = tuple(sig_o[slot].tolist())
+                solver._older_sets[slot] = (signature, self._to_set(sets_o[slot]))
+            if unsettled[slot]:
+                solver._unsettled[slot] = True
+
+    def save(self, solver: HierarchySolver, first: int) -> None:
+        """Take the sets of slots ``first..`` back from the solver's dicts (then cleared)."""
+        top = max([first - 1, *solver._active_sets, *solver._older_sets, *solver._unsettled])
+        self.ensure(top + 1, self.capacity)
+        stores = (
+            (solver._active_sets, 0),
+            (solver._older_sets, 3),
+        )
+        for store, offset in stores:
+            sig, valid, sets = self.arrays[offset : offset + 3]
+            valid[first:] = False
+            for slot, (signature, guess) in store.items():
+                if slot < first:
+                    continue
+                row = self._from_set(guess)
+                sig, valid, sets = self.arrays[offset : offset + 3]  # (grown by _from_set)
+                sig[slot] = signature
+                sets[slot] = row
+                valid[slot] = True
+        unsettled = self.arrays[6]
+        unsettled[first:] = False
+        for slot, moving in solver._unsettled.items():
+            if slot >= first:
+                unsettled[slot] = bool(moving)
+        solver._active_sets.clear()
+        solver._older_sets.clear()
+        solver._unsettled.clear()
 
 
 def find_active_set(
@@ -122,7 +319,7 @@ def find_active_set(
         work[:n_lo] = warm.lower
         work[n_lo:count] = warm.upper
         sides[n_lo:count] = 1
-    found = _search_kernel(
+    found = kernels.search_kernel(
         np.ascontiguousarray(U.T),  # (k, r): one layout, one compilation
         np.ascontiguousarray(c),
         hold_lo,
@@ -139,267 +336,3 @@ def find_active_set(
     held = work[:found]
     at = sides[:found]
     return ActiveSet(np.sort(held[at == 0]).astype(np.intp), np.sort(held[at == 1]).astype(np.intp))
-
-
-# ---------------------------------------------------------------------- the kernel
-# Written for numba's nopython mode (plain loops over float64 arrays); the helpers are
-# compiled first (a compiled function calls only compiled ones).
-
-
-@_jit
-def _remove_entry(
-    work: NDArray[np.int64], sides: NDArray[np.int64], mu: FloatArray, count: int, index: int
-) -> None:
-    """Delete entry ``index`` of the first ``count`` of ``work``, ``sides`` and ``mu``."""
-    for i in range(index, count - 1):
-        work[i] = work[i + 1]
-        sides[i] = sides[i + 1]
-        mu[i] = mu[i + 1]
-
-
-@_jit
-def _search_kernel(
-    Ut: FloatArray,
-    c: FloatArray,
-    hold_lo: FloatArray,
-    hold_up: FloatArray,
-    check_lo: FloatArray,
-    check_up: FloatArray,
-    work: NDArray[np.int64],
-    sides: NDArray[np.int64],
-    count: int,
-    max_steps: int,
-) -> int:
-    """The search of :mod:`.search` on ``Ut = U^T`` (k, r) and ``c``; the set size or -1.
-
-    ``work[:count]``, ``sides[:count]``: the warm rows and their sides (0: lower bound, 1:
-    upper bound) on entry; on exit, the working set found (the first ``size`` entries).
-    """
-    k, r = Ut.shape
-    free = np.ones(k, dtype=np.bool_)
-    for i in range(count):
-        free[work[i]] = False
-    N = np.zeros((r, k))  # signed columns of the working rows (first `count`)
-    gram = np.zeros((k, k))  # lower Cholesky factor of N^T N (first `count` rows)
-    mu = np.zeros(k)
-    v = c.copy()
-    tmp = np.zeros(k)
-    half = np.zeros(k)
-    dual = np.zeros(k)
-    a = np.zeros(r)
-    z = np.zeros(r)
-    steps = 0
-
-    # ---- restore dual feasibility: hold the warm rows, drop rows until mu >= 0
-    restored = False
-    while steps < max_steps:
-        steps += 1
-        if count == 0:
-            for j in range(r):
-                v[j] = c[j]
-            restored = True
-            break
-        dependent = _columns(Ut, work, sides, count, N, gram)
-        if dependent >= 0:  # drop a dependent warm row
-            free[work[dependent]] = True
-            _remove_entry(work, sides, mu, count, dependent)
-            count -= 1
-            continue
-        # mu = (N^T N)^{-1} (b - N^T c)
-        for i in range(count):
-            row = work[i]
-            b = hold_lo[row] if sides[i] == 0 else -hold_up[row]
-            s = 0.0
-            for j in range(r):
-                s += c[j] * N[j, i]
-            tmp[i] = b - s
-        if not _solve(gram, count, tmp, half, mu):
-            for i in range(count):  # cannot happen after a factorisation: start cold
-                free[work[i]] = True
-            count = 0
-            continue
-        worst = 0
-        for i in range(1, count):
-            if mu[i] < mu[worst]:
-                worst = i
-        if mu[worst] >= 0.0:
-            for j in range(r):
-                s = c[j]
-                for i in range(count):
-                    s += N[j, i] * mu[i]
-                v[j] = s
-            restored = True
-            break
-        free[work[worst]] = True
-        _remove_entry(work, sides, mu, count, worst)
-        count -= 1
-    if not restored:
-        return -1
-    regular = True  # the factor of N^T N is that of the working rows
-
-    # ---- add the most violated row until none is
-    while True:
-        row = -1
-        side = 0
-        best = 0.0
-        best_below = 0.0
-        best_above = 0.0
-        for i in range(k):
-            below = 0.0
-            above = 0.0
-            if free[i]:
-                uv = 0.0
-                for j in range(r):
-                    uv += Ut[i, j] * v[j]
-                below = check_lo[i] - uv
-                above = uv - check_up[i]
-            if math.isnan(below) or math.isnan(above):
-                return count  # numpy.argmax picks the first NaN, which is not > 0: done
-            w = max(below, above)
-            if i == 0 or w > best:
-                best = w
-                row = i
-                best_below = below
-                best_above = above
-        if not best > 0.0:
-            return count
-        side = 0 if best_below >= best_above else 1
-        # add(row, side)
-        sign = 1.0 if side == 0 else -1.0
-        aa = 0.0
-        for j in range(r):
-            a[j] = Ut[row, j] * sign
-            aa += a[j] * a[j]
-        b = hold_lo[row] if side == 0 else -hold_up[row]
-        t_new = 0.0
-        joined = False
-        while steps < max_steps:
-            steps += 1
-            av = 0.0
-            for j in range(r):
-                av += a[j] * v[j]
-            gap = b - av
-            if gap <= 0.0:
-                joined = True  # met by partial steps: not added
-                break
-            if count:
-                if not regular:
-                    return -1  # dependent working rows (the reference's solve fails)
-                for i in range(count):
-                    s = 0.0
-                    for j in range(r):
-                        s += N[j, i] * a[j]
-                    tmp[i] = s
-                if not _solve(gram, count, tmp, half, dual):
-                    return -1
-                for j in range(r):
-                    s = a[j]
-                    for i in range(count):
-                        s -= N[j, i] * dual[i]
-                    z[j] = s
-            else:
-                for j in range(r):
-                    z[j] = a[j]
-            zz = 0.0
-            for j in range(r):
-                zz += z[j] * z[j]
-            full = gap / zz if zz > _DEPENDENT * aa else math.inf
-            partial = math.inf
-            blocking = -1
-            for i in range(count):
-                if dual[i] > 0.0:
-                    ratio = mu[i] / dual[i]
-                    if blocking < 0 or ratio < partial:
-                        partial = ratio
-                        blocking = i
-            step = min(full, partial)
-            if step == math.inf:
-                return -1  # infeasible direction (cannot happen for a feasible level)
-            if full < math.inf:
-                for j in range(r):
-                    v[j] = v[j] + step * z[j]
-            for i in range(count):
-                mu[i] = mu[i] - step * dual[i]
-            t_new += step
-            if step == full:
-                # the row joins: N grows by a column, the factor by a row [half, sqrt(zz)]
-                for j in range(r):
-                    N[j, count] = a[j]
-                for i in range(count):
-                    gram[count, i] = half[i]
-                gram[count, count] = math.sqrt(zz)
-                work[count] = row
-                sides[count] = side
-                mu[count] = t_new
-                free[row] = False
-                count += 1
-                regular = True
-                joined = True
-                break
-            free[work[blocking]] = True
-            _remove_entry(work, sides, mu, count, blocking)
-            count -= 1
-            regular = _columns(Ut, work, sides, count, N, gram) < 0
-        if not joined:
-            return -1
-
-
-@_jit
-def _columns(
-    Ut: FloatArray,
-    work: NDArray[np.int64],
-    sides: NDArray[np.int64],
-    count: int,
-    N: FloatArray,
-    gram: FloatArray,
-) -> int:
-    """``N`` (signed columns) and the lower Cholesky factor of ``N^T N``.
-
-    Returns -1, or the index of the first working row that depends on those before it (its
-    pivot is not positive, as ``dpotrf``'s ``info - 1``).
-    """
-    r = Ut.shape[1]
-    for i in range(count):
-        sign = 1.0 - 2.0 * sides[i]
-        col = work[i]
-        for j in range(r):
-            N[j, i] = Ut[col, j] * sign
-    for i in range(count):
-        for m in range(i + 1):
-            s = 0.0
-            for j in range(r):
-                s += N[j, i] * N[j, m]
-            gram[i, m] = s
-    for i in range(count):
-        d = gram[i, i]
-        for m in range(i):
-            d -= gram[i, m] * gram[i, m]
-        if not d > 0.0:
-            return i
-        d = math.sqrt(d)
-        gram[i, i] = d
-        for p in range(i + 1, count):
-            s = gram[p, i]
-            for m in range(i):
-                s -= gram[p, m] * gram[i, m]
-            gram[p, i] = s / d
-    return -1
-
-
-@_jit
-def _solve(gram: FloatArray, count: int, b: FloatArray, half: FloatArray, out: FloatArray) -> bool:
-    """``out = (N^T N)^{-1} b`` through the factor; ``half = L^{-1} b`` (False: singular)."""
-    for i in range(count):
-        if gram[i, i] == 0.0:
-            return False
-    for i in range(count):
-        s = b[i]
-        for m in range(i):
-            s -= gram[i, m] * half[m]
-        half[i] = s / gram[i, i]
-    for i in range(count - 1, -1, -1):
-        s = half[i]
-        for m in range(i + 1, count):
-            s -= gram[m, i] * out[m]
-        out[i] = s / gram[i, i]
-    return True
