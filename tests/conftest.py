@@ -34,3 +34,16 @@ def qB0() -> np.ndarray:
 def q_start(qA: np.ndarray, qB0: np.ndarray) -> np.ndarray:
     """The full 14-joint start configuration [qA; qB0]."""
     return np.concatenate([qA, qB0])
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Compile the hierarchy's numba kernels (or load them) before any test runs.
+
+    The first compile of a fresh install takes about a minute and writes numba's on-disk
+    cache: done here once, no test that starts fresh processes (which read that cache)
+    compiles them again in each, in parallel.
+    """
+    from wbqp.hierarchy import compiled
+
+    if compiled.AVAILABLE:
+        compiled.warm_up()

@@ -33,9 +33,15 @@ VERSION = wbqp.__version__
 
 
 def _env() -> dict[str, str]:
-    """This environment without anything that would put the source tree on ``sys.path``."""
+    """This environment without anything that would put the source tree on ``sys.path``.
+
+    The installed wheel's numba cache is empty, and a first compile of the hierarchy's
+    kernels takes about a minute: the fresh install runs the pure-Python path (the compiled
+    one is tested in the suite's own environment).
+    """
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "PYTHONHOME")}
     env.update(PIP_NO_INDEX="1", PIP_DISABLE_PIP_VERSION_CHECK="1", PYTHONNOUSERSITE="1")
+    env.update(WBQP_COMPILED="0")
     return env
 
 

@@ -25,6 +25,7 @@ compiled on first use (``cache=True``: later processes load them from ``__pycach
 
 from __future__ import annotations
 
+import sys
 import time
 from typing import TYPE_CHECKING, Any
 
@@ -53,6 +54,27 @@ WARM_UP_SECONDS = 0.0
 """How long this process's :func:`warm_up` took (compiling, or loading from the cache)."""
 
 
+COMPILE_NOTE = (
+    "wbqp: compiling the hierarchy's numba kernels, once per install (about a minute; later "
+    "processes load them from the cache in about 0.5 s; WBQP_COMPILED=0 runs the pure-Python "
+    "path instead)"
+)
+"""Printed to stderr before a compile that the on-disk cache will not spare."""
+
+
+def cache_is_warm() -> bool:
+    """Whether the on-disk cache holds the cascade kernel compiled from its current source.
+
+    Reads numba's cache index (its private ``FunctionCache`` API: any failure reads as
+    "not warm", which only prints :data:`COMPILE_NOTE` once too often).
+    """
+    try:
+        dispatcher: Any = kernels.cascade_kernel
+        return bool(dispatcher._cache._cache_file._load_index())
+    except Exception:  # numba internals: a note must never fail a run
+        return False
+
+
 def warm_up() -> float:
     """Compile (or load from the on-disk cache) every kernel once per process.
 
@@ -63,6 +85,8 @@ def warm_up() -> float:
     if _warm:
         return 0.0
     _warm = True
+    if not cache_is_warm():
+        print(COMPILE_NOTE, file=sys.stderr, flush=True)
     start = time.perf_counter()
     U = np.eye(2)
     bounds = np.array([1.0, -np.inf])
