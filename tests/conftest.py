@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import pytest
 
@@ -45,5 +47,5 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     """
     from wbqp.hierarchy import compiled
 
-    if compiled.AVAILABLE:
+    if compiled.AVAILABLE and os.environ.get("WBQP_COMPILED", "1").strip() != "0":
         compiled.warm_up()
