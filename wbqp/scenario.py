@@ -139,6 +139,9 @@ SCHEMA: dict[str, dict[str, Field]] = {
         # every joint's speed bound (hard rows): the URDF's velocity limit where smaller,
         # 0 for the URDF's alone
         "joint_speed": _nonnegative("rad/s", default=0.0),
+        # every joint's safe band shrunk by this much at both ends, inside the URDF's (and
+        # joint_band_deg's) limits: a plant with hard joint stops (PyBullet) never meets them
+        "joint_margin": _nonnegative("rad", default=0.0),
     },
     "projection": {
         "C_bar": _positive(),
@@ -160,6 +163,7 @@ that may be left out) default; :data:`RELATIONS` declares the conditions between
 
 CONTACT_TYPES = ("fixed", "sliding", "planar_fixed", "planar_sliding")
 """``[[contacts]] type``: the values of :class:`wbqp.model.contact.ContactType`."""
+_FIXED_TYPE = {"sliding": "fixed", "planar_sliding": "planar_fixed"}
 
 PHASE_KINDS: dict[str, dict[str, Field]] = {
     # nothing changes for `duration`
@@ -293,6 +297,9 @@ OPTIONAL_SCHEMA: dict[str, dict[str, Field]] = {
         # the pads' friction law: "viscous" (regularised Coulomb), "elastic" (stick-slip);
         # "auto": viscous on the planar chain, elastic on a free (3-D) object
         "friction_model": Field("choice", choices=("auto", "viscous", "elastic"), default="auto"),
+        # true: on PyBullet the contacts active at the start are fixed (the object hangs in
+        # their friction; sliding pads are frictionless there); Scenario.for_plant
+        "fix_start_contacts": Field("boolean", default=False),
     },
     # stage 1's response to a tick it cannot solve (wbqp.control.clik.Controller)
     "controller": {
@@ -651,15 +658,26 @@ class Scenario:
 
         On ``"bullet"`` stage 1 runs every ``[bullet] stage1_period`` seconds when that is
         set (> 0): the copy's ``dt`` is that period (the physics and stage 2 step
-        ``stage1_period / substeps``). Otherwise, and for other plants, ``self``.
+        ``stage1_period / substeps``); with ``[bullet] fix_start_contacts`` the contacts
+        active at the start are ``fixed`` (``planar_fixed``) in the copy. Otherwise, and for
+        other plants, ``self``.
         """
-        default = OPTIONAL_SCHEMA["bullet"]["stage1_period"].default
+        if plant != "bullet":
+            return self
+        schema = OPTIONAL_SCHEMA["bullet"]
         bullet = self.data.get("bullet", {})
-        period = float(bullet.get("stage1_period", default)) if plant == "bullet" else 0.0
-        if period <= 0.0 or period == self.dt:
+        period = float(bullet.get("stage1_period", schema["stage1_period"].default))
+        new_period = period > 0.0 and period != self.dt
+        fix = bool(bullet.get("fix_start_contacts", schema["fix_start_contacts"].default))
+        if not new_period and not fix:
             return self
         data = self.copied_data()
-        data["scenario"]["dt"] = period
+        if new_period:
+            data["scenario"]["dt"] = period
+        if fix:
+            for entry in data["contacts"]:
+                if entry["active"]:
+                    entry["type"] = _FIXED_TYPE.get(entry["type"], entry["type"])
         return replace(self, data=data)
 
     def copied_data(self) -> dict[str, Any]:

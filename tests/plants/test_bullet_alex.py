@@ -30,11 +30,7 @@ def _variant(**changes: dict) -> Scenario:
     scenario = load_scenario("alex_bimanual_hold")
     data = scenario.copied_data()
     for section, values in changes.items():
-        if section == "contact_type":
-            for contact in data["contacts"]:
-                contact["type"] = values
-        else:
-            data[section].update(values)
+        data[section].update(values)
     return Scenario(scenario.name, scenario.path, data).for_plant("bullet")
 
 
@@ -293,8 +289,8 @@ def test_cli_runs_the_hold_on_bullet(solver, tmp_path, capsys):
     text = capsys.readouterr().out
     record = Record.load(out)
     assert "on bullet" in text and len(record) == 3 and record.meta["plant"] == "bullet"
-    # the sensed forces (not the references) and the simulated object (it sags: the
-    # scenario's contacts slide, frictionless on the plant, ALEX.md's sphere falls)
+    # the sensed forces (not the references) and the simulated object (it sags: the fixed
+    # pads' elastic friction takes the sphere's weight by stretching)
     assert not np.allclose(record["force"], record["force_ref"])
     assert record["force"][0].min() > 0.5
     pose = record["object_pose"]
@@ -333,3 +329,60 @@ def test_stage_2_works_on_the_pad_frames_in_actuated_coordinates():
         assert np.allclose(kinematics.jacobians[:, :3, j], moved, atol=1e-8), j
     k = robot.joint_index("Left_index_q1")  # a coupled finger: one column, q1 and q2 moving
     assert np.linalg.norm(kinematics.jacobians[0, :3, k]) > 0.05
+
+
+class _DesiredPoseError:
+    """The object feedback (``on_measurement``), keeping its pose error at every tick."""
+
+    def __init__(self, feedback):
+        self.feedback = feedback
+        self.errors: list[tuple[float, float]] = []
+
+    def before_tick(self, t, controller):
+        self.feedback.before_tick(t, controller)
+
+    def __call__(self, measurement, controller):
+        self.feedback(measurement, controller)
+        error = self.feedback.error  # desired minus measured: (position, rotation vector)
+        self.errors.append((np.linalg.norm(error[:3]), np.linalg.norm(error[3:])))
+
+
+def test_the_hold_carries_the_sphere_on_bullet_with_hqp():
+    """Issue 15's acceptance over the carry's first 0.4 s: the fixed tips' friction carries
+    the sphere, stage 1 keeps ``joint_margin`` from PyBullet's joint stops (so no tip is
+    pressed into one), the normal forces track 1 N. The whole 3 s run and 1 s more of hold
+    (``wbqp run alex_bimanual_hold --plant bullet --duration 4``) measure 0.0159 N RMS,
+    0.70 mm and 0.0022 rad from the desired pose, 0.034 mm of pad compression."""
+    from wbqp.constraints import JointLimits
+    from wbqp.simulation import prepare_run, simulate
+
+    scenario = load_scenario("alex_bimanual_hold").for_plant("bullet")
+    controller, plant, feedback = prepare_run(scenario, "hqp", "proxqp", "bullet")
+    robot = controller.grasp.robot
+    (limits,) = [c for c in controller.stack.constraints if isinstance(c, JointLimits)]
+    lower, upper, _ = limits.limits(robot)
+    q0 = controller.state.q[robot.scalar_joints[0]]
+    # the start-up contact solve ends inside the shrunk band: 15 mrad from every URDF limit
+    # (Left_index_q1 sat on its lower limit without the margin)
+    assert (q0 >= lower - 1e-9).all() and (q0 <= upper + 1e-9).all()
+    compression = []
+    measured = _DesiredPoseError(feedback)
+    with plant:
+        record = simulate(
+            scenario,
+            controller,
+            plant,
+            duration=0.4,
+            progress=False,
+            on_measurement=measured,
+            on_tick=lambda t, c: compression.append(max(p.compression for p in plant.contacts)),
+        )
+    assert "error" not in record.meta  # no ObjectLost: the run reached its end
+    assert record["t"][-1] >= 0.4 - 1.5 * scenario.dt
+    assert record["contact_active"].all()
+    error = record["force"] - record["force_ref"]
+    rms = np.sqrt(np.mean(error**2, axis=0))
+    assert rms.max() <= 0.1  # issue 15; measured 0.048 N (the start's transient)
+    distance, angle = np.array(measured.errors).max(axis=0)
+    assert distance <= 3e-3 and angle <= 0.03  # measured 0.70 mm, 0.0022 rad
+    assert 0.0 < max(compression) < scenario["pads"]["rest_length"]  # measured 0.034 mm

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from wbqp.constraints import FingerDistance, HandClearance
+from wbqp.constraints import FingerDistance, HandClearance, JointLimits
 from wbqp.control.build import HAND_CLEARANCE, build_stack
 from wbqp.errors import ScenarioError
 from wbqp.model import erd
@@ -65,6 +65,35 @@ def test_the_3d_stack():
     assert all(t.rows == (0, 1) for t in planar_stack.tasks if isinstance(t, ManipulabilityTask))
 
 
+def test_joint_margin_shrinks_the_band_and_defaults_to_none():
+    from wbqp.scenario import Scenario
+
+    planar = load_scenario("object_exchange")
+    robot = planar.load_robot()
+    assert planar["limits"]["joint_margin"] == 0.0
+
+    def band(scenario):
+        stack = build_stack(scenario, robot)
+        (limits,) = [c for c in stack.constraints if isinstance(c, JointLimits)]
+        return limits.limits(robot)[:2]
+
+    plain = JointLimits.band(robot, degrees=planar["limits"]["joint_band_deg"]).limits(robot)
+    lower, upper = band(planar)  # no margin: JointLimits.band's, bit for bit
+    assert lower.tobytes() == plain[0].tobytes() and upper.tobytes() == plain[1].tobytes()
+    half_width = 0.5 * (upper - lower)
+    for margin in (0.1, float(half_width.max()) + 1.0):
+        data = planar.copied_data()
+        data["limits"]["joint_margin"] = margin
+        shrunk = band(Scenario(planar.name, planar.path, data))
+        inside = margin < half_width  # narrower than twice the margin: the centre alone
+        np.testing.assert_allclose(shrunk[0][inside], lower[inside] + margin, atol=1e-15)
+        np.testing.assert_allclose(shrunk[1][inside], upper[inside] - margin, atol=1e-15)
+        centre = 0.5 * (lower + upper)
+        np.testing.assert_allclose(shrunk[0][~inside], centre[~inside], atol=1e-15)
+        np.testing.assert_allclose(shrunk[1][~inside], centre[~inside], atol=1e-15)
+    assert inside.sum() == 0  # the last margin collapsed every joint
+
+
 @pytest.fixture(scope="module")
 def whole_run():
     return alex_runs.run(NAME)
@@ -77,5 +106,26 @@ def test_the_whole_run_meets_the_acceptance(whole_run):
     # the object reference moved 5 cm up and turned 30 degrees about y
     ref = record["object_pose_ref"]
     np.testing.assert_allclose(ref[-1, :3] - ref[0, :3], [0.0, 0.0, 0.05], atol=1e-6)
-    # the residual tasks reach the equilibrium of the six contacts
+    # the residual tasks slide the six contacts to their frictionless equilibrium
+    assert {c["type"] for c in whole_run.scenario["contacts"]} == {"sliding"}
     assert record["eps_f"][-1] <= 5e-9 and record["eps_m"][-1] <= 5e-11
+    # the joint band keeps 0.015 rad from every URDF limit (PyBullet's stops)
+    controller = whole_run.controller
+    robot = controller.grasp.robot
+    (limits,) = [c for c in controller.stack.constraints if isinstance(c, JointLimits)]
+    lower, upper, _ = limits.limits(robot)
+    q_indices = robot.scalar_joints[0]
+    assert whole_run.scenario["limits"]["joint_margin"] == 0.015
+    np.testing.assert_allclose(lower, robot.lower_limits[q_indices] + 0.015, atol=1e-12)
+    np.testing.assert_allclose(upper, robot.upper_limits[q_indices] - 0.015, atol=1e-12)
+
+
+def test_on_pybullet_the_contacts_are_fixed():
+    """``[bullet] fix_start_contacts``: the run on PyBullet holds the sphere in friction."""
+    scenario = load_scenario(NAME)
+    bullet = scenario.for_plant("bullet")
+    assert {c["type"] for c in bullet["contacts"]} == {"fixed"}
+    assert {c["type"] for c in scenario["contacts"]} == {"sliding"}  # the file's, untouched
+    assert bullet.dt == scenario["bullet"]["stage1_period"]
+    planar = load_scenario("object_exchange")  # its flag is off: only the period changes
+    assert planar.for_plant("bullet")["contacts"] == planar["contacts"]

@@ -26,7 +26,9 @@ def write(tmp_path, text, name="variant.toml"):
     return path
 
 
-TUNED = {"alex_bimanual_hold": {"force_control": {"holding_integral"}}}
+TUNED = {
+    "alex_bimanual_hold": {"force_control": {"holding_integral"}, "bullet": {"fix_start_contacts"}}
+}
 """Optional keys a bundled scenario sets away from the default (each says why in its file)."""
 
 

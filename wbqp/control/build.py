@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from .._validate import FloatArray
 from ..constraints import (
     ContactDomain,
     ContactSpeed,
@@ -27,7 +28,6 @@ from ..constraints import (
 )
 from ..constraints.base import Constraint
 from ..constraints.finger_distance import CAN_MEET
-from .._validate import FloatArray
 from ..errors import ScenarioError
 from ..model.contact import Contact, ContactType
 from ..model.grasp import PLANAR_TWIST_ROWS, SPATIAL_TWIST_ROWS, Grasp
@@ -138,9 +138,10 @@ def build_stack(scenario: Scenario, robot: Robot) -> TaskStack:
     ]
     weights = scenario["projection"]
     constraints: list[Constraint] = [
-        JointLimits.band(
+        _joint_band(
             robot,
-            degrees=lim["joint_band_deg"],
+            lim["joint_band_deg"],
+            lim["joint_margin"],
             k=lim["joint_cost_k"],
             delta=lim["joint_cost_delta"],
             weight=weights["weight_joint_limits"],
@@ -167,6 +168,25 @@ def build_stack(scenario: Scenario, robot: Robot) -> TaskStack:
             HandClearance(d_min, influence, weight=weights["weight_finger_distance"]),
         )
     return TaskStack(tasks, constraints, dt=scenario.dt)
+
+
+def _joint_band(robot: Robot, degrees: float, margin: float, **kwargs: Any) -> JointLimits:
+    """The joint-limit constraint on the safe band, shrunk by ``margin`` (rad) at both ends.
+
+    The band is :meth:`JointLimits.band` (``[-degrees, +degrees]`` inside the URDF's
+    limits); a margin keeps stage 1 that far from every limit, so a plant that enforces the
+    URDF's limits as hard stops (PyBullet) never reaches them. A joint whose range is
+    narrower than twice the margin gets the single point at its centre.
+    """
+    half = math.radians(degrees)
+    q_indices = robot.scalar_joints[0]
+    lower = np.maximum(-half, robot.lower_limits[q_indices]) + margin
+    upper = np.minimum(half, robot.upper_limits[q_indices]) - margin
+    middle = 0.5 * (lower + upper)
+    narrow = lower > upper
+    return JointLimits(
+        lower=np.where(narrow, middle, lower), upper=np.where(narrow, middle, upper), **kwargs
+    )
 
 
 def _joint_speeds(robot: Robot, bound: float) -> FloatArray | None:
