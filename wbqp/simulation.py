@@ -442,11 +442,18 @@ class Observer:
 
         The quantities of the measured configuration come first: those of the reference
         state (``command.state``, whose configuration is the next tick's) then leave the
-        robot there. They are computed on a copy of that state with a cache of its own: in
-        the state's own cache they would be the next tick's contact kinematics, done here,
-        outside the tick's timing (``tick_time`` would leave them out).
+        robot there. They are computed on a copy of that state with a cache of its own, and
+        the robot's kinematics are forgotten at the end
+        (:meth:`~wbqp.model.robot.Robot.invalidate`): kept, they would be the next tick's
+        contact kinematics, forward kinematics and frame Jacobians, done here, outside the
+        tick's timing (``tick_time`` would leave them out).
         """
-        grasp, state = self.controller.grasp, command.state.replace()
+        row = self._row(command, measured, command.state.replace())
+        self.controller.grasp.robot.invalidate()
+        return row
+
+    def _row(self, command: Command, measured: Measurement, state: Any) -> dict[str, Any]:
+        grasp = self.controller.grasp
         robot = grasp.robot
         robot.update(measured.q)
         tips = np.array([robot.frame_position(t) for t in robot.fingertips])
