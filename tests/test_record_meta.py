@@ -102,8 +102,8 @@ def _rewrite_meta(record: Record, tmp_path: Path, **changes: object) -> Path:
 @pytest.mark.parametrize(
     ("changes", "fragment"),
     [
-        ({"fingertips": ["tip_1", "tip_2"]}, "meta 'fingertips' names 2 fingertips"),
-        ({"contacts": ["tip_1"] * 5}, "meta 'contacts' names 5 fingertips"),
+        ({"fingertips": ["tip_1", "tip_2"]}, "'fingertips' has 2 names, but field 'tip_pos' has 4"),
+        ({"contacts": ["tip_1"] * 5}, "meta 'contacts' has 5 names"),
         ({"fingertips": [1, 2, 3, 4]}, "must be a list of strings"),
         ({"robot": 3}, "meta 'robot' must be a string"),
         ({"joint_names": "q1"}, "meta 'joint_names' must be a list"),

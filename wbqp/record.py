@@ -250,8 +250,8 @@ class Record:
         for key, field_name in NAME_LISTS.items():
             if key in meta and len(meta[key]) != arrays[field_name].shape[1]:
                 raise RecordError(
-                    f"{path}: meta {key!r} names {len(meta[key])} fingertips, field "
-                    f"{field_name!r} has {arrays[field_name].shape[1]}"
+                    f"{path}: meta {key!r} has {len(meta[key])} names, but field "
+                    f"{field_name!r} has {arrays[field_name].shape[1]} columns (one per name)"
                 )
         record = cls(meta, {"task_names": task_names})
         record._rows = {k: list(v) for k, v in arrays.items()}

@@ -70,7 +70,7 @@ def assert_acceptance(result: AlexRun) -> None:
     pose = record["pose_error"]
     assert np.nanmax(pose[late, :, 0]) <= POSE_TOLERANCE[0]
     assert np.nanmax(pose[late, :, 1]) <= POSE_TOLERANCE[1]
-    assert np.degrees(LIMIT_SLACK) + record["joint_band_margin"].min() >= 0.0
+    assert record["joint_band_margin"].min() >= -LIMIT_SLACK  # rad
     fingers = record["finger_distance_min"].min()
     assert fingers >= lim["finger_safety_distance"] - DISTANCE_SLACK
     assert record["link_clearance_min"].min() >= lim["link_clearance"] - DISTANCE_SLACK

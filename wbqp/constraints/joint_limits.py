@@ -88,20 +88,33 @@ class JointLimits(Constraint):
         self._resolved: tuple[Robot, FloatArray, FloatArray, FloatArray] | None = None
 
     @classmethod
-    def band(cls, robot: Robot, degrees: float = 110.0, **kwargs: Any) -> JointLimits:
+    def band(
+        cls, robot: Robot, degrees: float = 110.0, margin: float = 0.0, **kwargs: Any
+    ) -> JointLimits:
         """A symmetric safe band ``[-degrees, +degrees]`` on every joint (CASE_STUDY: 110 deg).
 
-        The band is intersected with the robot's own limits, so it never lies outside them.
+        The band is intersected with the robot's own limits, so it never lies outside them,
+        then shrunk by ``margin`` at both ends: a margin keeps the controller that far from
+        every limit, so a plant that enforces the limits as hard stops (PyBullet) never
+        reaches them. A joint whose range is narrower than twice the margin gets the single
+        point at its centre.
 
         Args:
             robot: The robot (for its joint count and limits).
             degrees: Half-width of the band (deg), > 0.
+            margin: Distance kept from each end (rad), >= 0.
             **kwargs: Other :class:`JointLimits` arguments.
         """
         half = math.radians(as_scalar("degrees", degrees, positive=True))
+        margin = as_scalar("margin", margin, nonnegative=True)
         q_indices = robot.scalar_joints[0]
         lower = np.maximum(-half, robot.lower_limits[q_indices])
         upper = np.minimum(half, robot.upper_limits[q_indices])
+        if margin > 0.0:
+            lower, upper = lower + margin, upper - margin
+            middle = 0.5 * (lower + upper)
+            narrow = lower > upper
+            lower, upper = np.where(narrow, middle, lower), np.where(narrow, middle, upper)
         return cls(lower=lower, upper=upper, **kwargs)
 
     # ----------------------------------------------------------------------------- contract

@@ -138,10 +138,10 @@ def build_stack(scenario: Scenario, robot: Robot) -> TaskStack:
     ]
     weights = scenario["projection"]
     constraints: list[Constraint] = [
-        _joint_band(
+        JointLimits.band(
             robot,
-            lim["joint_band_deg"],
-            lim["joint_margin"],
+            degrees=lim["joint_band_deg"],
+            margin=lim["joint_margin"],
             k=lim["joint_cost_k"],
             delta=lim["joint_cost_delta"],
             weight=weights["weight_joint_limits"],
@@ -168,25 +168,6 @@ def build_stack(scenario: Scenario, robot: Robot) -> TaskStack:
             HandClearance(d_min, influence, weight=weights["weight_finger_distance"]),
         )
     return TaskStack(tasks, constraints, dt=scenario.dt)
-
-
-def _joint_band(robot: Robot, degrees: float, margin: float, **kwargs: Any) -> JointLimits:
-    """The joint-limit constraint on the safe band, shrunk by ``margin`` (rad) at both ends.
-
-    The band is :meth:`JointLimits.band` (``[-degrees, +degrees]`` inside the URDF's
-    limits); a margin keeps stage 1 that far from every limit, so a plant that enforces the
-    URDF's limits as hard stops (PyBullet) never reaches them. A joint whose range is
-    narrower than twice the margin gets the single point at its centre.
-    """
-    half = math.radians(degrees)
-    q_indices = robot.scalar_joints[0]
-    lower = np.maximum(-half, robot.lower_limits[q_indices]) + margin
-    upper = np.minimum(half, robot.upper_limits[q_indices]) - margin
-    middle = 0.5 * (lower + upper)
-    narrow = lower > upper
-    return JointLimits(
-        lower=np.where(narrow, middle, lower), upper=np.where(narrow, middle, upper), **kwargs
-    )
 
 
 def _joint_speeds(robot: Robot, bound: float) -> FloatArray | None:

@@ -488,6 +488,9 @@ class BulletPlant:
         self.friction_model = friction_model
         """``"viscous"`` (regularised Coulomb) or ``"elastic"`` (stick-slip), see the class."""
         self._anchors = np.full((n_tips, 3), np.nan)  # elastic friction: object-frame anchors
+        # ... as they were when the current state was read: every evaluation of one state
+        # starts from these, so evaluating it again (new pads) gives the same friction
+        self._state_anchors = self._anchors.copy()
         self.fixed_object = bool(fixed_object)
         if self.fixed_object:
             gains = replace(gains or ForceGains(), internal_integral=False)
@@ -722,6 +725,7 @@ class BulletPlant:
         if self._free is not None:
             self._free.reset()
         self._anchors[:] = np.nan
+        self._state_anchors[:] = np.nan
         self.stage2.reset(q_arr)
         self._time = float(time)
         self._tau = np.zeros(self.robot.nv)
@@ -1077,6 +1081,7 @@ class BulletPlant:
             values += self._free.read()
         if not all(map(math.isfinite, values)):
             raise SimulationDiverged(f"non-finite plant state at t = {self._time:.4f} s")
+        self._state_anchors = self._anchors.copy()  # the anchors the last step left
 
     def _evaluate(self) -> _Evaluation:
         """Fingertip kinematics and pads at the state just read, checked; kept until a step."""
@@ -1228,11 +1233,13 @@ class BulletPlant:
         relative velocity). Within the cone, ``|f| <= mu f_n``, that is the friction;
         beyond it the pad slips, the friction is ``mu f_n f / |f|`` and the anchor moves so
         that the spring alone holds it (``-k delta = f``). A pad that stops touching forgets
-        its anchor. Updates the anchors (one call per physics step).
+        its anchor. Starts from the anchors of the state's reading, so a second evaluation
+        of the same state (new pads after :meth:`sync`) gives the same friction; the anchors
+        it ends with are the next step's.
         """
         pads = self.pads
         k_t, d_t = pads.stiffness, pads.damping
-        anchors = self._anchors
+        anchors = self._anchors = self._state_anchors.copy()
         on = (f_n > 0.0) & (mu > 0.0)
         fresh = on & np.isnan(anchors[:, 0])
         anchors[fresh] = local[fresh]
