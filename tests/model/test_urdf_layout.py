@@ -60,3 +60,12 @@ def test_a_robot_without_locks_or_couplings_keeps_its_configuration(planar_robot
     q = np.linspace(-1.0, 1.0, planar_robot.nq)
     np.testing.assert_array_equal(planar_robot.urdf_configuration(q), q)
     assert planar_robot.urdf_joint_names == tuple(planar_robot.joint_names)
+
+
+def test_the_layout_names_each_locked_joint_and_its_value(alex, planar_robot):
+    assert alex.urdf_layout.locked_joints == {"NeckYaw": (0.0,), "NeckPitch": (0.0,)}
+    full = alex.urdf_configuration(alex.default_posture())
+    names = list(alex.urdf_joint_names)
+    for name, value in alex.urdf_layout.locked_joints.items():
+        assert full[names.index(name)] == value[0]
+    assert planar_robot.urdf_layout.locked_joints == {}

@@ -110,6 +110,18 @@ class UrdfLayout:
             np.array_equal(self.model_indices, np.arange(self.nq))
         )
 
+    @functools.cached_property
+    def locked_joints(self) -> dict[str, tuple[float, ...]]:
+        """Each locked joint of the URDF and the coordinates it is locked at (URDF order)."""
+        locked = dict(zip(self.locked_indices.tolist(), self.locked_values.tolist()))
+        out: dict[str, tuple[float, ...]] = {}
+        start = 0
+        for name, size in zip(self.joint_names, self.joint_nq):
+            if start in locked:
+                out[name] = tuple(locked[i] for i in range(start, start + size))
+            start += size
+        return out
+
     def full_configuration(self, q_model: ArrayLike) -> FloatArray:
         """The URDF's configuration (nq,) of a reduced-model configuration (model nq,).
 

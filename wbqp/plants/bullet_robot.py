@@ -388,9 +388,13 @@ def _number(text: str | None) -> float:
 
 
 def _lock_values(robot: Any, names: Sequence[str]) -> dict[str, float]:
-    """The value each locked joint ``names`` is held at (the robot profile's lock)."""
-    profile = getattr(robot, "profile", None)
-    locked: Mapping[str, Sequence[float]] = getattr(profile, "locked_joints", {}) or {}
+    """The value each locked joint ``names`` is held at (the model's locks: its URDF layout).
+
+    The layout holds every joint the loader locked, those a profile names and those a
+    locked driver locks with it.
+    """
+    layout = getattr(robot, "urdf_layout", None)
+    locked: Mapping[str, Sequence[float]] = layout.locked_joints if layout is not None else {}
     missing = [n for n in names if n not in locked]
     if missing:
         raise ModelFileError(
