@@ -12,6 +12,8 @@ from ..model.grasp import Grasp
 from ..model.state import SystemState
 from .base import FloatArray, Task, TaskRows
 
+_XYZ = [0, 1, 2]
+
 
 class FingertipPositionTask(Task):
     """``J_p q~dot = K (p_target - p_tip)`` on the kept rows (world frame).
@@ -63,12 +65,19 @@ class FingertipPositionTask(Task):
         robot = grasp.robot
         robot.update(state.q)
         _, p, J_tip = robot._frame(robot.frame_id(self.tip))
-        position = p.tolist()
-        target = self.target.tolist()
-        gain = self.gain
         rows = self.rows
-        # the float operations of gain * (target - position)[rows]
-        values = np.array([gain * (target[r] - position[r]) for r in rows], dtype=float)
-        J = np.zeros((len(rows), grasp.n))
-        J[:, : robot.nv] = J_tip[rows]
+        if rows == _XYZ:  # every row: whole-array operations (the same floats)
+            values = self.gain * (self.target - p)
+            J_rows = J_tip[:3]
+        else:
+            position = p.tolist()
+            target = self.target.tolist()
+            gain = self.gain
+            # the float operations of gain * (target - position)[rows]
+            values = np.array([gain * (target[r] - position[r]) for r in rows], dtype=float)
+            J_rows = J_tip[rows]
+        n, nv = grasp.n, robot.nv
+        J = J_rows.copy() if n == nv else np.zeros((len(rows), n))
+        if n != nv:
+            J[:, :nv] = J_rows
         return TaskRows(J, values, values)
