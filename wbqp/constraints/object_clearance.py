@@ -174,7 +174,9 @@ class ObjectClearance(Constraint):
         self._user_shape = object_shape
         self._serial = instance_key()
         self._geometries: tuple[Robot, tuple[LinkGeometry, ...]] | None = None
-        self._shapes: dict[tuple[int, bool], Any] = {}
+        # (id(surface), planar) -> (surface, shape): the surface is kept and compared, since an
+        # id is reused once its object is freed
+        self._shapes: dict[tuple[int, bool], tuple[Any, Any]] = {}
         self._scene: tuple[Robot, Any, pin.GeometryModel, pin.GeometryData] | None = None
 
     @property
@@ -202,10 +204,11 @@ class ObjectClearance(Constraint):
         surface = grasp.contacts[0].surface
         planar = tuple(grasp.twist_rows) == PLANAR_TWIST_ROWS
         key = (id(surface), planar)
-        shape = self._shapes.get(key)
-        if shape is None:
-            shape = object_shape(surface, planar)
-            self._shapes[key] = shape
+        cached = self._shapes.get(key)
+        if cached is not None and cached[0] is surface:
+            return cached[1]
+        shape = object_shape(surface, planar)
+        self._shapes[key] = (surface, shape)
         return shape
 
     def clearances(self, grasp: Grasp, state: SystemState) -> tuple[LinkClearance, ...]:

@@ -75,6 +75,7 @@ from numpy.typing import ArrayLike
 from .._validate import FloatArray, as_scalar, as_vector
 from ..errors import InvalidInput
 from ..model.robot import Robot
+from ..model.rotations import shift_to_point
 
 __all__ = [
     "ForceGains",
@@ -479,9 +480,7 @@ def shift_to_pads(
     for k, offset in offsets:
         lever = data.oMf[frames[k]].rotation @ offset
         positions[k] += lever
-        (r0, r1, r2) = lever.tolist()
-        S = np.array(((0.0, -r2, r1), (r2, 0.0, -r0), (-r1, r0, 0.0)))
-        jacobians[k, :3] -= S @ jacobians[k, 3:]
+        shift_to_point(jacobians[k], lever)
 
 
 def internal_force_error(

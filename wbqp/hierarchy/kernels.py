@@ -863,11 +863,6 @@ def _lu_solve_t(LU, piv, b):
 
 # ====================================================================== active sets
 @_jit_inner
-def _empty_set(cap):
-    return np.zeros(cap, dtype=np.int64)
-
-
-@_jit_inner
 def _set_total(g):
     return g[0] + g[1] + g[2] + g[3]
 

@@ -42,7 +42,7 @@ from .contact import (
     _check_threshold,
 )
 from .profile import PadFrame
-from .rotations import _log3_list
+from .rotations import _log3_list, shift_to_point
 from .state import SystemState
 from .surfaces import Surface
 
@@ -414,10 +414,8 @@ class Grasp:
             lever = R_F @ offset
             p = o_F + lever
             if J_F is not None:
-                (r0, r1, r2) = lever.tolist()
-                S = np.array(((0.0, -r2, r1), (r2, 0.0, -r0), (-r1, r0, 0.0)))
                 J = J_F.copy()
-                J[:3] -= S @ J_F[3:]  # v_P = v_F + omega x (R_F p_pad)
+                shift_to_point(J, lever)  # v_P = v_F + omega x (R_F p_pad)
         if rotation is not None:
             R = R_F @ rotation
         return R, p, J

@@ -15,6 +15,14 @@ def skew(a: FloatArray) -> FloatArray:
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
+def shift_to_point(J: FloatArray, lever: FloatArray) -> None:
+    """Move a twist Jacobian ``[J_v; J_w]`` (6, n) to the point ``lever`` away (in place).
+
+    ``v_P = v_F + omega x lever``: ``J_v -= S(lever) J_w`` (``lever`` in the world frame).
+    """
+    J[:3] -= skew(lever) @ J[3:]
+
+
 def rot_x(angle: float) -> FloatArray:
     """Rotation about x by ``angle`` (rad)."""
     c, s = math.cos(angle), math.sin(angle)
