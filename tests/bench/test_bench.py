@@ -50,6 +50,11 @@ def test_files_and_structure(tiny: tuple[Path, dict]) -> None:
     assert "level_sizes" in results["sets"]["real"]  # the captured set's sizes per level
     assert set(results["ik_loop"]) == {"hqp-proxqp-warm", "pink"}
     assert "Closed loop: Alex fingertip IK" in text
+    cold = results["cold_start"]  # fresh processes: the interpreter, the imports, one tick
+    assert set(cold["commands"]) == {"interpreter", "imports", "run"}
+    assert all(len(c["seconds"]) == TINY.cold_start_runs for c in cold["commands"].values())
+    assert "### Cold start: a fresh `wbqp run object_exchange` process" in text
+    assert "`python -m wbqp run object_exchange --duration 0.002 --quiet`" in text
     assert (out / "results.json").stat().st_size < 50_000
 
 

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-SETS = ("random", "real", "closed-loop", "ik", "scenarios")
-"""The test sets: random hierarchies, captured real problems, closed-loop runs, Alex IK, and
-one set per 3-D scenario of :attr:`BenchConfig.scenario_sets`."""
+SETS = ("random", "real", "closed-loop", "ik", "scenarios", "cold-start")
+"""The test sets: random hierarchies, captured real problems, closed-loop runs, Alex IK, one
+set per 3-D scenario of :attr:`BenchConfig.scenario_sets`, and the cold start of ``wbqp run``
+(:mod:`wbqp.bench.cold_start`)."""
 
 SCENARIO_SETS = ("alex_bimanual_hold", "alex_hand_over")
 """The scenarios of the ``scenarios`` sets (a missing one is skipped, with a note)."""
@@ -42,6 +43,7 @@ class BenchConfig:
         scenario_window: Consecutive ticks captured per window of a scenario set.
         scenario_period: A window starts every this many ticks (and after every event of
             the phase script).
+        cold_start_runs: Fresh processes timed per command of the ``cold-start`` set.
     """
 
     name: str
@@ -68,6 +70,7 @@ class BenchConfig:
     scenario_duration_s: float | None = None
     scenario_window: int = 10
     scenario_period: int = 50
+    cold_start_runs: int = 5
 
 
 FULL = BenchConfig(
@@ -99,6 +102,7 @@ QUICK = BenchConfig(
     scenario_duration_s=0.3,
     scenario_window=3,
     scenario_period=25,
+    cold_start_runs=3,
 )
 """``wbqp bench --quick``: every set, fewer ticks (under three minutes on two cores); the
 scenario sets cover the first 0.3 s of each scenario only."""
@@ -116,5 +120,6 @@ TINY = BenchConfig(
     scenario_duration_s=0.01,
     scenario_window=2,
     scenario_period=3,
+    cold_start_runs=1,
 )
 """A smoke configuration for the tests (seconds; no scenario set: ``tests/bench`` adds one)."""

@@ -124,6 +124,8 @@ def markdown(results: dict[str, Any]) -> str:
         lines += _split_table(results["closed_loop"])
     if results.get("ik_loop"):
         lines += _ik_loop_table(results["ik_loop"])
+    if results.get("cold_start"):
+        lines += _cold_start_table(results["cold_start"])
     return "\n".join(lines) + "\n"
 
 
@@ -470,3 +472,38 @@ def _split_table(loop: dict[str, Any]) -> list[str]:
             "",
         ]
     return lines
+
+
+COLD_START_ROWS = (
+    ("interpreter", "`python -c pass`: the interpreter alone"),
+    ("imports", '`python -c "import wbqp.control, wbqp.simulation"`: and the imports'),
+    ("run", "`python -m wbqp run {scenario} --duration {dt} --quiet`: one whole tick"),
+)
+
+
+def _cold_start_table(entry: dict[str, Any]) -> list[str]:
+    """The cold start of ``wbqp run`` (:func:`~wbqp.bench.cold_start.measure_cold_start`)."""
+    lines = [
+        f"### Cold start: a fresh `wbqp run {entry['scenario']}` process to its first tick",
+        "",
+        "| process | median s | min s | max s |",
+        "|---|---:|---:|---:|",
+    ]
+    for label, text in COLD_START_ROWS:
+        c = entry["commands"][label]
+        what = text.format(scenario=entry["scenario"], dt=entry["dt"])
+        lines.append(f"| {what} | {c['median_s']:.2f} | {c['min_s']:.2f} | {c['max_s']:.2f} |")
+    cache = (
+        "the kernels' cache was warm"
+        if entry["cache_was_warm"]
+        else "the kernels' cache was cold: that first run compiled them"
+    )
+    return [
+        *lines,
+        "",
+        f"{entry['runs']} fresh processes per row, interleaved, each timed from the parent "
+        "(spawn to exit: the interpreter, the imports, loading the compiled kernels from "
+        "their cache, building the model, the stack and the solver, the tick, the summary "
+        f"and the exit). One untimed run went first ({entry['first_run_s']:.2f} s; {cache}).",
+        "",
+    ]

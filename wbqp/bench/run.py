@@ -2,7 +2,7 @@
 
 ``wbqp bench`` calls :func:`cli_main`; scripts call :func:`run_benchmark`. The independent
 units of a run (each random set, the real set, each closed-loop run, the ik set, each ik
-loop, each scenario set) are the jobs of one :func:`wbqp.campaign.run_campaign`
+loop, each scenario set, the cold start) are the jobs of one :func:`wbqp.campaign.run_campaign`
 (:func:`bench_job`); a set is one unit because its solvers are interleaved problem by
 problem (fair ratios, meaningful warm starts). By default one worker process runs them one
 after the other, so that the timings are taken as they were in one process; with more
@@ -196,6 +196,8 @@ def run_benchmark(
             results["closed_loop"][name] = row["result"]
         elif unit == "ik-loop":
             results["ik_loop"][name] = row["result"]
+        elif unit == "cold-start":
+            results["cold_start"] = row["result"]
         else:
             results["sets"][row["set"]] = row["result"]
     if "closed-loop" in sets:
@@ -247,6 +249,8 @@ def bench_jobs(
         for name in (n for n in config.scenario_sets if f"scenario/{n}" not in skipped):
             params = {**common, "unit": "scenario", "scenario": name}
             jobs.append(Job(f"scenario/{name}", config.seed, params))
+    if "cold-start" in sets:
+        jobs.append(Job("cold-start", config.seed, {**common, "unit": "cold-start"}))
     return jobs
 
 
@@ -263,8 +267,9 @@ def bench_job(job: Job) -> dict[str, Any]:
 
     The result is a set's entry (:func:`bench_set`; ``"set"``: its key; a scenario set:
     :func:`~wbqp.bench.scenario_set.capture_scenario_set`), a closed-loop run
-    (:func:`~wbqp.bench.closed_loop.run_closed_loop`) or an ik loop
-    (:func:`~wbqp.bench.ik_set.run_ik_loop`).
+    (:func:`~wbqp.bench.closed_loop.run_closed_loop`), an ik loop
+    (:func:`~wbqp.bench.ik_set.run_ik_loop`) or the cold start
+    (:func:`~wbqp.bench.cold_start.measure_cold_start`).
     """
     p = job.params
     config = config_from_dict(p["config"])
@@ -295,6 +300,10 @@ def bench_job(job: Job) -> dict[str, Any]:
         return {"result": run_closed_loop(name, config, show, name in SPLIT_SOLVERS)}
     if unit == "scenario":
         return _scenario_unit(p["scenario"], names, config, show)
+    if unit == "cold-start":
+        from .cold_start import measure_cold_start
+
+        return {"result": measure_cold_start(config.scenario, config.cold_start_runs)}
     from .ik_set import capture_ik_set, run_ik_loop
 
     if unit == "ik":
