@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -103,3 +104,21 @@ def test_the_ideal_plant_reports_its_objects_orientation(exchange):
     world = plant_scenario(exchange, FaultPlan(object_pose_error=(0.0, 0.0, 0.2)))
     quaternion = KinematicPlant(world).measure().object_quaternion
     assert np.allclose(quaternion, [0.0, 0.0, np.sin(0.1), np.cos(0.1)], atol=1e-15)
+
+
+def test_a_perturbed_copy_of_alex_finds_its_package_meshes_from_anywhere(tmp_path):
+    """ALEX.md section 3: a copied URDF with ``package://`` meshes fails in PyBullet."""
+    from wbqp.plants.bullet import import_pybullet
+
+    nominal = Robot.load("alex_psyonic_hands", load_collision=False)
+    path = perturbed_urdf(nominal.urdf_path, 1e-3, seed=1, folder=tmp_path)
+    names = [m.get("filename") for m in ET.parse(path).getroot().iter("mesh")]
+    assert len(names) == 88  # 44 visual and 44 collision meshes
+    assert all(name.startswith("/") and Path(name).is_file() for name in names)
+    p = import_pybullet()
+    client = p.connect(p.DIRECT)
+    try:
+        body = p.loadURDF(str(path), useFixedBase=True, physicsClientId=client)
+        assert p.getNumJoints(body, physicsClientId=client) == 62
+    finally:
+        p.disconnect(client)

@@ -44,7 +44,8 @@ def perturbed_urdf(urdf: Path, error: float, seed: int, folder: Path | None = No
 
     Each revolute, continuous or prismatic joint whose ``<origin xyz>`` is not zero has it
     scaled to length ``|xyz| + s error`` with a sign ``s`` drawn per joint from ``seed``;
-    relative mesh file names are made absolute, so the copy loads from anywhere.
+    relative and ``package://`` mesh file names are made absolute (:func:`_absolute_mesh`),
+    so the copy loads from anywhere, in Pinocchio and in PyBullet.
 
     Args:
         urdf: The URDF file.
@@ -72,13 +73,34 @@ def perturbed_urdf(urdf: Path, error: float, seed: int, folder: Path | None = No
         scaled = xyz * (length + sign * error) / length
         origin.set("xyz", " ".join(repr(float(v)) for v in scaled))
     for mesh in tree.getroot().iter("mesh"):
-        name = mesh.get("filename", "")
-        if name and "://" not in name and not Path(name).is_absolute():
-            mesh.set("filename", str((urdf.parent / name).resolve()))
+        found = _absolute_mesh(urdf, mesh.get("filename", ""))
+        if found is not None:
+            mesh.set("filename", found)
     target = Path(tempfile.mkdtemp(prefix="wbqp-mismatch-")) if folder is None else folder
     out = target / f"{urdf.stem}_mismatch.urdf"
     tree.write(out, encoding="utf-8", xml_declaration=True)
     return out
+
+
+def _absolute_mesh(urdf: Path, name: str) -> str | None:
+    """The absolute path of a mesh file name of ``urdf``, or None to leave the name as it is.
+
+    A relative name is taken from the URDF's folder; a ``package://PKG/path`` name is looked
+    for as ``PKG/path`` in the URDF's folder and each folder above it (as PyBullet does,
+    which cannot find it from a copy elsewhere: ALEX.md section 3); other URLs, absolute
+    names and packages found nowhere there are left to the loaders' own search.
+    """
+    if not name or Path(name).is_absolute():
+        return None
+    if name.startswith("package://"):
+        relative = name.removeprefix("package://")
+        for folder in urdf.resolve().parents:
+            if (folder / relative).is_file():
+                return str(folder / relative)
+        return None
+    if "://" in name:
+        return None
+    return str((urdf.parent / name).resolve())
 
 
 def plant_robot(robot: Any, plan: FaultPlan) -> tuple[Any, Path | None]:
