@@ -13,6 +13,7 @@ from typing import Any
 
 from .metrics import DECIDING_TOLERANCE, FEASIBILITY_TOLERANCE, GAP_TOLERANCE, SHIFT_US
 from .solvers import REFERENCE
+from .targets import targets_table
 
 PACKAGES = (
     "wbqp",
@@ -115,6 +116,7 @@ def markdown(results: dict[str, Any]) -> str:
         "",
     ]
     lines += _headline(results)
+    lines += targets_table(results)
     lines += _scenario_headline(results)
     lines += _definitions()
     for entry in results["sets"].values():

@@ -24,6 +24,7 @@ from .config import FULL, QUICK, SETS, BenchConfig
 from .metrics import Tally
 from .sets import TestSet, capture_real_set, random_set
 from .solvers import REFERENCE, make_solver, solver_names
+from .targets import evaluate
 
 DEFAULT_OUT = Path("benchmarks/results")
 SPLIT_SOLVERS = ("hqp-proxqp-warm", "projection")
@@ -212,6 +213,7 @@ def run_benchmark(
     if skipped:
         results["skipped"] = skipped
     results["wall_time_s"] = time.perf_counter() - started
+    results["targets"] = evaluate(results)
     write_report(results, out_dir)
     return results
 
