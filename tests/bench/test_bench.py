@@ -136,3 +136,15 @@ def test_gaps_are_lexicographic() -> None:
     assert out["gap_per_level"] == [0.0, pytest.approx(0.2)]  # row 1 decided at level 1
     assert out["better_rate"] == pytest.approx(1 / 3)
     assert out["exact_rate"] == pytest.approx(2 / 3)
+
+
+def test_a_gap_the_reference_bought_with_a_higher_level_is_told_apart() -> None:
+    """The reference worse at level 1 by 5e-11 (not deciding) and better at level 2 by 0.02."""
+    v = np.array([[1e-15, 15.17, 2.0], [0.0, 1.0, 3.0], [0.0, 1.0, 1.0]])
+    ref = np.array([[5e-11, 15.15, 1.0], [0.0, 1.0, 2.0], [1e-14, 1.0, 1.0]])
+    out = gaps(v, ref)
+    assert out["gap_per_level"] == [0.0, pytest.approx(0.02 / 15.15), pytest.approx(0.5)]
+    # problem 1 is bought (level 1 paid 5e-11 > ROUND_OFF); problem 2 is not; the
+    # reference's 1e-14 on problem 3 is round-off: it buys nothing
+    assert out["unbought_gap_per_level"] == [0.0, 0.0, pytest.approx(0.5)]
+    assert out["better_rate"] == 0.0  # nothing decided: 5e-11 is below the deciding tolerance

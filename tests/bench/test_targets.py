@@ -16,12 +16,13 @@ def results() -> dict:
             "real": {"solvers": {
                 "daqp-native": solver(100.0, 120.0),
                 SOLVER: solver(80.0, 200.0, ratio=0.8, worst_hard_violation=2e-10,
-                               gap_per_level=[0.0, None, 3e-9]),
+                               gap_per_level=[0.0, None, 3e-9],
+                               unbought_gap_per_level=[0.0, None, 3e-9]),
             }},
             "ik": {"solvers": {
                 "daqp-native": solver(1000.0, 1100.0),
                 SOLVER: solver(300.0, 600.0, ratio=0.3, worst_hard_violation=5e-9,
-                               gap_per_level=[0.0, 2e-3]),
+                               gap_per_level=[0.0, 2e-3], unbought_gap_per_level=[0.0, 1e-11]),
             }},
         },
         "closed_loop": {SOLVER: {"tick": solver(250.0, 400.0)}},
@@ -38,6 +39,10 @@ def test_every_target_is_read_off_the_results_and_compared_with_its_bound() -> N
         "hierarchy solve / DAQP native, Alex `ik` set (median)": (0.3, True),
         "worst level gap, `real` set": (3e-9, True),
         "worst level gap, `ik` set": (2e-3, False),
+        "worst level gap the reference did not buy with a higher level, `real` set": (
+            3e-9, True),
+        "worst level gap the reference did not buy with a higher level, `ik` set": (
+            1e-11, True),
         "worst hard-row violation, `real` set": (2e-10, True),
         "worst hard-row violation, `ik` set": (5e-9, False),
         "planar stage-1 tick (closed loop) / DAQP native solve of the `real` set (medians)": (

@@ -17,6 +17,10 @@ r"""What the report measures, and how.
   The table shows, per level, the worst ``max(0, g_k)`` over the problems where both solved
   and the level was compared; *exact* is the share of problems with every compared
   ``g_k <= GAP_TOLERANCE``; *better* the share decided in the solver's favour.
+  A gap below a level where the *reference* was worse, by more than round-off
+  (``g_j < -ROUND_OFF``) but less than the deciding tolerance, was bought by the reference
+  with that higher level: the *unbought* gap of level ``k`` is the worst over the problems
+  where the reference met every level above ``k`` at least as well (to ``ROUND_OFF``).
 * **Solve time**: median, p95, p99, and the shifted geometric mean
   ``exp(mean(log(t_i + s))) - s`` with ``s = 10 us`` (as qpbenchmark, whose shift keeps
   tiny times from dominating the mean); *ratio* is the median over the reference's median,
@@ -46,6 +50,9 @@ GAP_TOLERANCE = 1e-6
 """A level counts as solved exactly when its gap is at most this."""
 DECIDING_TOLERANCE = 1e-10
 """The first level whose gap exceeds this in magnitude decides a problem lexicographically."""
+ROUND_OFF = 1e-13
+"""A level where the reference is worse by more than this (``g_j < -ROUND_OFF``) has paid for
+the levels below it (see the unbought gap in the module doc)."""
 
 
 def time_stats(seconds: Sequence[float] | FloatArray) -> dict[str, float]:
@@ -150,6 +157,7 @@ def gaps(violations: FloatArray, reference: FloatArray) -> dict[str, Any]:
     if not compared.any():
         return {
             "gap_per_level": [math.nan] * violations.shape[1],
+            "unbought_gap_per_level": [math.nan] * violations.shape[1],
             "exact_rate": math.nan,
             "better_rate": math.nan,
         }
@@ -164,8 +172,14 @@ def gaps(violations: FloatArray, reference: FloatArray) -> dict[str, Any]:
     excess = np.where(np.isfinite(g), np.maximum(g, 0.0), np.nan)
     worst = [float(np.nanmax(col)) if np.isfinite(col).any() else math.nan for col in excess.T]
     exact = np.all(np.where(np.isfinite(excess), excess <= GAP_TOLERANCE, True), axis=1)
+    paid = np.where(np.isfinite(g), g < -ROUND_OFF, False)
+    bought = np.cumsum(paid, axis=1) - paid > 0  # the reference paid at a level above
+    unbought = np.where(bought, np.nan, excess)
     return {
         "gap_per_level": worst,
+        "unbought_gap_per_level": [
+            float(np.nanmax(col)) if np.isfinite(col).any() else math.nan for col in unbought.T
+        ],
         "exact_rate": float(exact.mean()),
         "better_rate": float(better.mean()),
         "compared": int(compared.sum()),

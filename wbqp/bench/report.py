@@ -11,7 +11,13 @@ import time
 from pathlib import Path
 from typing import Any
 
-from .metrics import DECIDING_TOLERANCE, FEASIBILITY_TOLERANCE, GAP_TOLERANCE, SHIFT_US
+from .metrics import (
+    DECIDING_TOLERANCE,
+    FEASIBILITY_TOLERANCE,
+    GAP_TOLERANCE,
+    ROUND_OFF,
+    SHIFT_US,
+)
 from .solvers import REFERENCE
 from .targets import targets_table
 
@@ -197,7 +203,10 @@ def _definitions() -> list[str]:
         f"{DECIDING_TOLERANCE:g} decides a problem and the levels below it are not compared "
         "there; each column is the worst positive gap over the problems; exact: share of "
         f"problems with every compared gap <= {GAP_TOLERANCE:g}; better: share decided in "
-        "the solver's favour (the reference's tolerance left a level above its optimum).",
+        "the solver's favour (the reference's tolerance left a level above its optimum). "
+        "A gap the reference bought: below a level where the reference was worse by more "
+        f"than {ROUND_OFF:g} (but not by enough to decide); the targets table also gives the "
+        "worst gap the reference did not buy.",
         "- Times: time.perf_counter around the call (us); p95/p99 percentiles; sgm: shifted "
         f"geometric mean exp(mean(log(t + s))) - s with s = {SHIFT_US:g} us (qpbenchmark); "
         "ratio: median / reference median, solvers interleaved problem by problem.",

@@ -55,9 +55,9 @@ def _set_value(name: str, key: str) -> Callable[[dict[str, Any]], float | None]:
     return lambda r: _get(r, "sets", name, "solvers", SOLVER, key)
 
 
-def _worst_gap(name: str) -> Callable[[dict[str, Any]], float | None]:
+def _worst_gap(name: str, key: str = "gap_per_level") -> Callable[[dict[str, Any]], float | None]:
     def value(results: dict[str, Any]) -> float | None:
-        gaps = _get(results, "sets", name, "solvers", SOLVER, "gap_per_level")
+        gaps = _get(results, "sets", name, "solvers", SOLVER, key)
         finite = [g for g in gaps or [] if g is not None and math.isfinite(g)]
         return max(finite) if finite else None
 
@@ -105,6 +105,10 @@ TARGETS = (
            _set_value("ik", "ratio")),
     Target("worst level gap, `real` set", 1e-8, _worst_gap("real"), ".1e"),
     Target("worst level gap, `ik` set", 1e-8, _worst_gap("ik"), ".1e"),
+    Target("worst level gap the reference did not buy with a higher level, `real` set", 1e-8,
+           _worst_gap("real", "unbought_gap_per_level"), ".1e"),
+    Target("worst level gap the reference did not buy with a higher level, `ik` set", 1e-8,
+           _worst_gap("ik", "unbought_gap_per_level"), ".1e"),
     Target("worst hard-row violation, `real` set", 1e-9,
            _set_value("real", "worst_hard_violation"), ".1e"),
     Target("worst hard-row violation, `ik` set", 1e-9,
