@@ -39,7 +39,7 @@ def q_start(qA: np.ndarray, qB0: np.ndarray) -> np.ndarray:
 
 
 def pytest_sessionstart(session: pytest.Session) -> None:
-    """Compile the hierarchy's numba kernels (or load them) before any test runs.
+    """Compile the hierarchy's and the rows' numba kernels (or load them) before any test.
 
     The first compile of a fresh install takes about a minute and writes numba's on-disk
     cache: done here once, no test that starts fresh processes (which read that cache)
@@ -49,3 +49,6 @@ def pytest_sessionstart(session: pytest.Session) -> None:
 
     if compiled.AVAILABLE and os.environ.get("WBQP_COMPILED", "1").strip() != "0":
         compiled.warm_up()
+        from wbqp.control import Controller
+
+        Controller.from_scenario("object_exchange")  # and the row kernels, at its reset

@@ -10,8 +10,9 @@ from ..model.state import SystemState
 from ..tasks.base import TaskRows
 from .base import Constraint
 
-_Layout = tuple[tuple[int, ...], tuple[tuple[int, int, tuple[tuple[int, int], ...]], ...]]
-"""Speed columns in ``q~``; per sliding contact: index, first ``eta`` column, free ``xi``."""
+_Layout = tuple[tuple[int, ...], tuple[tuple[int, int, int, tuple[tuple[int, int], ...]], ...]]
+"""Speed columns in ``q~``; per sliding contact: index, position among the active contacts,
+first ``eta`` column, free ``xi``."""
 
 
 class ContactSpeed(Constraint):
@@ -61,7 +62,7 @@ class ContactSpeed(Constraint):
         for i in grasp.active_indices:
             free_xi = tuple((j, k) for j, k in enumerate(grasp.contacts[i].free) if k < 2)
             if free_xi:
-                sliding.append((i, grasp.eta_offsets[i], free_xi))
+                sliding.append((i, grasp.active_indices.index(i), grasp.eta_offsets[i], free_xi))
         layout = (columns, tuple(sliding))
         if len(self._layouts) > 16:
             self._layouts.clear()
@@ -75,10 +76,18 @@ class ContactSpeed(Constraint):
         rows, cols, values = list(range(n_speed)), list(columns), [1.0] * n_speed
         m = n_speed
         if self.max_turn_rate is not None:
-            for i, offset, free_xi in sliding:
-                surface = grasp.contacts[i].surface
-                # Omega of surface.evaluate(xi), from the memoised geometry (same floats)
-                omega = surface._geometry_memo(surface.wrap(state.eta[i, :2])).omega
+            # the grasp's kinematics of this state, when already evaluated, hold every Omega
+            hit = state.cache.get("grasp")
+            gk = hit[1] if hit is not None and hit[0] is grasp else None
+            for i, r, offset, free_xi in sliding:
+                if gk is not None and gk._kernel_rows is not None:  # the kernel's Omega
+                    omega = gk._kernel_rows[r, 69:75].reshape(3, 2).tolist()
+                elif gk is not None:
+                    omega = gk.contacts[r]._omega
+                else:
+                    surface = grasp.contacts[i].surface
+                    # Omega of surface.evaluate(xi), from the memoised geometry (same floats)
+                    omega = surface._geometry_memo(surface.wrap(state.eta[i, :2])).omega
                 for axis in omega:
                     entries = [(offset + j, axis[k]) for j, k in free_xi]
                     if max(abs(v) for _, v in entries) > 1e-12:

@@ -14,7 +14,7 @@ import numpy as np
 from .._validate import FloatArray, as_scalar
 from ..errors import InvalidInput, UnknownFrame
 from ..model.grasp import Grasp
-from ..model.robot import IntArray, Robot
+from ..model.robot import Robot
 from ..model.state import SystemState
 from ..tasks.base import TaskRows
 from ._common import (
@@ -172,7 +172,9 @@ class FingerDistance(Constraint):
         self._plan_for: Robot | None = None
         self._tip_pairs: tuple[tuple[str, str], ...] = ()
         self._tip_frames: tuple[int, ...] = ()  # frame ids of the tips of the pairs
-        self._pair_tips: tuple[IntArray, IntArray] = (np.zeros(0, np.intp), np.zeros(0, np.intp))
+        # per tip pair: the indices of its tips in _tip_frames, and its label
+        self._pair_tips: tuple[tuple[int, ...], tuple[int, ...]] = ((), ())
+        self._tip_labels: tuple[str, ...] = ()
         self._link_pairs: tuple[tuple[LinkGeometry, LinkGeometry], ...] = ()
 
     # -------------------------------------------------------------------------------- plan
@@ -204,9 +206,10 @@ class FingerDistance(Constraint):
         tips = sorted({tip for pair in tip_pairs for tip in pair})
         self._tip_frames = tuple(robot.frame_id(tip) for tip in tips)
         self._pair_tips = (
-            np.array([tips.index(a) for a, _ in tip_pairs], dtype=np.intp),
-            np.array([tips.index(b) for _, b in tip_pairs], dtype=np.intp),
+            tuple(tips.index(a) for a, _ in tip_pairs),
+            tuple(tips.index(b) for _, b in tip_pairs),
         )
+        self._tip_labels = tuple(f"{a}/{b}" for a, b in tip_pairs)
         self._plan_for = robot
 
     def distances(self, grasp: Grasp, state: SystemState) -> tuple[PairDistance, ...]:
@@ -224,24 +227,17 @@ class FingerDistance(Constraint):
         robot.update(state.q)
         q, n_ext = state.q, grasp.n
         out = []
-        if self._tip_pairs:  # every tip pair in one pass: p_a - p_b, |p_a - p_b|
-            positions = np.array([robot._frame(f)[1] for f in self._tip_frames])
-            a_index, b_index = self._pair_tips
-            gaps = positions[a_index] - positions[b_index]
-            distances = np.sqrt((gaps * gaps).sum(axis=1))
-            far = distances > 1e-12
-            normals = (
-                np.where(far[:, None], gaps, (1.0, 0.0, 0.0))
-                / np.where(far, distances, 1.0)[:, None]
-            )
-            for (a, b), d, n in zip(self._tip_pairs, distances.tolist(), normals):
+        if self._tip_pairs:  # every tip pair: p_a - p_b, |p_a - p_b| (numpy's float operations)
+            positions = [robot._frame(f)[1].tolist() for f in self._tip_frames]
+            safety = self.safety_distance
+            for (a, b), label, i, j in zip(self._tip_pairs, self._tip_labels, *self._pair_tips):
+                (a0, a1, a2), (b0, b1, b2) = positions[i], positions[j]
+                g0, g1, g2 = a0 - b0, a1 - b1, a2 - b2
+                d = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
+                n = np.array((g0 / d, g1 / d, g2 / d) if d > 1e-12 else (1.0, 0.0, 0.0))
                 out.append(
                     PairDistance(
-                        f"{a}/{b}",
-                        d,
-                        self.safety_distance,
-                        n,
-                        partial(_tip_gradient, robot, q, n_ext, a, b, n),
+                        label, d, safety, n, partial(_tip_gradient, robot, q, n_ext, a, b, n)
                     )
                 )
         if self._link_pairs:

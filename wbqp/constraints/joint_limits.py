@@ -158,8 +158,10 @@ class JointLimits(Constraint):
         lower, upper, velocity = self.limits(grasp.robot)
         horizon = self.horizon if self.horizon is not None else dt / self.gain
         q = self._limited_q(grasp.robot, state.q)
-        row_lower = np.clip((lower - q) / horizon, -velocity, velocity)
-        row_upper = np.clip((upper - q) / horizon, -velocity, velocity)
+        # np.clip's values (its minimum(maximum(.))), without its Python wrapper
+        bound = -velocity
+        row_lower = np.minimum(np.maximum((lower - q) / horizon, bound), velocity)
+        row_upper = np.minimum(np.maximum((upper - q) / horizon, bound), velocity)
         return TaskRows(grasp.robot.joint_selection(grasp.n), row_lower, row_upper)
 
     def cost(self, grasp: Grasp, state: SystemState) -> float:

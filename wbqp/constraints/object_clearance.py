@@ -1,7 +1,8 @@
-"""Finger links (pads excluded) never penetrate the object: coal distances and witness points."""
+"""Finger links (the contacts' pads excluded) never penetrate the object: coal distances."""
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from functools import partial
 from typing import Any
@@ -11,7 +12,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._validate import FloatArray, as_scalar
-from ..errors import InvalidInput
+from ..errors import InvalidInput, UnknownFrame
 from ..model.grasp import PLANAR_TWIST_ROWS, Grasp
 from ..model.robot import Robot
 from ..model.state import SystemState
@@ -24,10 +25,11 @@ from ._common import (
     check_gain,
     directional_point_gradient,
     directional_point_gradients,
-    finger_link_geometries,
     instance_key,
     inverse_distance_cost,
     memo_key,
+    pad_geometry_names,
+    robot_geometries,
     select_geometries,
     witnesses,
 )
@@ -124,7 +126,7 @@ class ObjectClearance(Constraint):
         influence: Distance beyond ``d_min`` where rows and cost start (m), > 0.
         gain: Damper gain in (0, 1].
         links: Geometry-object or link names; default: every finger link of the robot's
-            collision model except the pads (geometry on fingertip frames).
+            collision model except the pads of ``pad_tips`` (:func:`contact_finger_links`).
         weight: ``gamma_c`` in ``C_Sigma`` (eq. 15).
         k: Cost gain (m).
         name: Name in the stack.
@@ -136,6 +138,13 @@ class ObjectClearance(Constraint):
             the default leaves the witness normal, and so the gradient, off by up to 1 %
             (Alex's finger capsules at the spheroid hand-over); 1e-10 brings that to 1e-4
             for the same cost. Smaller values are worse (GJK stops at its iteration limit).
+        pad_tips: The fingertips whose pads touch the object: their pad geometry (a
+            fingertip frame's own geometry, or the distal link that carries a fingertip frame
+            without one, e.g. Alex's ``*_anchor``) is left out of the default ``links``.
+            Default: the tips of the grasp's contacts (active or not); in :meth:`geometries`
+            without a grasp, every fingertip of the robot. The distal links of the other
+            fingers (Alex's ring and pinky, which never touch) are kept off the object like
+            every other finger link.
 
     Raises:
         InvalidInput: on a negative distance or non-positive influence or tolerance.
@@ -154,12 +163,14 @@ class ObjectClearance(Constraint):
         object_shape: Any = None,
         cost_floor: float = 1e-4,
         gjk_tolerance: float | None = None,
+        pad_tips: Sequence[str] | None = None,
     ):
         super().__init__(name, weight)
         self.min_distance = as_scalar(f"{name}.min_distance", min_distance, nonnegative=True)
         self.influence = as_scalar(f"{name}.influence", influence, positive=True)
         self.gain = check_gain(f"{name}.gain", gain)
         self.links = None if links is None else tuple(str(n) for n in links)
+        self.pad_tips = None if pad_tips is None else tuple(str(t) for t in pad_tips)
         self.k = as_scalar(f"{name}.k", k, nonnegative=True)
         self.cost_floor = as_scalar(f"{name}.cost_floor", cost_floor, positive=True)
         if self.cost_floor >= self.min_distance + self.influence:
@@ -173,27 +184,48 @@ class ObjectClearance(Constraint):
         )
         self._user_shape = object_shape
         self._serial = instance_key()
-        self._geometries: tuple[Robot, tuple[LinkGeometry, ...]] | None = None
+        # (robot, pad tips) -> geometries: one entry per robot in use (the last one)
+        self._geometries: tuple[Robot, tuple[str, ...] | None, tuple[LinkGeometry, ...]] | None = (
+            None
+        )
         # (id(surface), planar) -> (surface, shape): the surface is kept and compared, since an
         # id is reused once its object is freed
         self._shapes: dict[tuple[int, bool], tuple[Any, Any]] = {}
-        self._scene: tuple[Robot, Any, pin.GeometryModel, pin.GeometryData] | None = None
+        self._scene: tuple[Any, Any, pin.GeometryModel, pin.GeometryData] | None = None
 
     @property
     def safety_distance(self) -> float:
         """``d_s = min_distance + influence`` (m) of the cost."""
         return self.min_distance + self.influence
 
-    def geometries(self, robot: Robot) -> tuple[LinkGeometry, ...]:
-        """The link geometries checked against the object (resolved once per robot)."""
-        if self._geometries is None or self._geometries[0] is not robot:
+    def geometries(
+        self, robot: Robot, grasp: Grasp | None = None
+    ) -> tuple[LinkGeometry, ...]:
+        """The link geometries checked against the object (resolved once per robot and tips).
+
+        Args:
+            robot: The robot.
+            grasp: Its grasp: without ``pad_tips``, the pads left out are its contacts'
+                (None: every fingertip's).
+        """
+        tips = self._pad_tips(grasp)
+        cached = self._geometries
+        if cached is None or cached[0] is not robot or cached[1] != tips:
             chosen = (
-                finger_link_geometries(robot)
+                contact_finger_links(robot, tips)
                 if self.links is None
                 else select_geometries(robot, self.links)
             )
-            self._geometries = (robot, tuple(chosen))
-        return self._geometries[1]
+            cached = self._geometries = (robot, tips, tuple(chosen))
+        return cached[2]
+
+    def _pad_tips(self, grasp: Grasp | None) -> tuple[str, ...] | None:
+        """The tips whose pads are left out (None: every fingertip of the robot)."""
+        if self.pad_tips is not None:
+            return self.pad_tips
+        if grasp is None:
+            return None
+        return tuple(c.tip for c in grasp.contacts)
 
     def shape(self, grasp: Grasp) -> Any:
         """The object's coal shape (object frame)."""
@@ -220,15 +252,17 @@ class ObjectClearance(Constraint):
     def _clearances(self, grasp: Grasp, state: SystemState) -> tuple[LinkClearance, ...]:
         robot = grasp.robot
         robot.update(state.q)
-        geometries = self.geometries(robot)
-        model, data = self._distance_scene(robot, self.shape(grasp))
+        geometries = self.geometries(robot, grasp)
+        model, data = self._distance_scene(robot, geometries, self.shape(grasp))
         # the object is geometry 0, on the universe joint: its placement is the object pose
         model.geometryObjects[0].placement = pin.SE3(state.object_rotation, state.object_position)
         pin.updateGeometryPlacements(robot.model, robot.data, model, data)
         pin.computeDistances(model, data)  # coal's signed distance of every (object, link)
         out = []
-        for g, result in zip(geometries, data.distanceResults):
-            _, witness, normal = witnesses(result)
+        results = data.distanceResults
+        for k, g in enumerate(geometries):  # indexing: cheaper than iterating the vector
+            result = results[k]
+            witness, normal = _link_witness(result)
             out.append(
                 LinkClearance(
                     g.name,
@@ -245,7 +279,7 @@ class ObjectClearance(Constraint):
         return tuple(out)
 
     def _distance_scene(
-        self, robot: Robot, shape: Any
+        self, robot: Robot, geometries: tuple[LinkGeometry, ...], shape: Any
     ) -> tuple[pin.GeometryModel, pin.GeometryData]:
         """The object and the links as one Pinocchio geometry model (built once per shape).
 
@@ -254,11 +288,11 @@ class ObjectClearance(Constraint):
         evaluates every clearance in one call, at the placements ``oMi * placement`` that
         :func:`~wbqp.constraints._common.geometry_transform` gives.
         """
-        if self._scene is not None and self._scene[0] is robot and self._scene[1] is shape:
+        if self._scene is not None and self._scene[0] is geometries and self._scene[1] is shape:
             return self._scene[2], self._scene[3]
         model = pin.GeometryModel()
         model.addGeometryObject(pin.GeometryObject("object", 0, 0, pin.SE3.Identity(), shape))
-        for g in self.geometries(robot):
+        for g in geometries:
             index = model.addGeometryObject(
                 pin.GeometryObject(g.name, g.joint, 0, g.placement, g.shape)
             )
@@ -272,7 +306,7 @@ class ObjectClearance(Constraint):
             if self.gjk_tolerance is not None:
                 request.gjk_tolerance = self.gjk_tolerance
             data.distanceRequests[pair] = request
-        self._scene = (robot, shape, model, data)
+        self._scene = (geometries, shape, model, data)
         return model, data
 
     def compute_rows(self, grasp: Grasp, state: SystemState, dt: float) -> TaskRows:
@@ -312,6 +346,51 @@ class ObjectClearance(Constraint):
             if s != 0.0:
                 gradient += float(s) * c.gradient
         return gradient
+
+
+def contact_finger_links(
+    robot: Robot, pad_tips: Sequence[str] | None = None
+) -> list[LinkGeometry]:
+    """The finger geometries kept off the object: every one but the pads of ``pad_tips``.
+
+    A pad (:func:`~wbqp.constraints._common.pad_geometry_names`) is a fingertip frame's own
+    geometry, or the distal link that carries a fingertip frame without one (Alex's
+    ``*_anchor`` frames lie on their distal link's pad side). Only the pads of the tips that
+    touch the object are left out: a finger without a contact is a link like the others,
+    distal link included.
+
+    Args:
+        robot: A robot with a collision model.
+        pad_tips: The fingertips with a contact (None: every fingertip of the robot).
+
+    Raises:
+        UnknownFrame: if a tip is not a fingertip of the robot.
+    """
+    tips = set(robot.fingertips if pad_tips is None else pad_tips)
+    unknown = sorted(tips - set(robot.fingertips))
+    if unknown:
+        raise UnknownFrame(unknown[0], list(robot.fingertips))
+    every = robot_geometries(robot)
+    pads = pad_geometry_names(robot, every)
+    return [
+        g for g in every if g.finger is not None and not (g.name in pads and g.finger in tips)
+    ]
+
+
+def _link_witness(result: Any) -> tuple[FloatArray, FloatArray]:
+    """``witnesses(result)[1:]``: the witness point on the link (shape 2) and the normal.
+
+    The same values without the object's witness point, read only where coal's normal is
+    undefined (:func:`~wbqp.constraints._common.witnesses`).
+    """
+    p2 = result.getNearestPoint2()
+    if type(p2) is not np.ndarray or p2.dtype != np.float64 or not p2.flags.owndata:
+        p2 = np.array(p2, dtype=float)  # a copy of our own (coal returns one)
+    n0, n1, n2 = np.asarray(result.normal, dtype=float).tolist()
+    length = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+    if not math.isfinite(length) or length < 1e-12:
+        return witnesses(result)[1:]
+    return p2, np.array((n0 / length, n1 / length, n2 / length))
 
 
 def _clearance_gradient(

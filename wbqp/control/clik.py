@@ -10,6 +10,7 @@ the stack, as the paper simulates).
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -287,7 +288,29 @@ class Controller:
         self._sequencer = None
         if self._hqp is not None:
             self._hqp.reset()
+        self._warm_up_rows()
         return self._state
+
+    def _warm_up_rows(self) -> None:
+        """Compile (once per install) or load the row assembly's kernels before any tick.
+
+        numba compiles a kernel for the argument types of its first call: the stack's rows
+        are assembled once here, at a copy of the start state (its own cache; the robot's
+        kinematics invalidated after), so that the first tick does not pay for it. Errors
+        are left to that tick to report.
+        """
+        from ..model import kernels
+
+        if not kernels.ENABLED:
+            return
+        if not kernels.compiled_here() and not kernels.cache_is_warm():
+            print(kernels.COMPILE_NOTE, file=sys.stderr, flush=True)
+        try:
+            self.stack.solver_levels(self.grasp, self.state.replace())
+        except WbqpError:
+            pass
+        finally:
+            self.grasp.robot.invalidate()
 
     @property
     def desired_forces(self) -> FloatArray:

@@ -20,6 +20,7 @@ from .._validate import FloatArray, as_scalar
 from ..constraints.base import Constraint
 from ..errors import InvalidInput, UnknownTask
 from ..hierarchy import Level, SecondaryTask
+from ..model import kernels
 from ..model.grasp import Grasp
 from ..model.state import SystemState
 from ..tasks.base import Task, TaskRows
@@ -346,32 +347,34 @@ def _stack_rows(
     """
     if not blocks:
         return None
-    rows, lowers, uppers, sizes = [], [], [], []
-    for r in blocks:
-        A, lo, up = r.A, r.lower, r.upper
+    rows = [r.A for r in blocks]
+    lowers = [r.lower for r in blocks]
+    uppers = [r.upper for r in blocks]
+    for A, lo, up in zip(rows, lowers, uppers):
         if type(A) is not np.ndarray or type(lo) is not np.ndarray or type(up) is not np.ndarray:
             return None
         shape = A.shape
         if len(shape) != 2 or shape[1] != n or lo.shape != shape[:1] or up.shape != shape[:1]:
             return None
-        rows.append(A)
-        lowers.append(lo)
-        uppers.append(up)
-        sizes.append(shape[0])
+    sizes = [A.shape[0] for A in rows]
     A_all = np.concatenate(rows)
     lo_all = np.concatenate(lowers)
     up_all = np.concatenate(uppers)
     if A_all.dtype != np.float64 or lo_all.dtype != np.float64 or up_all.dtype != np.float64:
         return None
     if lo_all.size:
-        if not math.isfinite(float(A_all.sum())):
-            return None
-        if not (
-            float(lo_all.max()) < math.inf
-            and float(up_all.min()) > -math.inf
-            and bool((lo_all <= up_all).all())
-        ):
-            return None
+        if kernels.ENABLED:  # the same checks in one compiled pass
+            if not kernels.rows_are_valid(A_all, lo_all, up_all):
+                return None
+        else:
+            if not math.isfinite(float(A_all.sum())):
+                return None
+            if not (
+                float(lo_all.max()) < math.inf
+                and float(up_all.min()) > -math.inf
+                and bool((lo_all <= up_all).all())
+            ):
+                return None
     for array in (A_all, lo_all, up_all):
         array.setflags(write=False)
     return A_all, lo_all, up_all, sizes

@@ -31,8 +31,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -135,9 +137,11 @@ class ContactKinematics:
         "_lever",
         "_n",
         "_normal",
+        "_omega",
         "_point",
         "_position",
         "_rotation",
+        "_row",
     )
 
     def __init__(
@@ -154,6 +158,7 @@ class ContactKinematics:
         dn_v: list[float],
         lever: tuple[float, float, float],
         eta_rows: list[tuple[float, float, float, float, float]],
+        omega: Sequence[Sequence[float]] = (),
     ):
         self._rotation = rotation
         self._position = position
@@ -167,7 +172,38 @@ class ContactKinematics:
         self._dn_v = dn_v
         self._lever = lever  # o_F - o_o
         self._eta_rows = eta_rows
+        self._omega = omega  # the surface's Omega (3, 2) as rows, object frame
         self._arrays: dict[str, FloatArray] = {}
+        self._row: FloatArray | None = None
+
+    @classmethod
+    def _from_row(cls, row: FloatArray) -> ContactKinematics:
+        """From one row of :func:`wbqp.model.kernels.contact_rows` (read-only, kept as is).
+
+        The floats of :meth:`__init__` are read from the row on first use of any of them
+        (:meth:`__getattr__`), the arrays straight from it.
+        """
+        self = cls.__new__(cls)
+        self._row = row
+        self._arrays = {}
+        return self
+
+    def __getattr__(self, name: str) -> Any:
+        """The floats of :meth:`__init__`, unpacked from the kernel's row on first use."""
+        row = object.__getattribute__(self, "_row")  # AttributeError before __init__
+        if row is None or name not in _UNPACKED:
+            raise AttributeError(name)
+        r = row.tolist()
+        self._rotation = (tuple(r[0:3]), tuple(r[3:6]), tuple(r[6:9]))
+        self._position = tuple(r[9:12])
+        self._point = tuple(r[12:15])
+        self._normal = tuple(r[15:18])
+        self._c, self._n, self._c_u, self._c_v = r[18:21], r[21:24], r[24:27], r[27:30]
+        self._dn_u, self._dn_v = r[30:33], r[33:36]
+        self._lever = tuple(r[36:39])
+        self._eta_rows = [tuple(r[j : j + 5]) for j in range(39, 69, 5)]
+        self._omega = (r[69:71], r[71:73], r[73:75])
+        return object.__getattribute__(self, name)
 
     def _array(self, name: str) -> FloatArray:
         array = self._arrays.get(name)
@@ -177,6 +213,9 @@ class ContactKinematics:
         return array
 
     def _build(self, name: str) -> FloatArray:
+        row = self._row
+        if row is not None:
+            return _from_kernel_row(row, name)
         if name == "rotation_object":
             return np.array(self._rotation)
         if name == "position_object":
@@ -538,6 +577,7 @@ class Contact:
             g.dn[1],
             (r0, r1, r2),
             rows,
+            g.omega,
         )
 
     # -- initialisation from the geometry -------------------------------------------------------
@@ -612,6 +652,45 @@ class Contact:
             if not axis.periodic:
                 values[k] = min(max(values[k], axis.lower), axis.upper)
         return self.surface.wrap(values)
+
+
+_UNPACKED = frozenset(
+    (
+        "_c", "_c_u", "_c_v", "_dn_u", "_dn_v", "_eta_rows", "_lever", "_n", "_normal",
+        "_omega", "_point", "_position", "_rotation",
+    )
+)  # fmt: skip
+"""The fields of :class:`ContactKinematics` a kernel row holds."""
+
+
+def _from_kernel_row(row: FloatArray, name: str) -> FloatArray:
+    """The array ``name`` of :class:`ContactKinematics` from a kernel row (its layout)."""
+    if name == "rotation_object":
+        return row[0:9].reshape(3, 3).copy()
+    if name == "position_object":
+        return row[9:12].copy()
+    if name == "contact_point":
+        return row[12:15].copy()
+    if name == "contact_normal":
+        return row[15:18].copy()
+    if name == "point_object_frame":
+        return row[18:21].copy()
+    if name == "normal_object_frame":
+        return row[21:24].copy()
+    if name == "c_xi":
+        return np.stack((row[24:27], row[27:30]), axis=1)
+    if name == "dn_xi":
+        return np.stack((row[30:33], row[33:36]), axis=1)
+    if name == "grasp_transpose":
+        r0, r1, r2 = row[36:39].tolist()
+        G_T = np.eye(6)
+        G_T[:3, 3:] = ((0.0, r2, -r1), (-r2, 0.0, r0), (r1, -r0, 0.0))  # -S(o_F - o_o)
+        return G_T
+    if name == "eta_jacobian":
+        return row[39:69].reshape(6, 5).copy()
+    J_dl = np.zeros(6)  # compression_jacobian
+    J_dl[:3] = row[15:18]
+    return J_dl
 
 
 def _as_rotation(name: str, value: ArrayLike) -> FloatArray:

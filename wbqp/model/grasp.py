@@ -26,13 +26,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from itertools import accumulate
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from .._validate import FloatArray, as_scalar
 from ..errors import InvalidInput, UnknownFrame
+from . import kernels
 from .contact import (
     ETA_NAMES,
     REBASE_THRESHOLD,
@@ -44,7 +47,7 @@ from .contact import (
 from .profile import PadFrame
 from .rotations import _log3_list, shift_to_point
 from .state import SystemState
-from .surfaces import Surface
+from .surfaces import RoundedRectangle, Surface
 
 if TYPE_CHECKING:
     from .robot import Robot
@@ -73,6 +76,8 @@ class GraspKinematics:
     fingertip_jacobians: tuple[FloatArray, ...]
     jacobian: FloatArray
     grasp_transpose: FloatArray
+    _kernel_rows: FloatArray | None = field(default=None, repr=False, compare=False)
+    """The rows of :func:`~wbqp.model.kernels.contact_rows` (compiled path), else None."""
 
 
 @dataclass(frozen=True)
@@ -425,6 +430,106 @@ class Grasp:
         return state.memo("grasp", self, lambda: self._evaluate(state), object_free=True)
 
     def _evaluate(self, state: SystemState) -> GraspKinematics:
+        if kernels.ENABLED and self.active_indices:
+            evaluated = self._evaluate_compiled(state)
+            if evaluated is not None:
+                return evaluated
+        return self._evaluate_reference(state)
+
+    def _kernel_plan(self) -> _KernelPlan:
+        """The constant inputs of :func:`~wbqp.model.kernels.contact_rows` (built once)."""
+        plan: _KernelPlan | None = self.__dict__.get("_wbqp_kernel_plan")
+        if plan is not None:
+            return plan
+        contacts = [self.contacts[i] for i in self.active_indices]
+        K = len(contacts)
+        base = np.tile(np.eye(3), (K, 1, 1))
+        has_base = np.zeros(K, dtype=np.int64)
+        kind = np.zeros(K, dtype=np.int64)
+        rr = np.zeros((K, 5))
+        segments: list[list[float]] = []
+        for r, contact in enumerate(contacts):
+            if contact.__dict__["_base"] is not None:
+                base[r] = contact.__dict__["_base"]
+                has_base[r] = 1
+            surface = contact.surface
+            if type(surface) is RoundedRectangle:
+                kind[r] = kernels.ROUNDED_RECTANGLE
+                v_axis = surface.axes[1]
+                first = len(segments)
+                for seg in surface._segments:
+                    segments.append(
+                        [seg.start_u, *seg.origin, *seg.direction, 1.0 if seg.is_arc else 0.0]
+                    )
+                rr[r] = (surface.perimeter, v_axis.lower, v_axis.upper, first, len(segments))
+        free = [k for c in contacts for k in c.free]
+        plan = _KernelPlan(
+            base=base,
+            has_base=has_base,
+            rest=np.array([c.rest_length for c in contacts], dtype=float),
+            kind=kind,
+            given=tuple(r for r in range(K) if kind[r] == kernels.CHART_GIVEN),
+            rr=rr,
+            segments=np.array(segments, dtype=float).reshape(len(segments), 6),
+            free=np.array(free, dtype=np.int64),
+            columns=np.array([self.eta_offsets[i] for i in self.active_indices], dtype=np.int64),
+            active=np.array(self.active_indices, dtype=np.int64),
+            chart=np.zeros((K, 18)),
+            free_start=np.array([0, *accumulate(len(c.free) for c in contacts)], dtype=np.int64),
+        )
+        self.__dict__["_wbqp_kernel_plan"] = plan
+        return plan
+
+    def _evaluate_compiled(self, state: SystemState) -> GraspKinematics | None:
+        """:meth:`_evaluate` through the kernel (None: take the reference path, which raises).
+
+        The same kinematics as ``Contact._kinematics`` (``tests/model/test_row_kernels.py``
+        compares them): one kernel call gives every contact's rows, ``J~`` and ``G^T``. The
+        kernel checks that ``eta`` and the compressions of the active contacts are finite.
+        """
+        q, eta_all, compression = state.q, state.eta, state.compression
+        n_contacts = len(self.contacts)
+        if (
+            q.shape != (self.robot.nq,)
+            or eta_all.shape != (n_contacts, 5)
+            or compression.shape != (n_contacts,)
+        ):
+            return None  # check_state raises
+        robot = self.robot
+        try:
+            robot.update(q)
+        except InvalidInput:
+            return None  # the reference path raises, in its order of checks
+        plan = self._kernel_plan()
+        rotations, positions, jacobians = [], [], []
+        for i, frame_id, has_pad in zip(self.active_indices, self._tip_frames, self._has_pad):
+            R_F, o_F, J_F = robot._frame(frame_id)
+            if has_pad:
+                R_F, o_F, J_F = self._pad_frame_kinematics(i, R_F, o_F, J_F)
+            rotations.append(R_F)
+            positions.append(o_F)
+            jacobians.append(J_F)
+        chart = plan.chart
+        if plan.given:
+            chart = np.zeros(chart.shape)
+            for r in plan.given:
+                i = self.active_indices[r]
+                if not np.isfinite(eta_all[i, :2]).all():
+                    return None
+                surface = self.contacts[i].surface
+                chart[r] = np.concatenate(surface._chart_lists(surface.wrap(eta_all[i, :2])))
+        out, J, G_T, status = kernels.contact_rows(
+            np.array(rotations), np.array(positions), np.concatenate(jacobians), plan.base,
+            plan.has_base, eta_all, compression, plan.active, plan.rest, plan.kind, chart,
+            plan.rr, plan.segments, plan.free, plan.free_start, plan.columns, self.n,
+        )  # fmt: skip
+        if status != 0:
+            return None
+        kinematics = tuple(ContactKinematics._from_row(row) for row in out)
+        return GraspKinematics(kinematics, tuple(jacobians), J, G_T, out)
+
+    def _evaluate_reference(self, state: SystemState) -> GraspKinematics:
+        """:meth:`_evaluate` in Python, contact by contact (the reference path)."""
         self.check_state(state)
         robot = self.robot
         robot.update(state.q)
@@ -464,8 +569,32 @@ class Grasp:
         """
         return state.memo("object_pose_errors", self, lambda: self._pose_errors(state)).copy()
 
+    def _pose_targets(self, state: SystemState, gain: float) -> FloatArray | None:
+        """``G^T (v~_od + K_o e~_o)`` (6 n_active,) through the kernel (None: not compiled).
+
+        The object-pose task's targets (eq. 12); the errors are cached for
+        :meth:`object_pose_errors` on the way.
+        """
+        rows = self.evaluate(state)._kernel_rows
+        if rows is None:
+            return None
+        errors, targets = kernels.pose_rows(
+            rows, state.object_rotation, state.object_position, state.object_velocity, gain
+        )
+        state.memo("object_pose_errors", self, lambda: errors)
+        return targets
+
     def _pose_errors(self, state: SystemState) -> FloatArray:
         gk = self.evaluate(state)
+        if gk._kernel_rows is not None:
+            compiled: FloatArray = kernels.pose_rows(
+                gk._kernel_rows,
+                state.object_rotation,
+                state.object_position,
+                state.object_velocity,
+                0.0,
+            )[0]
+            return compiled
         errors: list[float] = []
         d0, d1, d2 = state.object_position.tolist()
         R_d = state.object_rotation
@@ -533,8 +662,11 @@ class Grasp:
             "residual_vectors", self, lambda: self._residual_sums(state), object_free=True
         )
         if moment_scale != 1.0:
-            m = [v / moment_scale for v in m]
-            J_m = [[v / moment_scale for v in row] for row in J_m]
+            if isinstance(m, np.ndarray):  # the kernel's arrays (the same divisions)
+                m, J_m = m / moment_scale, J_m / moment_scale
+            else:
+                m = [v / moment_scale for v in m]
+                J_m = [[v / moment_scale for v in row] for row in J_m]
         return np.array(f), np.array(J_f), np.array(m), np.array(J_m)
 
     def _residual_sums(
@@ -542,10 +674,17 @@ class Grasp:
     ) -> tuple[list[float], list[list[float]], list[float], list[list[float]]]:
         """``f``, ``J_f``, ``m`` and ``J_m`` of :meth:`residual_vectors` at ``L = 1``, as lists.
 
+        (As arrays from :func:`~wbqp.model.kernels.residual_sums` on the compiled path.)
+
         The same sums on floats (``tests/model/test_fast_paths.py`` checks them against the
         array formulas); the moment of another ``L`` is this one divided by ``L``.
         """
         gk = self.evaluate(state)
+        if gk._kernel_rows is not None:
+            plan = self._kernel_plan()
+            return kernels.residual_sums(  # type: ignore[no-any-return,unused-ignore]
+                gk._kernel_rows, self.n, plan.columns, plan.free, plan.free_start
+            )
         f0 = f1 = f2 = m0 = m1 = m2 = 0.0
         J_f = [[0.0] * self.n for _ in range(3)]
         J_m = [[0.0] * self.n for _ in range(3)]
@@ -599,6 +738,24 @@ class Grasp:
         """Gradients over ``q~`` of ``eps_f`` and ``eps_m``: ``J_f^T f`` and ``J_m^T m``."""
         f, J_f, m, J_m = self.residual_vectors(state, moment_scale)
         return J_f.T @ f, J_m.T @ m
+
+
+@dataclass(frozen=True)
+class _KernelPlan:
+    """The constant inputs of :func:`~wbqp.model.kernels.contact_rows` for one grasp."""
+
+    base: FloatArray  # (K, 3, 3) Euler bases (identity where none)
+    has_base: NDArray[np.int64]  # (K,) 1 where a base applies
+    rest: FloatArray  # (K,) rest lengths
+    kind: NDArray[np.int64]  # (K,) surface kind of each contact
+    given: tuple[int, ...]  # contacts whose chart Python evaluates (kind CHART_GIVEN)
+    rr: FloatArray  # (K, 5) rounded-rectangle parameters
+    segments: FloatArray  # (T, 6) boundary pieces of the rounded rectangles
+    free: NDArray[np.int64]  # free variables, contact after contact
+    free_start: NDArray[np.int64]  # (K + 1,) where each contact's free variables start
+    columns: NDArray[np.int64]  # (K,) first q~ column of each contact's free variables
+    active: NDArray[np.int64]  # (K,) the active contacts
+    chart: FloatArray  # (K, 18) zeros, never written: the charts when Python gives none
 
 
 _NEVER_RECHART = Surface.needs_rechart  # a surface of one chart keeps it

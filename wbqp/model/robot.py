@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
+from itertools import accumulate
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -34,6 +35,7 @@ from ..errors import (
     UnknownFrame,
     UnknownJoint,
 )
+from . import kernels
 from .coupling import ActuationMap, JointCoupling
 from .urdf_layout import UrdfLayout
 
@@ -88,6 +90,9 @@ class _BatchPlan:
     lifted_rows: IntArray  # rows of [E; F] (6, N) that hold A^-1 J
     # a robot with coupled joints: the sums run over the model's chain columns (N_m of
     # them; partial_sums is then (3 N_m, 2 N_m)) and S maps them to the controller's
+    starts: IntArray  # (F + 1,) int64: first batched column of each frame (the kernel's)
+    chain_int64: IntArray  # chain as int64 (the kernel's)
+    rows_int64: IntArray  # rows as int64 (the kernel's)
     model_columns: IntArray | None = None  # (N_m,) model v index of each model column
     model_finger: IntArray | None = None  # (N_m,) frame index of each model column
     selection: FloatArray | None = None  # (N_m, N) block-diagonal S of the chains
@@ -590,9 +595,17 @@ class Robot:
             and q.tobytes() == self._q_bytes
         ):
             return  # bitwise the configuration of the last call (so finite and of shape nq)
-        q = as_vector("q", q, self.nq)
-        if self._q_valid and np.array_equal(q, self._q):
-            return
+        if (
+            type(q) is np.ndarray
+            and q.dtype == np.float64
+            and q.shape == self._q.shape
+            and math.isfinite(float(q.sum()))  # every entry finite (else the sum is not)
+        ):
+            pass  # checked; other bits than the last q (at most a signed zero's): recompute
+        else:
+            q = as_vector("q", q, self.nq)
+            if self._q_valid and np.array_equal(q, self._q):
+                return
         pin.computeJointJacobians(self.model, self.data, self.actuation.model_configuration(q))
         pin.updateFramePlacements(self.model, self.data)
         self._frames.clear()
@@ -800,6 +813,12 @@ class Robot:
         bp = self._batch_plan(tuple(tips), rows)
         F = len(bp.plans)
         S = bp.selection
+        if S is None and kernels.ENABLED and bp.rows.size <= 3:
+            ws_array, gradients, valid_array = kernels.manipulability_batch(
+                np.concatenate([self._frame(fid)[2] for fid in bp.frame_ids]),
+                bp.starts, bp.chain_int64, bp.rows_int64, self.nv, min_manipulability,
+            )  # fmt: skip
+            return ws_array.tolist(), gradients, (valid_array != 0).tolist()
         if S is None:
             cols = np.concatenate(
                 [self._frame(fid)[2][:, c] for fid, c in zip(bp.frame_ids, bp.columns)], axis=1
@@ -920,6 +939,9 @@ class Robot:
             pair_list=tuple(zip(r_idx.tolist(), s_idx.tolist())),
             partial_sums=partial,
             lifted_rows=row_array,
+            starts=np.array([0, *accumulate(p.chain.size for p in plans)], dtype=np.int64),
+            chain_int64=chain.astype(np.int64),
+            rows_int64=row_array.astype(np.int64),
             model_columns=model_columns,
             model_finger=model_finger,
             selection=selection,

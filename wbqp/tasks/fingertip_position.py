@@ -75,7 +75,11 @@ class FingertipPositionTask(Task):
             gain = self.gain
             # the float operations of gain * (target - position)[rows]
             values = np.array([gain * (target[r] - position[r]) for r in rows], dtype=float)
-            J_rows = J_tip[rows]
+            first = rows[0] if rows else 0
+            if rows == list(range(first, first + len(rows))):  # consecutive: a view
+                J_rows = J_tip[first : first + len(rows)]
+            else:
+                J_rows = J_tip[rows]
         n, nv = grasp.n, robot.nv
         J = J_rows.copy() if n == nv else np.zeros((len(rows), n))
         if n != nv:

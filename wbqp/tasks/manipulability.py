@@ -110,6 +110,25 @@ class ManipulabilityTask(Task):
 
     def compute_rows(self, grasp: Grasp, state: SystemState) -> TaskRows:
         """``grad w . q~dot >= K (w_bar (1 + m) - w)``."""
+        robot = grasp.robot
+        tips = robot.fingertips
+        if self.tip in tips and type(self) is ManipulabilityTask:
+            # the rows straight from the fingertips' batch (what the calls below read)
+            robot.update(state.q)
+            ws, gradients, valid = state.memo(
+                self._batch_key,
+                robot,
+                lambda: robot._manipulability_batch(tips, self.rows),
+                object_free=True,
+            )
+            f = tips.index(self.tip)
+            if valid[f]:
+                w = float(state.memo(self._value_key, robot, lambda: ws[f], object_free=True))
+                J = np.zeros((1, grasp.n))
+                J[0, : robot.nv] = gradients[f]
+                error = self.threshold - w
+                lower = np.array([self.gain * (error + self.margin * self.threshold)])
+                return TaskRows(J, lower, _UNBOUNDED_ABOVE.copy())
         J = self.compute_jacobian(grasp, state)  # first: it caches w as well
         # the float operations of gain * (compute_error + margin * threshold)
         error = self.threshold - self.value(grasp, state)

@@ -34,10 +34,14 @@ class ObjectPoseTask(Task):
     def compute_rows(self, grasp: Grasp, state: SystemState) -> TaskRows:
         """``J~ q~dot = G^T (v~_od + K_o e~_o)``, kept rows."""
         gk = grasp.evaluate(state)
+        rows = grasp.rows()
+        targets = grasp._pose_targets(state, self.gain)  # the compiled path
+        if targets is not None:
+            kept = targets[rows]
+            return TaskRows(gk.jacobian[rows], kept, kept)
         errors = grasp.object_pose_errors(state)
         target = errors * self.gain
         for r in range(len(grasp.active_indices)):
             block = slice(6 * r, 6 * r + 6)
             target[block] = gk.grasp_transpose[block] @ (state.object_velocity + target[block])
-        rows = grasp.rows()
         return TaskRows(gk.jacobian[rows], target[rows], target[rows])

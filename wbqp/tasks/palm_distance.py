@@ -78,6 +78,7 @@ class PalmDistanceTask(Task):
             )
         self.palm = palm
         self.inverse_squares = 1.0 / axes**2
+        self._inverse_squares = tuple(self.inverse_squares.tolist())
         self.offset = point
         self.surface_frame = surface_frame
         self._centred = not np.any(point)  # the palm frame's origin (the planar path)
@@ -133,8 +134,38 @@ class PalmDistanceTask(Task):
 
     def compute_rows(self, grasp: Grasp, state: SystemState) -> TaskRows:
         """``dF/dq~ . q~dot >= -K F``."""
+        if (
+            self.surface_frame == "object"
+            and self._centred
+            and type(self).compute_error is PalmDistanceTask.compute_error
+            and type(self).compute_jacobian is PalmDistanceTask.compute_jacobian
+            and type(self).value is PalmDistanceTask.value
+        ):
+            return self._centred_rows(grasp, state)
         lower = self.gain * self.compute_error(grasp, state)
         return TaskRows(self.compute_jacobian(grasp, state), lower, np.full(1, np.inf))
+
+    def _centred_rows(self, grasp: Grasp, state: SystemState) -> TaskRows:
+        """:meth:`compute_rows` of ``S`` in the object frame around the palm frame's origin.
+
+        The same formulas in one pass on floats: ``F`` and ``grad F`` from one ``p``, then
+        ``(grad F^T R_o^T) J_v`` as one vector-matrix product.
+        """
+        p0, p1, p2 = self._local(grasp, state).tolist()
+        i0, i1, i2 = self._inverse_squares
+        value = (i0 * p0 * p0 + i1 * p1 * p1 + i2 * p2 * p2) - 1.0
+        g0, g1, g2 = 2.0 * i0 * p0, 2.0 * i1 * p1, 2.0 * i2 * p2  # grad F
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = state.object_rotation.tolist()
+        w = np.array(  # grad F^T R_o^T
+            (g0 * r00 + g1 * r01 + g2 * r02, g0 * r10 + g1 * r11 + g2 * r12,
+             g0 * r20 + g1 * r21 + g2 * r22)
+        )  # fmt: skip
+        robot = grasp.robot
+        robot.update(state.q)
+        J_frame = robot._frame(robot.frame_id(self.palm))[2]
+        J = np.zeros((1, grasp.n))
+        J[0, : robot.nv] = w @ J_frame[:3]
+        return TaskRows(J, np.array([self.gain * -value]), np.full(1, np.inf))
 
     def is_active(self, grasp: Grasp, state: SystemState) -> bool:
         """Whether the palm is inside ``S``."""

@@ -18,7 +18,7 @@ from .._validate import as_scalar
 from ..errors import InvalidInput
 from ..model.grasp import Grasp
 from ..model.state import SystemState
-from .base import FloatArray, Task
+from .base import FloatArray, Task, TaskRows
 
 FORMS = ("vector", "scalar")
 
@@ -65,6 +65,19 @@ class _ResidualTask(Task):
         if self.form == "scalar":
             return np.array([-0.5 * float(v @ v)])
         return -v[self._rows(grasp)]
+
+    def compute_rows(self, grasp: Grasp, state: SystemState) -> TaskRows:
+        """``J_f q~dot = -K f`` (vector form, kept rows) or the scalar form's row."""
+        if self.form != "vector" or (
+            type(self).compute_error is not _ResidualTask.compute_error
+            or type(self).compute_jacobian is not _ResidualTask.compute_jacobian
+            or type(self).feedforward is not Task.feedforward
+        ):
+            return super().compute_rows(grasp, state)
+        v, J = self._vector(grasp, state)  # the base rows from one look-up
+        rows = self._rows(grasp)
+        target = self.gain * -v[rows]
+        return TaskRows(J[rows], target, target)
 
     def compute_jacobian(self, grasp: Grasp, state: SystemState) -> FloatArray:
         """``J_f`` (kept rows) or ``grad eps^T = (J_f^T f)^T`` (1, n)."""
