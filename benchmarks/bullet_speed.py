@@ -1,16 +1,19 @@
 """The PyBullet exchange: wall time per simulated second, where it goes, and the outcome.
 
-    PYTHONPATH=. python benchmarks/bullet_speed.py [--quick] [--profile N] [--report FILE]
+    PYTHONPATH=. python benchmarks/bullet_speed.py [--quick] [--only N] [--cpu]
+        [--profile N] [--report FILE]
 
 One whole run of the default scenario per configuration (stage-1 period, physics steps per
 stage-1 tick, integration, solver), as ``wbqp run object_exchange --plant bullet`` runs it.
-Per stage-1 tick it times ``Controller.step`` (stage 1), ``BulletPlant.apply`` (stage 2 and
-PyBullet, all the tick's physics steps) and the rest of the loop (the record row, the phase
-supervisor, the object feedback), and checks the issue's acceptance: tips 1, 2 force RMS
-while all four touch (after 0.2 s), the object's motion, tips 3, 4 holding at the end.
-``--profile N`` then profiles one more default run: cProfile's N top functions (own time).
-Times are medians of one run each, on a machine shared with other jobs: compare the rows
-of one report, not absolute times across reports.
+Per stage-1 tick it splits the time (:data:`PARTS`): stage 1, stage 2 (at every physics
+step), the physics (PyBullet and the plant's pads, all the tick's steps), the record row,
+the phase supervisor, the object feedback and the rest of the loop; and checks the issue's
+acceptance: tips 1, 2 force RMS while all four touch (after 0.2 s), the object's motion,
+tips 3, 4 holding at the end. ``--profile N`` then profiles one more default run:
+cProfile's N top functions (own time). Times are means over the ticks of one run each, on
+a machine shared with other jobs: compare the rows of one report, not absolute times
+across reports; ``--cpu`` counts the process's CPU time instead of the wall clock (steadier
+when other jobs share the cores).
 """
 
 from __future__ import annotations
@@ -29,9 +32,10 @@ from typing import Any
 
 import numpy as np
 
+from wbqp import simulation
 from wbqp.control import Controller
 from wbqp.control.object_feedback import object_feedback_from_scenario
-from wbqp.plants import make_plant
+from wbqp.plants import BulletPlant, make_plant
 from wbqp.scenario import load_scenario
 from wbqp.simulation import simulate
 from wbqp.summary import object_motion
@@ -57,17 +61,30 @@ CONFIGS = (
 )
 
 
-def _timed(function: Callable[..., Any], sink: list[float]) -> Callable[..., Any]:
+PARTS = ("stage 1", "stage 2", "physics", "record", "phases", "feedback", "rest")
+"""The split of a tick: ``Controller.step``; ``Stage2Controller`` (command, torques,
+derivatives, sync); the plant (``step``, ``sense``, its own part of ``sync``, ``measure``);
+the record row (``Observer.measured_part``, ``reference_part``, ``Record.append``); the
+phase supervisor; the object feedback (both its hooks); the rest of the loop (the run's
+time minus all of those)."""
+
+
+def _timed(
+    function: Callable[..., Any], sink: list[float], clock: Callable[[], float]
+) -> Callable[..., Any]:
     def wrapper(*args: Any, **kwargs: Any) -> Any:
-        start = time.perf_counter()
+        start = clock()
         result = function(*args, **kwargs)
-        sink.append(time.perf_counter() - start)
+        sink.append(clock() - start)
         return result
 
     return wrapper
 
 
-def run(config: Config, profile: cProfile.Profile | None = None) -> dict[str, Any]:
+def run(
+    config: Config, profile: cProfile.Profile | None = None, cpu: bool = False
+) -> dict[str, Any]:
+    clock = time.process_time if cpu else time.perf_counter
     scenario = load_scenario("object_exchange")
     bullet = dict(scenario["bullet"])
     bullet.update(
@@ -78,33 +95,62 @@ def run(config: Config, profile: cProfile.Profile | None = None) -> dict[str, An
     data = {**scenario.data, "bullet": bullet}
     scenario = type(scenario)(scenario.name, scenario.path, data).for_plant("bullet")
     controller = Controller.from_scenario(scenario, solver=config.solver)
-    stage_1: list[float] = []
-    stage_2: list[float] = []
-    with make_plant("bullet", scenario) as plant:
+    sinks: dict[str, list[float]] = {part: [] for part in PARTS[:-1]}
+    plant = make_plant("bullet", scenario)
+    assert isinstance(plant, BulletPlant)
+    with plant:
         plant.reset(controller.state.q)
         feedback = object_feedback_from_scenario(scenario, controller)
-        controller.step = _timed(controller.step, stage_1)  # type: ignore[method-assign]
-        plant.apply = _timed(plant.apply, stage_2)  # type: ignore[method-assign]
-        if profile is not None:
-            profile.enable()
-        record = simulate(scenario, controller, plant, progress=False, on_measurement=feedback)
-        if profile is not None:
-            profile.disable()
+        timed: list[tuple[object, str, str]] = [(controller, "step", "stage 1")]
+        stage2 = plant.stage2
+        timed += [(stage2, name, "stage 2") for name in ("command", "torques", "derivatives")]
+        timed += [(plant, name, "physics") for name in ("step", "sense", "measure")]
+        if controller.phases is not None:
+            timed.append((controller.phases, "update", "phases"))
+        if feedback is not None:
+            timed.append((feedback, "before_tick", "feedback"))
+            feedback.__class__ = type("TimedFeedback", (type(feedback),), {
+                "__call__": _timed(type(feedback).__call__, sinks["feedback"], clock),
+            })  # fmt: skip
+        for owner, name, part in timed:
+            setattr(owner, name, _timed(getattr(owner, name), sinks[part], clock))
+        syncs: tuple[list[float], list[float]] = ([], [])  # the plant's, stage 2's within it
+        stage2.sync = _timed(stage2.sync, syncs[1], clock)  # type: ignore[method-assign]
+        plant.sync = _timed(plant.sync, syncs[0], clock)  # type: ignore[method-assign]
+        patches = [
+            (simulation.Observer, "measured_part"),
+            (simulation.Observer, "reference_part"),
+            (simulation.Record, "append"),
+        ]
+        originals = [getattr(cls, name) for cls, name in patches]
+        for (cls, name), original in zip(patches, originals):
+            setattr(cls, name, _timed(original, sinks["record"], clock))
+        try:
+            if profile is not None:
+                profile.enable()
+            started = clock()
+            record = simulate(scenario, controller, plant, progress=False, on_measurement=feedback)
+            wall = clock() - started
+            if profile is not None:
+                profile.disable()
+        finally:
+            for (cls, name), original in zip(patches, originals):
+                setattr(cls, name, original)
     ticks = len(record)
-    wall = float(record.meta["wall_time"])
     active = record["contact_active"]
     four = active.all(axis=1) & (record["t"] > 0.2)
     error = record["force"][four, :2] - record["force_ref"][four, :2]
     distance, angle = object_motion(record["object_pose"])
-    rest = wall - sum(stage_1) - sum(stage_2)
+    totals = {part: sum(sink) for part, sink in sinks.items()}
+    totals["stage 2"] += sum(syncs[1])
+    totals["physics"] += sum(syncs[0]) - sum(syncs[1])
+    totals["rest"] = wall - sum(totals.values())
     return {
         "config": config,
         "error": record.meta.get("error"),
         "wall_per_s": wall / float(record["t"][-1]),
-        "stage_1_ms": float(np.median(stage_1)) * 1e3,
-        "stage_2_ms": float(np.median(stage_2)) * 1e3,
-        "rest_ms": rest / ticks * 1e3,
-        "shares": [sum(stage_1) / wall, sum(stage_2) / wall, rest / wall],
+        "split_ms": {part: total / ticks * 1e3 for part, total in totals.items()},
+        "shares": [totals["stage 1"] / wall, 1.0 - totals["stage 1"] / wall],
         "force_rms": float(np.sqrt(np.mean(error**2, axis=0)).max()),
         "motion": (distance, angle),
         "holding": active[-1].tolist() == [False, False, True, True]
@@ -112,23 +158,25 @@ def run(config: Config, profile: cProfile.Profile | None = None) -> dict[str, An
     }
 
 
-def table(results: list[dict[str, Any]]) -> str:
+def table(results: list[dict[str, Any]], cpu: bool = False) -> str:
     lines = [
-        "| configuration | wall / simulated s | per stage-1 tick: stage 1, stage 2 + "
-        "PyBullet, rest (ms) | shares | tips 1, 2 force RMS (N) | object motion "
-        "(mm, rad) | completes |",
+        f"| configuration | {'CPU' if cpu else 'wall'} / simulated s | per stage-1 tick (ms): "
+        + ", ".join(PARTS)
+        + " | stage 1 / the rest | tips 1, 2 force RMS (N) | object motion (mm, rad) "
+        "| completes |",
         "|---|---:|---|---|---:|---|---|",
     ]
     for r in results:
         c: Config = r["config"]
         shares = " / ".join(f"{100 * x:.0f} %" for x in r["shares"])
+        split = ", ".join(f"{r['split_ms'][part]:.2f}" for part in PARTS)
         outcome = "yes" if r["error"] is None and r["holding"] else (
             r["error"]["type"] if r["error"] else "no"
         )  # fmt: skip
         lines.append(
-            f"| {c.label} | **{r['wall_per_s']:.2f}** | {r['stage_1_ms']:.2f}, "
-            f"{r['stage_2_ms']:.2f}, {r['rest_ms']:.2f} | {shares} | {r['force_rms']:.4f} | "
-            f"{r['motion'][0] * 1e3:.3f}, {r['motion'][1]:.4f} | {outcome} |"
+            f"| {c.label} | **{r['wall_per_s']:.2f}** | {split} | {shares} | "
+            f"{r['force_rms']:.4f} | {r['motion'][0] * 1e3:.3f}, {r['motion'][1]:.4f} | "
+            f"{outcome} |"
         )
     return "\n".join(lines)
 
@@ -136,15 +184,23 @@ def table(results: list[dict[str, Any]]) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="the default configuration only")
+    parser.add_argument("--only", type=int, action="append", metavar="N",
+                        help="only configuration N (0: the default; 3: stage 1 every 2 ms, "
+                        "1 step), repeatable")  # fmt: skip
+    parser.add_argument("--cpu", action="store_true",
+                        help="time with the process's CPU time, not the wall clock")  # fmt: skip
     parser.add_argument("--profile", type=int, default=0, metavar="N",
                         help="cProfile's N top functions of the default run")  # fmt: skip
     parser.add_argument("--report", type=Path, help="also write the table (markdown) here")
     args = parser.parse_args()
     results = []
-    for config in CONFIGS[:1] if args.quick else CONFIGS:
-        results.append(run(config))
-        print(table(results[-1:]).splitlines()[-1], flush=True)
-    text = table(results)
+    configs: tuple[Config, ...] = CONFIGS[:1] if args.quick else CONFIGS
+    if args.only:
+        configs = tuple(CONFIGS[i] for i in args.only)
+    for config in configs:
+        results.append(run(config, cpu=args.cpu))
+        print(table(results[-1:], args.cpu).splitlines()[-1], flush=True)
+    text = table(results, args.cpu)
     print()
     print(text)
     if args.profile:  # a run of its own: profiling slows it down
@@ -157,10 +213,13 @@ def main() -> None:
     if args.report:
         header = (
             "# The PyBullet exchange: wall time and where it goes\n\n"
-            f"`python benchmarks/bullet_speed.py`, one run per row, {_cpu()}. Medians per "
-            "stage-1 tick; *rest* is the record row, the phase supervisor and the object "
-            "feedback. Acceptance (issue 6): force RMS <= 0.1 N, motion < 2 mm and 0.02 rad, "
-            "wall <= 0.5 s per simulated s.\n\n"
+            f"`python benchmarks/bullet_speed.py{' --cpu' if args.cpu else ''}`, one run per "
+            f"row, {_cpu()}. Means per stage-1 tick of "
+            f"{'CPU time' if args.cpu else 'wall time'}: stage 1 (`Controller.step`), stage 2 "
+            "(`Stage2Controller` at every physics step), physics (the plant's steps, sensing, "
+            "sync and measurement), the record row, the phase supervisor, the object feedback "
+            "and the rest of the loop. Acceptance (issue 6): force RMS <= 0.1 N, motion < 2 mm "
+            "and 0.02 rad, wall <= 0.5 s per simulated s.\n\n"
         )
         args.report.write_text(header + text + "\n")
 

@@ -148,11 +148,15 @@ class Record:
 
     def append(self, **values: Any) -> None:
         """Add one tick's values; every tick must give the same fields."""
-        if self._rows and set(values) != set(self._rows):
-            differing = sorted(set(self._rows) ^ set(values))
+        rows = self._rows
+        if not rows:
+            rows.update((key, []) for key in values)
+        elif values.keys() != rows.keys():
+            differing = sorted(set(rows) ^ set(values))
             raise RecordError(f"every tick must record the same fields; differing: {differing}")
         for key, value in values.items():
-            self._rows.setdefault(key, []).append(np.array(value, copy=True))
+            # a float is kept as it is (immutable; stacked as a float64 like its 0-d array)
+            rows[key].append(value if type(value) is float else np.array(value, copy=True))
         self._arrays = None
 
     def __len__(self) -> int:
@@ -173,7 +177,7 @@ class Record:
         if key not in self._rows:
             raise RecordError(f"no field {key!r} in the record (fields: {', '.join(self.keys())})")
         if self._arrays is None:
-            self._arrays = {k: np.stack(v) for k, v in self._rows.items()}
+            self._arrays = {k: _stack(v) for k, v in self._rows.items()}
         return self._arrays[key]
 
     def save(self, path: str | Path) -> Path:
@@ -257,6 +261,13 @@ class Record:
         record._rows = {k: list(v) for k, v in arrays.items()}
         record._arrays = arrays
         return record
+
+
+def _stack(values: list[Any]) -> np.ndarray:
+    """One field's per-tick values as one array (ticks first): ``np.stack`` of their arrays."""
+    if all(type(v) is float for v in values):
+        return np.array(values, dtype=np.float64)
+    return np.stack([np.asarray(v) for v in values])
 
 
 def _read_meta(path: Path, entry: np.ndarray) -> dict[str, Any]:

@@ -279,6 +279,9 @@ OPTIONAL_SCHEMA: dict[str, dict[str, Field]] = {
         "internal_integral": Field("boolean", default=True),  # integrate internal errors only
         # ... but a holding (fixed) tip integrates its whole error: friction takes the net
         "holding_integral": Field("boolean", default=False),
+        "arm_integral": _nonnegative("1/s^3", default=0.0),  # k_ia, arm computed torque's integral
+        "arm_integral_limit": _nonnegative("rad", default=0.2),  # bound on |k_ia int e| / k_a
+        "normal_position": _nonnegative(default=1.0),  # k_P's fraction along a pushing tip's normal
     },
     # the PyBullet plant (wbqp.plants.bullet.BulletPlant)
     "bullet": {
@@ -300,6 +303,10 @@ OPTIONAL_SCHEMA: dict[str, dict[str, Field]] = {
         # true: on PyBullet the contacts active at the start are fixed (the object hangs in
         # their friction; sliding pads are frictionless there); Scenario.for_plant
         "fix_start_contacts": Field("boolean", default=False),
+        # m, stage 1's [limits] link_clearance on PyBullet (0: that value); Scenario.for_plant
+        "link_clearance": _nonnegative("m", default=0.0),
+        # false: no PyBullet contact of the object with the distal links (the pads stand for them)
+        "distal_link_contacts": Field("boolean", default=True),
     },
     # stage 1's response to a tick it cannot solve (wbqp.control.clik.Controller)
     "controller": {
@@ -659,7 +666,8 @@ class Scenario:
         On ``"bullet"`` stage 1 runs every ``[bullet] stage1_period`` seconds when that is
         set (> 0): the copy's ``dt`` is that period (the physics and stage 2 step
         ``stage1_period / substeps``); with ``[bullet] fix_start_contacts`` the contacts
-        active at the start are ``fixed`` (``planar_fixed``) in the copy. Otherwise, and for
+        active at the start are ``fixed`` (``planar_fixed``) in the copy; a ``[bullet]
+        link_clearance`` > 0 replaces ``[limits] link_clearance`` in the copy. Otherwise, and for
         other plants, ``self``.
         """
         if plant != "bullet":
@@ -669,11 +677,14 @@ class Scenario:
         period = float(bullet.get("stage1_period", schema["stage1_period"].default))
         new_period = period > 0.0 and period != self.dt
         fix = bool(bullet.get("fix_start_contacts", schema["fix_start_contacts"].default))
-        if not new_period and not fix:
+        clearance = float(bullet.get("link_clearance", schema["link_clearance"].default))
+        if not new_period and not fix and clearance == 0.0:
             return self
         data = self.copied_data()
         if new_period:
             data["scenario"]["dt"] = period
+        if clearance > 0.0:
+            data["limits"]["link_clearance"] = clearance
         if fix:
             for entry in data["contacts"]:
                 if entry["active"]:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import itertools
 import math
 import sys
@@ -351,12 +352,45 @@ def _loop(
     signals: StopSignals | None,
     stop_on_controller_error: bool,
 ) -> None:
-    """The ticks of :func:`simulate`, appended to ``record`` until done or stopped."""
+    """The ticks of :func:`simulate`, appended to ``record`` until done or stopped.
+
+    Without ``on_record``, ``stop_when`` and faults (nothing reads a row before the run
+    ends), a tick's row is finished after the next tick's stage-1 step
+    (:meth:`Observer.reference_part`): the same row, from kinematics computed once.
+    """
+    faults = hooks.faults
+    deferred = hooks.on_record is None and hooks.stop_when is None and faults is None
+    pending: list[_PendingRow] = []  # the last tick's row, its reference part to come
+    ended = _ticks(record, controller, plant, observer, iterator, hooks, solver_events,
+                   signals, stop_on_controller_error, pending if deferred else None)  # fmt: skip
+    if pending:  # the last row (or that of a tick whose successor failed)
+        record.append(**observer.reference_part(pending.pop()))
+        controller.grasp.robot.invalidate()
+    if ended and signals is not None and signals.received is not None:
+        _note_interrupt(record, controller, signals.received)
+
+
+def _ticks(
+    record: Record,
+    controller: Controller,
+    plant: Plant,
+    observer: Observer,
+    iterator: Any,
+    hooks: _Hooks,
+    solver_events: list[tuple[float, str]],
+    signals: StopSignals | None,
+    stop_on_controller_error: bool,
+    pending: list[_PendingRow] | None,
+) -> bool:
+    """:func:`_loop`'s ticks; ``pending`` (None: every row at once) holds a deferred row.
+
+    Returns whether the run ended by a signal or after its last tick (not by a failure or
+    the stopping rule).
+    """
     faults = hooks.faults
     for _ in iterator:
         if signals is not None and signals.received is not None:
-            _note_interrupt(record, controller, signals.received)
-            return
+            return True
         t = controller.state.time
         if controller.phases is not None:
             controller.phases.update(t, controller)
@@ -367,13 +401,17 @@ def _loop(
             before(t, controller)
         if faults is not None:
             faults.before_tick(t)
+        stage1 = controller.state
         try:
             command = controller.step()
         except WbqpError as exc:
             if not stop_on_controller_error:
                 raise
             record.meta["error"] = _error(exc, t + controller.dt)
-            return
+            return False
+        if pending:  # the last tick's row, from what this step computed at its reference
+            record.append(**observer.reference_part(pending.pop(), stage1))
+            controller.grasp.robot.invalidate()
         solver_events.extend((command.time, e) for e in command.diagnostics.events)
         if hooks.on_command is not None:
             hooks.on_command(command)
@@ -389,27 +427,31 @@ def _loop(
             measured = plant.measure()
         except WbqpError as exc:
             record.meta["error"] = _error(exc, command.time)
-            return
+            return False
         if faults is not None:
             measured = faults.measurement(measured)
-        row = observer.row(command, measured)  # first: it fills the state's caches
-        record.append(**row)
+        if pending is not None:
+            pending.append(observer.measured_part(command, measured))
+            controller.grasp.robot.invalidate()
+            row = None
+        else:
+            row = observer.row(command, measured)
+            record.append(**row)
         if faults is not None:
             faults.after_tick(command, measured)
-        if hooks.on_record is not None:
+        if hooks.on_record is not None and row is not None:
             hooks.on_record(row)
         if hooks.on_measurement is not None:
             try:
                 hooks.on_measurement(measured, controller)
             except WbqpError as exc:  # the tick's row is kept: it shows what went wrong
                 record.meta["error"] = _error(exc, command.time)
-                return
-        if hooks.stop_when is not None and hooks.stop_when(row):
+                return False
+        if hooks.stop_when is not None and row is not None and hooks.stop_when(row):
             record.meta["stopped_at"] = command.time
             record.meta["duration"] = len(record) * controller.dt
-            return
-    if signals is not None and signals.received is not None:  # during the last tick
-        _note_interrupt(record, controller, signals.received)
+            return False
+    return True
 
 
 def _note_interrupt(record: Record, controller: Controller, signum: int) -> None:
@@ -425,7 +467,15 @@ def _error(exc: WbqpError, time: float) -> dict[str, Any]:
 
 
 class Observer:
-    """Computes one record row per tick (everything the paper plots, SI units, world frame)."""
+    """Computes one record row per tick (everything the paper plots, SI units, world frame).
+
+    A row has two parts: the quantities of the measured configuration
+    (:meth:`measured_part`) and those of the reference state ``command.state``, whose
+    configuration is the next tick's (:meth:`reference_part`). :meth:`row` computes both
+    at once; :func:`simulate` (without ``on_record`` and ``stop_when``) finishes the second
+    after the next tick's stage-1 step, from the kinematics that step computed at the same
+    configuration (the same values, computed once; see :meth:`reference_part`).
+    """
 
     def __init__(self, controller: Controller):
         self.controller = controller
@@ -436,6 +486,9 @@ class Observer:
         self.clearance = next(
             (c for c in stack.constraints if isinstance(c, ObjectClearance)), None
         )
+        robot = controller.grasp.robot
+        # the URDF's configuration is the controller's (no coupling, no locked joint)
+        self._urdf_is_q = bool(robot.actuation.identity and robot.urdf_layout.is_identity)
 
     def row(self, command: Command, measured: Measurement) -> dict[str, Any]:
         """The record fields of one tick.
@@ -448,11 +501,16 @@ class Observer:
         contact kinematics, forward kinematics and frame Jacobians, done here, outside the
         tick's timing (``tick_time`` would leave them out).
         """
-        row = self._row(command, measured, command.state.replace())
+        pending = self.measured_part(command, measured)
+        row = self.reference_part(pending)
         self.controller.grasp.robot.invalidate()
         return row
 
-    def _row(self, command: Command, measured: Measurement, state: Any) -> dict[str, Any]:
+    def measured_part(self, command: Command, measured: Measurement) -> _PendingRow:
+        """The quantities of the measured configuration; the robot's kinematics are left there.
+
+        Returns the row so far, with what its reference part needs (the tick's grasp).
+        """
         grasp = self.controller.grasp
         robot = grasp.robot
         robot.update(measured.q)
@@ -460,6 +518,54 @@ class Observer:
         rows = [r for r in grasp.twist_rows if r < 3]
         manipulability = [robot.manipulability(t, rows) for t in robot.fingertips]
         finger_distance = min(math.dist(a, b) for a, b in itertools.combinations(tips.tolist(), 2))
+        values = {
+            "tip_pos": tips,
+            "manipulability": manipulability,
+            "finger_distance_min": finger_distance,
+            "joint_band_margin": self._band_margin(measured.q),
+        }
+        return _PendingRow(command, measured, grasp, values)
+
+    def reference_part(self, pending: _PendingRow, stage1: Any = None) -> dict[str, Any]:
+        """The whole row: ``pending`` with the quantities of its reference state.
+
+        They are computed on a copy of ``command.state`` with a cache of its own. With
+        ``stage1``, the state the next tick's stage 1 has just stepped from, the copy starts
+        with what stage 1 computed there, when that state has the reference state's ``q``,
+        ``eta`` and compressions (the very arrays): all of its cache when its desired object
+        motion is the reference state's too, else the entries that do not depend on it
+        (:meth:`~wbqp.model.state.SystemState.with_object_reference`: contact kinematics,
+        closure residuals; the object feedback and a trajectory phase move the object
+        reference between ticks). Those are the values a fresh computation gives, and
+        stage 1's timing is not touched.
+        """
+        command, measured, grasp, values = pending
+        ref = command.state
+        if stage1 is None or not (
+            stage1.q is ref.q and stage1.eta is ref.eta and stage1.compression is ref.compression
+        ):
+            state = ref.replace()
+        elif (
+            stage1.object_rotation is ref.object_rotation
+            and stage1.object_position is ref.object_position
+            and stage1.object_velocity is ref.object_velocity
+        ):
+            state = dataclasses.replace(stage1, cache=dict(stage1.cache))
+        else:
+            state = stage1.with_object_reference(
+                ref.object_rotation, ref.object_position, ref.object_velocity
+            )
+        return self._row(command, measured, grasp, state, values)
+
+    def _row(
+        self,
+        command: Command,
+        measured: Measurement,
+        grasp: Any,
+        state: Any,
+        values: dict[str, Any],
+    ) -> dict[str, Any]:
+        robot = grasp.robot
         n = len(grasp.contacts)
         eta = np.full((n, 5), np.nan)
         if grasp.eta_layout:
@@ -481,15 +587,15 @@ class Observer:
         activity = command.diagnostics.task_activity
         return {
             "t": command.time,
-            "q": robot.urdf_configuration(measured.q),  # every joint, URDF order
-            "q_ref": robot.urdf_configuration(command.q),
+            "q": self._urdf_configuration(robot, measured.q),  # every joint, URDF order
+            "q_ref": self._urdf_configuration(robot, command.q),
             "eta": eta,
             "object_pose": np.concatenate([measured.object_position, measured.object_quaternion]),
             "object_pose_ref": np.concatenate(
                 [state.object_position, quaternion_from_matrix(state.object_rotation)]
             ),
             "contact_active": np.array(grasp.active),
-            "tip_pos": tips,
+            "tip_pos": values["tip_pos"],
             "contact_pos": contact_pos,
             "contact_normal": contact_normal,
             "pose_error": pose_error,
@@ -497,19 +603,25 @@ class Observer:
             "force_ref": command.forces,
             "eps_f": eps_f,
             "eps_m": eps_m,
-            "manipulability": manipulability,
+            "manipulability": values["manipulability"],
             "palm_sigma": [task.value(grasp, state) for task in self.palm_tasks],
             "task_active": [activity.get(name, np.nan) for name in self.task_names],
-            "finger_distance_min": finger_distance,
-            "link_clearance_min": self._clearance(state),
-            "joint_band_margin": self._band_margin(measured.q),
+            "finger_distance_min": values["finger_distance_min"],
+            "link_clearance_min": self._clearance(grasp, state),
+            "joint_band_margin": values["joint_band_margin"],
             "tick_time": command.diagnostics.solve_time,
         }
 
-    def _clearance(self, state: Any) -> float:
+    def _urdf_configuration(self, robot: Any, q: np.ndarray) -> np.ndarray:
+        """``robot.urdf_configuration(q)``: a copy of ``q`` itself when they are the same."""
+        if self._urdf_is_q and robot is self.controller.grasp.robot:
+            return np.array(q, dtype=float)
+        return robot.urdf_configuration(q)
+
+    def _clearance(self, grasp: Any, state: Any) -> float:
         if self.clearance is None:
             return float("nan")
-        found = self.clearance.clearances(self.controller.grasp, state)
+        found = self.clearance.clearances(grasp, state)
         return min((c.distance for c in found), default=float("nan"))
 
     def _band_margin(self, q: np.ndarray) -> float:
@@ -517,3 +629,12 @@ class Observer:
             return float("nan")
         lower, upper, _ = self.joint_limits.limits(self.controller.grasp.robot)
         return float(np.min(np.minimum(q - lower, upper - q)))
+
+
+class _PendingRow(NamedTuple):
+    """A tick's record row whose reference-state part is still to come."""
+
+    command: Command
+    measured: Measurement
+    grasp: Any  # the tick's grasp (the next tick's phase may replace the controller's)
+    values: dict[str, Any]  # the measured configuration's fields

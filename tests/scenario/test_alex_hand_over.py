@@ -49,7 +49,7 @@ def test_the_left_hand_alone_holds_at_the_end(whole_run):
     assert active[0, RIGHT].all() and not active[0, LEFT].any()
     assert active[-1, LEFT].all() and not active[-1, RIGHT].any()
     forces = whole_run.record["force_ref"][-1]
-    np.testing.assert_allclose(forces[LEFT], [4.58, 1.77, 2.86])
+    np.testing.assert_allclose(forces[LEFT], [7.3, 0.3, 4.7])  # the transfer's
 
 
 def test_the_six_contacts_reach_the_planar_thresholds(whole_run):

@@ -27,7 +27,14 @@ def write(tmp_path, text, name="variant.toml"):
 
 
 TUNED = {
-    "alex_bimanual_hold": {"force_control": {"holding_integral"}, "bullet": {"fix_start_contacts"}}
+    "alex_bimanual_hold": {"force_control": {"holding_integral"}, "bullet": {"fix_start_contacts"}},
+    "alex_hand_over": {
+        "force_control": set(
+            "position normal_position integral integral_limit arm_stiffness arm_damping"
+            " arm_integral holding_integral".split()
+        ),
+        "bullet": {"friction_holding", "link_clearance", "distal_link_contacts"},
+    },
 }
 """Optional keys a bundled scenario sets away from the default (each says why in its file)."""
 

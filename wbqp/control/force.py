@@ -40,7 +40,8 @@ integrates its whole error, to find the surface again.
 The arm joints (everything that is not a finger joint) run computed-torque motion control
 from Pinocchio, ``tau = M_aa (k_a e + d_a edot) + g_a``, plus (by default) the feedforward
 ``J_a^T`` of the fingers' force terms, so that the arm does not yield under the contact
-loads the fingers are asked to produce.
+loads the fingers are asked to produce, and optionally (``ForceGains.arm_integral``) an
+integral ``M_aa k_ia int e`` for the loads that feedforward leaves out (friction, weight).
 
 With ``ForceGains.holding_integral`` a *holding* tip (a fixed contact, which grips with
 friction) integrates its whole error and the internal part is taken over the other touching
@@ -108,6 +109,22 @@ class ForceGains:
             contact grips with friction, which takes the net wrench of the normal-force
             errors (a friction hold under gravity: Alex's 3-D holds); sliding tips are
             frictionless and still leave it to the object's dynamics.
+        arm_integral: ``k_ia``, integral gain of the arm's computed torque (1/s^3), on the
+            arm joints' position errors: ``tau = M_aa (k_a e + d_a edot + k_ia int e) + g_a``
+            (0: none). It removes the static yield of the arm joints under the contact loads
+            the feedforward leaves out (friction, the object's weight): with ``M_aa k_a`` as
+            the only stiffness, a wrist or gripper joint of small inertia yields tens of mrad
+            (Alex's hand-over: the right tips 6 mm from stage 1's). Stable (Routh) for
+            ``k_ia < d_a k_a``.
+        arm_integral_limit: Bound on the integral's position offset ``|k_ia int e| / k_a``
+            per arm joint (rad), anti-windup.
+        normal_position: Fraction ``r`` of ``k_P`` along the contact normal of a tip under
+            force control (``f_d > 0``): its position term is
+            ``k_P (I - (1 - r) n n^T) dp`` (1: eq. 13's isotropic ``k_P``; 0: the normal
+            direction under force control alone, as in hybrid force/position control). A
+            stiff tangential ``k_P`` keeps a holding tip where stage 1 puts it under its
+            friction load, while a soft normal one keeps the normal-force error from
+            following the normal position error (``k_P`` times it, with ``r = 1``).
     """
 
     position: float = 200.0
@@ -120,6 +137,9 @@ class ForceGains:
     arm_force_feedforward: bool = True
     internal_integral: bool = True
     holding_integral: bool = False
+    arm_integral: float = 0.0
+    arm_integral_limit: float = 0.2
+    normal_position: float = 1.0
 
     def __post_init__(self) -> None:
         for item in fields(self):
@@ -213,6 +233,7 @@ class ParallelForceController:
         rows, cols = np.meshgrid(self.arm_joints, self.arm_joints, indexing="ij")
         self._arm_upper = (np.minimum(rows, cols), np.maximum(rows, cols))
         self._integral = [0.0] * len(self.fingertips)
+        self._arm_integral = np.zeros(self.arm_joints.size)  # int e of the arm joints (rad s)
         self.holding: list[bool] = [False] * len(self.fingertips)
         """Which tips hold (fixed active contacts; set by
         :meth:`~wbqp.control.stage2.Stage2Controller.sync`), for ``holding_integral``."""
@@ -225,8 +246,9 @@ class ParallelForceController:
         self._lower = np.tri(robot.nv, k=-1, dtype=bool)
 
     def reset(self) -> None:
-        """Clear the force integrators."""
+        """Clear the force integrators (and the arm's)."""
         self._integral = [0.0] * len(self.fingertips)
+        self._arm_integral = np.zeros(self.arm_joints.size)
 
     @property
     def integral(self) -> FloatArray:
@@ -423,12 +445,19 @@ class _TickLaw:
         force: list[float] = []  # k_P dp_i + f_n n_i: rows x, y, z of every tip
         normal_force: list[float] = []  # the fingers push against the outward normal
         k_p, k_f, k_i = g.position, g.force, g.integral
+        reduced = g.normal_position != 1.0
         for d, e, i, (x, y, z), (x_d, y_d, z_d), (nx, ny, nz) in zip(
             demand, error, integral, positions, self._references, normals
         ):
             push = d + k_f * e + k_i * i if d > 0.0 else 0.0
             fx, fy, fz = -push * nx, -push * ny, -push * nz
             normal_force += (fx, fy, fz)
+            if d > 0.0 and reduced:  # k_P (I - (1 - r) n n^T) dp
+                ex, ey, ez = x_d - x, y_d - y, z_d - z
+                cut = (1.0 - g.normal_position) * (ex * nx + ey * ny + ez * nz)
+                ex, ey, ez = ex - cut * nx, ey - cut * ny, ez - cut * nz
+                force += (k_p * ex + fx, k_p * ey + fy, k_p * ez + fz)
+                continue
             force += (k_p * (x_d - x) + fx, k_p * (y_d - y) + fy, k_p * (z_d - z) + fz)
         arm = ctrl.arm_joints
         J = tips.jacobians[:, :3, :].reshape(-1, ctrl.robot.nv)  # (3N, nv), rows as in force
@@ -440,6 +469,11 @@ class _TickLaw:
             k_a * (r - q_list[j]) + d_a * (r_dot - qdot_list[j])
             for j, r, r_dot in self._arm_references
         ]
+        if g.arm_integral > 0.0:  # k_ia int e, clamped to a position offset (anti-windup)
+            arm_error = np.array([r - q_list[j] for j, r, _ in self._arm_references])
+            bound = g.arm_integral_limit * k_a / g.arm_integral
+            ctrl._arm_integral = np.clip(ctrl._arm_integral + dt * arm_error, -bound, bound)
+            error_arm = (np.array(error_arm) + g.arm_integral * ctrl._arm_integral).tolist()
         arm_tau = mass @ np.array(error_arm)
         if g.arm_force_feedforward:
             arm_tau += np.array(normal_force) @ J[:, arm]

@@ -31,6 +31,7 @@ just set) and the feedback itself after each measurement.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -142,7 +143,11 @@ class ObjectPoseFeedback:
         p_m = as_vector("position", position, 3)
         R_m = matrix_from_quaternion(as_vector("quaternion", quaternion, 4))
         error = np.concatenate([self.desired_position - p_m, log3(self.desired_rotation @ R_m.T)])
-        distance, angle = float(np.linalg.norm(error[:3])), float(np.linalg.norm(error[3:]))
+        e0, e1, e2, e3, e4, e5 = error.tolist()
+        distance, angle = (
+            math.sqrt(e0 * e0 + e1 * e1 + e2 * e2),
+            math.sqrt(e3 * e3 + e4 * e4 + e5 * e5),
+        )
         if distance > self.lost_distance or angle > self.lost_angle:
             raise ObjectLost(
                 f"object lost: {distance * 1e3:.1f} mm and {angle:.3f} rad from its desired "

@@ -267,11 +267,13 @@ class Stage2Controller:
         """``dtau/dq`` (nv, nv), ``dtau/dv`` (nv, nv) and ``dtau/df_m`` (nv, N) of the last step.
 
         The law's own terms at fixed sensed forces: the fingertip stiffness
-        ``-k_P J_i^T J_i`` and finger damping ``-k_d`` on each finger, the arm's computed
-        torque ``-M_aa (k_a, d_a)``; and the ``k_F`` feedback of the sensed forces,
-        ``k_F J_i^T n_i`` on finger ``i`` (and the arm with the feedforward) for the tips
-        under force control. Left out, as not stiff: the turning of the normals, gravity's
-        configuration dependence and the integral's step (``k_I h``).
+        ``-k_P J_i^T J_i`` (``-k_P J_i^T (I - (1 - r) n_i n_i^T) J_i`` on a force-controlled
+        tip with ``ForceGains.normal_position`` ``r``) and finger damping ``-k_d`` on each
+        finger, the arm's computed torque ``-M_aa (k_a, d_a)``; and the ``k_F`` feedback of
+        the sensed forces, ``k_F J_i^T n_i`` on finger ``i`` (and the arm with the
+        feedforward) for the tips under force control. Left out, as not stiff: the turning of
+        the normals, gravity's configuration dependence and the integrals' steps (``k_I h``,
+        the arm's ``M_aa k_ia h``).
 
         Raises:
             InvalidInput: before the first :meth:`torques` step.
@@ -292,6 +294,9 @@ class Stage2Controller:
         dtau_dv = -(self._finger_damping + gains.arm_damping * arm_mass)
         assert self._desired is not None
         u = np.einsum("kij,ki->kj", J, np.asarray(self._normals, dtype=float))  # J_k^T n_k
+        if gains.normal_position != 1.0:  # k_P (I - (1 - r) n n^T) on the force-controlled tips
+            cut = gains.position * (1.0 - gains.normal_position) * (self._desired > 0.0)
+            dtau_dq += ((cut[:, None] * force._finger_mask) * u).T @ u
         feedback = gains.force * (self._desired > 0.0)
         dtau_dforce = ((feedback[:, None] * self._push_masks) * u).T
         return dtau_dq, dtau_dv, dtau_dforce

@@ -296,6 +296,7 @@ def bullet_options(scenario: Any) -> dict[str, Any]:
         "seed": int(b["seed"]),
         "grasp_force_planner": GraspForcePlanner() if b["grasp_force_planner"] else None,
         "friction_model": str(b["friction_model"]),
+        "distal_link_contacts": bool(b["distal_link_contacts"]),
     }
 
 
@@ -381,6 +382,13 @@ class BulletPlant:
         coupling_damping: Its damper (N m s/rad).
         lock_stiffness: The spring that holds each locked joint (N m/rad).
         lock_damping: Its damper (N m s/rad).
+        distal_link_contacts: False: no PyBullet contact between the object and the link
+            that carries each fingertip frame of the robot (its distal link, whose pad side
+            the pads stand for). Stage 1 keeps every link but these off the object
+            (:class:`~wbqp.constraints.ObjectClearance` leaves out the geometry on fingertip
+            frames), so its plan may put a distal link on the object: Alex's hand-over
+            starts with the right ring finger's 2.2 mm into the spheroid in PyBullet's
+            geometry, and those unplanned rigid contacts, not the pads, then load the object.
 
     Raises:
         ModelFileError: if PyBullet cannot load the robot URDF, or the URDF's moving joints
@@ -416,9 +424,11 @@ class BulletPlant:
         coupling_damping: float = COUPLING_DAMPING,
         lock_stiffness: float = LOCK_STIFFNESS,
         lock_damping: float = LOCK_DAMPING,
+        distal_link_contacts: bool = True,
     ):
         pybullet = import_pybullet()
         self._p = pybullet
+        self._distal_link_contacts = bool(distal_link_contacts)
         self.scenario = scenario
         self.robot = robot if robot is not None else scenario.load_robot()
         contacts = scenario["contacts"] if "contacts" in getattr(scenario, "data", {}) else []
@@ -647,7 +657,14 @@ class BulletPlant:
         self._bias = np.zeros(nv + n_chain)  # c(q, v); the planar chain's is zero
         self._lower = np.tri(nv, k=-1, dtype=bool)
         # The pads are ours: no PyBullet contact between a pad sphere and the object.
-        for tip_link in self._tip_links:
+        tip_links = list(self._tip_links)
+        if not self._distal_link_contacts:  # nor between the distal links and the object
+            tip_links += [
+                p.getJointInfo(self._robot_id, body.links[t], physicsClientId=cid)[16]
+                for t in self.robot.fingertips
+                if body.links.get(t, -1) >= 0
+            ]
+        for tip_link in tip_links:
             for obj_link in range(-1, n_obj):
                 p.setCollisionFilterPair(
                     self._robot_id, self._object_id, tip_link, obj_link, 0, physicsClientId=cid
@@ -869,7 +886,9 @@ class BulletPlant:
         self.stage2.sync(controller)
         if self._friction_by_type is not None:
             hold, slide = self._friction_by_type
-            self.set_friction(np.where(self.stage2._holding, hold, slide))
+            friction = [hold if h else slide for h in self.stage2._holding.tolist()]
+            if tuple(friction) != self.pads.friction:  # else the pads stay as they are
+                self.set_friction(friction)
 
     # ----------------------------------------------------------------------------- stepping
 
