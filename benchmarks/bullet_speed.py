@@ -2,6 +2,7 @@
 
     PYTHONPATH=. python benchmarks/bullet_speed.py [--quick] [--only N] [--cpu]
         [--profile N] [--report FILE]
+    PYTHONPATH=. python benchmarks/bullet_speed.py --scenario NAME [--scenario NAME] [--cpu]
 
 One whole run of the default scenario per configuration (stage-1 period, physics steps per
 stage-1 tick, integration, solver), as ``wbqp run object_exchange --plant bullet`` runs it.
@@ -13,7 +14,10 @@ tips 3, 4 holding at the end. ``--profile N`` then profiles one more default run
 cProfile's N top functions (own time). Times are means over the ticks of one run each, on
 a machine shared with other jobs: compare the rows of one report, not absolute times
 across reports; ``--cpu`` counts the process's CPU time instead of the wall clock (steadier
-when other jobs share the cores).
+when other jobs share the cores). ``--scenario NAME`` runs bundled scenarios instead, whole,
+at their own ``[bullet]`` settings, with both solvers: the same split per simulated second,
+the outcome, and what PyBullet alone takes to step the same world as many times with no
+torque written.
 """
 
 from __future__ import annotations
@@ -81,20 +85,22 @@ def _timed(
     return wrapper
 
 
-def run(
-    config: Config, profile: cProfile.Profile | None = None, cpu: bool = False
-) -> dict[str, Any]:
+def timed_run(
+    scenario: Any,
+    solver: str = "hqp",
+    profile: cProfile.Profile | None = None,
+    cpu: bool = False,
+    bare: bool = False,
+) -> tuple[Any, float, dict[str, float], float | None]:
+    """Run ``scenario`` on PyBullet as ``wbqp run --plant bullet`` does, every part timed.
+
+    Returns ``(record, time, totals, bare)``: the run's time, the seconds of each of
+    :data:`PARTS` over the run, and (``bare``) the seconds PyBullet then takes to step the
+    same world as many times with no torque applied (``stepSimulation`` alone), else None.
+    """
     clock = time.process_time if cpu else time.perf_counter
-    scenario = load_scenario("object_exchange")
-    bullet = dict(scenario["bullet"])
-    bullet.update(
-        stage1_period=config.stage1_period,
-        substeps=config.substeps,
-        integration=config.integration,
-    )
-    data = {**scenario.data, "bullet": bullet}
-    scenario = type(scenario)(scenario.name, scenario.path, data).for_plant("bullet")
-    controller = Controller.from_scenario(scenario, solver=config.solver)
+    scenario = scenario.for_plant("bullet")
+    controller = Controller.from_scenario(scenario, solver=solver)
     sinks: dict[str, list[float]] = {part: [] for part in PARTS[:-1]}
     plant = make_plant("bullet", scenario)
     assert isinstance(plant, BulletPlant)
@@ -136,15 +142,40 @@ def run(
         finally:
             for (cls, name), original in zip(patches, originals):
                 setattr(cls, name, original)
+        bare_time = None
+        if bare:  # the same world, stepped as often with no torque written
+            steps = len(record) * plant.substeps
+            p, cid = plant._p, plant._cid
+            started = clock()
+            for _ in range(steps):
+                p.stepSimulation(physicsClientId=cid)
+            bare_time = clock() - started
+    totals = {part: sum(sink) for part, sink in sinks.items()}
+    totals["stage 2"] += sum(syncs[1])
+    totals["physics"] += sum(syncs[0]) - sum(syncs[1])
+    totals["rest"] = wall - sum(totals.values())
+    return record, wall, totals, bare_time
+
+
+def run(
+    config: Config, profile: cProfile.Profile | None = None, cpu: bool = False
+) -> dict[str, Any]:
+    """One run of the exchange at ``config``: the split and the exchange's acceptance."""
+    scenario = load_scenario("object_exchange")
+    bullet = dict(scenario["bullet"])
+    bullet.update(
+        stage1_period=config.stage1_period,
+        substeps=config.substeps,
+        integration=config.integration,
+    )
+    data = {**scenario.data, "bullet": bullet}
+    scenario = type(scenario)(scenario.name, scenario.path, data)
+    record, wall, totals, _ = timed_run(scenario, config.solver, profile, cpu)
     ticks = len(record)
     active = record["contact_active"]
     four = active.all(axis=1) & (record["t"] > 0.2)
     error = record["force"][four, :2] - record["force_ref"][four, :2]
     distance, angle = object_motion(record["object_pose"])
-    totals = {part: sum(sink) for part, sink in sinks.items()}
-    totals["stage 2"] += sum(syncs[1])
-    totals["physics"] += sum(syncs[0]) - sum(syncs[1])
-    totals["rest"] = wall - sum(totals.values())
     return {
         "config": config,
         "error": record.meta.get("error"),
@@ -181,6 +212,30 @@ def table(results: list[dict[str, Any]], cpu: bool = False) -> str:
     return "\n".join(lines)
 
 
+def scenario_table(names: list[str], solvers: list[str], cpu: bool = False) -> str:
+    """Whole runs of bundled scenarios on PyBullet: seconds per simulated second, split."""
+    lines = [
+        f"| scenario | stage 1 | simulated s | outcome | {'CPU' if cpu else 'wall'} / "
+        "simulated s | per simulated s: " + ", ".join(PARTS) + " | PyBullet alone, the "
+        "same steps with no torque (s / simulated s) |",
+        "|---|---|---:|---|---:|---|---:|",
+    ]
+    for name in names:
+        for solver in solvers:
+            record, wall, totals, bare = timed_run(load_scenario(name), solver, cpu=cpu, bare=True)
+            simulated = float(record["t"][-1])
+            error = record.meta.get("error")
+            outcome = "completes" if error is None else f"{error['type']} at {error['time']:.2f} s"
+            split = ", ".join(f"{totals[part] / simulated:.3f}" for part in PARTS)
+            assert bare is not None
+            lines.append(
+                f"| {name} | {solver} | {simulated:.2f} | {outcome} | **{wall / simulated:.2f}** "
+                f"| {split} | {bare / simulated:.3f} |"
+            )
+            print(lines[-1], flush=True)
+    return "\n".join(lines)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="the default configuration only")
@@ -192,7 +247,21 @@ def main() -> None:
     parser.add_argument("--profile", type=int, default=0, metavar="N",
                         help="cProfile's N top functions of the default run")  # fmt: skip
     parser.add_argument("--report", type=Path, help="also write the table (markdown) here")
+    parser.add_argument("--scenario", action="append", metavar="NAME",
+                        help="instead: whole runs of this bundled scenario at its own "
+                        "[bullet] settings, both solvers (repeatable)")  # fmt: skip
     args = parser.parse_args()
+    if args.scenario:
+        text = scenario_table(args.scenario, ["hqp", "projection"], args.cpu)
+        print()
+        print(text)
+        if args.report:
+            args.report.write_text(
+                "# Scenarios on PyBullet: wall time and where it goes\n\n"
+                f"`python benchmarks/bullet_speed.py --scenario ...`, one run per row, "
+                f"{_cpu()}.\n\n{text}\n"
+            )
+        return
     results = []
     configs: tuple[Config, ...] = CONFIGS[:1] if args.quick else CONFIGS
     if args.only:
