@@ -296,6 +296,9 @@ OPTIONAL_SCHEMA: dict[str, dict[str, Field]] = {
         "force_bias": Field("number", unit="N", default=0.0),  # bias of the force sensors
         "seed": Field("integer", minimum=0, default=0),  # of the sensor noise
         "grasp_force_planner": Field("boolean", default=False),  # holding tips' forces planned
+        # the 3-D planner's cone coefficient (0: friction_holding) and trust region (N, 0: none)
+        "planner_friction": _nonnegative(default=0.0),
+        "planner_max_change": _nonnegative("N", default=0.0),
         "object_feedback": _nonnegative("1/s", default=5.0),  # stage 1 on the measured object
         # the pads' friction law: "viscous" (regularised Coulomb), "elastic" (stick-slip);
         # "auto": viscous on the planar chain, elastic on a free (3-D) object

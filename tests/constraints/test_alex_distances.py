@@ -178,16 +178,31 @@ def test_fingertip_distance_gradients_match_central_differences(case):
 # ---------------------------------------------------------------- links to the object
 
 
-def test_object_clearance_checks_the_proximal_links_by_default(alex, case):
+def test_object_clearance_checks_every_finger_link_but_the_contacts_pads(alex, case):
     grasp, state = case
     constraint = ObjectClearance(min_distance=0.002, influence=0.02)
-    names = [g.name for g in constraint.geometries(alex)]
-    # the distal links carry the pads (the anchor frames have no geometry): excluded
-    assert names == [
+    proximal = [
         f"{s}_{f}_L1_0" for s in SIDES for f in ("index", "middle", "pinky", "ring", "thumb")
     ]
-    clearances = constraint.clearances(grasp, state)
-    assert min(c.distance for c in clearances) > 0.002  # both grasps clear them (capsules)
+    # without a grasp every fingertip's pad is left out: the distal links carry the pads
+    # (the anchor frames have no geometry)
+    assert [g.name for g in constraint.geometries(alex)] == proximal
+    # with the grasp only its contacts' (thumb, index, middle): ring and pinky never touch,
+    # their distal links are kept off the object as the proximal links
+    free = {f"{s}_{f}_L2_0" for s in SIDES for f in ("pinky", "ring")}
+    names = [g.name for g in constraint.geometries(alex, grasp)]
+    assert sorted(names) == sorted([*proximal, *free])
+    clearances = {c.link: c.distance for c in constraint.clearances(grasp, state)}
+    assert set(clearances) == set(names)
+    assert min(clearances[n] for n in proximal) > 0.002  # both grasps clear them (capsules)
+    # ALEX.md's placements kept only the proximal links off: at B the ring and pinky distal
+    # links are 0.66-0.89 mm off the spheroid (its start, phase A, had the right ring 2.5 mm
+    # into it: alex_hand_over opens them)
+    assert min(clearances[n] for n in free) > 0.0
+    tips = ObjectClearance(pad_tips=["Left_thumb_anchor"]).geometries(alex, grasp)
+    assert len(tips) == 19  # 10 proximal, every distal link but the left thumb's
+    with pytest.raises(UnknownFrame, match="Left_index_L2"):
+        ObjectClearance(pad_tips=["Left_index_L2"]).geometries(alex)
 
 
 def test_object_clearance_gradients_match_central_differences(alex, case):
@@ -386,7 +401,8 @@ def test_all_distance_constraints_in_one_stack_at_the_hand_over(alex, spheroid):
     grasp, state = spheroid
     hands = HandClearance(min_distance=0.004, influence=0.01)
     tips = FingerDistance(pairs="can_meet", safety_distance=0.01, influence_margin=0.004)
-    links = ObjectClearance(min_distance=0.001, influence=0.005)
+    # 0.5 mm: B's ring and pinky distal links (kept off the object too) are 0.66 mm off it
+    links = ObjectClearance(min_distance=0.0005, influence=0.005)
     stack = TaskStack(
         [ObjectPoseTask(gain=10.0), PostureTask(state.q, gain=1.0)],
         [JointLimits(alex), tips, links, hands],
@@ -402,4 +418,4 @@ def test_all_distance_constraints_in_one_stack_at_the_hand_over(alex, spheroid):
         pair = hands.smallest(controller.grasp, now)
         assert pair is None or pair.distance >= 0.004 - 1e-9
         assert min(p.distance for p in tips.distances(controller.grasp, now)) > 0.01
-        assert min(c.distance for c in links.clearances(controller.grasp, now)) > 0.001
+        assert min(c.distance for c in links.clearances(controller.grasp, now)) > 0.0005

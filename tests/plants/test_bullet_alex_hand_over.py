@@ -29,6 +29,7 @@ class _Observer:
         self.errors: list[tuple[float, float]] = []
         self.holding: list[np.ndarray] = []
         self.compression: list[float] = []
+        self.planned: list[np.ndarray] = []  # stage 2's desired forces (the grasp force planner's)
 
     def before_tick(self, t, controller):
         self.feedback.before_tick(t, controller)
@@ -39,6 +40,7 @@ class _Observer:
         self.errors.append((np.linalg.norm(error[:3]), np.linalg.norm(error[3:])))
         self.holding.append(self.plant.stage2.holding)
         self.compression.append(max(p.compression for p in self.plant.contacts))
+        self.planned.append(self.plant.planned_forces.copy())
 
 
 @pytest.fixture(scope="module")
@@ -73,21 +75,25 @@ def test_the_left_hand_takes_the_spheroid_and_holds_it_a_second_more(hand_over):
     assert (record["force"][last][:, LEFT] > 0.2).all()  # every left pad presses
     # the object moves <= 3 mm and 0.03 rad from its reference over the run
     distance, angle = np.array(observer.errors).max(axis=0)
-    assert distance <= 3e-3 and angle <= 0.03  # measured 1.5 mm, 0.0225 rad
+    assert distance <= 3e-3 and angle <= 0.03  # measured 1.5 mm, 0.015 rad
     assert 0.0 < max(observer.compression) < scenario["pads"]["rest_length"]  # 0.15 mm
 
 
 def test_the_holding_tips_track_their_normal_forces(hand_over):
     """RMS normal-force error of each tip over the ticks it holds (a fixed active contact:
-    the right tips until the release, the left ones from the transfer on). Measured 0.069,
-    0.046, 0.085 N (right thumb, index, middle), 0.035, 0.031, 0.118 N (left): the left
-    middle, whose normal force the one-hand hold's equilibrium sets about 0.18 N above its
-    target once the index slides at its friction cone (its force integral saturates),
-    misses issue 15's 0.1 N."""
-    _, record, observer = hand_over
+    the right tips until the release, the left ones from the transfer on), against stage 2's
+    desired forces: the 3-D grasp force planner's ([bullet] grasp_force_planner), which stay
+    within its 0.5 N trust region of stage 1's. Measured 0.058, 0.040, 0.070 N (right thumb,
+    index, middle), 0.034, 0.025, 0.086 N (left). Without the planner (stage 1's forces,
+    which the reconfigured contacts balance only at a friction ratio of 0.89): the left
+    index slides at its cone and the middle sits about 0.18 N above its target, 0.114 N."""
+    scenario, record, observer = hand_over
+    assert scenario["bullet"]["grasp_force_planner"]
     holding = np.array(observer.holding)
     assert holding[:, RIGHT].any(axis=0).all() and holding[:, LEFT].any(axis=0).all()
-    error = np.where(holding, record["force"] - record["force_ref"], 0.0)
+    planned = np.array(observer.planned)
+    change = np.where(holding, np.abs(planned - record["force_ref"]), 0.0)
+    assert change.max() <= scenario["bullet"]["planner_max_change"] + 1e-9
+    error = np.where(holding, record["force"] - planned, 0.0)
     rms = np.sqrt((error**2).sum(axis=0) / holding.sum(axis=0))
-    assert rms[:5].max() <= 0.1  # issue 15
-    assert rms[5] <= 0.13  # the left middle (see above)
+    assert rms.max() <= 0.1  # issue 15

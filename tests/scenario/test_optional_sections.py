@@ -33,7 +33,13 @@ TUNED = {
             "position normal_position integral integral_limit arm_stiffness arm_damping"
             " arm_integral holding_integral".split()
         ),
-        "bullet": {"friction_holding", "link_clearance", "distal_link_contacts"},
+        "bullet": {
+            "friction_holding",
+            "link_clearance",
+            "grasp_force_planner",
+            "planner_friction",
+            "planner_max_change",
+        },
     },
 }
 """Optional keys a bundled scenario sets away from the default (each says why in its file)."""

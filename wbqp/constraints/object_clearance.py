@@ -198,9 +198,7 @@ class ObjectClearance(Constraint):
         """``d_s = min_distance + influence`` (m) of the cost."""
         return self.min_distance + self.influence
 
-    def geometries(
-        self, robot: Robot, grasp: Grasp | None = None
-    ) -> tuple[LinkGeometry, ...]:
+    def geometries(self, robot: Robot, grasp: Grasp | None = None) -> tuple[LinkGeometry, ...]:
         """The link geometries checked against the object (resolved once per robot and tips).
 
         Args:
@@ -348,9 +346,7 @@ class ObjectClearance(Constraint):
         return gradient
 
 
-def contact_finger_links(
-    robot: Robot, pad_tips: Sequence[str] | None = None
-) -> list[LinkGeometry]:
+def contact_finger_links(robot: Robot, pad_tips: Sequence[str] | None = None) -> list[LinkGeometry]:
     """The finger geometries kept off the object: every one but the pads of ``pad_tips``.
 
     A pad (:func:`~wbqp.constraints._common.pad_geometry_names`) is a fingertip frame's own
@@ -372,9 +368,7 @@ def contact_finger_links(
         raise UnknownFrame(unknown[0], list(robot.fingertips))
     every = robot_geometries(robot)
     pads = pad_geometry_names(robot, every)
-    return [
-        g for g in every if g.finger is not None and not (g.name in pads and g.finger in tips)
-    ]
+    return [g for g in every if g.finger is not None and not (g.name in pads and g.finger in tips)]
 
 
 def _link_witness(result: Any) -> tuple[FloatArray, FloatArray]:

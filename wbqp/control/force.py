@@ -80,6 +80,7 @@ from ..model.rotations import shift_to_point
 
 __all__ = [
     "ForceGains",
+    "FrictionGraspForcePlanner",
     "GraspForcePlanner",
     "ParallelForceController",
     "TipKinematics",
@@ -764,3 +765,274 @@ class GraspForcePlanner:
         if not np.isfinite(x).all():  # pragma: no cover - ProxQP on a convex box QP
             raise InvalidInput("the grasp force planner produced a non-finite solution")
         return x
+
+
+class FrictionGraspForcePlanner:
+    """Desired normal forces of the holding tips for a 3-D equilibrium inside friction cones.
+
+    Tip ``i`` exerts on the object, at its contact point ``p_i`` (world frame), the force
+    ``F_i = -f_i n_i + t_i1 u_i + t_i2 v_i``: ``n_i`` the object's outward unit normal,
+    ``(u_i, v_i)`` an orthonormal tangent basis (``v_i = n_i x u_i``), ``f_i`` the normal
+    force and ``t_i`` the friction. Its wrench about the object's centre of mass ``c``,
+    moment rows divided by the scale ``s``, is ``[F_i; (p_i - c) x F_i / s]``. With
+    ``W_f`` (6, k) and ``W_t`` (6, 2k) the columns of the ``k`` holding tips' normal and
+    tangential components, ``w_o`` the wrench of the other touching tips' measured normal
+    forces (frictionless: sliding contacts) and ``w_g = [m g; 0]`` the object's weight, each
+    call solves the QP in ``x = (f, t, s^+, s^-)``:
+
+    ``min  |f - f_nominal|^2 + rho 1^T (s^+ + s^-)``
+
+    ``s.t. W_f f + W_t t - s^+ + s^- = -(w_o + w_g)``        (object equilibrium)
+
+    ``     d_j^T t_i <= mu cos(pi / m) f_i,  j = 1..m``        (linearised friction cones)
+
+    ``     l <= f <= u,  s^+, s^- >= 0``
+
+    with ``d_j = (cos(2 pi j / m), sin(2 pi j / m))``: the ``m``-facet pyramid inscribed in
+    the cone ``|t_i| <= mu f_i`` (conservative: a point inside it is inside the cone),
+    ``l = max(f_min, f_nominal - delta)``, ``u = max(l, f_nominal + delta)`` (the trust
+    region ``delta``, as in :class:`GraspForcePlanner`). The slacks ``s^+ - s^-`` make the
+    equilibrium an exact L1 penalty: whenever some forces within the bounds and the cones
+    balance the object and the equality's multipliers are below ``rho``, the result does so
+    (to the solver's tolerance) and is the one nearest the nominal normal forces; otherwise it
+    is the least L1 wrench residual (e.g. one holding tip cannot hold a weight off its
+    normal's line, or the cones are too narrow). Only the normal forces are returned (stage
+    2 controls normal forces: eq. 13's ``f_di``); the friction ``t`` is a variable of the
+    QP, left to the contacts. Nominal forces that already balance with friction inside the
+    cones come back unchanged (the objective is zero there). Quasi-static: the object's
+    acceleration is left out.
+
+    The QP is solved with ProxSuite's dense ProxQP (one QP object, rebuilt only when the
+    number of holding tips changes, warm-started from the previous solution; box
+    constraints on ``f`` and the slacks, inequality rows for the cones). A solve that does
+    not reach ``SOLVED`` is retried cold; if that fails too, the nominal forces are returned
+    (and :attr:`status` says so).
+
+    Args:
+        friction: ``mu``, the cones' Coulomb coefficient (``> 0``): plan with a margin below
+            the pads' real one, so that friction the plan needs is there to spare.
+        mass: Object mass ``m`` (kg, ``>= 0``).
+        gravity: Gravity ``g`` (3,) (m/s^2), world frame.
+        facets: ``m``, the number of facets of each cone (an int ``>= 3``).
+        min_force: ``f_min`` (N), lower bound of every holding tip's normal force.
+        max_change: ``delta`` (N), largest change from the nominal force, ``> 0``
+            (``math.inf``: none).
+        moment_scale: ``s`` (m), scale of the moment rows.
+        penalty: ``rho``, weight of the L1 equilibrium residual (``> 0``; in N per N of
+            residual).
+
+    Raises:
+        InvalidInput: for a parameter out of its range (named with the value).
+    """
+
+    def __init__(
+        self,
+        friction: float,
+        mass: float,
+        gravity: ArrayLike = (0.0, 0.0, -9.81),
+        *,
+        facets: int = 8,
+        min_force: float = 0.1,
+        max_change: float = math.inf,
+        moment_scale: float = 0.05,
+        penalty: float = 1e3,
+    ):
+        self.friction = as_scalar("friction", friction, positive=True)
+        self.mass = as_scalar("mass", mass, nonnegative=True)
+        self.gravity = as_vector("gravity", gravity, 3).copy()
+        if isinstance(facets, bool) or not isinstance(facets, int) or facets < 3:
+            raise InvalidInput(f"facets must be an int >= 3, got {facets!r}")
+        self.facets = facets
+        self.min_force = as_scalar("min_force", min_force, nonnegative=True)
+        number = isinstance(max_change, int | float) and not isinstance(max_change, bool)
+        if not (number and max_change > 0.0):  # inf: unbounded
+            raise InvalidInput(f"max_change must be a number > 0 (inf: none), got {max_change!r}")
+        self.max_change = float(max_change)
+        self.moment_scale = as_scalar("moment_scale", moment_scale, positive=True)
+        self.penalty = as_scalar("penalty", penalty, positive=True)
+        angles = 2.0 * np.pi * np.arange(facets) / facets
+        self._directions = np.column_stack([np.cos(angles), np.sin(angles)])  # (m, 2)
+        self._inscribed = math.cos(math.pi / facets)
+        self._qp: Any = None
+        self._n = -1
+        self.iterations = 0
+        """ProxQP iterations of the last :meth:`plan` (0: no QP was solved)."""
+        self.status = "none"
+        """The last :meth:`plan`: ``"none"`` (no holding tip), ``"solved"``, ``"retried"``
+        (solved cold after a failed warm start) or ``"failed"`` (nominal forces returned)."""
+        self.residual = np.zeros(6)
+        """The equilibrium residual ``W x + w_o + w_g`` of the last solve (N; moments / s)."""
+        self.tangential = np.zeros((0, 2))
+        """The QP's friction ``t`` (k, 2) of the last solve, in each tip's :meth:`tangent_basis`."""
+
+    @staticmethod
+    def tangent_basis(normals: ArrayLike) -> tuple[FloatArray, FloatArray]:
+        """``(u, v)`` (N, 3) each: orthonormal tangents with ``v = n x u``.
+
+        ``u`` is the unit projection on the tangent plane of the world axis least aligned with
+        ``n`` (the first of x, y, z on ties): a deterministic, well-conditioned basis.
+        """
+        n = np.asarray(normals, dtype=float).reshape(-1, 3)
+        axes = np.eye(3)[np.argmin(np.abs(n), axis=1)]
+        u = axes - np.sum(axes * n, axis=1, keepdims=True) * n
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        return u, np.cross(n, u)
+
+    def wrench_matrix(
+        self, points: ArrayLike, normals: ArrayLike, center: ArrayLike
+    ) -> tuple[FloatArray, FloatArray]:
+        """``(W_f, W_t)``: the wrenches (6, N) and (6, 2N) per newton of normal and friction.
+
+        Column ``i`` of ``W_f``: ``[-n_i; (p_i - c) x (-n_i) / s]``; columns ``2i, 2i+1`` of
+        ``W_t``: the same of ``u_i`` and ``v_i`` (world frame, about ``c``).
+        """
+        p = np.asarray(points, dtype=float).reshape(-1, 3)
+        n = np.asarray(normals, dtype=float).reshape(-1, 3)
+        r = p - as_vector("center", center, 3)
+        u, v = self.tangent_basis(n)
+        s = self.moment_scale
+
+        def columns(d: FloatArray) -> FloatArray:
+            return np.vstack([d.T, np.cross(r, d).T / s])
+
+        W_t = np.empty((6, 2 * p.shape[0]))
+        W_t[:, 0::2], W_t[:, 1::2] = columns(u), columns(v)
+        return columns(-n), W_t
+
+    def weight_wrench(self) -> FloatArray:
+        """``w_g = [m g; 0]``: the weight's wrench about the centre of mass."""
+        return np.concatenate([self.mass * self.gravity, np.zeros(3)])
+
+    def plan(
+        self,
+        points: ArrayLike,
+        normals: ArrayLike,
+        measured: ArrayLike,
+        nominal: ArrayLike,
+        holding: ArrayLike,
+        active: ArrayLike | None = None,
+        center: ArrayLike = (0.0, 0.0, 0.0),
+    ) -> FloatArray:
+        """Desired normal forces (N,): the holding tips' from the QP, the others' nominal.
+
+        Args:
+            points: Contact points (N, 3), world frame (m); ignored where not active.
+            normals: Outward unit normals of the object there (N, 3).
+            measured: Measured normal forces (N,) (N), used for the non-holding touching tips.
+            nominal: Nominal desired forces (N,) (N): the holding tips' targets, passed
+                through for the others.
+            holding: Which tips' forces are chosen (N,) bool.
+            active: Which tips touch (default all); inactive ones contribute nothing.
+            center: The object's centre of mass (3,) (m), where its weight acts.
+
+        Returns:
+            The desired forces; the nominal ones unchanged when no tip is holding.
+
+        Raises:
+            InvalidInput: for inconsistent shapes, non-finite values, or a normal that is
+                not a unit vector.
+        """
+        f_nom = as_vector("nominal", nominal)
+        size = f_nom.size
+        f_meas = as_vector("measured", measured, size)
+        hold = np.asarray(holding, dtype=bool).reshape(size)
+        on = np.ones(size, dtype=bool) if active is None else np.asarray(active, bool).reshape(size)
+        hold &= on
+        others = on & ~hold
+        out = f_nom.copy()
+        k = int(hold.sum())
+        self.iterations = 0
+        if k == 0:
+            self.status = "none"
+            return out
+        p = np.asarray(points, dtype=float)
+        n = np.asarray(normals, dtype=float)
+        if p.shape != (size, 3) or n.shape != (size, 3):
+            raise InvalidInput(
+                f"points and normals must have shape ({size}, 3), got {p.shape} and {n.shape}"
+            )
+        p, n = p[on], n[on]
+        if not (np.isfinite(p).all() and np.isfinite(n).all()):
+            raise InvalidInput("contact points and normals of active tips must be finite")
+        lengths = np.linalg.norm(n, axis=1)
+        if np.abs(lengths - 1.0).max() > 1e-6:
+            raise InvalidInput(f"normals must be unit vectors, got lengths {lengths.tolist()}")
+        W_f, W_t = self.wrench_matrix(p, n, center)
+        held = hold[on]
+        rest = others[on]
+        tangential = np.repeat(held, 2)
+        target = f_nom[hold]
+        bias = W_f[:, rest] @ f_meas[others] + self.weight_wrench()  # w_o + w_g
+        x, ok = self._solve(W_f[:, held], W_t[:, tangential], bias, target)
+        if not ok:
+            self.status = "failed"
+            return out
+        lower = np.maximum(self.min_force, target - self.max_change)
+        f = np.clip(x[:k], lower, np.maximum(lower, target + self.max_change))
+        self.tangential = x[k : 3 * k].reshape(k, 2)
+        self.residual = W_f[:, held] @ x[:k] + W_t[:, tangential] @ x[k : 3 * k] + bias
+        out[hold] = f
+        return out
+
+    def _solve(
+        self, W_f: FloatArray, W_t: FloatArray, bias: FloatArray, target: FloatArray
+    ) -> tuple[FloatArray, bool]:
+        """The QP of the class, warm-started; ``(x, solved)``."""
+        from proxsuite import proxqp
+
+        k = target.size
+        n_var = 3 * k + 12
+        m = self.facets
+        H = np.zeros((n_var, n_var))
+        H[:k, :k] = 2.0 * np.eye(k)
+        g = np.zeros(n_var)
+        g[:k] = -2.0 * target
+        g[3 * k :] = self.penalty
+        A = np.hstack([W_f, W_t, -np.eye(6), np.eye(6)])
+        b = -bias
+        C = np.zeros((m * k, n_var))  # d_j^T t_i - mu cos(pi / m) f_i <= 0
+        for i in range(k):
+            C[i * m : (i + 1) * m, i] = -self.friction * self._inscribed
+            C[i * m : (i + 1) * m, k + 2 * i : k + 2 * i + 2] = self._directions
+        c_lower, c_upper = np.full(m * k, -1e20), np.zeros(m * k)
+        f_lower = np.maximum(self.min_force, target - self.max_change)
+        f_upper = np.minimum(np.maximum(f_lower, target + self.max_change), 1e20)
+        big = np.full(2 * k, 1e20)  # ProxQP: finite bounds; the friction is free
+        lower = np.concatenate([f_lower, -big, np.zeros(12)])
+        upper = np.concatenate([f_upper, big, np.full(12, 1e20)])
+        solved = proxqp.QPSolverOutput.PROXQP_SOLVED
+        if self._qp is None or self._n != k:
+            self._qp, self._n = None, k
+            qp = self._new_qp(n_var, m * k, H, g, A, b, C, c_lower, c_upper, lower, upper)
+            self._qp = qp
+        else:
+            qp = self._qp
+            qp.update(H=H, g=g, A=A, b=b, C=C, l=c_lower, u=c_upper, l_box=lower, u_box=upper)
+            qp.solve()
+            self.status = "solved"
+            if qp.results.info.status != solved:  # ProxQP 0.8 on degenerate QPs: retry cold
+                self.iterations += int(qp.results.info.iter)
+                qp = self._new_qp(n_var, m * k, H, g, A, b, C, c_lower, c_upper, lower, upper)
+                self._qp = qp
+                self.status = "retried"
+        self.iterations += int(qp.results.info.iter)
+        x = np.asarray(qp.results.x, dtype=float).copy()
+        ok = qp.results.info.status == solved and bool(np.isfinite(x).all())
+        if not ok:
+            self._qp = None  # start cold next time
+        return x, ok
+
+    def _new_qp(self, n_var: int, n_in: int, *data: Any) -> Any:
+        """A ProxQP dense QP with box constraints, initialised and solved cold."""
+        from proxsuite import proxqp
+
+        qp = proxqp.dense.QP(n_var, 6, n_in, True)
+        qp.settings.eps_abs = 1e-10
+        qp.settings.eps_rel = 0.0
+        qp.settings.verbose = False
+        qp.init(*data)
+        qp.solve()
+        # warm start from the next solve on (asking for it before the first one crashes)
+        qp.settings.initial_guess = proxqp.InitialGuess.WARM_START_WITH_PREVIOUS_RESULT
+        self.status = "solved"
+        return qp

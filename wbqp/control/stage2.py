@@ -34,7 +34,13 @@ from numpy.typing import ArrayLike
 from .._validate import FloatArray, as_scalar, as_vector
 from ..errors import InvalidInput
 from ..model.robot import Robot
-from .force import ForceGains, GraspForcePlanner, ParallelForceController, TipKinematics
+from .force import (
+    ForceGains,
+    FrictionGraspForcePlanner,
+    GraspForcePlanner,
+    ParallelForceController,
+    TipKinematics,
+)
 
 __all__ = ["Reading", "Stage2Controller", "run_tick"]
 
@@ -140,7 +146,7 @@ class Stage2Controller:
         fingertips: Sequence[str] | None = None,
         *,
         period: float,
-        grasp_force_planner: GraspForcePlanner | None = None,
+        grasp_force_planner: GraspForcePlanner | FrictionGraspForcePlanner | None = None,
     ):
         self.force = ParallelForceController(robot, gains, fingertips)
         """The eq. 13 law (its gains, integrals and finger/arm joints)."""
@@ -217,11 +223,17 @@ class Stage2Controller:
         f_d = as_vector("command.forces", command.forces, len(self.fingertips))
         if self.planner is not None and reading is not None:
             sensed = self._stand_in(reading.forces, self._desired)
-            f_d = self.planner.plan(
-                reading.points, reading.normals, sensed, f_d, self._holding & (f_d > 0.0),
-                active=reading.touching, object_position=reading.object_position,
-                object_yaw=reading.object_yaw,
-            )  # fmt: skip
+            if isinstance(self.planner, FrictionGraspForcePlanner):  # 3-D, with friction
+                f_d = self.planner.plan(
+                    reading.points, reading.normals, sensed, f_d, self._holding & (f_d > 0.0),
+                    active=reading.touching, center=reading.object_position,
+                )  # fmt: skip
+            else:
+                f_d = self.planner.plan(
+                    reading.points, reading.normals, sensed, f_d, self._holding & (f_d > 0.0),
+                    active=reading.touching, object_position=reading.object_position,
+                    object_yaw=reading.object_yaw,
+                )  # fmt: skip
         self.planned_forces = f_d.copy()
         self._desired = f_d
         self._start = q_ref if self._last_q_ref is None else self._last_q_ref

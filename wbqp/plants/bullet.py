@@ -90,6 +90,7 @@ from numpy.typing import ArrayLike
 from .._validate import FloatArray, as_scalar, as_vector
 from ..control.force import (
     ForceGains,
+    FrictionGraspForcePlanner,
     GraspForcePlanner,
     ParallelForceController,
     pad_offsets,
@@ -294,10 +295,31 @@ def bullet_options(scenario: Any) -> dict[str, Any]:
         "force_noise": float(b["force_noise"]),
         "force_bias": float(b["force_bias"]),
         "seed": int(b["seed"]),
-        "grasp_force_planner": GraspForcePlanner() if b["grasp_force_planner"] else None,
+        "grasp_force_planner": _grasp_force_planner(data, b),
         "friction_model": str(b["friction_model"]),
         "distal_link_contacts": bool(b["distal_link_contacts"]),
     }
+
+
+def _grasp_force_planner(
+    data: Any, b: Mapping[str, Any]
+) -> GraspForcePlanner | FrictionGraspForcePlanner | None:
+    """The ``[bullet] grasp_force_planner`` of a scenario (None: off).
+
+    Planar (zero net planar wrench) on a ``rounded_rectangle``, else the 3-D one with
+    friction cones (``planner_friction``: 0 takes ``friction_holding``;
+    ``planner_max_change``: its trust region, 0: none), for the object's mass under gravity.
+    """
+    if not b["grasp_force_planner"]:
+        return None
+    obj = data.get("object", {}) if hasattr(data, "get") else {}
+    if obj.get("shape", "rounded_rectangle") == "rounded_rectangle":
+        return GraspForcePlanner()
+    friction = float(b["planner_friction"]) or float(b["friction_holding"])
+    change = float(b["planner_max_change"]) or math.inf
+    return FrictionGraspForcePlanner(
+        friction, float(obj.get("mass", 0.0)), _GRAVITY, max_change=change
+    )
 
 
 def make_plant(name: str, scenario: Any, **options: Any) -> KinematicPlant | BulletPlant:
@@ -374,7 +396,10 @@ class BulletPlant:
         grasp_force_planner: The grasp force planner of :attr:`stage2`: if given, each
             tick the desired forces of the holding tips (fixed active contacts, set by
             :meth:`sync`) come from it: zero net wrench on the object with the sensed forces
-            of the other tips (:attr:`planned_forces`). Planar objects only.
+            of the other tips (:attr:`planned_forces`): a
+            :class:`~wbqp.control.force.GraspForcePlanner` on a planar object, a
+            :class:`~wbqp.control.force.FrictionGraspForcePlanner` (equilibrium under
+            gravity inside friction cones) on a 3-D one.
         friction_model: ``"viscous"``, ``"elastic"`` (stick-slip; 3-D objects) or
             ``"auto"``: viscous on the planar chain, elastic on a free object (the module).
         coupling_stiffness: The linkage stiffness that enforces each joint coupling
@@ -382,13 +407,18 @@ class BulletPlant:
         coupling_damping: Its damper (N m s/rad).
         lock_stiffness: The spring that holds each locked joint (N m/rad).
         lock_damping: Its damper (N m s/rad).
-        distal_link_contacts: False: no PyBullet contact between the object and the link
-            that carries each fingertip frame of the robot (its distal link, whose pad side
-            the pads stand for). Stage 1 keeps every link but these off the object
-            (:class:`~wbqp.constraints.ObjectClearance` leaves out the geometry on fingertip
-            frames), so its plan may put a distal link on the object: Alex's hand-over
-            starts with the right ring finger's 2.2 mm into the spheroid in PyBullet's
-            geometry, and those unplanned rigid contacts, not the pads, then load the object.
+        distal_link_contacts: Rigid contact of the object with the distal links of the
+            fingers without a pad. The pads' links never have one: the link of each contact
+            tip (:attr:`fingertips`: the planar robot's pad spheres) and, for a tip link
+            without a collision shape of its own (Alex's ``*_anchor`` frames, on their
+            distal link's pad side), the link that carries it touch the object only through
+            the elastic pad, as :class:`~wbqp.constraints.ObjectClearance` leaves exactly
+            those links out of stage 1's clearance rows. True (the default): every
+            other link, the distal links of the fingers without a contact (Alex's ring and
+            pinky) included, keeps PyBullet's rigid contact, so a link stage 1 lets touch the
+            object pushes it. False: the distal links of every fingertip of the robot have
+            none (a link a wrong plan puts on the object then passes through it unseen:
+            for diagnosis only). :attr:`pad_links` lists the links without contact.
 
     Raises:
         ModelFileError: if PyBullet cannot load the robot URDF, or the URDF's moving joints
@@ -418,7 +448,7 @@ class BulletPlant:
         object_mass: float | None = None,
         friction_holding: float | None = None,
         friction_sliding: float | None = None,
-        grasp_force_planner: GraspForcePlanner | None = None,
+        grasp_force_planner: GraspForcePlanner | FrictionGraspForcePlanner | None = None,
         friction_model: str = "auto",
         coupling_stiffness: float = COUPLING_STIFFNESS,
         coupling_damping: float = COUPLING_DAMPING,
@@ -481,10 +511,16 @@ class BulletPlant:
         self.surface = _object_surface(scenario["object"])
         self.planar = isinstance(self.surface, RoundedRectangle)
         """Whether the object is planar (on a chain: x, y, yaw), else a free body (6 DOF)."""
-        if grasp_force_planner is not None and not self.planar:
+        if isinstance(grasp_force_planner, GraspForcePlanner) and not self.planar:
             raise InvalidInput(
                 "the grasp force planner balances planar wrenches: the PyBullet plant takes "
-                f"it with a rounded_rectangle object, not a {scenario['object']['shape']}"
+                f"it with a rounded_rectangle object, not a {scenario['object']['shape']} "
+                "(a 3-D object takes a FrictionGraspForcePlanner)"
+            )
+        if isinstance(grasp_force_planner, FrictionGraspForcePlanner) and self.planar:
+            raise InvalidInput(
+                "a FrictionGraspForcePlanner balances 3-D wrenches: the planar object takes "
+                "a GraspForcePlanner"
             )
         if friction_model not in FRICTION_MODELS:
             raise InvalidInput(
@@ -656,19 +692,29 @@ class BulletPlant:
             )
         self._bias = np.zeros(nv + n_chain)  # c(q, v); the planar chain's is zero
         self._lower = np.tri(nv, k=-1, dtype=bool)
-        # The pads are ours: no PyBullet contact between a pad sphere and the object.
-        tip_links = list(self._tip_links)
-        if not self._distal_link_contacts:  # nor between the distal links and the object
-            tip_links += [
-                p.getJointInfo(self._robot_id, body.links[t], physicsClientId=cid)[16]
-                for t in self.robot.fingertips
-                if body.links.get(t, -1) >= 0
-            ]
-        for tip_link in tip_links:
+        # The pads are ours: no PyBullet contact between the object and a contact tip's link
+        # nor the link that carries it (its distal link, whose pad side the pad stands for);
+        # every other link, the other fingers' distal links included, keeps its rigid contact.
+        self.pad_links = self._pad_links(body)
+        """PyBullet links without rigid contact with the object (the pads' and their carriers')."""
+        for tip_link in self.pad_links:
             for obj_link in range(-1, n_obj):
                 p.setCollisionFilterPair(
                     self._robot_id, self._object_id, tip_link, obj_link, 0, physicsClientId=cid
                 )
+
+    def _pad_links(self, body: Any) -> tuple[int, ...]:
+        """The links whose rigid contact with the object is off (constructor's docstring)."""
+        p, cid, robot_id = self._p, self._cid, self._robot_id
+        carriers = self.fingertips if self._distal_link_contacts else self.robot.fingertips
+        links = set(self._tip_links)
+        for tip in carriers:
+            link = body.links.get(tip, -1)
+            # a tip link with a collision shape of its own is the pad (the planar robot's
+            # spheres; its parent is a finger link like the others), else its parent carries it
+            if link >= 0 and not p.getCollisionShapeData(robot_id, link, physicsClientId=cid):
+                links.add(int(p.getJointInfo(robot_id, link, physicsClientId=cid)[16]))
+        return tuple(sorted(links))
 
     def close(self) -> None:
         """Disconnect from PyBullet and delete the generated object file (idempotent)."""
@@ -793,7 +839,7 @@ class BulletPlant:
         return self.stage2.force
 
     @property
-    def planner(self) -> GraspForcePlanner | None:
+    def planner(self) -> GraspForcePlanner | FrictionGraspForcePlanner | None:
         """The grasp force planner of :attr:`stage2` (None: none)."""
         return self.stage2.planner
 
