@@ -13,6 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from wbqp.bench.sets import TestSet
 from wbqp.errors import InvalidInput
 from wbqp.hierarchy import HierarchySolver, Level, cascade, compiled, kernels, search
 from wbqp.hierarchy.active_set import ActiveSet
@@ -87,6 +88,10 @@ def test_kernel_constants_are_the_pure_paths() -> None:
     assert kernels.AMBIGUITY == linalg._AMBIGUITY
     assert kernels.CONSTANT_ROW == cascade.CONSTANT_ROW
     assert kernels.BINDING_TOLERANCE == cascade.BINDING_TOLERANCE
+    assert kernels.HARD_TOLERANCE == cascade.HARD_TOLERANCE
+    assert kernels.EXACT_FLOOR == cascade.EXACT_FLOOR
+    assert kernels.EXACT_RANK == cascade.EXACT_RANK
+    assert kernels.EXACT_LIMIT == cascade.EXACT_LIMIT
     assert kernels.SEARCH_REGULARIZATION == search.REGULARIZATION
     assert kernels.DEPENDENT == search._DEPENDENT
 
@@ -153,11 +158,17 @@ def test_both_paths_agree_on_the_random_set(monkeypatch: pytest.MonkeyPatch) -> 
     assert got["qp"] >= 3
 
 
-def test_both_paths_agree_on_the_real_set(monkeypatch, real_set) -> None:
+def test_both_paths_agree_on_the_real_set(
+    monkeypatch: pytest.MonkeyPatch, real_set: TestSet
+) -> None:
     problems = [(p.levels, p.constraints) for p in real_set.problems]
     assert len({p.phase for p in real_set.problems}) >= 3  # every part of the exchange
     got = _compare(problems, monkeypatch)
     assert got["dx"] <= 1e-12 and got["dv"] <= 1e-12
+
+
+SAMPLES = 3
+"""One-ulp changes of the ik set per tick (the response is the largest of them)."""
 
 
 def _one_ulp(levels: tuple, rng: np.random.Generator) -> list:
@@ -168,38 +179,35 @@ def _one_ulp(levels: tuple, rng: np.random.Generator) -> list:
     ]
 
 
-def test_both_paths_agree_on_the_ik_set_with_conflicts(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_both_paths_agree_on_the_ik_set_with_conflicts(
+    monkeypatch: pytest.MonkeyPatch, ik_set: TestSet
+) -> None:
     """On the ik set the paths agree to round-off as amplified by the problem itself.
 
     Its level 2 is nearly singular (singular values down to ~1e-7 kept above the absolute
     cutoff): a round-off change of the inputs moves ``x`` by up to ~1e-8 on the pure path
     itself. The compiled factorisations are not LAPACK's, so the paths can agree only to
     that: their difference is measured against the pure path's own response to a one-ulp
-    change of every row entry, on the same problems.
+    change of every row entry, on the same problems. One such change is a sample, not the
+    response: at tick 177 (level 2 in conflict with the joint-rate bounds, the posture held
+    at them) single changes move the pure path by 2e-10 to 8e-9, and the paths differ by
+    3.4e-9 with the same decisions. The response of a tick is the largest of
+    ``SAMPLES`` changes.
     """
-    from wbqp.bench.ik_set import capture_ik_set
-    from wbqp.model.erd import installed_urdfs
-
-    if "alex_psyonic_hands" not in installed_urdfs():
-        pytest.skip("needs example-robot-data's alex_psyonic_hands")
-    captured = capture_ik_set(240, 0)  # the level-2 target leaves reach from tick 180 on
-    problems = [(p.levels, p.constraints) for p in captured.problems]
+    # ik_set: 240 ticks; the level-2 target leaves reach from tick 180 on
+    problems = [(p.levels, p.constraints) for p in ik_set.problems]
     got = _compare(problems, monkeypatch)
     assert got["calls"] >= len(problems) // 2  # the search ran (pure path; same decisions)
     rng = np.random.default_rng(0)
-    pure, moved = HierarchySolver(compiled=False), HierarchySolver(compiled=False)
-    response = np.array(
-        [
-            float(
-                np.abs(
-                    pure.solve(levels, hard).x - moved.solve(_one_ulp(levels, rng), hard).x
-                ).max()
-            )
-            for levels, hard in problems
-        ]
-    )
-    # (measured: |dx| median 2.5e-12, largest 1.4e-8; the one-ulp response 3.0e-12 and
-    # 6.8e-9; both are 1e-12 or less on half of the ticks only)
+    pure = HierarchySolver(compiled=False)
+    moved = [HierarchySolver(compiled=False) for _ in range(SAMPLES)]
+    response = np.empty(len(problems))
+    for t, (levels, hard) in enumerate(problems):
+        x = pure.solve(levels, hard).x
+        response[t] = max(
+            float(np.abs(x - solver.solve(_one_ulp(levels, rng), hard).x).max()) for solver in moved
+        )
+    # (measured: |dx| median 1.5e-12, largest 3.4e-9; the response 3.6e-12 and 7.3e-9)
     assert got["dx"] <= 5.0 * float(response.max())
     assert float(np.median(got["each"])) <= 3.0 * float(np.median(response)) + 1e-13
     assert got["dv"] <= 1e-8  # the levels' violations (1e-15 on levels 1 and 2)

@@ -132,9 +132,13 @@ class LevelData:
     row_space: RowSpace | None = None
 
     def __post_init__(self) -> None:
+        self.primal_margins()
+        self.set_level_rows(self.AZ, self.l_I, self.u_I)
+
+    def primal_margins(self) -> None:
+        """Check the rows in force to :data:`PRIMAL_TOLERANCE`, relative to ``1 + |bound|``."""
         self.lo_margin = _widen(self.lo, -PRIMAL_TOLERANCE)
         self.up_margin = _widen(self.up, PRIMAL_TOLERANCE)
-        self.set_level_rows(self.AZ, self.l_I, self.u_I)
 
     def set_level_rows(
         self, AZ: FloatArray | None, l_I: FloatArray | None, u_I: FloatArray | None

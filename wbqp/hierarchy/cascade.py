@@ -72,6 +72,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.linalg import lapack
 
 from ..errors import InfeasibleConstraints, InvalidInput, SolverFailure, UnknownBackend
 from . import fast
@@ -92,6 +93,8 @@ from .search import find_active_set
 from .solution import SOLVED, SOLVED_AFTER_RETRY, SOLVED_BY_FALLBACK, Solution
 
 FloatArray = NDArray[np.float64]
+_dpstrf = lapack.dpstrf
+_dpotrs = lapack.dpotrs
 _REFINE_STEPS = 12
 """Corrections of the active set detected at a QP's solution tried when refining it (then
 the fallback polishes it, and its solution is refined once more)."""
@@ -107,6 +110,9 @@ BINDING_TOLERANCE = 1e-6
 """A row in force (or a level row held violated) is fixed as an equality for the later
 levels when its multiplier (its violation) exceeds this, relative to ``1 + the largest``
 of the level (see ``_Run._fix_binding``)."""
+HARD_TOLERANCE = 1e-12
+"""A hard row not held by a closed form may miss its bound by at most this, relative to
+``1 + |bound|`` (its check bounds); held, it sits at the bound itself (round-off)."""
 COMPLEMENTARITY = 1e-6
 """Relative tolerance of the complementarity check of a QP's multipliers (QP only, see
 ``_complementary``)."""
@@ -134,7 +140,9 @@ class HierarchySolver:
         sv_tolerance: Absolute singular-value cutoff of the least-squares and null-space
             steps (directions with ``sigma <= sv_tolerance`` are treated as rank loss).
         fix_tolerance: Relaxation ``tol`` of inequality rows fixed at their optimal
-            violation, relative to ``1 + |a_i x*|``; absorbs the round-off of the QP.
+            violation, relative to ``1 + |a_i x*|``; absorbs the round-off of the QP. The
+            hard rows are never relaxed: held at their own bounds, checked to
+            :data:`HARD_TOLERANCE`.
         check_tolerance: Largest violation of a QP's own constraints accepted from a
             backend (relative to ``1 + |bound|``); above it the result counts as a failure.
         warm_start: Keep QP objects between calls (``False`` rebuilds them every solve).
@@ -238,6 +246,9 @@ class HierarchySolver:
         self._fix_widening = self.fix_tolerance
         self._fix_steps = np.array([[-1.0], [1.0]]) * self._fix_widening
         self._check_steps = np.array([[-1.0], [1.0]]) * (self.fix_tolerance + PRIMAL_TOLERANCE)
+        # The hard rows are held at their own bounds (no widening) and checked to
+        # HARD_TOLERANCE (see the constant).
+        self._hard_check_steps = np.array([[-1.0], [1.0]]) * HARD_TOLERANCE
         self._active_sets: dict[int, tuple[tuple[int, ...], ActiveSet]] = {}
         # Per slot: its last solve needed the search or the QP (its active set is moving:
         # the next solve goes straight to the search, see _Run._fast_level).
@@ -564,6 +575,94 @@ def _complementary(duals: FloatArray, cz: FloatArray, l: FloatArray, u: FloatArr
     return not (np.count_nonzero(off_lower) or np.count_nonzero(off_upper))
 
 
+CONE_SUPPORT = 1e-6
+"""A row is part of a combination of rows at their bounds (``_Run._close_slabs``) when its
+weight exceeds this fraction of the largest one."""
+EXACT_FLOOR = 1e-12
+"""Rows leaving the rows in force whose components in ``Z`` are all below this (relative to
+``|d_i|``: a later unit step moves them by no more) leave ``Z`` as it is (see
+:func:`_exact_null`)."""
+EXACT_RANK = 1e-14
+"""Pivoted-Cholesky cutoff of :func:`_exact_null`, relative to the largest ``|d_i|^2``: a row
+within ``1e-7 |d_i|`` of the span of the rows before it counts as dependent on them."""
+EXACT_LIMIT = 1e-7
+"""Largest change of ``Z`` made by :func:`_exact_null` (larger: ``Z`` is kept as it is)."""
+
+
+def _exact_null(Z: FloatArray, D: FloatArray) -> FloatArray:
+    r"""``Z`` without its residual components along the rows ``D`` (``Z`` stays orthonormal).
+
+    Rows leave the rows in force when a level fixes them (binding, ``_Run._fix_binding``) or
+    when the basis can no longer move them (``_Run._drop_constant_rows``); both decisions
+    keep components ``E = D Z`` up to the absolute singular-value cutoff (or
+    :data:`CONSTANT_ROW` ``|d_i|``), and a later step ``Z dy`` moves such a row off its bound
+    by ``E dy`` (up to 1.6e-9 on the joint-limit rows of the Alex ik set). The smallest
+    correction ``X`` with ``D X = E`` is removed: ``Z <- Z - X``, ``X = D_P^T (D_P D_P^T)^{-1}
+    E_P`` over the rows whose components exceed :data:`EXACT_FLOOR` (all rows when the
+    others would then exceed it), ``P`` those a pivoted Cholesky factorisation of their
+    ``D D^T`` keeps (:data:`EXACT_RANK`; rows dependent on them follow). ``X`` is of the
+    size of ``E``, so ``Z - X`` is orthonormal to ``|E|^2``. Skipped when ``E`` is below
+    :data:`EXACT_FLOOR` or ``X`` exceeds :data:`EXACT_LIMIT` (rows nearly dependent). The
+    compiled twin is ``kernels._exact_null``.
+    """
+    E = D.dot(Z)
+    floors = EXACT_FLOOR * np.sqrt(np.einsum("ij,ij->i", D, D))
+    big = np.abs(E).max(axis=1) > floors
+    if not np.count_nonzero(big):
+        return Z
+    rows = np.flatnonzero(big)
+    out = _exact_correction(Z, D, E, rows)
+    if out is None:
+        return Z
+    if rows.size < D.shape[0]:  # the other rows: still below the floor, or all at once
+        rest = ~big
+        if np.count_nonzero(np.abs(D[rest].dot(out)).max(axis=1) > floors[rest]):
+            out = _exact_correction(Z, D, E, np.arange(D.shape[0]))
+            return Z if out is None else out
+    return out
+
+
+def _exact_correction(
+    Z: FloatArray, D: FloatArray, E: FloatArray, rows: NDArray[np.intp]
+) -> FloatArray | None:
+    """``Z - X`` with ``D_S X = E_S`` on the rows ``S = rows`` (see :func:`_exact_null`).
+
+    None when no row is kept or ``X`` exceeds :data:`EXACT_LIMIT`.
+    """
+    DS = D[rows]
+    G = DS.dot(DS.T)
+    L, piv, rank, info = _dpstrf(G, EXACT_RANK * float(G.diagonal().max()), 1)  # tol, lower
+    if info < 0 or rank == 0:
+        return None
+    kept = rows[piv[:rank] - 1]
+    W, info = _dpotrs(L[:rank, :rank], E[kept], 1)  # lower
+    if info != 0:
+        return None
+    X = D[kept].T.dot(W)
+    if float(np.abs(X).max()) > EXACT_LIMIT:
+        return None
+    return np.subtract(Z, X, order="F")
+
+
+def _refine(
+    data: LevelData, guess: ActiveSet, sv_tol: float
+) -> tuple[FloatArray, ActiveSet, FloatArray] | None:
+    """The closed form on the active set ``guess`` detected at a QP's solution, corrected.
+
+    The rows in force are checked first to their lean-path bounds (hard rows to
+    :data:`HARD_TOLERANCE`); at a degenerate vertex (more rows within round-off of their
+    bounds than the closed form can hold) no set meets those, and the rows in force are
+    checked to :data:`PRIMAL_TOLERANCE` instead, as the QP's own solution is.
+    """
+    refined = solve_from(data, guess, sv_tol, _REFINE_STEPS)
+    if refined is None:
+        tight = data.lo_margin, data.up_margin
+        data.primal_margins()
+        refined = solve_from(data, guess, sv_tol, _REFINE_STEPS)
+        data.lo_margin, data.up_margin = tight
+    return refined
+
+
 def _search_steps(k: int, r: int) -> int:
     """Step budget of the active-set search.
 
@@ -742,7 +841,8 @@ class _Run:
             self.closed_form = state.closed_form
             if state.at_origin:
                 self._origin = x0
-            return self._levels_from(first, x0, Z)
+            # (the kernel fixed the closed cones of level ``first`` before it stopped)
+            return self._levels_from(first, x0, Z, closed=True)
         n = self.n
         x0 = np.zeros(n)
         Z = solver._eye(n)
@@ -769,7 +869,7 @@ class _Run:
             for c in self.constraints:
                 rows = c.inequality_rows
                 if rows.size:
-                    self._push(c.A[rows], np.array((c.lower[rows], c.upper[rows])))
+                    self._push(c.A[rows], np.array((c.lower[rows], c.upper[rows])), hard=True)
         k = self.k
         if eq_blocks:
             self.feasible_point_known = self._meets_inequalities(x0)
@@ -783,18 +883,31 @@ class _Run:
             self._origin = x0
         return self._levels_from(0, x0, Z)
 
-    def _levels_from(self, first: int, x0: FloatArray, Z: FloatArray) -> FloatArray:
-        """The levels from ``first`` on, then the final step (see :meth:`execute`)."""
+    def _levels_from(
+        self, first: int, x0: FloatArray, Z: FloatArray, closed: bool = False
+    ) -> FloatArray:
+        """The levels from ``first`` on, then the final step (see :meth:`execute`).
+
+        ``closed``: the closed cones of level ``first`` are already fixed
+        (:meth:`_close_slabs`; the compiled cascade stopped there).
+        """
         solver = self.solver
         for index in range(first, len(self.levels)):
             level = self.levels[index]
             if not level.A.shape[0] or not Z.shape[1]:
                 continue
+            if not (closed and index == first):
+                Z = self._close_slabs(x0, Z)
+                if not Z.shape[1]:
+                    continue
             if level.inequality_rows.size:
                 x0, Z = self._inequality_level(index, level, x0, Z)
             else:
                 x0, Z = self._equality_level(index, level.A, level.lower, x0, Z)
 
+        if solver.regularization > 0.0 and Z.shape[1] > 0:
+            if not (closed and first == len(self.levels)):
+                Z = self._close_slabs(x0, Z)
         if solver.regularization > 0.0 and Z.shape[1] > 0:
             x0 = self._regularize(len(self.levels), x0, Z)
         # Defensive (every accepted step is checked); the dot product is the cheap test.
@@ -1032,6 +1145,10 @@ class _Run:
             np.maximum(u[:k], 0.0, out=u[:k])
         identity = M is None and rhs is not None
         data = LevelData(C[:k, :r], l[:k], u[:k], M, rhs, identity=identity, row_space=space)
+        # The check bounds of the rows in force are the lean path's (hard rows: to
+        # HARD_TOLERANCE), never looser than the bounds the QP is given.
+        data.lo_margin = np.minimum(self.chk[0, :k] - cx0, l[:k])
+        data.up_margin = np.maximum(self.chk[1, :k] - cx0, u[:k])
         if A_I is not None and l_I is not None and u_I is not None:
             np.matmul(A_I, Z, out=C[k:, :r])
             l[k:] = l_I
@@ -1083,8 +1200,7 @@ class _Run:
             # its active set, with corrections enough to cross a degenerate vertex (a level
             # with singular cost rows can leave ProxSuite's answer ~1e-6 off the optimum).
             guess_set = detect(data, y)
-            budget = _REFINE_STEPS
-            refined = solve_from(data, guess_set, solver.sv_tolerance, budget)
+            refined = _refine(data, guess_set, solver.sv_tolerance)
             if refined is None and solver._fallback is not None:
                 # Polish with the fallback (an active-set solver: its vertex is exact, and
                 # unlike ProxSuite's iterate it is the same in every process).
@@ -1094,7 +1210,7 @@ class _Run:
                     assert polished.z is not None
                     y = polished.z[:r]
                     guess_set = detect(data, y)
-                    refined = solve_from(data, guess_set, solver.sv_tolerance, budget)
+                    refined = _refine(data, guess_set, solver.sv_tolerance)
                     self.events.append(
                         f"level {slot}: QP solution polished by {solver._fallback.name}"
                     )
@@ -1208,7 +1324,7 @@ class _Run:
             self._cx = self._cx_for = None
             self.k = e
             return kept[3]
-        self._push(hard.A, np.array((hard.lower, hard.upper)))
+        self._push(hard.A, np.array((hard.lower, hard.upper)), hard=True)
         LU = self.LU[k : self.k]
         origin = not (np.count_nonzero(LU[:, 0] > 0.0) or np.count_nonzero(LU[:, 1] < 0.0))
         if self.k == e:  # no free row dropped: the memo stands for the whole block
@@ -1221,10 +1337,12 @@ class _Run:
         bounds: FloatArray,
         x: FloatArray | None = None,
         ax: FloatArray | None = None,
+        hard: bool = False,
     ) -> None:
         """Add rows ``bounds[0] <= A x <= bounds[1]`` (widened by ``fix_tolerance``).
 
         ``ax = A x`` (optional) extends the kept ``C x`` when it was computed at that ``x``.
+        ``hard``: hard rows, held at their own bounds and checked to :data:`HARD_TOLERANCE`.
         """
         finite = np.isfinite(bounds[0])
         if np.count_nonzero(finite) < finite.size:  # an infinite lower bound
@@ -1241,9 +1359,14 @@ class _Run:
         scale += 1.0
         LU = self.LU[k:e].T
         chk = self.chk[:, k:e]
-        np.multiply(scale, self.solver._fix_steps, out=LU)
-        LU += bounds
-        np.multiply(scale, self.solver._check_steps, out=chk)
+        solver = self.solver
+        if hard:
+            LU[...] = bounds
+            np.multiply(scale, solver._hard_check_steps, out=chk)
+        else:
+            np.multiply(scale, solver._fix_steps, out=LU)
+            LU += bounds
+            np.multiply(scale, solver._check_steps, out=chk)
         chk += bounds
         if self._cx is not None and self._cx_for is x and ax is not None and self._cx.size == k:
             self._cx = np.concatenate((self._cx, ax))
@@ -1327,15 +1450,97 @@ class _Run:
         if force.size:
             blocks.append(self.C[force])
         G = blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
+        return self._fix_rows(Z, G, force)
+
+    def _fix_rows(self, Z: FloatArray, G: FloatArray, force: NDArray[np.intp]) -> FloatArray:
+        """Fix the rows ``G`` as equalities (``Z <- Z null(G Z)``); ``force`` leave those in force.
+
+        One rank-revealing factorisation of ``G Z`` (absolute cutoff); the rows ``force``
+        (indices into ``C[:k]``) and the rows the new basis can no longer move
+        (:meth:`_drop_constant_rows`) leave the rows in force, and :func:`_exact_null` removes
+        their residual components from the basis. Returns the new ``Z``.
+        """
         space = RowSpace(G.dot(Z), self.solver.sv_tolerance, null_needed=True)
         if space.rank:
             Z = space.rotate(Z)[:, space.rank :]
+        dropped = self.C[force] if force.size else None
         if force.size:
             self._drop_rows(force)
-        self._drop_constant_rows(Z)
+        constant = self._drop_constant_rows(Z)
+        if constant is not None:
+            dropped = constant if dropped is None else np.concatenate((dropped, constant))
+        if dropped is not None and Z.shape[1]:
+            Z = _exact_null(Z, dropped)
         return Z
 
-    def _drop_constant_rows(self, Z: FloatArray) -> None:
+    def _close_slabs(self, x0: FloatArray, Z: FloatArray) -> FloatArray:
+        r"""Fix the rows in force that the basis ``Z`` can only keep at their bounds.
+
+        Without their widening, hard rows can close a cone: at ``x0`` rows ``i`` sit at a
+        bound (within their check allowance, :data:`HARD_TOLERANCE` ``(1 + |b|)``), and
+        their oriented rows in the remaining basis, ``o_i = s_i c_i Z`` (``s_i = +1`` at the
+        upper bound, ``-1`` at the lower one; feasible moves have ``o_i y <= 0``), have a
+        positive combination ``sum_i lambda_i o_i = 0`` up to the absolute singular-value
+        cutoff. Then every feasible ``y`` has ``o_i y = 0``: the rows are implicit equalities
+        (on Alex's hand-over, the rate bounds of finger joints that the earlier levels leave
+        coupled, e.g. ``dq_20 <= 1`` and ``dq_22 <= 1`` both at 1 and opposite in ``Z``,
+        residual 7.9e-11, or ``dq_19 >= -1``, ``dq_20 <= 1``, ``dq_22 <= 1``). Kept as
+        inequalities, no active set of a later level is both regular and feasible: held
+        together the rows are dependent (the closed forms reject the set), and holding fewer
+        leaves the others off their bounds by the residual times the step (4e-12, outside
+        their allowance), so the QP decides and the set detected at its solution fails the
+        same way. The old widening (``fix_tolerance``) kept such rows 2e-9 apart.
+
+        The rows at a bound are found at ``x0``; the singular value decomposition of their
+        ``o_i`` gives the combinations below the cutoff (left singular vectors), and a
+        combination whose weights above ``1e-6`` of its largest are all of one sign is a
+        closed cone: its rows are fixed as the binding rows of a level are
+        (:meth:`_fix_rows`: the basis loses their directions, they leave the rows in force,
+        :func:`_exact_null` removes the residual, so later steps move none of them). A row at
+        both its bounds (a range narrower than its allowance) is fixed alike. Each fixed row
+        keeps its value at ``x0``, within its check bounds: the later levels lose at most
+        its allowance, and hard rows stay at their bounds. A closed cone found only as a
+        combination of several such singular vectors is left to the closed forms and the
+        QP. The compiled twin is ``kernels._close_slabs``.
+        """
+        k = self.k
+        r = Z.shape[1]
+        if k < 1 or not r:
+            return Z
+        cx = self._cx if self._cx_for is x0 and self._cx is not None else None
+        if cx is None or cx.size != k:
+            cx = self.C[:k].dot(x0)
+        l, u = self.l[:k], self.u[:k]
+        with np.errstate(invalid="ignore"):  # inf - inf: an infinite side is never at bound
+            at_lo = cx - l <= l - self.chk[0, :k]
+            at_up = u - cx <= self.chk[1, :k] - u
+        n_lo = np.count_nonzero(at_lo)
+        n_up = np.count_nonzero(at_up)
+        if n_lo + n_up < 2:
+            return Z
+        closed = at_lo & at_up
+        lower, upper = np.flatnonzero(at_lo), np.flatnonzero(at_up)
+        O = np.concatenate((-self.C[lower], self.C[upper])).dot(Z)
+        rows = np.concatenate((lower, upper))
+        U, sigma, _ = np.linalg.svd(O)
+        tol = self.solver.sv_tolerance
+        for q in range(rows.size):
+            if q < sigma.size and sigma[q] > tol:
+                continue
+            w = U[:, q]
+            top = float(np.abs(w).max())
+            support = np.abs(w) > CONE_SUPPORT * top
+            if np.count_nonzero(support) > 1 and (
+                not np.count_nonzero(w[support] < 0.0) or not np.count_nonzero(w[support] > 0.0)
+            ):
+                closed[rows[support]] = True
+        if not np.count_nonzero(closed):
+            return Z
+        force = np.flatnonzero(closed)
+        self._cx, self._cx_for = cx, x0
+        return self._fix_rows(Z, self.C[force], force)
+
+    def _drop_constant_rows(self, Z: FloatArray) -> FloatArray | None:
         """Remove the rows in force that the basis ``Z`` can no longer move.
 
         After binding rows are fixed, rows that depend on them (and on the fixed equalities)
@@ -1343,16 +1548,22 @@ class _Run:
         :data:`CONSTANT_ROW` ``|c_i|``: held by a later level they would make its working
         set degenerate (the closed forms reject such sets; a QP would decide instead). They
         are met at the current ``x`` and a later step ``Z dy`` moves them by at most
-        ``CONSTANT_ROW |c_i| |dy|``.
+        ``CONSTANT_ROW |c_i| |dy|`` (:func:`_exact_null` then removes that component).
+
+        Returns the rows dropped (None: none).
         """
         k = self.k
         if not k or not Z.shape[1]:
-            return
+            return None
         C = self.C[:k]
         CZ = C.dot(Z)
         constant = np.einsum("ij,ij->i", CZ, CZ) <= CONSTANT_ROW**2 * np.einsum("ij,ij->i", C, C)
-        if np.count_nonzero(constant):
-            self._drop_rows(np.flatnonzero(constant))
+        if not np.count_nonzero(constant):
+            return None
+        rows = np.flatnonzero(constant)
+        dropped = C[rows]
+        self._drop_rows(rows)
+        return dropped
 
     def _drop_rows(self, rows: NDArray[np.intp]) -> None:
         """Remove rows (indices into ``C[:k]``) from the rows in force, keeping the order."""

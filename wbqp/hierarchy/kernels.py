@@ -91,6 +91,11 @@ K_REGULAR = 1e-2  # fast._K_REGULAR
 AMBIGUITY = 1e3  # linalg._AMBIGUITY
 CONSTANT_ROW = 1e-8  # cascade.CONSTANT_ROW
 BINDING_TOLERANCE = 1e-6  # cascade.BINDING_TOLERANCE
+HARD_TOLERANCE = 1e-12  # cascade.HARD_TOLERANCE
+EXACT_FLOOR = 1e-12  # cascade.EXACT_FLOOR
+CONE_SUPPORT = 1e-6  # cascade.CONE_SUPPORT
+EXACT_RANK = 1e-14  # cascade.EXACT_RANK
+EXACT_LIMIT = 1e-7  # cascade.EXACT_LIMIT
 SEARCH_REGULARIZATION = 1e-9  # search.REGULARIZATION
 DEPENDENT = 1e-12  # search._DEPENDENT
 _CONSTANT_ROW_2 = CONSTANT_ROW**2
@@ -1479,19 +1484,136 @@ def _fast_level(
 
 @_jit_inner
 def _push(C, LU, chk, k, A, lo, up, fix, wide):
-    """``cascade._Run._push``: rows ``lo <= A x <= up`` widened; returns the new ``k``."""
+    """``cascade._Run._push``: rows ``lo <= A x <= up`` widened; returns the new ``k``.
+
+    ``fix = 0`` (the hard rows): held at their own bounds (``LU = lo, up``).
+    """
     for i in range(A.shape[0]):
         if not (math.isfinite(lo[i]) or math.isfinite(up[i])):
             continue  # a free row
         C[k] = A[i]
         sl = abs(lo[i]) + 1.0
         su = abs(up[i]) + 1.0
-        LU[k, 0] = sl * -fix + lo[i]
-        LU[k, 1] = su * fix + up[i]
+        if fix == 0.0:
+            LU[k, 0] = lo[i]
+            LU[k, 1] = up[i]
+        else:
+            LU[k, 0] = sl * -fix + lo[i]
+            LU[k, 1] = su * fix + up[i]
         chk[0, k] = sl * -wide + lo[i]
         chk[1, k] = su * wide + up[i]
         k += 1
     return k
+
+
+@_jit_inner
+def _exact_null(Zt, D):
+    """``cascade._exact_null``: ``Zt`` without its residual components along the rows ``D``."""
+    d = D.shape[0]
+    r = Zt.shape[0]
+    E = np.empty((d, r))
+    floors = np.empty(d)
+    big = np.zeros(d, dtype=np.bool_)
+    count = 0
+    for i in range(d):
+        floors[i] = EXACT_FLOOR * math.sqrt(_dot(D[i], D[i]))
+        for j in range(r):
+            e = _dot(D[i], Zt[j])
+            E[i, j] = e
+            if abs(e) > floors[i]:
+                big[i] = True
+        if big[i]:
+            count += 1
+    if not count:
+        return Zt
+    rows = np.empty(count, dtype=np.int64)
+    q = 0
+    for i in range(d):
+        if big[i]:
+            rows[q] = i
+            q += 1
+    ok, out = _exact_correction(Zt, D, E, rows)
+    if not ok:
+        return Zt
+    if count < d:  # the other rows: still below the floor, or all rows corrected at once
+        for i in range(d):
+            if big[i]:
+                continue
+            for j in range(r):
+                if abs(_dot(D[i], out[j])) > floors[i]:
+                    ok, out = _exact_correction(Zt, D, E, np.arange(d))
+                    return out if ok else Zt
+    return out
+
+
+@_jit_inner
+def _exact_correction(Zt, D, E, rows):
+    """``cascade._exact_correction``: ``Zt - X^T`` for the rows ``rows`` of ``D``; ok flag."""
+    d = rows.shape[0]
+    n = D.shape[1]
+    r = Zt.shape[0]
+    # pivoted Cholesky of G = D_S D_S^T (as LAPACK's dpstf2, lower): P^T G P = L L^T
+    A = np.empty((d, d))
+    top = 0.0
+    for i in range(d):
+        for c in range(i + 1):
+            g = _dot(D[rows[i]], D[rows[c]])
+            A[i, c] = g
+            A[c, i] = g
+        top = max(top, A[i, i])
+    stop = EXACT_RANK * top
+    piv = rows.copy()
+    rank = 0
+    for j in range(d):
+        p = j
+        for i in range(j + 1, d):
+            if A[i, i] > A[p, p]:
+                p = i
+        ajj = A[p, p]
+        if ajj <= stop or not math.isfinite(ajj) or (j == 0 and ajj <= 0.0):
+            break
+        if p != j:
+            for c in range(d):
+                A[j, c], A[p, c] = A[p, c], A[j, c]
+            for i in range(d):
+                A[i, j], A[i, p] = A[i, p], A[i, j]
+            piv[j], piv[p] = piv[p], piv[j]
+        ajj = math.sqrt(ajj)
+        A[j, j] = ajj
+        for i in range(j + 1, d):
+            A[i, j] /= ajj
+        for i in range(j + 1, d):  # the Schur complement (both triangles)
+            lij = A[i, j]
+            for c in range(j + 1, d):
+                A[i, c] -= lij * A[c, j]
+        rank += 1
+    if rank == 0:
+        return False, Zt
+    # W = (L L^T)^{-1} E_P, X = D_P^T W
+    W = np.empty((rank, r))
+    for j in range(r):
+        for q in range(rank):
+            acc = E[piv[q], j]
+            for c in range(q):
+                acc -= A[q, c] * W[c, j]
+            W[q, j] = acc / A[q, q]
+        for q in range(rank - 1, -1, -1):
+            acc = W[q, j]
+            for c in range(q + 1, rank):
+                acc -= A[c, q] * W[c, j]
+            W[q, j] = acc / A[q, q]
+    out = Zt.copy()
+    for j in range(r):
+        for q in range(rank):
+            w = W[q, j]
+            row = D[piv[q]]
+            for c in range(n):
+                out[j, c] -= w * row[c]
+    for j in range(r):
+        for c in range(n):
+            if abs(out[j, c] - Zt[j, c]) > EXACT_LIMIT:
+                return False, Zt
+    return True, out
 
 
 @_jit_inner
@@ -1553,14 +1675,26 @@ def _fix_binding(C, LU, chk, k, Zt, g, lam, has_level, A_I, violation, sv_tol):
         G[q] = A_I[level[q]]
     for q in range(nf):
         G[nl + q] = C[force[q]]
+    Zt, k = _fix_rows(C, LU, chk, k, Zt, G, force, nf, sv_tol)
+    return Zt, k, fixed
+
+
+@_jit_inner
+def _fix_rows(C, LU, chk, k, Zt, G, force, nf, sv_tol):
+    """``cascade._Run._fix_rows``: the rows ``G`` fixed, ``force[:nf]`` dropped; ``Zt``, ``k``."""
     rs = _row_space(_rows_times_basis(G, Zt), sv_tol)
     rank = rs[1]
     if rank:
         Zt = _rs_rotate(rs, Zt)[rank:].copy()
+    # the rows that leave the rows in force (fixed, then constant): D
+    D = np.empty((k, C.shape[1]))
+    nd = 0
     if nf:
         drop = np.zeros(k, dtype=np.bool_)
         for q in range(nf):
             drop[force[q]] = True
+            D[nd] = C[force[q]]
+            nd += 1
         k = _drop_rows(C, LU, chk, k, drop)
     # rows in force the basis can no longer move (_drop_constant_rows)
     if k and Zt.shape[0]:
@@ -1575,9 +1709,101 @@ def _fix_binding(C, LU, chk, k, Zt, g, lam, has_level, A_I, violation, sv_tol):
             if cz <= _CONSTANT_ROW_2 * _dot(row, row):
                 drop[i] = True
                 any_constant = True
+                D[nd] = row
+                nd += 1
         if any_constant:
             k = _drop_rows(C, LU, chk, k, drop)
-    return Zt, k, fixed
+    if nd and Zt.shape[0]:
+        Zt = _exact_null(Zt, D[:nd])
+    return Zt, k
+
+
+@_jit_inner
+def _close_slabs(C, LU, chk, k, x0, Zt, sv_tol):
+    """``cascade._Run._close_slabs``: the rows in force at a bound that close a cone, fixed.
+
+    Returns ``Zt``, ``k`` and whether anything was fixed.
+    """
+    r = Zt.shape[0]
+    if k < 1 or r == 0:
+        return Zt, k, False
+    at_lo = np.zeros(k, dtype=np.bool_)
+    at_up = np.zeros(k, dtype=np.bool_)
+    n_lo = 0
+    n_up = 0
+    for i in range(k):
+        v = _dot(C[i], x0)
+        lo = LU[i, 0]
+        up = LU[i, 1]
+        if math.isfinite(lo) and v - lo <= lo - chk[0, i]:
+            at_lo[i] = True
+            n_lo += 1
+        if math.isfinite(up) and up - v <= chk[1, i] - up:
+            at_up[i] = True
+            n_up += 1
+    if n_lo + n_up < 2:
+        return Zt, k, False
+    m = n_lo + n_up
+    rows = np.empty(m, dtype=np.int64)
+    O = np.empty((m, r))
+    q = 0
+    for i in range(k):
+        if at_lo[i]:
+            rows[q] = i
+            for j in range(r):
+                O[q, j] = -_dot(C[i], Zt[j])
+            q += 1
+    for i in range(k):
+        if at_up[i]:
+            rows[q] = i
+            for j in range(r):
+                O[q, j] = _dot(C[i], Zt[j])
+            q += 1
+    closed = np.zeros(k, dtype=np.bool_)
+    any_closed = False
+    for i in range(k):
+        if at_lo[i] and at_up[i]:
+            closed[i] = True
+            any_closed = True
+    U, sigma, _ = np.linalg.svd(O)
+    for q in range(m):
+        if q < sigma.shape[0] and sigma[q] > sv_tol:
+            continue
+        top = 0.0
+        for i in range(m):
+            top = max(top, abs(U[i, q]))
+        count = 0
+        neg = 0
+        pos = 0
+        for i in range(m):
+            w = U[i, q]
+            if abs(w) > CONE_SUPPORT * top:
+                count += 1
+                if w < 0.0:
+                    neg += 1
+                elif w > 0.0:
+                    pos += 1
+        if count > 1 and (neg == 0 or pos == 0):
+            for i in range(m):
+                if abs(U[i, q]) > CONE_SUPPORT * top:
+                    closed[rows[i]] = True
+                    any_closed = True
+    if not any_closed:
+        return Zt, k, False
+    nf = 0
+    for i in range(k):
+        if closed[i]:
+            nf += 1
+    force = np.empty(nf, dtype=np.int64)
+    G = np.empty((nf, C.shape[1]))
+    q = 0
+    for i in range(k):
+        if closed[i]:
+            force[q] = i
+            G[q] = C[i]
+            q += 1
+    Zt, k = _fix_rows(C, LU, chk, k, Zt, G, force, nf, sv_tol)
+    return Zt, k, True
 
 
 @_jit
@@ -1628,7 +1854,8 @@ def cascade_kernel(
         Zt[i, i] = 1.0
     eye = True
     origin = True
-    k = _push(C, LU, chk, p - p, HA, hlo, hup, fix, wide)
+    # the hard rows: held at their own bounds, checked to HARD_TOLERANCE
+    k = _push(C, LU, chk, p - p, HA, hlo, hup, 0.0 * fix, HARD_TOLERANCE + 0.0 * fix)
     feasible = True
     for i in range(k):
         if LU[i, 0] > 0.0 or LU[i, 1] < 0.0:
@@ -1643,6 +1870,10 @@ def cascade_kernel(
         r = Zt.shape[0]
         if j == p:
             if not regularize or r == 0:
+                break
+            Zt, k, closed_now = _close_slabs(C, LU, chk, k, x0, Zt, sv_tol)
+            r = Zt.shape[0]
+            if r == 0:
                 break
             target = np.empty(r)  # min |x0 + Z y|^2: y = -Z^T x0
             for i in range(r):
@@ -1669,6 +1900,12 @@ def cascade_kernel(
         m = b - a
         if m == 0 or r == 0:
             continue
+        Zt, k, closed_now = _close_slabs(C, LU, chk, k, x0, Zt, sv_tol)
+        if closed_now:
+            eye = False
+            r = Zt.shape[0]
+            if r == 0:
+                continue
         n_in = 0
         for i in range(a, b):
             if lo[i] != up[i]:
