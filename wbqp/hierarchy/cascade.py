@@ -589,6 +589,40 @@ EXACT_LIMIT = 1e-7
 """Largest change of ``Z`` made by :func:`_exact_null` (larger: ``Z`` is kept as it is)."""
 
 
+_EPS = float(np.finfo(float).eps)
+CONE_SCREEN = 4.0
+"""Safety factor of the rank screen of ``_Run._close_slabs`` (:func:`_full_row_rank`) over
+the round-off bound of the Gram matrix and its Cholesky factorisation."""
+
+
+def _full_row_rank(O: FloatArray, tol: float) -> bool:
+    r"""Whether every singular value of ``O`` (``m x r``) certainly exceeds ``tol``.
+
+    The cheap screen of ``_Run._close_slabs``: a closed cone needs a left singular vector
+    of ``O`` with singular value ``<= tol`` (or ``m > r``). ``O O^T - s I`` is positive
+    definite iff ``sigma_min(O)^2 > s``; with ``s = tol^2 + delta``, ``delta =``
+    :data:`CONE_SCREEN` ``(m + r + 2) m eps max_i |o_i|^2`` (a bound on the round-off of the
+    Gram matrix and of its Cholesky factorisation, Higham, *Accuracy and Stability of
+    Numerical Algorithms*, thm. 10.3), a Cholesky factorisation that completes with
+    positive pivots proves ``sigma_min(O) > tol`` by more than the SVD's own round-off, so
+    the SVD would find no singular value at or below the cutoff. False (the SVD decides)
+    otherwise: ``m > r``, or ``sigma_min(O)`` below about ``sqrt(delta)`` (~1e-7 for unit
+    rows). The compiled twin is ``kernels._full_row_rank``.
+    """
+    m, r = O.shape
+    if m > r:
+        return False
+    G = O.dot(O.T)
+    diagonal = G.flat[:: m + 1]  # a copy
+    shift = tol * tol + CONE_SCREEN * (m + r + 2) * m * _EPS * float(diagonal.max())
+    G.flat[:: m + 1] = diagonal - shift
+    try:
+        np.linalg.cholesky(G)
+    except np.linalg.LinAlgError:
+        return False
+    return True
+
+
 def _exact_null(Z: FloatArray, D: FloatArray) -> FloatArray:
     r"""``Z`` without its residual components along the rows ``D`` (``Z`` stays orthonormal).
 
@@ -1491,17 +1525,18 @@ class _Run:
         their allowance), so the QP decides and the set detected at its solution fails the
         same way. The old widening (``fix_tolerance``) kept such rows 2e-9 apart.
 
-        The rows at a bound are found at ``x0``; the singular value decomposition of their
-        ``o_i`` gives the combinations below the cutoff (left singular vectors), and a
-        combination whose weights above ``1e-6`` of its largest are all of one sign is a
-        closed cone: its rows are fixed as the binding rows of a level are
-        (:meth:`_fix_rows`: the basis loses their directions, they leave the rows in force,
-        :func:`_exact_null` removes the residual, so later steps move none of them). A row at
-        both its bounds (a range narrower than its allowance) is fixed alike. Each fixed row
-        keeps its value at ``x0``, within its check bounds: the later levels lose at most
-        its allowance, and hard rows stay at their bounds. A closed cone found only as a
-        combination of several such singular vectors is left to the closed forms and the
-        QP. The compiled twin is ``kernels._close_slabs``.
+        The rows at a bound are found at ``x0``; the singular value decomposition of their ``o_i``
+        gives the combinations below the cutoff (left singular vectors), and a combination whose
+        weights above ``1e-6`` of its largest are all of one sign is a closed cone (the SVD runs
+        only when the cheap screen :func:`_full_row_rank`, a Cholesky factorisation of the shifted
+        ``O O^T``, cannot prove every singular value above the cutoff: 5 of 506 checks on the ``ik``
+        set): its rows are fixed as the binding rows of a level are (:meth:`_fix_rows`: the basis
+        loses their directions, they leave the rows in force, :func:`_exact_null` removes the
+        residual, so later steps move none of them). A row at both its bounds (a range narrower than
+        its allowance) is fixed alike. Each fixed row keeps its value at ``x0``, within its check
+        bounds: the later levels lose at most its allowance, and hard rows stay at their bounds. A
+        closed cone found only as a combination of several such singular vectors is left to the
+        closed forms and the QP. The compiled twin is ``kernels._close_slabs``.
         """
         k = self.k
         r = Z.shape[1]
@@ -1522,18 +1557,20 @@ class _Run:
         lower, upper = np.flatnonzero(at_lo), np.flatnonzero(at_up)
         O = np.concatenate((-self.C[lower], self.C[upper])).dot(Z)
         rows = np.concatenate((lower, upper))
-        U, sigma, _ = np.linalg.svd(O)
         tol = self.solver.sv_tolerance
-        for q in range(rows.size):
-            if q < sigma.size and sigma[q] > tol:
-                continue
-            w = U[:, q]
-            top = float(np.abs(w).max())
-            support = np.abs(w) > CONE_SUPPORT * top
-            if np.count_nonzero(support) > 1 and (
-                not np.count_nonzero(w[support] < 0.0) or not np.count_nonzero(w[support] > 0.0)
-            ):
-                closed[rows[support]] = True
+        # No singular value at or below the cutoff (the cheap screen): the SVD finds nothing.
+        if not _full_row_rank(O, tol):
+            U, sigma, _ = np.linalg.svd(O)
+            for q in range(rows.size):
+                if q < sigma.size and sigma[q] > tol:
+                    continue
+                w = U[:, q]
+                top = float(np.abs(w).max())
+                support = np.abs(w) > CONE_SUPPORT * top
+                if np.count_nonzero(support) > 1 and (
+                    not np.count_nonzero(w[support] < 0.0) or not np.count_nonzero(w[support] > 0.0)
+                ):
+                    closed[rows[support]] = True
         if not np.count_nonzero(closed):
             return Z
         force = np.flatnonzero(closed)

@@ -94,6 +94,8 @@ BINDING_TOLERANCE = 1e-6  # cascade.BINDING_TOLERANCE
 HARD_TOLERANCE = 1e-12  # cascade.HARD_TOLERANCE
 EXACT_FLOOR = 1e-12  # cascade.EXACT_FLOOR
 CONE_SUPPORT = 1e-6  # cascade.CONE_SUPPORT
+CONE_SCREEN = 4.0  # cascade.CONE_SCREEN
+_EPS = 2.220446049250313e-16  # cascade._EPS
 EXACT_RANK = 1e-14  # cascade.EXACT_RANK
 EXACT_LIMIT = 1e-7  # cascade.EXACT_LIMIT
 SEARCH_REGULARIZATION = 1e-9  # search.REGULARIZATION
@@ -1719,8 +1721,42 @@ def _fix_rows(C, LU, chk, k, Zt, G, force, nf, sv_tol):
 
 
 @_jit_inner
+def _full_row_rank(O, tol):
+    """``cascade._full_row_rank``: whether every singular value of ``O`` certainly exceeds ``tol``.
+
+    Cholesky factorisation of ``O O^T - s I`` (``s``: ``tol^2`` and the round-off bound).
+    """
+    m, r = O.shape
+    if m > r:
+        return False
+    G = np.empty((m, m))
+    top = 0.0
+    for i in range(m):
+        for j in range(i + 1):
+            G[i, j] = _dot(O[i], O[j])
+        top = max(top, G[i, i])
+    shift = tol * tol + CONE_SCREEN * (m + r + 2) * m * _EPS * top
+    for j in range(m):
+        d = G[j, j] - shift
+        for p in range(j):
+            d -= G[j, p] * G[j, p]
+        if not d > 0.0:
+            return False
+        d = math.sqrt(d)
+        G[j, j] = d
+        for i in range(j + 1, m):
+            v = G[i, j]
+            for p in range(j):
+                v -= G[i, p] * G[j, p]
+            G[i, j] = v / d
+    return True
+
+
+@_jit_inner
 def _close_slabs(C, LU, chk, k, x0, Zt, sv_tol):
     """``cascade._Run._close_slabs``: the rows in force at a bound that close a cone, fixed.
+
+    The SVD runs only when the screen :func:`_full_row_rank` fails, as in the pure path.
 
     Returns ``Zt``, ``k`` and whether anything was fixed.
     """
@@ -1765,29 +1801,31 @@ def _close_slabs(C, LU, chk, k, x0, Zt, sv_tol):
         if at_lo[i] and at_up[i]:
             closed[i] = True
             any_closed = True
-    U, sigma, _ = np.linalg.svd(O)
-    for q in range(m):
-        if q < sigma.shape[0] and sigma[q] > sv_tol:
-            continue
-        top = 0.0
-        for i in range(m):
-            top = max(top, abs(U[i, q]))
-        count = 0
-        neg = 0
-        pos = 0
-        for i in range(m):
-            w = U[i, q]
-            if abs(w) > CONE_SUPPORT * top:
-                count += 1
-                if w < 0.0:
-                    neg += 1
-                elif w > 0.0:
-                    pos += 1
-        if count > 1 and (neg == 0 or pos == 0):
+    # No singular value at or below the cutoff (the cheap screen): the SVD would find nothing.
+    if not _full_row_rank(O, sv_tol):
+        U, sigma, _ = np.linalg.svd(O)
+        for q in range(m):
+            if q < sigma.shape[0] and sigma[q] > sv_tol:
+                continue
+            top = 0.0
             for i in range(m):
-                if abs(U[i, q]) > CONE_SUPPORT * top:
-                    closed[rows[i]] = True
-                    any_closed = True
+                top = max(top, abs(U[i, q]))
+            count = 0
+            neg = 0
+            pos = 0
+            for i in range(m):
+                w = U[i, q]
+                if abs(w) > CONE_SUPPORT * top:
+                    count += 1
+                    if w < 0.0:
+                        neg += 1
+                    elif w > 0.0:
+                        pos += 1
+            if count > 1 and (neg == 0 or pos == 0):
+                for i in range(m):
+                    if abs(U[i, q]) > CONE_SUPPORT * top:
+                        closed[rows[i]] = True
+                        any_closed = True
     if not any_closed:
         return Zt, k, False
     nf = 0

@@ -30,6 +30,10 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+__all__ = ["AVAILABLE", "COMPILE_NOTE", "ENABLED", "cache_is_warm", "compiled_here", "set_enabled"]
+"""The switch and the cache; the kernels themselves are called by the model, the tasks and
+the stack (their docstrings state what each computes)."""
+
 _F = TypeVar("_F", bound=Callable[..., Any])
 
 try:
