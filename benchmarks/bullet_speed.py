@@ -28,20 +28,14 @@ import io
 import os
 import platform
 import pstats
-import time
-from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from wbqp import simulation
-from wbqp.control import Controller
-from wbqp.control.object_feedback import object_feedback_from_scenario
-from wbqp.plants import BulletPlant, make_plant
+from wbqp.bench.bullet_loop import PARTS, timed_run
 from wbqp.scenario import load_scenario
-from wbqp.simulation import simulate
 from wbqp.summary import object_motion
 
 
@@ -63,98 +57,6 @@ CONFIGS = (
     Config("stage 1 every 2 ms, 8 implicit steps of 0.25 ms", 0.002, 8),
     Config("stage 1 every 2 ms, 32 explicit steps of 62.5 us (converged)", 0.002, 32, "explicit"),
 )
-
-
-PARTS = ("stage 1", "stage 2", "physics", "record", "phases", "feedback", "rest")
-"""The split of a tick: ``Controller.step``; ``Stage2Controller`` (command, torques,
-derivatives, sync); the plant (``step``, ``sense``, its own part of ``sync``, ``measure``);
-the record row (``Observer.measured_part``, ``reference_part``, ``Record.append``); the
-phase supervisor; the object feedback (both its hooks); the rest of the loop (the run's
-time minus all of those)."""
-
-
-def _timed(
-    function: Callable[..., Any], sink: list[float], clock: Callable[[], float]
-) -> Callable[..., Any]:
-    def wrapper(*args: Any, **kwargs: Any) -> Any:
-        start = clock()
-        result = function(*args, **kwargs)
-        sink.append(clock() - start)
-        return result
-
-    return wrapper
-
-
-def timed_run(
-    scenario: Any,
-    solver: str = "hqp",
-    profile: cProfile.Profile | None = None,
-    cpu: bool = False,
-    bare: bool = False,
-) -> tuple[Any, float, dict[str, float], float | None]:
-    """Run ``scenario`` on PyBullet as ``wbqp run --plant bullet`` does, every part timed.
-
-    Returns ``(record, time, totals, bare)``: the run's time, the seconds of each of
-    :data:`PARTS` over the run, and (``bare``) the seconds PyBullet then takes to step the
-    same world as many times with no torque applied (``stepSimulation`` alone), else None.
-    """
-    clock = time.process_time if cpu else time.perf_counter
-    scenario = scenario.for_plant("bullet")
-    controller = Controller.from_scenario(scenario, solver=solver)
-    sinks: dict[str, list[float]] = {part: [] for part in PARTS[:-1]}
-    plant = make_plant("bullet", scenario)
-    assert isinstance(plant, BulletPlant)
-    with plant:
-        plant.reset(controller.state.q)
-        feedback = object_feedback_from_scenario(scenario, controller)
-        timed: list[tuple[object, str, str]] = [(controller, "step", "stage 1")]
-        stage2 = plant.stage2
-        timed += [(stage2, name, "stage 2") for name in ("command", "torques", "derivatives")]
-        timed += [(plant, name, "physics") for name in ("step", "sense", "measure")]
-        if controller.phases is not None:
-            timed.append((controller.phases, "update", "phases"))
-        if feedback is not None:
-            timed.append((feedback, "before_tick", "feedback"))
-            feedback.__class__ = type("TimedFeedback", (type(feedback),), {
-                "__call__": _timed(type(feedback).__call__, sinks["feedback"], clock),
-            })  # fmt: skip
-        for owner, name, part in timed:
-            setattr(owner, name, _timed(getattr(owner, name), sinks[part], clock))
-        syncs: tuple[list[float], list[float]] = ([], [])  # the plant's, stage 2's within it
-        stage2.sync = _timed(stage2.sync, syncs[1], clock)  # type: ignore[method-assign]
-        plant.sync = _timed(plant.sync, syncs[0], clock)  # type: ignore[method-assign]
-        patches = [
-            (simulation.Observer, "measured_part"),
-            (simulation.Observer, "reference_part"),
-            (simulation.Record, "append"),
-        ]
-        originals = [getattr(cls, name) for cls, name in patches]
-        for (cls, name), original in zip(patches, originals):
-            setattr(cls, name, _timed(original, sinks["record"], clock))
-        try:
-            if profile is not None:
-                profile.enable()
-            started = clock()
-            record = simulate(scenario, controller, plant, progress=False, on_measurement=feedback)
-            wall = clock() - started
-            if profile is not None:
-                profile.disable()
-        finally:
-            for (cls, name), original in zip(patches, originals):
-                setattr(cls, name, original)
-        bare_time = None
-        if bare:  # the same world, stepped as often with no torque written
-            steps = len(record) * plant.substeps
-            p, cid = plant._p, plant._cid
-            started = clock()
-            for _ in range(steps):
-                p.stepSimulation(physicsClientId=cid)
-            bare_time = clock() - started
-    totals = {part: sum(sink) for part, sink in sinks.items()}
-    totals["stage 2"] += sum(syncs[1])
-    totals["physics"] += sum(syncs[0]) - sum(syncs[1])
-    totals["rest"] = wall - sum(totals.values())
-    return record, wall, totals, bare_time
 
 
 def run(

@@ -55,6 +55,13 @@ def test_files_and_structure(tiny: tuple[Path, dict]) -> None:
     assert all(len(c["seconds"]) == TINY.cold_start_runs for c in cold["commands"].values())
     assert "### Cold start: a fresh `wbqp run object_exchange` process" in text
     assert "`python -m wbqp run object_exchange --duration 0.002 --quiet`" in text
+    bullet = results["bullet"]  # the exchange on PyBullet, stage 1 at 2 ms, every part timed
+    assert bullet["error"] is None and bullet["stage1_period"] == 0.002
+    assert set(bullet["per_tick_ms"]) == {
+        "stage 1", "stage 2", "physics", "record", "phases", "feedback", "rest",
+    }  # fmt: skip
+    assert bullet["per_tick_ms"]["stage 1"] > 0.0 and bullet["bare_per_s"] > 0.0
+    assert "### PyBullet: object_exchange with stage 1 every 2 ms" in text
     assert (out / "results.json").stat().st_size < 50_000
 
 

@@ -28,6 +28,7 @@ def results() -> dict:
         "closed_loop": {SOLVER: {"tick": solver(250.0, 400.0)}},
         "ik_loop": {SOLVER: {"tick": solver(600.0, 700.0)}, "pink": {"tick": solver(1000.0, 1.0)}},
         "cold_start": {"commands": {"run": {"median_s": 1.5}}},
+        "bullet": {"wall_per_s": 1.1},
     }  # fmt: skip
 
 
@@ -51,6 +52,7 @@ def test_every_target_is_read_off_the_results_and_compared_with_its_bound() -> N
         "Alex IK tick / pink's IK tick, same closed loop (medians)": (0.6, False),
         "worst p99 / median over every set and closed loop": (2.5, True),  # the real set's
         "cold start: a fresh `wbqp run object_exchange` of one tick (s, median)": (1.5, True),
+        "PyBullet exchange, stage 1 every 2 ms: wall s per simulated s": (1.1, False),
     }  # fmt: skip
     for what, (value, met) in expected.items():
         assert rows[what]["value"] == pytest.approx(value, rel=1e-12)

@@ -4,10 +4,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-SETS = ("random", "real", "closed-loop", "ik", "scenarios", "cold-start")
+SETS = ("random", "real", "closed-loop", "ik", "scenarios", "cold-start", "bullet")
 """The test sets: random hierarchies, captured real problems, closed-loop runs, Alex IK, one
-set per 3-D scenario of :attr:`BenchConfig.scenario_sets`, and the cold start of ``wbqp run``
-(:mod:`wbqp.bench.cold_start`)."""
+set per 3-D scenario of :attr:`BenchConfig.scenario_sets`, the cold start of ``wbqp run``
+(:mod:`wbqp.bench.cold_start`), and the scenario on PyBullet with stage 1 at the paper's
+2 ms (:mod:`wbqp.bench.bullet_loop`)."""
 
 SCENARIO_SETS = ("alex_bimanual_hold", "alex_hand_over")
 """The scenarios of the ``scenarios`` sets (a missing one is skipped, with a note)."""
@@ -44,6 +45,10 @@ class BenchConfig:
         scenario_period: A window starts every this many ticks (and after every event of
             the phase script).
         cold_start_runs: Fresh processes timed per command of the ``cold-start`` set.
+        bullet_period: Stage-1 period of the ``bullet`` run (s; the paper's 2 ms).
+        bullet_substeps: Physics steps per stage-1 tick of the ``bullet`` run.
+        bullet_duration_s: Simulated time of the ``bullet`` run (s); ``None``: the
+            scenario's.
     """
 
     name: str
@@ -71,6 +76,9 @@ class BenchConfig:
     scenario_window: int = 10
     scenario_period: int = 50
     cold_start_runs: int = 5
+    bullet_period: float = 0.002
+    bullet_substeps: int = 1
+    bullet_duration_s: float | None = None
 
 
 FULL = BenchConfig(
@@ -103,6 +111,7 @@ QUICK = BenchConfig(
     scenario_window=3,
     scenario_period=25,
     cold_start_runs=3,
+    bullet_duration_s=1.0,
 )
 """``wbqp bench --quick``: every set, fewer ticks (under three minutes on two cores); the
 scenario sets cover the first 0.3 s of each scenario only."""
@@ -121,5 +130,6 @@ TINY = BenchConfig(
     scenario_window=2,
     scenario_period=3,
     cold_start_runs=1,
+    bullet_duration_s=0.02,
 )
 """A smoke configuration for the tests (seconds; no scenario set: ``tests/bench`` adds one)."""

@@ -134,6 +134,8 @@ def markdown(results: dict[str, Any]) -> str:
         lines += _ik_loop_table(results["ik_loop"])
     if results.get("cold_start"):
         lines += _cold_start_table(results["cold_start"])
+    if results.get("bullet"):
+        lines += _bullet_table(results["bullet"])
     return "\n".join(lines) + "\n"
 
 
@@ -516,5 +518,31 @@ def _cold_start_table(entry: dict[str, Any]) -> list[str]:
         "(spawn to exit: the interpreter, the imports, loading the compiled kernels from "
         "their cache, building the model, the stack and the solver, the tick, the summary "
         f"and the exit). One untimed run went first ({entry['first_run_s']:.2f} s; {cache}).",
+        "",
+    ]
+
+
+def _bullet_table(entry: dict[str, Any]) -> list[str]:
+    """The PyBullet run (:func:`~wbqp.bench.bullet_loop.bullet_loop`): time and its split."""
+    from .bullet_loop import PARTS
+
+    period = 1e3 * entry["stage1_period"]
+    outcome = "completes" if entry["error"] is None else entry["error"]
+    split = ", ".join(f"{entry['per_tick_ms'][part]:.3f}" for part in PARTS)
+    return [
+        f"### PyBullet: {entry['scenario']} with stage 1 every {period:g} ms, "
+        f"{entry['substeps']} physics step(s) per tick",
+        "",
+        "| simulated s | outcome | wall s per simulated s | per stage-1 tick (ms): "
+        f"{', '.join(PARTS)} | PyBullet alone, the same steps with no torque (s per "
+        "simulated s) |",
+        "|---:|---|---:|---|---:|",
+        f"| {entry['simulated_s']:.2f} | {outcome} | {entry['wall_per_s']:.2f} | {split} "
+        f"| {_f(entry['bare_per_s'], '.3f')} |",
+        "",
+        "One run as `wbqp run SCENARIO --plant bullet` runs it, every part of the loop timed "
+        "(`wbqp.bench.bullet_loop.PARTS`): stage 1 (`Controller.step`), stage 2 (at every "
+        "physics step), the physics (the plant's steps, sensing, sync, measurement), the "
+        "record row, the phase supervisor, the object feedback, the rest of the loop.",
         "",
     ]

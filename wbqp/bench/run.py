@@ -2,7 +2,8 @@
 
 ``wbqp bench`` calls :func:`cli_main`; scripts call :func:`run_benchmark`. The independent
 units of a run (each random set, the real set, each closed-loop run, the ik set, each ik
-loop, each scenario set, the cold start) are the jobs of one :func:`wbqp.campaign.run_campaign`
+loop, each scenario set, the cold start, the PyBullet run) are the jobs of one
+:func:`wbqp.campaign.run_campaign`
 (:func:`bench_job`); a set is one unit because its solvers are interleaved problem by
 problem (fair ratios, meaningful warm starts). By default one worker process runs them one
 after the other, so that the timings are taken as they were in one process; with more
@@ -199,6 +200,8 @@ def run_benchmark(
             results["ik_loop"][name] = row["result"]
         elif unit == "cold-start":
             results["cold_start"] = row["result"]
+        elif unit == "bullet":
+            results["bullet"] = row["result"]
         else:
             results["sets"][row["set"]] = row["result"]
     if "closed-loop" in sets:
@@ -253,6 +256,8 @@ def bench_jobs(
             jobs.append(Job(f"scenario/{name}", config.seed, params))
     if "cold-start" in sets:
         jobs.append(Job("cold-start", config.seed, {**common, "unit": "cold-start"}))
+    if "bullet" in sets:
+        jobs.append(Job("bullet", config.seed, {**common, "unit": "bullet"}))
     return jobs
 
 
@@ -270,8 +275,9 @@ def bench_job(job: Job) -> dict[str, Any]:
     The result is a set's entry (:func:`bench_set`; ``"set"``: its key; a scenario set:
     :func:`~wbqp.bench.scenario_set.capture_scenario_set`), a closed-loop run
     (:func:`~wbqp.bench.closed_loop.run_closed_loop`), an ik loop
-    (:func:`~wbqp.bench.ik_set.run_ik_loop`) or the cold start
-    (:func:`~wbqp.bench.cold_start.measure_cold_start`).
+    (:func:`~wbqp.bench.ik_set.run_ik_loop`), the cold start
+    (:func:`~wbqp.bench.cold_start.measure_cold_start`) or the PyBullet run
+    (:func:`~wbqp.bench.bullet_loop.bullet_loop`).
     """
     p = job.params
     config = config_from_dict(p["config"])
@@ -306,6 +312,17 @@ def bench_job(job: Job) -> dict[str, Any]:
         from .cold_start import measure_cold_start
 
         return {"result": measure_cold_start(config.scenario, config.cold_start_runs)}
+    if unit == "bullet":
+        from .bullet_loop import bullet_loop
+
+        return {
+            "result": bullet_loop(
+                config.scenario,
+                config.bullet_period,
+                config.bullet_substeps,
+                config.bullet_duration_s,
+            )
+        }
     from .ik_set import capture_ik_set, run_ik_loop
 
     if unit == "ik":

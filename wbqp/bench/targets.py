@@ -94,6 +94,10 @@ def _worst_tail(results: dict[str, Any]) -> float | None:
     return max(found) if found else None
 
 
+def _bullet(results: dict[str, Any]) -> float | None:
+    return _get(results, "bullet", "wall_per_s")
+
+
 def _cold_start(results: dict[str, Any]) -> float | None:
     return _get(results, "cold_start", "commands", "run", "median_s")
 
@@ -121,6 +125,7 @@ TARGETS = (
     Target("worst p99 / median over every set and closed loop", 3.0, _worst_tail),
     Target("cold start: a fresh `wbqp run object_exchange` of one tick (s, median)", 2.0,
            _cold_start),
+    Target("PyBullet exchange, stage 1 every 2 ms: wall s per simulated s", 0.5, _bullet),
 )  # fmt: skip
 """The targets of the compiled core (issue 16's acceptance), in report order."""
 
