@@ -600,7 +600,9 @@ class Observer:
             "contact_normal": contact_normal,
             "pose_error": pose_error,
             "force": measured.forces,
-            "force_ref": command.forces,
+            "force_ref": (
+                command.forces if measured.desired_forces is None else measured.desired_forces
+            ),
             "eps_f": eps_f,
             "eps_m": eps_m,
             "manipulability": values["manipulability"],

@@ -58,3 +58,17 @@ def test_open_wedge_is_kept(compiled_path: bool) -> None:
     assert float(np.max(hard.A @ sol.x - hard.upper)) <= HARD_TOLERANCE * 2.0
     assert abs(float(levels[0].A[0] @ sol.x) - 2.0) <= 1e-12
     assert sol.x[2] >= -1e-9
+
+
+@pytest.mark.parametrize("compiled_path", PATHS)
+def test_contradictory_hard_rows_close_nothing_and_are_found_infeasible(
+    compiled_path: bool,
+) -> None:
+    """``x_0 >= 1`` and ``x_0 <= -1``, both violated at the start: opposite rows past their
+    bounds are not a closed cone (fixing them would keep ``x_0 = 0`` and call it solved)."""
+    from wbqp.errors import InfeasibleConstraints
+
+    hard = Level(np.array([[1.0, 0.0, 0.0], [1.0, 0.0, 0.0]]), [1.0, -np.inf], [np.inf, -1.0])
+    posture = Level(np.eye(3), np.zeros(3), np.zeros(3), name="posture")
+    with pytest.raises(InfeasibleConstraints, match="admit no solution"):
+        HierarchySolver(compiled=compiled_path).solve([posture], hard)

@@ -30,6 +30,7 @@ class _Observer:
         self.holding: list[np.ndarray] = []
         self.compression: list[float] = []
         self.planned: list[np.ndarray] = []  # stage 2's desired forces (the grasp force planner's)
+        self.stage1: list[np.ndarray] = []  # stage 1's desired forces (zero where inactive)
 
     def before_tick(self, t, controller):
         self.feedback.before_tick(t, controller)
@@ -41,6 +42,7 @@ class _Observer:
         self.holding.append(self.plant.stage2.holding)
         self.compression.append(max(p.compression for p in self.plant.contacts))
         self.planned.append(self.plant.planned_forces.copy())
+        self.stage1.append(np.where(controller.grasp.active, controller.desired_forces, 0.0))
 
 
 @pytest.fixture(scope="module")
@@ -82,17 +84,19 @@ def test_the_left_hand_takes_the_spheroid_and_holds_it_a_second_more(hand_over):
 def test_the_holding_tips_track_their_normal_forces(hand_over):
     """RMS normal-force error of each tip over the ticks it holds (a fixed active contact:
     the right tips until the release, the left ones from the transfer on), against stage 2's
-    desired forces: the 3-D grasp force planner's ([bullet] grasp_force_planner), which stay
-    within its 0.5 N trust region of stage 1's. Measured 0.058, 0.040, 0.070 N (right thumb,
-    index, middle), 0.034, 0.025, 0.086 N (left). Without the planner (stage 1's forces,
-    which the reconfigured contacts balance only at a friction ratio of 0.89): the left
-    index slides at its cone and the middle sits about 0.18 N above its target, 0.114 N."""
+    desired forces: the 3-D grasp force planner's ([bullet] grasp_force_planner), which the
+    record's ``force_ref`` holds and which stay within its 0.5 N trust region of stage 1's.
+    Measured 0.058, 0.040, 0.070 N (right thumb, index, middle), 0.034, 0.025, 0.086 N
+    (left). Without the planner (stage 1's forces, which the reconfigured contacts balance
+    only at a friction ratio of 0.89): the left index slides at its cone and the middle sits
+    about 0.18 N above its target, 0.114 N."""
     scenario, record, observer = hand_over
     assert scenario["bullet"]["grasp_force_planner"]
     holding = np.array(observer.holding)
     assert holding[:, RIGHT].any(axis=0).all() and holding[:, LEFT].any(axis=0).all()
-    planned = np.array(observer.planned)
-    change = np.where(holding, np.abs(planned - record["force_ref"]), 0.0)
+    planned = record["force_ref"]  # the planner's forces, which stage 2 was given
+    np.testing.assert_array_equal(planned, np.array(observer.planned))
+    change = np.where(holding, np.abs(planned - np.array(observer.stage1)), 0.0)
     assert change.max() <= scenario["bullet"]["planner_max_change"] + 1e-9
     error = np.where(holding, record["force"] - planned, 0.0)
     rms = np.sqrt((error**2).sum(axis=0) / holding.sum(axis=0))

@@ -1525,7 +1525,8 @@ class _Run:
         their allowance), so the QP decides and the set detected at its solution fails the
         same way. The old widening (``fix_tolerance``) kept such rows 2e-9 apart.
 
-        The rows at a bound are found at ``x0``; the singular value decomposition of their ``o_i``
+        The rows at a bound are found at ``x0`` (within their allowance on either side: a row
+        violated at ``x0`` is not at its bound); the singular value decomposition of their ``o_i``
         gives the combinations below the cutoff (left singular vectors), and a combination whose
         weights above ``1e-6`` of its largest are all of one sign is a closed cone (the SVD runs
         only when the cheap screen :func:`_full_row_rank`, a Cholesky factorisation of the shifted
@@ -1547,8 +1548,10 @@ class _Run:
             cx = self.C[:k].dot(x0)
         l, u = self.l[:k], self.u[:k]
         with np.errstate(invalid="ignore"):  # inf - inf: an infinite side is never at bound
-            at_lo = cx - l <= l - self.chk[0, :k]
-            at_up = u - cx <= self.chk[1, :k] - u
+            # at a bound within its allowance, not past it (a violated row closes nothing:
+            # the level's QP must meet it, or find the hard rows infeasible)
+            at_lo = np.abs(cx - l) <= l - self.chk[0, :k]
+            at_up = np.abs(u - cx) <= self.chk[1, :k] - u
         n_lo = np.count_nonzero(at_lo)
         n_up = np.count_nonzero(at_up)
         if n_lo + n_up < 2:

@@ -1771,10 +1771,10 @@ def _close_slabs(C, LU, chk, k, x0, Zt, sv_tol):
         v = _dot(C[i], x0)
         lo = LU[i, 0]
         up = LU[i, 1]
-        if math.isfinite(lo) and v - lo <= lo - chk[0, i]:
+        if math.isfinite(lo) and abs(v - lo) <= lo - chk[0, i]:  # not a violated row
             at_lo[i] = True
             n_lo += 1
-        if math.isfinite(up) and up - v <= chk[1, i] - up:
+        if math.isfinite(up) and abs(up - v) <= chk[1, i] - up:
             at_up[i] = True
             n_up += 1
     if n_lo + n_up < 2:

@@ -897,7 +897,10 @@ class BulletPlant:
         return self._body.coordinates.names
 
     def measure(self) -> Measurement:
-        """Measured joints (the controller's coordinates), sensed forces and the object pose."""
+        """Measured joints (the controller's coordinates), sensed forces and the object pose.
+
+        With a grasp force planner, also the forces stage 2 was given (its plan).
+        """
         coordinates = self._body.coordinates
         if self._free is not None:
             position = self._free.position.copy()
@@ -905,6 +908,7 @@ class BulletPlant:
         else:
             position, yaw = self.object_pose()
             quaternion = np.array([0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)])
+        planned = self.stage2.planner is not None  # its forces replace the command's
         return Measurement(
             self._time,
             coordinates.reduce(self._q).copy(),
@@ -912,6 +916,7 @@ class BulletPlant:
             np.array(self._readings),
             position,
             quaternion,
+            self.stage2.planned_forces.copy() if planned else None,
         )
 
     def set_friction(self, friction: ArrayLike) -> None:

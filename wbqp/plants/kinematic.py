@@ -24,6 +24,9 @@ class Measurement:
         forces: Measured normal forces (N,) (N).
         object_position: Object position (3,) (m).
         object_quaternion: Object orientation (x, y, z, w).
+        desired_forces: The normal forces (N,) (N) the plant's force loop was given for the
+            step where they are not the command's: a grasp force planner's; None: the
+            command's (stage 1's).
     """
 
     time: float
@@ -32,6 +35,7 @@ class Measurement:
     forces: FloatArray
     object_position: FloatArray
     object_quaternion: FloatArray
+    desired_forces: FloatArray | None = None
 
 
 class KinematicPlant:
