@@ -101,3 +101,31 @@ def test_the_holding_tips_track_their_normal_forces(hand_over):
     error = np.where(holding, record["force"] - planned, 0.0)
     rms = np.sqrt((error**2).sum(axis=0) / holding.sum(axis=0))
     assert rms.max() <= 0.1  # issue 15
+
+
+def test_the_projection_law_loses_the_spheroid_and_the_record_shows_why():
+    """Issue 15: the projection law's failure, from its record. It has no rate bound (the
+    hierarchy's ``[limits] joint_speed`` is a hard row): in its first ticks it drives the
+    left thumb at about 24 rad/s towards the object, the right hand's support gives way
+    (index and middle lose contact, then the thumb) and the object is lost."""
+    from wbqp.simulation import prepare_run, simulate
+
+    scenario = load_scenario("alex_hand_over").for_plant("bullet")
+    controller, plant, feedback = prepare_run(scenario, "projection", "proxqp", "bullet")
+    with plant:
+        record = simulate(scenario, controller, plant, duration=0.3, progress=False,
+                          on_measurement=feedback)  # fmt: skip
+    error = record.meta["error"]
+    assert error["type"] == "ObjectLost" and error["time"] <= 0.1  # measured 0.08 s
+    t, names = record["t"], record.meta["joint_names"]
+    rate = np.abs(np.diff(record["q_ref"], axis=0)) / np.diff(t)[:, None]
+    thumb = names.index("Left_thumb_q2")
+    early = t[1:] <= 0.02
+    assert rate[early, thumb].max() > 10.0 * scenario["limits"]["joint_speed"]  # 23.9 rad/s
+    assert record.meta["contacts"][RIGHT] == [
+        "Right_thumb_anchor", "Right_index_anchor", "Right_middle_anchor",
+    ]  # fmt: skip
+    released = record["force"][:, RIGHT] <= 0.0
+    assert released.any(axis=0).all()  # every right tip lets go (index, middle at 0.04 s)
+    first = t[released.argmax(axis=0)]
+    assert first.max() < error["time"]  # ... before the loss (the thumb at 0.07 s)
