@@ -79,16 +79,23 @@ class ManipulabilityTask(Task):
             object_free=True,
         )
 
+    def _batch(
+        self, robot: Robot, state: SystemState
+    ) -> tuple[list[float], FloatArray, list[bool]]:
+        """Every fingertip's ``w``, gradient and validity at ``state``, once per state."""
+        tips = robot.fingertips
+        return state.memo(
+            self._batch_key,
+            robot,
+            lambda: robot._manipulability_batch(tips, self.rows),
+            object_free=True,
+        )
+
     def _compute_gradient(self, robot: Robot, state: SystemState) -> FloatArray:
         robot.update(state.q)
         tips = robot.fingertips
         if self.tip in tips:
-            ws, gradients, valid = state.memo(
-                self._batch_key,
-                robot,
-                lambda: robot._manipulability_batch(tips, self.rows),
-                object_free=True,
-            )
+            ws, gradients, valid = self._batch(robot, state)
             f = tips.index(self.tip)
             if valid[f]:
                 state.memo(self._value_key, robot, lambda: ws[f], object_free=True)
@@ -115,12 +122,7 @@ class ManipulabilityTask(Task):
         if self.tip in tips and type(self) is ManipulabilityTask:
             # the rows straight from the fingertips' batch (what the calls below read)
             robot.update(state.q)
-            ws, gradients, valid = state.memo(
-                self._batch_key,
-                robot,
-                lambda: robot._manipulability_batch(tips, self.rows),
-                object_free=True,
-            )
+            ws, gradients, valid = self._batch(robot, state)
             f = tips.index(self.tip)
             if valid[f]:
                 w = float(state.memo(self._value_key, robot, lambda: ws[f], object_free=True))
