@@ -141,12 +141,16 @@ def test_bullet_exchange_start_with_the_planner(scenario):
     with BulletPlant(scenario, **options) as plant:
         plant.reset(controller.state.q)
         planned: list[np.ndarray] = []
+        commanded: list[np.ndarray] = []  # stage 1's forces
         record = simulate(
             scenario, controller, plant, 0.06, progress=False,
             on_record=lambda row: planned.append(plant.planned_forces.copy()),
+            on_command=lambda command: commanded.append(command.forces.copy()),
         )  # fmt: skip
         assert "error" not in record.meta and len(record) == 6
         assert record.meta["plant"] == "bullet"
+        # the record's desired forces are the planner's, which stage 2 was given
+        np.testing.assert_array_equal(record["force_ref"], np.array(planned))
         # tips 1, 2 hold, 3, 4 touch: the planned forces differ from the command's only
         # on the holding tips, and stay above f_min
         assert record["contact_active"][-1].all()
@@ -154,8 +158,8 @@ def test_bullet_exchange_start_with_the_planner(scenario):
         assert planner is not None
         assert np.all(np.array(planned)[:, :2] >= planner.min_force)
         # tip 4 starts pressed in: the planner uses its trust region on the first tick
-        assert np.abs(planned[0][:2] - record["force_ref"][0][:2]).max() > 0.4
-        assert np.allclose(plant.planned_forces[2:], record["force_ref"][-1][2:])
+        assert np.abs(planned[0][:2] - commanded[0][:2]).max() > 0.4
+        assert np.allclose(plant.planned_forces[2:], commanded[-1][2:])
         # the sensed forces are the plant's, not the references
         assert not np.allclose(record["force"], record["force_ref"])
 
@@ -262,16 +266,16 @@ def test_bullet_exchange_with_the_grasp_force_planner(scenario):
     controller = Controller.from_scenario(scenario)
     with make_plant("bullet", scenario, grasp_force_planner=GraspForcePlanner()) as plant:
         plant.reset(controller.state.q)
-        planned: list[np.ndarray] = []
+        commanded: list[np.ndarray] = []  # stage 1's forces
         record = simulate(
             scenario, controller, plant, progress=False,
-            on_record=lambda row: planned.append(plant.planned_forces.copy()),
+            on_command=lambda command: commanded.append(command.forces.copy()),
             on_measurement=object_feedback_from_scenario(scenario, controller),
         )  # fmt: skip
     assert "error" not in record.meta
     assert record["contact_active"][-1].tolist() == [False, False, True, True]
-    demand = np.array(planned)
-    assert np.abs(demand - record["force_ref"]).max() > 0.4  # the planner changes forces
+    demand = record["force_ref"]  # the planner's forces, which stage 2 was given
+    assert np.abs(demand - np.array(commanded)).max() > 0.4  # the planner changes forces
     # and stage 2 follows its demands (measured: 0.012 N RMS)
     four = record["contact_active"].all(axis=1) & (record["t"] > 0.2)
     error = record["force"][four, :2] - demand[four, :2]
