@@ -386,3 +386,41 @@ def test_the_hold_carries_the_sphere_on_bullet_with_hqp():
     distance, angle = np.array(measured.errors).max(axis=0)
     assert distance <= 3e-3 and angle <= 0.03  # measured 0.70 mm, 0.0022 rad
     assert 0.0 < max(compression) < scenario["pads"]["rest_length"]  # measured 0.034 mm
+
+
+def test_the_projection_law_presses_the_left_thumb_into_its_stop_and_the_record_shows_it():
+    """Issue 15: the projection law's hold on PyBullet fails (``ObjectLost`` at 1.70 s of the
+    3 s carry, 20 mm from the desired pose); its first 0.55 s show why. Its joint limits are
+    a cost, not the hierarchy's hard band ``joint_margin`` inside PyBullet's stops: the left
+    thumb's reference drifts to 0.010 rad above ``Left_thumb_q2``'s lower limit (0 rad),
+    inside the margin (0.015 rad), while the joint runs 0.011 rad below it. At 0.47 s the
+    joint reaches its stop; from that tick the thumb's normal force leaves its 1 N reference
+    (3.8 N, then 9 N at 0.50 s; 17 N at 1.0 s in the whole run) and the reference runs on past
+    the limit (-0.2 rad at 1.5 s), until the right tips let go (1.5 s) and the sphere falls."""
+    from wbqp.simulation import prepare_run, simulate
+
+    scenario = load_scenario("alex_bimanual_hold").for_plant("bullet")
+    controller, plant, feedback = prepare_run(scenario, "projection", "proxqp", "bullet")
+    with plant:
+        record = simulate(scenario, controller, plant, duration=0.55, progress=False,
+                          on_measurement=feedback)  # fmt: skip
+    assert "error" not in record.meta  # not lost yet
+    robot = controller.grasp.robot
+    model = pin.buildModelFromUrdf(str(robot.urdf_path))
+    joint = model.joints[model.getJointId("Left_thumb_q2")]
+    lower = model.lowerPositionLimit[joint.idx_q]
+    column = record.meta["joint_names"].index("Left_thumb_q2")
+    q, q_ref, t = record["q"][:, column], record["q_ref"][:, column], record["t"]
+    assert record.meta["contacts"][0] == "Left_thumb_anchor"
+    thumb_error = np.abs(record["force"][:, 0] - record["force_ref"][:, 0])
+    others_error = np.abs(record["force"][:, 1:] - record["force_ref"][:, 1:])
+    at_stop = q <= lower + 1e-6
+    stop = int(at_stop.argmax())
+    assert at_stop.any() and 0.4 <= t[stop] <= 0.5  # measured 0.47 s
+    assert at_stop[stop:].all()  # and it stays there
+    margin = scenario["limits"]["joint_margin"]
+    assert q_ref[stop] < lower + margin  # the reference inside the margin: no hard band
+    assert thumb_error[: stop - 1].max() <= 0.2  # it tracked 1 N until the joint stopped
+    assert thumb_error[stop] > 2.0 and thumb_error[-1] > 5.0  # measured 2.8 N, 9.9 N
+    assert others_error.max() <= 0.3  # only the thumb: the other tips still track
+    assert q_ref[-1] < lower  # the reference goes on past the stop
