@@ -123,3 +123,61 @@ def test_fingertip_rows_match_the_base_formula(states):
             np.testing.assert_array_equal(fast.A, reference.A)
             np.testing.assert_array_equal(fast.lower, reference.lower)
             np.testing.assert_array_equal(fast.upper, reference.upper)
+
+
+def test_fingertip_batch_rows_are_each_tasks_rows_stacked(states):
+    """``FingertipPositionTask.batch_rows``: the same floats as every task's own rows, on the
+    grasp's extended columns (contact variables: zero columns) and for any kept rows."""
+    for grasp, _, state in states:
+        assert grasp.n > grasp.robot.nv  # the contact variables' columns are there
+        for rows in ((0, 1), (0, 1, 2), (2, 0)):
+            tasks = [
+                FingertipPositionTask(tip, [0.01 * i, -0.02, 0.03], gain=5.0 + i, rows=rows)
+                for i, tip in enumerate(("tip_1", "tip_3", "tip_4"))
+            ]
+            batch = FingertipPositionTask.batch_rows(tasks, grasp, state)
+            one_by_one = [Task.compute_rows(t, grasp, state) for t in tasks]
+            np.testing.assert_array_equal(batch.A, np.vstack([r.A for r in one_by_one]))
+            np.testing.assert_array_equal(
+                batch.lower, np.concatenate([r.lower for r in one_by_one])
+            )
+            np.testing.assert_array_equal(batch.upper, batch.lower)
+
+
+class _ShiftedTarget(FingertipPositionTask):
+    """A subclass with a formula of its own: it must not be batched as the base class."""
+
+    def compute_error(self, grasp, state):
+        return super().compute_error(grasp, state) + 1.0
+
+
+class _OwnRows(FingertipPositionTask):
+    """A subclass with rows of its own (the formulas are the base class's)."""
+
+    def compute_rows(self, grasp, state):
+        rows = super().compute_rows(grasp, state)
+        return type(rows)(rows.A, rows.lower - 1.0, rows.upper + 1.0)
+
+
+def test_the_stack_batches_runs_of_one_class_and_asks_a_changed_formula_one_by_one(states):
+    from wbqp.control import TaskStack
+    from wbqp.control.stack import _runs
+    from wbqp.tasks import PostureTask
+
+    grasp, _, state = states[1]
+    base = [FingertipPositionTask(t, [0.0, 0.1, 0.0], name=f"a_{t}") for t in ("tip_1", "tip_2")]
+    shifted = [_ShiftedTarget(t, [0.0, 0.1, 0.0], name=f"b_{t}") for t in ("tip_3", "tip_4")]
+    posture = PostureTask(state.q)
+    level = [*base, posture, *shifted]
+    runs = _runs(level)
+    assert [len(r) for r in runs] == [2, 1, 2]  # same class, consecutive
+    assert _ShiftedTarget.batch_rows(shifted, grasp, state) is None  # its own formula
+    assert _OwnRows.batch_rows([_OwnRows("tip_1", [0, 0, 0])] * 2, grasp, state) is None
+    stack = TaskStack([level], dt=0.01)
+    (batched,), _ = stack.solver_levels(grasp, state)
+    (reference,), _ = stack.build_levels(grasp, state)  # each task's compute_rows
+    np.testing.assert_array_equal(batched.A, reference.A)
+    np.testing.assert_array_equal(batched.lower, reference.lower)
+    plain = [FingertipPositionTask(t.tip, t.target, gain=t.gain) for t in shifted]
+    base_values = np.concatenate([t.compute_rows(grasp, state).lower for t in plain])
+    np.testing.assert_allclose(batched.lower[-6:] - base_values, shifted[0].gain, rtol=1e-12)

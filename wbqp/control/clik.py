@@ -10,6 +10,8 @@ the stack, as the paper simulates).
 
 from __future__ import annotations
 
+import functools
+import math
 import sys
 import time
 from dataclasses import dataclass, field, replace
@@ -393,7 +395,8 @@ class Controller:
                 raise
             rate = np.zeros(grasp.n)
             diagnostics = self._held(f"held: {exc}", state.time)
-        if not np.all(np.isfinite(rate)):  # defensive: never integrate a non-finite rate
+        # defensive: never integrate a non-finite rate (a finite sum: every entry is finite)
+        if not (math.isfinite(float(rate.sum())) or bool(np.isfinite(rate).all())):
             if self.on_failure == "raise":
                 raise SolverFailure(f"{self.solver} produced a non-finite rate at t = {state.time}")
             rate = np.zeros(grasp.n)
@@ -406,7 +409,8 @@ class Controller:
         self._state = new_state
         nv = grasp.robot.nv
         eta = new_state.eta.copy()
-        eta[[i for i in range(len(grasp.contacts)) if not grasp.active[i]]] = np.nan
+        if not all(grasp.active):
+            eta[[i for i in range(len(grasp.contacts)) if not grasp.active[i]]] = np.nan
         forces = np.where(grasp.active, self._forces, 0.0)
         return Command(
             new_state.time,
@@ -442,8 +446,9 @@ class Controller:
             )
         activity = {}
         for level, met in zip(levels, solution.met):
-            for name in level.name.split("+"):
-                activity[name] = float(met)
+            value = float(met)
+            for name in _task_names(level.name):
+                activity[name] = value
         return solution.x, Diagnostics(
             "hqp",
             self.backend,
@@ -666,6 +671,12 @@ def build_controller(
     controller.phases = parts.supervisor
     parts.supervisor.start(controller)
     return controller
+
+
+@functools.lru_cache(maxsize=256)
+def _task_names(level_name: str) -> tuple[str, ...]:
+    """The names of a level's tasks (its name is theirs joined by ``+``)."""
+    return tuple(level_name.split("+"))
 
 
 def _with_time(d: Diagnostics, elapsed: float) -> Diagnostics:

@@ -54,9 +54,10 @@ class _Layout:
         groups: The stack's ``groups`` it was built from (a new tuple assigned to the
             attribute rebuilds the layout, as a switch does).
         all_constraints: The stack's ``constraints`` it was built from (likewise).
-        tasks: The enabled tasks in priority order.
+        runs: Per priority level, its enabled tasks in runs: consecutive tasks of one class
+            that overrides :meth:`Task.batch_rows <wbqp.tasks.base.Task.batch_rows>` make one
+            run (asked at once), every other task is a run of its own.
         names: Per priority level, its name (its tasks' names joined by ``+``).
-        cuts: Per priority level, the number of tasks up to and including it.
         constraints: The enabled constraints.
         hard_name: Name of the level of every hard row (the constraints' names joined).
     """
@@ -64,9 +65,8 @@ class _Layout:
     revision: int
     groups: tuple[tuple[Task, ...], ...]
     all_constraints: tuple[Constraint, ...]
-    tasks: tuple[Task, ...]
+    runs: tuple[tuple[tuple[Task, ...], ...], ...]
     names: tuple[str, ...]
-    cuts: tuple[int, ...]
     constraints: tuple[Constraint, ...]
     hard_name: str
 
@@ -178,9 +178,8 @@ class TaskStack:
                 self.revision,
                 self.groups,
                 self.constraints,
-                tuple(t for g in groups for t in g),
+                tuple(_runs(g) for g in groups),
                 tuple("+".join(t.name for t in g) for g in groups),
-                tuple(accumulate(len(g) for g in groups)),
                 constraints,
                 "+".join(c.name for c in constraints),
             )
@@ -212,8 +211,17 @@ class TaskStack:
         """
         n = grasp.n
         layout = self._layout()
-        blocks = [t.compute_rows(grasp, state) for t in layout.tasks]
-        names, cuts = list(layout.names), list(layout.cuts)
+        blocks: list[TaskRows] = []
+        cuts = []
+        for runs in layout.runs:
+            for run in runs:
+                rows = type(run[0]).batch_rows(run, grasp, state) if len(run) > 1 else None
+                if rows is None:
+                    blocks.extend(t.compute_rows(grasp, state) for t in run)
+                else:
+                    blocks.append(rows)
+            cuts.append(len(blocks))
+        names = list(layout.names)
         hard = [c.compute_rows(grasp, state, self.dt) for c in layout.constraints]
         hard = [h for h in hard if h.A.shape[0] > 0]
         if hard:
@@ -322,6 +330,19 @@ class TaskStack:
             errors.append(e_t)
             gains.append(np.full(e_t.shape[0], t.gain))
         return np.vstack(jacobians), np.concatenate(errors), np.concatenate(gains)
+
+
+def _runs(group: Sequence[Task]) -> tuple[tuple[Task, ...], ...]:
+    """``group`` cut into runs: consecutive tasks of one class that batches its rows."""
+    runs: list[list[Task]] = []
+    for task in group:
+        kind = type(task)
+        batches = kind.batch_rows.__func__ is not Task.batch_rows.__func__  # type: ignore[attr-defined]
+        if batches and runs and type(runs[-1][0]) is kind:
+            runs[-1].append(task)
+        else:
+            runs.append([task])
+    return tuple(tuple(run) for run in runs)
 
 
 def _level(rows: Sequence[TaskRows], name: str, n: int) -> Level:

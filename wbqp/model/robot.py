@@ -663,11 +663,9 @@ class Robot:
         """
         frame = self._frames.get(frame_id)
         if frame is None:
-            H = np.array(self.data.oMf[frame_id].homogeneous)
+            H = self.data.oMf[frame_id].homogeneous  # a new array of its own
             J = self.actuation.actuated_columns(
-                np.asarray(
-                    pin.getFrameJacobian(self.model, self.data, frame_id, pin.LOCAL_WORLD_ALIGNED)
-                )
+                pin.getFrameJacobian(self.model, self.data, frame_id, pin.LOCAL_WORLD_ALIGNED)
             )
             H.setflags(write=False)
             J.setflags(write=False)

@@ -9,6 +9,7 @@ belongs to the :class:`~wbqp.control.stack.TaskStack`, not to the task.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -65,6 +66,19 @@ class Task(ABC):
         if extra is not None:
             target = target + extra
         return TaskRows(self.compute_jacobian(grasp, state), target, target)
+
+    @classmethod
+    def batch_rows(cls, tasks: Sequence[Task], grasp: Grasp, state: SystemState) -> TaskRows | None:
+        """The rows of several tasks of this class at once, stacked in their order, or None.
+
+        :class:`~wbqp.control.TaskStack` calls it for each run of consecutive tasks of one
+        priority level that are all of exactly this class, instead of their
+        :meth:`compute_rows` one by one. An override returns those rows stacked, the same
+        floats, in fewer Python steps; None (the default, and whenever the override cannot
+        vouch for them, e.g. in a subclass that changed a formula) has the stack ask each
+        task.
+        """
+        return None
 
     def is_active(self, grasp: Grasp, state: SystemState) -> bool:
         """Whether the task has anything to do at this state (inequality tasks: violated)."""

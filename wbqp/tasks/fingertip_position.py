@@ -55,12 +55,48 @@ class FingertipPositionTask(Task):
         J[:, : grasp.robot.nv] = grasp.robot.frame_jacobian(self.tip)[self.rows]
         return J
 
+    @classmethod
+    def _has_base_formulas(cls) -> bool:
+        """Whether the class computes this class's rows (a subclass may change a formula)."""
+        return (
+            cls.compute_error is FingertipPositionTask.compute_error
+            and cls.compute_jacobian is FingertipPositionTask.compute_jacobian
+            and cls.feedforward is Task.feedforward
+        )
+
+    @classmethod
+    def batch_rows(cls, tasks: Sequence[Task], grasp: Grasp, state: SystemState) -> TaskRows | None:
+        """The rows of :meth:`compute_rows` of every task, stacked, in one pass over the tips.
+
+        Each task's rows are the same floats as its own call gives (``gain * (target - p)``
+        and the Jacobian's kept rows). None where the class changed a formula or its rows.
+        """
+        if cls.compute_rows is not FingertipPositionTask.compute_rows or not (
+            cls._has_base_formulas()
+        ):
+            return None
+        robot = grasp.robot
+        robot.update(state.q)
+        tips: list[FingertipPositionTask] = list(tasks)  # type: ignore[arg-type]
+        frames = [robot._frame(robot.frame_id(t.tip)) for t in tips]
+        gains = np.array([[t.gain] for t in tips])
+        errors = np.array([t.target for t in tips]) - np.array([f[1] for f in frames])
+        if all(t.rows == _XYZ for t in tips):
+            values = (gains * errors).reshape(-1)
+            J_rows = np.concatenate([f[2][:3] for f in frames])
+        else:
+            values = np.concatenate([(gains * errors)[i, t.rows] for i, t in enumerate(tips)])
+            J_rows = np.concatenate([f[2][t.rows] for f, t in zip(frames, tips)])
+        nv = robot.nv
+        if grasp.n == nv:
+            return TaskRows(J_rows, values, values)
+        A = np.zeros((J_rows.shape[0], grasp.n))
+        A[:, :nv] = J_rows
+        return TaskRows(A, values, values)
+
     def compute_rows(self, grasp: Grasp, state: SystemState) -> TaskRows:
         """``J q~dot = K (p_target - p_tip)``, kept rows (the base rows, on floats)."""
-        if type(self).compute_error is not FingertipPositionTask.compute_error or (
-            type(self).compute_jacobian is not FingertipPositionTask.compute_jacobian
-            or type(self).feedforward is not Task.feedforward
-        ):
+        if not type(self)._has_base_formulas():
             return super().compute_rows(grasp, state)  # a subclass changed the formulas
         robot = grasp.robot
         robot.update(state.q)
