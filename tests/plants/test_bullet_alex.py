@@ -348,11 +348,10 @@ class _DesiredPoseError:
 
 
 def test_the_hold_carries_the_sphere_on_bullet_with_hqp():
-    """Issue 15's acceptance over the carry's first 0.4 s: the fixed tips' friction carries
-    the sphere, stage 1 keeps ``joint_margin`` from PyBullet's joint stops (so no tip is
-    pressed into one), the normal forces track 1 N. The whole 3 s run and 1 s more of hold
-    (``wbqp run alex_bimanual_hold --plant bullet --duration 4``) measure 0.0159 N RMS,
-    0.70 mm and 0.0022 rad from the desired pose, 0.034 mm of pad compression."""
+    """Issue 15's acceptance over the whole 3 s carry and one second more of hold (as
+    ``wbqp run alex_bimanual_hold --plant bullet --duration 4``): the fixed tips' friction
+    carries the sphere, stage 1 keeps ``joint_margin`` from PyBullet's joint stops (so no
+    tip is pressed into one), the normal forces track 1 N."""
     from wbqp.constraints import JointLimits
     from wbqp.simulation import prepare_run, simulate
 
@@ -372,17 +371,17 @@ def test_the_hold_carries_the_sphere_on_bullet_with_hqp():
             scenario,
             controller,
             plant,
-            duration=0.4,
+            duration=scenario.duration + 1.0,
             progress=False,
             on_measurement=measured,
             on_tick=lambda t, c: compression.append(max(p.compression for p in plant.contacts)),
         )
     assert "error" not in record.meta  # no ObjectLost: the run reached its end
-    assert record["t"][-1] >= 0.4 - 1.5 * scenario.dt
+    assert record["t"][-1] >= scenario.duration + 1.0 - 1.5 * scenario.dt
     assert record["contact_active"].all()
     error = record["force"] - record["force_ref"]
     rms = np.sqrt(np.mean(error**2, axis=0))
-    assert rms.max() <= 0.1  # issue 15; measured 0.048 N (the start's transient)
+    assert rms.max() <= 0.1  # issue 15; measured 0.0159 N
     distance, angle = np.array(measured.errors).max(axis=0)
     assert distance <= 3e-3 and angle <= 0.03  # measured 0.70 mm, 0.0022 rad
     assert 0.0 < max(compression) < scenario["pads"]["rest_length"]  # measured 0.034 mm
