@@ -6,10 +6,11 @@ Two parts, both on :mod:`.ik_problem` (targets a pure function of the tick):
   stack's levels are stored at every tick, with the configuration and the targets; every
   solver of :mod:`.solvers` then solves the same levels (gaps against DAQP's native
   hierarchy), and pink (when installed) solves the same state from its own tasks.
-* **Closed loop** (:func:`run_ik_loop`): each solver drives the problem for the whole run
-  from ``q0``: tick time (the whole tick: kinematics, rows and solve; for pink its
-  ``solve_ik`` call with its kinematics), held and retried ticks, the linearised residual of
-  level 1 and the worst joint-limit violation, and a hash of the final configuration.
+* **Closed loop** (:func:`run_ik_loops`): every solver drives the problem for the whole run
+  from ``q0``, the solvers interleaved tick by tick: tick time (the whole tick: kinematics,
+  rows and solve; for pink its ``solve_ik`` call with its kinematics), held and retried
+  ticks, the linearised residual of level 1 and the worst joint-limit violation, and a hash
+  of the final configuration.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from __future__ import annotations
 import hashlib
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -105,79 +106,123 @@ def make_pink() -> Any:
     )
 
 
-def run_ik_loop(name: str, config: BenchConfig, ticks: int) -> dict[str, Any]:
-    """Drive the problem for ``ticks`` ticks with one solver; the loop's statistics.
+class _IkLoop:
+    """One solver driving the problem from ``q0``, a tick at a time (its own problem copy).
 
     Args:
         name: A solver of :func:`~.solvers.closed_loop_solver`, or ``"pink"``.
         config: Weights of the weighted QP.
-        ticks: Ticks to run.
 
-    Returns:
-        ``{"ticks", "tick" (time statistics), "held", "retried", "fallback",
-        "level1_residual_max", "joint_limit_violation_max", "q_sha256"}``; ``{"error"}`` when
-        the solver cannot be built.
+    Raises:
+        ValueError: for a solver :func:`~.solvers.closed_loop_solver` cannot build.
     """
-    from .solvers import closed_loop_solver
 
-    problem = build_problem()
-    robot: Any = problem.robot
-    lower, upper = robot.lower_limits, robot.upper_limits
-    times: list[float] = []
-    held = retried = fallback = 0
-    level1 = 0.0
-    worst_limit = 0.0
-    if name == PINK:
-        pink = make_pink()
-        stack, grasp = problem.stack, problem.grasp
-        q = problem.q0.copy()
-        for tick in range(ticks):
-            problem.set_targets(tick)
+    def __init__(self, name: str, config: BenchConfig) -> None:
+        from .solvers import closed_loop_solver
+
+        self.problem = problem = build_problem()
+        robot: Any = problem.robot
+        self.lower, self.upper = robot.lower_limits, robot.upper_limits
+        self.nv = robot.nv
+        self.times: list[float] = []
+        self.held = self.retried = self.fallback = 0
+        self.level1 = 0.0
+        self.worst_limit = 0.0
+        self.pink: Any = None
+        self.controller: Any = None
+        if name == PINK:
+            self.pink = make_pink()
+            self.q = problem.q0.copy()
+        else:
+            _, backend, replacement = closed_loop_solver(name, config)
+            self.controller = problem.make_controller(backend=backend)
+            if replacement is not None:
+                self.controller.use_hierarchy_solver(replacement, name)
+
+    def tick(self, tick: int) -> None:
+        """Targets of ``tick``, one timed step, the statistics of its command."""
+        problem = self.problem
+        problem.set_targets(tick)
+        if self.pink is None:
+            start = time.perf_counter()
+            command = self.controller.step()
+            self.times.append(time.perf_counter() - start)
+            status = command.diagnostics.status
+            self.held += status.startswith("held")
+            self.retried += status == "solved_after_retry"
+            self.fallback += status == "solved_by_fallback"
+            self.level1 = max(self.level1, float(command.diagnostics.level_violations[0]))
+            q = command.q
+        else:
             targets = dict(zip(TIPS, problem.targets(tick)))
             start = time.perf_counter()
             try:
-                v = pink.velocity(q, targets)
+                v = self.pink.velocity(self.q, targets)
             except WbqpError:
-                held += 1
-                v = np.zeros(robot.nv)
-            times.append(time.perf_counter() - start)
-            state = SystemState(q, np.zeros((0, 5)), np.zeros(0))
-            levels, _ = stack.solver_levels(grasp, state)  # type: ignore[attr-defined]
-            level1 = max(level1, levels[0].violation_norm(v))
-            q = q + DT_S * v
-            worst_limit = max(worst_limit, _limit_violation(q, lower, upper))
-    else:
+                self.held += 1
+                v = np.zeros(self.nv)
+            self.times.append(time.perf_counter() - start)
+            state = SystemState(self.q, np.zeros((0, 5)), np.zeros(0))
+            levels, _ = problem.stack.solver_levels(problem.grasp, state)  # type: ignore[attr-defined]
+            self.level1 = max(self.level1, levels[0].violation_norm(v))
+            q = self.q = self.q + DT_S * v
+        self.worst_limit = max(self.worst_limit, _limit_violation(q, self.lower, self.upper))
+
+    def result(self) -> dict[str, Any]:
+        """The loop's statistics (see :func:`run_ik_loops`)."""
+        q = self.q if self.pink is not None else self.controller.state.q
+        stats = time_stats(self.times)
+        return {
+            "ticks": len(self.times),
+            "tick": stats,
+            "p99_over_median": stats["p99_us"] / stats["median_us"],
+            "held": self.held,
+            "retried": self.retried,
+            "fallback": self.fallback,
+            "level1_residual_max": self.level1,
+            "joint_limit_violation_max": self.worst_limit,
+            "q_sha256": hashlib.sha256(np.ascontiguousarray(q).tobytes()).hexdigest()[:16],
+        }
+
+
+def run_ik_loops(
+    names: Sequence[str],
+    config: BenchConfig,
+    ticks: int,
+    progress: Callable[[int], None] | None = None,
+) -> dict[str, dict[str, Any]]:
+    """Drive the problem with every solver for ``ticks`` ticks, interleaved tick by tick.
+
+    Each solver follows its own trajectory; at every tick each takes its step in turn (the
+    order rotating from tick to tick), so that a change of the machine's load falls on all
+    of them alike and their tick times compare within the run.
+
+    Args:
+        names: Solvers of :func:`~.solvers.closed_loop_solver`, or ``"pink"``.
+        config: Weights of the weighted QP.
+        ticks: Ticks to run.
+        progress: Called with 1 after each tick (of every solver).
+
+    Returns:
+        Per solver ``{"ticks", "tick" (time statistics), "p99_over_median", "held",
+        "retried", "fallback", "level1_residual_max", "joint_limit_violation_max",
+        "q_sha256"}``, or ``{"error"}`` when it cannot be built.
+    """
+    results: dict[str, dict[str, Any]] = {}
+    loops: list[tuple[str, _IkLoop]] = []
+    for name in names:
         try:
-            _, backend, replacement = closed_loop_solver(name, config)
+            loops.append((name, _IkLoop(name, config)))
         except ValueError as exc:
-            return {"error": str(exc)}
-        controller: Any = problem.make_controller(backend=backend)
-        if replacement is not None:
-            controller.use_hierarchy_solver(replacement, name)
-        for tick in range(ticks):
-            problem.set_targets(tick)
-            start = time.perf_counter()
-            command = controller.step()
-            times.append(time.perf_counter() - start)
-            status = command.diagnostics.status
-            held += status.startswith("held")
-            retried += status == "solved_after_retry"
-            fallback += status == "solved_by_fallback"
-            level1 = max(level1, float(command.diagnostics.level_violations[0]))
-            worst_limit = max(worst_limit, _limit_violation(command.q, lower, upper))
-        q = controller.state.q
-    stats = time_stats(times)
-    return {
-        "ticks": ticks,
-        "tick": stats,
-        "p99_over_median": stats["p99_us"] / stats["median_us"],
-        "held": held,
-        "retried": retried,
-        "fallback": fallback,
-        "level1_residual_max": level1,
-        "joint_limit_violation_max": worst_limit,
-        "q_sha256": hashlib.sha256(np.ascontiguousarray(q).tobytes()).hexdigest()[:16],
-    }
+            results[name] = {"error": str(exc)}
+    for tick in range(ticks):
+        turn = tick % len(loops) if loops else 0
+        for _, loop in loops[turn:] + loops[:turn]:
+            loop.tick(tick)
+        if progress is not None:
+            progress(1)
+    results.update({name: loop.result() for name, loop in loops})
+    return {name: results[name] for name in names}
 
 
 def _limit_violation(q: FloatArray, lower: FloatArray, upper: FloatArray) -> float:

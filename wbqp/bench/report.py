@@ -455,7 +455,11 @@ def _ik_loop_table(loop: dict[str, Any]) -> list[str]:
         "solve_ik call (its kinematics, tasks and QP). Level-1 residual: |A_1 qdot - b_1| at "
         "the command, worst over the run (level 1 can always be met here; the pushed level-2 "
         "target conflicts with it, and the weighted solvers trade one for the other). "
-        "Joint-limit violation: largest excursion of q outside the URDF limits.",
+        "Joint-limit violation: largest excursion of q outside the URDF limits. Final q: "
+        "the same bits in every run, except for the solvers that return ProxSuite's own "
+        "iterate (weighted-proxqp, pink): ProxSuite's answer depends on the heap addresses "
+        "of its buffers (identical inputs give two bit patterns in one process), and a "
+        "closed loop carries the difference on.",
         "",
     ]
 

@@ -196,8 +196,8 @@ def run_benchmark(
         unit, name = job.params["unit"], job.params.get("solver")
         if unit == "closed-loop":
             results["closed_loop"][name] = row["result"]
-        elif unit == "ik-loop":
-            results["ik_loop"][name] = row["result"]
+        elif unit == "ik-loops":
+            results["ik_loop"].update(row["result"])
         elif unit == "cold-start":
             results["cold_start"] = row["result"]
         elif unit == "bullet":
@@ -246,9 +246,10 @@ def bench_jobs(
             jobs.append(Job(f"closed-loop/{name}", config.seed, params))
     if "ik" in sets:
         jobs.append(Job("ik/set", config.seed, {**common, "unit": "ik"}))
-        for name in (n for n in config.ik_loop_solvers if n in names):
-            params = {**common, "unit": "ik-loop", "solver": name}
-            jobs.append(Job(f"ik/loop/{name}", config.seed, params))
+        loop_solvers = [n for n in config.ik_loop_solvers if n in names]
+        if loop_solvers:
+            params = {**common, "unit": "ik-loops", "loop_solvers": loop_solvers}
+            jobs.append(Job("ik/loops", config.seed, params))
     if "scenarios" in sets:
         skipped = skipped_scenarios(config)
         for name in (n for n in config.scenario_sets if f"scenario/{n}" not in skipped):
@@ -274,8 +275,8 @@ def bench_job(job: Job) -> dict[str, Any]:
 
     The result is a set's entry (:func:`bench_set`; ``"set"``: its key; a scenario set:
     :func:`~wbqp.bench.scenario_set.capture_scenario_set`), a closed-loop run
-    (:func:`~wbqp.bench.closed_loop.run_closed_loop`), an ik loop
-    (:func:`~wbqp.bench.ik_set.run_ik_loop`), the cold start
+    (:func:`~wbqp.bench.closed_loop.run_closed_loop`), the ik loops
+    (:func:`~wbqp.bench.ik_set.run_ik_loops`, interleaved), the cold start
     (:func:`~wbqp.bench.cold_start.measure_cold_start`) or the PyBullet run
     (:func:`~wbqp.bench.bullet_loop.bullet_loop`).
     """
@@ -323,15 +324,18 @@ def bench_job(job: Job) -> dict[str, Any]:
                 config.bullet_duration_s,
             )
         }
-    from .ik_set import capture_ik_set, run_ik_loop
+    from .ik_set import capture_ik_set, run_ik_loops
 
     if unit == "ik":
         bar = Progress(show, config.ik_ticks, "ik capture")
         ik = capture_ik_set(config.ik_ticks, min(config.ik_ticks // 10, 50), bar.update)
         bar.close()
         return {"set": "ik", "result": bench_set(ik, names, config, show)}
-    if unit == "ik-loop":
-        return {"result": run_ik_loop(p["solver"], config, config.ik_ticks)}
+    if unit == "ik-loops":
+        bar = Progress(show, config.ik_ticks, "ik loops")
+        loops = run_ik_loops(p["loop_solvers"], config, config.ik_ticks, bar.update)
+        bar.close()
+        return {"result": loops}
     raise ValueError(f"unknown bench unit {unit!r}")
 
 
