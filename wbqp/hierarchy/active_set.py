@@ -30,7 +30,6 @@ from functools import cached_property
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import nnls
 
 from .linalg import RowSpace, orthogonal_complement, solve_upper
 
@@ -248,6 +247,8 @@ def detect_with_multipliers(data: LevelData, y: FloatArray) -> tuple[ActiveSet, 
     B, t = _cost(data, ActiveSet(below=below, above=above))
     gradient = y - t if B is None else B.T @ (B @ y - t)
     columns = np.concatenate([data.CZ[near_lo], -data.CZ[near_up]]).T
+    from scipy.optimize import nnls  # here: scipy.optimize is 0.2 s of a run's start
+
     weights, _ = nnls(columns, gradient)
     strong = weights > 1e-12 * (1.0 + float(weights.max(initial=0.0)))
     n_lo = near_lo.size
