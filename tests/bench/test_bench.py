@@ -49,6 +49,10 @@ def test_files_and_structure(tiny: tuple[Path, dict]) -> None:
     assert "Where a stage-1 tick goes (projection, closed loop)" in text
     assert "level_sizes" in results["sets"]["real"]  # the captured set's sizes per level
     assert set(results["ik_loop"]) == {"hqp-proxqp-warm", "pink"}
+    for loop in (results["closed_loop"], results["ik_loop"]):  # the same ticks' levels, DAQP
+        same = loop["hqp-proxqp-warm"]["same_tick_reference"]
+        assert same["solved"] == loop["hqp-proxqp-warm"]["ticks"] and same["failed"] == 0
+    assert "same_tick_reference" not in results["closed_loop"]["projection"]
     assert "Closed loop: Alex fingertip IK" in text
     cold = results["cold_start"]  # fresh processes: the interpreter, the imports, one tick
     assert set(cold["commands"]) == {"interpreter", "imports", "run"}

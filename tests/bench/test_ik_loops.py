@@ -32,3 +32,36 @@ def test_a_solver_that_cannot_be_built_is_reported_and_the_others_still_run():
     assert list(results) == ["no-such-solver", "hqp-proxqp-warm"]
     assert "no-such-solver" in results["no-such-solver"]["error"]
     assert results["hqp-proxqp-warm"]["ticks"] == 3
+
+
+def test_the_same_ticks_levels_are_solved_by_the_reference_between_ticks():
+    plain = run_ik_loops(["hqp-proxqp-warm"], TINY, 10)["hqp-proxqp-warm"]
+    loop = run_ik_loops(["hqp-proxqp-warm"], TINY, 10, same_tick=["hqp-proxqp-warm"])
+    result = loop["hqp-proxqp-warm"]
+    reference = result["same_tick_reference"]
+    assert reference["solved"] == 10 and reference["failed"] == 0
+    assert reference["median_us"] > 0.0
+    assert result["q_sha256"] == plain["q_sha256"]  # the loop itself is untouched
+    assert "same_tick_reference" not in plain
+
+
+def test_the_reference_solves_the_levels_the_tick_solved():
+    """What :class:`SameTickReference` keeps is the tick's own levels: DAQP's solution of
+    them meets level 1 as the controller's command does (the push conflicts only below)."""
+    from wbqp.bench.ik_problem import build_alex_ik_problem
+    from wbqp.bench.reference import DaqpNativeHierarchy
+    from wbqp.bench.same_tick import SameTickReference
+
+    problem = build_alex_ik_problem()
+    controller = problem.make_controller()
+    reference = SameTickReference(controller)
+    problem.set_targets(5)
+    command = controller.step()
+    levels, hard = reference._kept
+    x = DaqpNativeHierarchy().solve(levels, hard).x
+    assert levels[0].violation_norm(x) <= 1e-8
+    assert levels[0].violation_norm(command.qdot) <= 1e-8
+    reference.solve_kept()
+    assert reference._kept is None and len(reference.seconds) == 1
+    reference.solve_kept()  # nothing kept: nothing solved twice
+    assert len(reference.seconds) == 1

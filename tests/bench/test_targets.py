@@ -25,8 +25,11 @@ def results() -> dict:
                                gap_per_level=[0.0, 2e-3], unbought_gap_per_level=[0.0, 1e-11]),
             }},
         },
-        "closed_loop": {SOLVER: {"tick": solver(250.0, 400.0)}},
-        "ik_loop": {SOLVER: {"tick": solver(600.0, 700.0)}, "pink": {"tick": solver(1000.0, 1.0)}},
+        "closed_loop": {SOLVER: {"tick": solver(250.0, 400.0),
+                                 "same_tick_reference": solver(125.0, 130.0)}},
+        "ik_loop": {SOLVER: {"tick": solver(600.0, 700.0),
+                             "same_tick_reference": solver(1200.0, 1300.0)},
+                    "pink": {"tick": solver(1000.0, 1.0)}},
         "cold_start": {"commands": {"run": {"median_s": 1.5}}},
         "bullet": {"wall_per_s": 1.1},
     }  # fmt: skip
@@ -46,9 +49,10 @@ def test_every_target_is_read_off_the_results_and_compared_with_its_bound() -> N
             1e-11, True),
         "worst hard-row violation, `real` set": (2e-10, True),
         "worst hard-row violation, `ik` set": (5e-9, False),
-        "planar stage-1 tick (closed loop) / DAQP native solve of the `real` set (medians)": (
-            2.5, False),
-        "Alex IK tick (closed loop) / DAQP native solve of the `ik` set (medians)": (0.6, True),
+        "planar stage-1 tick (closed loop) / DAQP native solve of the same ticks' levels "
+        "(medians)": (2.0, True),  # at the bound: met
+        "Alex IK tick (closed loop) / DAQP native solve of the same ticks' levels (medians)": (
+            0.5, True),
         "Alex IK tick / pink's IK tick, same closed loop (medians)": (0.6, False),
         "worst p99 / median over every set and closed loop": (2.5, True),  # the real set's
         "cold start: a fresh `wbqp run object_exchange` of one tick (s, median)": (1.5, True),
@@ -67,5 +71,5 @@ def test_a_target_the_run_did_not_measure_reads_as_a_dash() -> None:
     assert cold["value"] is None and cold["met"] is None
     table = "\n".join(targets_table(partial))
     assert "| Alex IK tick / pink's IK tick, same closed loop (medians) | 0.50 | - | - |" in table
-    assert "| 2.50 | **no** |" in table
+    assert "| 2.00 | yes |" in table
     assert targets_table({}) == []

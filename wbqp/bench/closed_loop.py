@@ -22,6 +22,7 @@ import numpy as np
 from ..errors import WbqpError
 from .config import BenchConfig
 from .metrics import time_stats
+from .same_tick import SameTickReference
 from .solvers import closed_loop_solver
 
 NEGATIVE_MARGIN = -1e-9
@@ -102,7 +103,11 @@ class TickSplit:
 
 
 def run_closed_loop(
-    name: str, config: BenchConfig, progress: bool = False, split: bool = False
+    name: str,
+    config: BenchConfig,
+    progress: bool = False,
+    split: bool = False,
+    same_tick: bool = False,
 ) -> dict[str, Any]:
     """Run the scenario in closed loop with solver ``name`` and measure it.
 
@@ -112,11 +117,14 @@ def run_closed_loop(
         progress: Show ``simulate``'s progress bar.
         split: Also measure the tick split (``hqp-proxqp-warm`` and ``projection``: the
             controller's own solver).
+        same_tick: Also time DAQP's native hierarchy on every tick's levels, between the
+            ticks (:class:`~.same_tick.SameTickReference`; a hierarchy solver only).
 
     Returns:
         Task errors, constraint margins (negative: violated), the largest jump of the
-        commanded joint velocity between ticks, the stage-1 tick time statistics and, with
-        ``split``, the tick split.
+        commanded joint velocity between ticks, the stage-1 tick time statistics, with
+        ``split`` the tick split, with ``same_tick`` the reference's times
+        (``same_tick_reference``).
     """
     from ..control import Controller
     from ..plants import KinematicPlant
@@ -131,6 +139,7 @@ def run_closed_loop(
         controller.use_hierarchy_solver(replacement, name)
     splitter = TickSplit(controller) if split and replacement is None else None
     on_record: Callable[[dict[str, Any]], None] | None = splitter.mark if splitter else None
+    reference = SameTickReference(controller) if same_tick and solver == "hqp" else None
     duration = scenario.duration if config.duration_s is None else config.duration_s
     try:
         record = simulate(
@@ -139,10 +148,13 @@ def run_closed_loop(
             KinematicPlant(scenario),
             duration,
             progress=progress,
+            on_tick=reference.solve_kept if reference else None,
             on_record=on_record,
         )
     except WbqpError as exc:
         return {"completed": False, "error": f"{type(exc).__name__}: {exc}"}
+    if reference is not None:
+        reference.solve_kept()  # the last tick's levels
     limits = scenario["limits"]
     dt = controller.dt
     q_ref = record["q_ref"]
@@ -172,4 +184,6 @@ def run_closed_loop(
     }
     if splitter is not None:
         out["split"] = splitter.summary(tick_s)
+    if reference is not None:
+        out["same_tick_reference"] = reference.summary()
     return out

@@ -31,6 +31,7 @@ from .config import BenchConfig
 from .ik_problem import DT_S, LEVEL1_TIPS, LEVEL2_TIPS, POSTURE_GAIN, TIP_GAIN, TIPS
 from .ik_problem import build_alex_ik_problem as build_problem
 from .metrics import time_stats
+from .same_tick import SameTickReference
 from .sets import BenchProblem, TestSet
 
 FloatArray = NDArray[np.float64]
@@ -112,12 +113,14 @@ class _IkLoop:
     Args:
         name: A solver of :func:`~.solvers.closed_loop_solver`, or ``"pink"``.
         config: Weights of the weighted QP.
+        same_tick: Time DAQP's native hierarchy on each tick's levels after the tick
+            (:class:`~.same_tick.SameTickReference`; the controller's own hierarchy only).
 
     Raises:
         ValueError: for a solver :func:`~.solvers.closed_loop_solver` cannot build.
     """
 
-    def __init__(self, name: str, config: BenchConfig) -> None:
+    def __init__(self, name: str, config: BenchConfig, same_tick: bool = False) -> None:
         from .solvers import closed_loop_solver
 
         self.problem = problem = build_problem()
@@ -130,6 +133,7 @@ class _IkLoop:
         self.worst_limit = 0.0
         self.pink: Any = None
         self.controller: Any = None
+        self.reference: SameTickReference | None = None
         if name == PINK:
             self.pink = make_pink()
             self.q = problem.q0.copy()
@@ -138,6 +142,8 @@ class _IkLoop:
             self.controller = problem.make_controller(backend=backend)
             if replacement is not None:
                 self.controller.use_hierarchy_solver(replacement, name)
+            elif same_tick:
+                self.reference = SameTickReference(self.controller)
 
     def tick(self, tick: int) -> None:
         """Targets of ``tick``, one timed step, the statistics of its command."""
@@ -153,6 +159,8 @@ class _IkLoop:
             self.fallback += status == "solved_by_fallback"
             self.level1 = max(self.level1, float(command.diagnostics.level_violations[0]))
             q = command.q
+            if self.reference is not None:
+                self.reference.solve_kept()
         else:
             targets = dict(zip(TIPS, problem.targets(tick)))
             start = time.perf_counter()
@@ -172,7 +180,9 @@ class _IkLoop:
         """The loop's statistics (see :func:`run_ik_loops`)."""
         q = self.q if self.pink is not None else self.controller.state.q
         stats = time_stats(self.times)
+        extra = {} if self.reference is None else {"same_tick_reference": self.reference.summary()}
         return {
+            **extra,
             "ticks": len(self.times),
             "tick": stats,
             "p99_over_median": stats["p99_us"] / stats["median_us"],
@@ -190,6 +200,7 @@ def run_ik_loops(
     config: BenchConfig,
     ticks: int,
     progress: Callable[[int], None] | None = None,
+    same_tick: Sequence[str] = (),
 ) -> dict[str, dict[str, Any]]:
     """Drive the problem with every solver for ``ticks`` ticks, interleaved tick by tick.
 
@@ -202,6 +213,8 @@ def run_ik_loops(
         config: Weights of the weighted QP.
         ticks: Ticks to run.
         progress: Called with 1 after each tick (of every solver).
+        same_tick: Solvers whose every tick's levels DAQP's native hierarchy also solves,
+            after the tick (``same_tick_reference`` in their result).
 
     Returns:
         Per solver ``{"ticks", "tick" (time statistics), "p99_over_median", "held",
@@ -212,7 +225,7 @@ def run_ik_loops(
     loops: list[tuple[str, _IkLoop]] = []
     for name in names:
         try:
-            loops.append((name, _IkLoop(name, config)))
+            loops.append((name, _IkLoop(name, config, name in same_tick)))
         except ValueError as exc:
             results[name] = {"error": str(exc)}
     for tick in range(ticks):

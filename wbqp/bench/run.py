@@ -25,6 +25,7 @@ from .config import FULL, QUICK, SETS, BenchConfig
 from .metrics import Tally
 from .sets import TestSet, capture_real_set, random_set
 from .solvers import REFERENCE, make_solver, solver_names
+from .targets import SOLVER as TARGET_SOLVER
 from .targets import evaluate
 
 DEFAULT_OUT = Path("benchmarks/results")
@@ -306,7 +307,11 @@ def bench_job(job: Job) -> dict[str, Any]:
         from .closed_loop import run_closed_loop
 
         name = p["solver"]
-        return {"result": run_closed_loop(name, config, show, name in SPLIT_SOLVERS)}
+        return {
+            "result": run_closed_loop(
+                name, config, show, name in SPLIT_SOLVERS, same_tick=name == TARGET_SOLVER
+            )
+        }
     if unit == "scenario":
         return _scenario_unit(p["scenario"], names, config, show)
     if unit == "cold-start":
@@ -333,7 +338,9 @@ def bench_job(job: Job) -> dict[str, Any]:
         return {"set": "ik", "result": bench_set(ik, names, config, show)}
     if unit == "ik-loops":
         bar = Progress(show, config.ik_ticks, "ik loops")
-        loops = run_ik_loops(p["loop_solvers"], config, config.ik_ticks, bar.update)
+        loops = run_ik_loops(
+            p["loop_solvers"], config, config.ik_ticks, bar.update, same_tick=[TARGET_SOLVER]
+        )
         bar.close()
         return {"result": loops}
     raise ValueError(f"unknown bench unit {unit!r}")

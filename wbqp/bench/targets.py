@@ -14,8 +14,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from .solvers import REFERENCE
-
 SOLVER = "hqp-proxqp-warm"
 """The solver the targets are about: the hierarchy with ProxSuite, warm, compiled path."""
 
@@ -64,14 +62,14 @@ def _worst_gap(name: str, key: str = "gap_per_level") -> Callable[[dict[str, Any
     return value
 
 
-def _planar_tick_over_daqp(results: dict[str, Any]) -> float | None:
-    tick = _get(results, "closed_loop", SOLVER, "tick", "median_us")
-    return _ratio(tick, _get(results, "sets", "real", "solvers", REFERENCE, "median_us"))
+def _tick_over_same_tick_daqp(loop: str) -> Callable[[dict[str, Any]], float | None]:
+    """The loop's tick over DAQP native's solve of the same ticks' levels (medians)."""
 
+    def value(results: dict[str, Any]) -> float | None:
+        tick = _get(results, loop, SOLVER, "tick", "median_us")
+        return _ratio(tick, _get(results, loop, SOLVER, "same_tick_reference", "median_us"))
 
-def _ik_tick_over_daqp(results: dict[str, Any]) -> float | None:
-    tick = _get(results, "ik_loop", SOLVER, "tick", "median_us")
-    return _ratio(tick, _get(results, "sets", "ik", "solvers", REFERENCE, "median_us"))
+    return value
 
 
 def _ik_tick_over_pink(results: dict[str, Any]) -> float | None:
@@ -117,10 +115,10 @@ TARGETS = (
            _set_value("real", "worst_hard_violation"), ".1e"),
     Target("worst hard-row violation, `ik` set", 1e-9,
            _set_value("ik", "worst_hard_violation"), ".1e"),
-    Target("planar stage-1 tick (closed loop) / DAQP native solve of the `real` set (medians)",
-           2.0, _planar_tick_over_daqp),
-    Target("Alex IK tick (closed loop) / DAQP native solve of the `ik` set (medians)", 2.0,
-           _ik_tick_over_daqp),
+    Target("planar stage-1 tick (closed loop) / DAQP native solve of the same ticks' levels "
+           "(medians)", 2.0, _tick_over_same_tick_daqp("closed_loop")),
+    Target("Alex IK tick (closed loop) / DAQP native solve of the same ticks' levels "
+           "(medians)", 2.0, _tick_over_same_tick_daqp("ik_loop")),
     Target("Alex IK tick / pink's IK tick, same closed loop (medians)", 0.5, _ik_tick_over_pink),
     Target("worst p99 / median over every set and closed loop", 3.0, _worst_tail),
     Target("cold start: a fresh `wbqp run object_exchange` of one tick (s, median)", 2.0,
@@ -155,4 +153,19 @@ def targets_table(results: dict[str, Any]) -> list[str]:
         value = "-" if row["value"] is None else format(row["value"], target.digits)
         met = {None: "-", True: "yes", False: "**no**"}[row["met"]]
         lines.append(f"| {row['what']} | {format(target.bound, target.digits)} | {value} | {met} |")
+    same = []
+    for loop, label in (("closed_loop", "planar"), ("ik_loop", "Alex IK")):
+        tick = _get(results, loop, SOLVER, "tick", "median_us")
+        reference = _get(results, loop, SOLVER, "same_tick_reference")
+        if tick is not None and reference is not None:
+            same.append(
+                f"{label} {tick:.0f} us per tick, DAQP native {reference['median_us']:.0f} us "
+                f"on its {reference['solved']} ticks' levels"
+            )
+    if same:
+        lines += [
+            "",
+            "The whole ticks against DAQP native on the same ticks' levels, solved between the "
+            "ticks of the loop (medians): " + "; ".join(same) + ".",
+        ]
     return [*lines, ""]
