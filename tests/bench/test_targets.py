@@ -26,9 +26,9 @@ def results() -> dict:
             }},
         },
         "closed_loop": {SOLVER: {"tick": solver(250.0, 400.0),
-                                 "same_tick_reference": solver(125.0, 130.0)}},
+                                 "same_tick_reference": solver(125.0, 130.0, solved=40)}},
         "ik_loop": {SOLVER: {"tick": solver(600.0, 700.0),
-                             "same_tick_reference": solver(1200.0, 1300.0)},
+                             "same_tick_reference": solver(1200.0, 1300.0, solved=30)},
                     "pink": {"tick": solver(1000.0, 1.0)}},
         "cold_start": {"commands": {"run": {"median_s": 1.5}}},
         "bullet": {"wall_per_s": 1.1},
@@ -72,4 +72,5 @@ def test_a_target_the_run_did_not_measure_reads_as_a_dash() -> None:
     table = "\n".join(targets_table(partial))
     assert "| Alex IK tick / pink's IK tick, same closed loop (medians) | 0.50 | - | - |" in table
     assert "| 2.00 | yes |" in table
+    assert "planar 250 us per tick, DAQP native 125 us on its 40 ticks' levels." in table
     assert targets_table({}) == []
