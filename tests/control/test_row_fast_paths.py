@@ -181,3 +181,46 @@ def test_the_stack_batches_runs_of_one_class_and_asks_a_changed_formula_one_by_o
     plain = [FingertipPositionTask(t.tip, t.target, gain=t.gain) for t in shifted]
     base_values = np.concatenate([t.compute_rows(grasp, state).lower for t in plain])
     np.testing.assert_allclose(batched.lower[-6:] - base_values, shifted[0].gain, rtol=1e-12)
+
+
+def test_fingertip_batch_rows_without_contacts_and_with_mixed_rows(planar_robot, states):
+    """The ``n == nv`` branch (no contact variables: the IK path) and tasks keeping other
+    rows in one batch: each task's own fast ``compute_rows``, stacked, bit for bit."""
+    from wbqp.model.grasp import Grasp
+
+    _, _, state = states[2]
+    bare = Grasp(planar_robot, [])
+    assert bare.n == planar_robot.nv
+    bare_state = state.replace(eta=np.zeros((0, 5)), compression=np.zeros(0))
+    for grasp, at in ((bare, bare_state), (states[2][0], state)):
+        tasks = [
+            FingertipPositionTask("tip_1", [0.1, 0.2, 0.0], gain=3.0, rows=(0, 1, 2)),
+            FingertipPositionTask("tip_2", [0.0, 0.1, 0.0], gain=4.0, rows=(1,)),
+            FingertipPositionTask("tip_3", [0.2, 0.0, 0.0], gain=5.0, rows=(2, 0)),
+        ]
+        batch = FingertipPositionTask.batch_rows(tasks, grasp, at)
+        own = [t.compute_rows(grasp, at) for t in tasks]
+        np.testing.assert_array_equal(batch.A, np.vstack([r.A for r in own]))
+        np.testing.assert_array_equal(batch.lower, np.concatenate([r.lower for r in own]))
+    assert FingertipPositionTask.batch_rows([], bare, bare_state) is None
+
+
+def test_fingertip_rows_are_checked():
+    from wbqp.errors import InvalidInput
+
+    for bad in ((-1,), (3,), (0.5,), ("x",)):
+        with pytest.raises(InvalidInput, match="rows"):
+            FingertipPositionTask("tip_1", [0.0, 0.0, 0.0], rows=bad)
+    assert FingertipPositionTask("tip_1", [0, 0, 0], rows=np.array([2, 0])).rows == [2, 0]
+
+
+def test_runs_take_exactly_one_class():
+    """A subclass next to its base class starts a run of its own (its rows may differ)."""
+    from wbqp.control.stack import _runs
+
+    base = [FingertipPositionTask(t, [0, 0, 0], name=f"a_{t}") for t in ("tip_1", "tip_2")]
+    shifted = [_ShiftedTarget(t, [0, 0, 0], name=f"b_{t}") for t in ("tip_3", "tip_4")]
+    assert [[type(t) for t in run] for run in _runs([*base, *shifted])] == [
+        [FingertipPositionTask] * 2,
+        [_ShiftedTarget] * 2,
+    ]

@@ -153,8 +153,10 @@ def run_closed_loop(
         )
     except WbqpError as exc:
         return {"completed": False, "error": f"{type(exc).__name__}: {exc}"}
-    if reference is not None:
-        reference.solve_kept()  # the last tick's levels
+    finally:
+        if reference is not None:
+            reference.solve_kept()  # the last tick's levels
+            reference.close()
     limits = scenario["limits"]
     dt = controller.dt
     q_ref = record["q_ref"]

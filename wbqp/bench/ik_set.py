@@ -134,9 +134,9 @@ class _IkLoop:
         self.pink: Any = None
         self.controller: Any = None
         self.reference: SameTickReference | None = None
+        self.q = problem.q0.copy()  # the configuration after the last tick
         if name == PINK:
             self.pink = make_pink()
-            self.q = problem.q0.copy()
         else:
             _, backend, replacement = closed_loop_solver(name, config)
             self.controller = problem.make_controller(backend=backend)
@@ -158,7 +158,7 @@ class _IkLoop:
             self.retried += status == "solved_after_retry"
             self.fallback += status == "solved_by_fallback"
             self.level1 = max(self.level1, float(command.diagnostics.level_violations[0]))
-            q = command.q
+            self.q = command.q
             if self.reference is not None:
                 self.reference.solve_kept()
         else:
@@ -173,14 +173,17 @@ class _IkLoop:
             state = SystemState(self.q, np.zeros((0, 5)), np.zeros(0))
             levels, _ = problem.stack.solver_levels(problem.grasp, state)  # type: ignore[attr-defined]
             self.level1 = max(self.level1, levels[0].violation_norm(v))
-            q = self.q = self.q + DT_S * v
-        self.worst_limit = max(self.worst_limit, _limit_violation(q, self.lower, self.upper))
+            self.q = self.q + DT_S * v
+        self.worst_limit = max(self.worst_limit, _limit_violation(self.q, self.lower, self.upper))
 
     def result(self) -> dict[str, Any]:
         """The loop's statistics (see :func:`run_ik_loops`)."""
-        q = self.q if self.pink is not None else self.controller.state.q
+        q = self.q
         stats = time_stats(self.times)
-        extra = {} if self.reference is None else {"same_tick_reference": self.reference.summary()}
+        extra = {}
+        if self.reference is not None:
+            self.reference.close()
+            extra = {"same_tick_reference": self.reference.summary()}
         return {
             **extra,
             "ticks": len(self.times),
@@ -219,8 +222,14 @@ def run_ik_loops(
     Returns:
         Per solver ``{"ticks", "tick" (time statistics), "p99_over_median", "held",
         "retried", "fallback", "level1_residual_max", "joint_limit_violation_max",
-        "q_sha256"}``, or ``{"error"}`` when it cannot be built.
+        "q_sha256"}``, or ``{"error"}`` when it cannot be built or a tick raised (its loop
+        ends there, the others go on).
+
+    Raises:
+        ValueError: if a solver is named twice.
     """
+    if len(set(names)) != len(names):
+        raise ValueError(f"each solver once, got {list(names)}")
     results: dict[str, dict[str, Any]] = {}
     loops: list[tuple[str, _IkLoop]] = []
     for name in names:
@@ -230,8 +239,12 @@ def run_ik_loops(
             results[name] = {"error": str(exc)}
     for tick in range(ticks):
         turn = tick % len(loops) if loops else 0
-        for _, loop in loops[turn:] + loops[:turn]:
-            loop.tick(tick)
+        for name, loop in loops[turn:] + loops[:turn]:
+            try:
+                loop.tick(tick)
+            except Exception as exc:  # one solver's failure ends its loop only
+                results[name] = {"error": f"{type(exc).__name__} at tick {tick}: {exc}"}
+        loops = [(name, loop) for name, loop in loops if name not in results]
         if progress is not None:
             progress(1)
     results.update({name: loop.result() for name, loop in loops})

@@ -46,7 +46,8 @@ def _get(data: Any, *keys: str) -> Any:
 def _ratio(top: Any, bottom: Any) -> float | None:
     if top is None or bottom is None or not bottom:
         return None
-    return float(top) / float(bottom)
+    value = float(top) / float(bottom)
+    return value if math.isfinite(value) else None  # NaN: nothing measured (no tick solved)
 
 
 def _set_value(name: str, key: str) -> Callable[[dict[str, Any]], float | None]:
@@ -158,9 +159,11 @@ def targets_table(results: dict[str, Any]) -> list[str]:
         tick = _get(results, loop, SOLVER, "tick", "median_us")
         reference = _get(results, loop, SOLVER, "same_tick_reference")
         if tick is not None and reference is not None:
+            failed = reference.get("failed", 0)
             same.append(
                 f"{label} {tick:.0f} us per tick, DAQP native {reference['median_us']:.0f} us "
                 f"on its {reference['solved']} ticks' levels"
+                + (f" ({failed} ticks it did not solve left out)" if failed else "")
             )
     if same:
         lines += [

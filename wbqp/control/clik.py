@@ -10,7 +10,6 @@ the stack, as the paper simulates).
 
 from __future__ import annotations
 
-import functools
 import math
 import sys
 import time
@@ -447,7 +446,7 @@ class Controller:
         activity = {}
         for level, met in zip(levels, solution.met):
             value = float(met)
-            for name in _task_names(level.name):
+            for name in level.name.split("+"):
                 activity[name] = value
         return solution.x, Diagnostics(
             "hqp",
@@ -671,12 +670,6 @@ def build_controller(
     controller.phases = parts.supervisor
     parts.supervisor.start(controller)
     return controller
-
-
-@functools.lru_cache(maxsize=256)
-def _task_names(level_name: str) -> tuple[str, ...]:
-    """The names of a level's tasks (its name is theirs joined by ``+``)."""
-    return tuple(level_name.split("+"))
 
 
 def _with_time(d: Diagnostics, elapsed: float) -> Diagnostics:

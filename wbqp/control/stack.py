@@ -337,7 +337,7 @@ def _runs(group: Sequence[Task]) -> tuple[tuple[Task, ...], ...]:
     runs: list[list[Task]] = []
     for task in group:
         kind = type(task)
-        batches = kind.batch_rows.__func__ is not Task.batch_rows.__func__  # type: ignore[attr-defined]
+        batches = getattr(kind.batch_rows, "__func__", None) is not Task.batch_rows.__func__  # type: ignore[attr-defined]
         if batches and runs and type(runs[-1][0]) is kind:
             runs[-1].append(task)
         else:

@@ -247,7 +247,7 @@ def detect_with_multipliers(data: LevelData, y: FloatArray) -> tuple[ActiveSet, 
     B, t = _cost(data, ActiveSet(below=below, above=above))
     gradient = y - t if B is None else B.T @ (B @ y - t)
     columns = np.concatenate([data.CZ[near_lo], -data.CZ[near_up]]).T
-    from scipy.optimize import nnls  # here: scipy.optimize is 0.2 s of a run's start
+    from scipy.optimize import nnls  # loaded by HierarchySolver (not by importing wbqp)
 
     weights, _ = nnls(columns, gradient)
     strong = weights > 1e-12 * (1.0 + float(weights.max(initial=0.0)))

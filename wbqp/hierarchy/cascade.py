@@ -228,6 +228,10 @@ class HierarchySolver:
         self.active_set_steps = int(active_set_steps)
         self.fast_path = bool(fast_path) and self.active_set
         self.compiled, self._find_active_set = _search_function(compiled)
+        # scipy.optimize (its nnls finds the binding rows after a QP, active_set.detect):
+        # imported with the solver, about 0.2 s once per process, so that no solve pays it
+        import scipy.optimize  # noqa: F401
+
         # The compiled cascade (the whole lean path of a tick in one kernel call) and the
         # stored active sets it keeps (handed to the dicts below when a level goes on in
         # Python).

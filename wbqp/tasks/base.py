@@ -71,12 +71,13 @@ class Task(ABC):
     def batch_rows(cls, tasks: Sequence[Task], grasp: Grasp, state: SystemState) -> TaskRows | None:
         """The rows of several tasks of this class at once, stacked in their order, or None.
 
-        :class:`~wbqp.control.TaskStack` calls it for each run of consecutive tasks of one
+        :meth:`TaskStack.solver_levels <wbqp.control.TaskStack.solver_levels>` (the
+        hierarchy's rows) calls it for each run of two or more consecutive tasks of one
         priority level that are all of exactly this class, instead of their
-        :meth:`compute_rows` one by one. An override returns those rows stacked, the same
-        floats, in fewer Python steps; None (the default, and whenever the override cannot
-        vouch for them, e.g. in a subclass that changed a formula) has the stack ask each
-        task.
+        :meth:`compute_rows` one by one; the other paths (``build_levels``, the projection
+        law's rows) ask each task. An override returns those rows stacked, the same floats,
+        in fewer Python steps; None (the default, and whenever the override cannot vouch for
+        them, e.g. in a subclass that changed a formula or its rows) has each task asked.
         """
         return None
 

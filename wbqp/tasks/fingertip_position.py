@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Sequence
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from .._validate import as_vector
+from ..errors import InvalidInput
 from ..model.grasp import Grasp
 from ..model.state import SystemState
 from .base import FloatArray, Task, TaskRows
@@ -22,7 +25,7 @@ class FingertipPositionTask(Task):
         tip: Fingertip frame name.
         target: Target position (3,) (m), world frame; change it with :meth:`set_target`.
         gain: ``K`` (1/s).
-        rows: Kept coordinates (``(0, 1)`` in the plane).
+        rows: Kept coordinates, each 0, 1 or 2 (``(0, 1)`` in the plane).
         name: Name in the stack (default ``fingertip_<tip>``).
     """
 
@@ -36,7 +39,13 @@ class FingertipPositionTask(Task):
     ):
         super().__init__(name or f"fingertip_{tip}", gain)
         self.tip = tip
-        self.rows = list(rows)
+        try:
+            kept = [operator.index(r) for r in rows]
+        except TypeError:
+            kept = [-1]
+        if not all(0 <= r <= 2 for r in kept):
+            raise InvalidInput(f"{self.name}.rows: coordinates 0, 1, 2 (x, y, z), got {rows!r}")
+        self.rows = kept
         self.target = as_vector("target", target, 3)
 
     def set_target(self, target: ArrayLike) -> None:
@@ -71,13 +80,15 @@ class FingertipPositionTask(Task):
         Each task's rows are the same floats as its own call gives (``gain * (target - p)``
         and the Jacobian's kept rows). None where the class changed a formula or its rows.
         """
-        if cls.compute_rows is not FingertipPositionTask.compute_rows or not (
-            cls._has_base_formulas()
+        if (
+            not tasks
+            or cls.compute_rows is not FingertipPositionTask.compute_rows
+            or not (cls._has_base_formulas())
         ):
             return None
         robot = grasp.robot
         robot.update(state.q)
-        tips: list[FingertipPositionTask] = list(tasks)  # type: ignore[arg-type]
+        tips = cast("list[FingertipPositionTask]", list(tasks))
         frames = [robot._frame(robot.frame_id(t.tip)) for t in tips]
         gains = np.array([[t.gain] for t in tips])
         errors = np.array([t.target for t in tips]) - np.array([f[1] for f in frames])
