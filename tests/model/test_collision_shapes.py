@@ -11,14 +11,13 @@ docstring of wbqp.model.collision states.
 from __future__ import annotations
 
 import math
-import warnings
 
 import coal
 import numpy as np
 import pinocchio as pin
 import pytest
 
-from wbqp.errors import InvalidInput, UnknownRobot
+from wbqp.errors import InvalidInput
 from wbqp.model.collision import enclosing_capsule, fit_shape, simplify_collision_model
 from wbqp.model.profile import ProfileError, load_profile, profile_from_dict
 from wbqp.model.robot import Robot
@@ -52,16 +51,6 @@ def link_kind(geometry: str) -> str | None:
         if any(geometry.endswith(f"_{f}_{part}_0") for f in FINGERS):
             return f"finger_{part}"
     return None
-
-
-@pytest.fixture(scope="module")
-def alex() -> Robot:
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # its URDF's broken mimic tags
-            return Robot.load("alex_psyonic_hands")
-    except UnknownRobot:
-        pytest.skip("example-robot-data (alex_psyonic_hands) is not installed")
 
 
 def unique_fits(robot: Robot):

@@ -8,16 +8,14 @@ differences (seeded perturbations of ``q~``).
 """
 
 import math
-import warnings
 
 import numpy as np
 import pytest
 
-from wbqp.errors import InvalidInput, UnknownFrame, UnknownRobot
+from wbqp.errors import InvalidInput, UnknownFrame
 from wbqp.model.contact import Contact, ContactType
 from wbqp.model.grasp import SPATIAL_TWIST_ROWS, Grasp
 from wbqp.model.profile import PadFrame
-from wbqp.model.robot import Robot
 from wbqp.model.rotations import (
     euler_xyz,
     euler_xyz_from_matrix,
@@ -65,17 +63,6 @@ PLACEMENT_B = {
     ),
     **dict(zip((f"Left_{j}" for j in _HAND), (0.4084, 0.4402, 0.4397, 1.1135, -1.5926, 0.4876))),
 }
-
-
-@pytest.fixture(scope="module")
-def alex() -> Robot:
-    """Alex with its bundled profile (pads, couplings, locked neck), one per module."""
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # its URDF's broken mimic tags
-            return Robot.load("alex_psyonic_hands")
-    except UnknownRobot:
-        pytest.skip("example-robot-data (alex_psyonic_hands) is not installed")
 
 
 def placement_b(robot):

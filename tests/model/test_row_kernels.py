@@ -7,7 +7,6 @@ planar exchange, to 1e-12.
 """
 
 import math
-import warnings
 
 import numpy as np
 import pytest
@@ -15,10 +14,9 @@ import pytest
 from tests.helpers import exchange_start, random_states
 from tests.model.test_grasp_3d import SURFACE_CASES, near_singular_state
 from tests.model.test_grasp_3d import setup as alex_grasp
-from wbqp.errors import ChartDomainError, InvalidInput, UnknownRobot
+from wbqp.errors import ChartDomainError, InvalidInput
 from wbqp.model import kernels
 from wbqp.model.contact import _UNPACKED as UNPACKED
-from wbqp.model.robot import Robot
 from wbqp.tasks import ObjectPoseTask
 
 pytestmark = pytest.mark.skipif(not kernels.AVAILABLE, reason="numba is not installed")
@@ -117,16 +115,6 @@ def test_planar_stage_one_levels_match_the_reference(planar_robot, path):
             np.testing.assert_allclose(a.A, b.A, rtol=0, atol=TOL)
             np.testing.assert_allclose(a.lower, b.lower, rtol=0, atol=TOL)
             np.testing.assert_allclose(a.upper, b.upper, rtol=0, atol=TOL)
-
-
-@pytest.fixture(scope="module")
-def alex():
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # its URDF's broken mimic tags
-            return Robot.load("alex_psyonic_hands")
-    except UnknownRobot:
-        pytest.skip("example-robot-data (alex_psyonic_hands) is not installed")
 
 
 @pytest.mark.parametrize("name", SURFACE_CASES)

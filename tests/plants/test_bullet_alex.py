@@ -19,6 +19,8 @@ from wbqp.plants.bullet_robot import NEGLIGIBLE_MASS
 from wbqp.record import Record
 from wbqp.scenario import Scenario, load_scenario
 
+from .observers import DesiredPoseError
+
 pytest.importorskip("pybullet")
 
 ANCHORS = {f"{side}_{finger}_anchor" for side in ("Left", "Right")
@@ -331,22 +333,6 @@ def test_stage_2_works_on_the_pad_frames_in_actuated_coordinates():
     assert np.linalg.norm(kinematics.jacobians[0, :3, k]) > 0.05
 
 
-class _DesiredPoseError:
-    """The object feedback (``on_measurement``), keeping its pose error at every tick."""
-
-    def __init__(self, feedback):
-        self.feedback = feedback
-        self.errors: list[tuple[float, float]] = []
-
-    def before_tick(self, t, controller):
-        self.feedback.before_tick(t, controller)
-
-    def __call__(self, measurement, controller):
-        self.feedback(measurement, controller)
-        error = self.feedback.error  # desired minus measured: (position, rotation vector)
-        self.errors.append((np.linalg.norm(error[:3]), np.linalg.norm(error[3:])))
-
-
 def test_the_hold_carries_the_sphere_on_bullet_with_hqp():
     """Issue 15's acceptance over the whole 3 s carry and one second more of hold (as
     ``wbqp run alex_bimanual_hold --plant bullet --duration 4``): the fixed tips' friction
@@ -365,7 +351,7 @@ def test_the_hold_carries_the_sphere_on_bullet_with_hqp():
     # (Left_index_q1 sat on its lower limit without the margin)
     assert (q0 >= lower - 1e-9).all() and (q0 <= upper + 1e-9).all()
     compression = []
-    measured = _DesiredPoseError(feedback)
+    measured = DesiredPoseError(feedback)
     with plant:
         record = simulate(
             scenario,

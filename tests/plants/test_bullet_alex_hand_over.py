@@ -12,6 +12,8 @@ import pytest
 from wbqp.model import erd
 from wbqp.scenario import load_scenario
 
+from .observers import DesiredPoseError
+
 pytest.importorskip("pybullet")
 pytestmark = pytest.mark.skipif(not erd.is_installed(), reason="needs example-robot-data")
 
@@ -19,26 +21,21 @@ RIGHT, LEFT = slice(0, 3), slice(3, 6)  # the scenario's contacts: right tips, t
 HOLD = 1.0  # s: the left hand alone after the scenario's end
 
 
-class _Observer:
+class _Observer(DesiredPoseError):
     """The object feedback (``on_measurement``), keeping what issue 15 measures per tick:
     the object's error from its reference, which tips hold (fixed active contacts, as stage 2
     was synced for the tick), the deepest pad compression."""
 
     def __init__(self, feedback, plant):
-        self.feedback, self.plant = feedback, plant
-        self.errors: list[tuple[float, float]] = []
+        super().__init__(feedback)
+        self.plant = plant
         self.holding: list[np.ndarray] = []
         self.compression: list[float] = []
         self.planned: list[np.ndarray] = []  # stage 2's desired forces (the grasp force planner's)
         self.stage1: list[np.ndarray] = []  # stage 1's desired forces (zero where inactive)
 
-    def before_tick(self, t, controller):
-        self.feedback.before_tick(t, controller)
-
     def __call__(self, measurement, controller):
-        self.feedback(measurement, controller)
-        error = self.feedback.error  # desired minus measured: (position, rotation vector)
-        self.errors.append((np.linalg.norm(error[:3]), np.linalg.norm(error[3:])))
+        super().__call__(measurement, controller)
         self.holding.append(self.plant.stage2.holding)
         self.compression.append(max(p.compression for p in self.plant.contacts))
         self.planned.append(self.plant.planned_forces.copy())

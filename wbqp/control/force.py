@@ -71,12 +71,14 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
 from .._validate import FloatArray, as_scalar, as_vector
 from ..errors import InvalidInput
 from ..model.robot import Robot
 from ..model.rotations import shift_to_point
+
+BoolArray = NDArray[np.bool_]
 
 __all__ = [
     "ForceGains",
@@ -585,6 +587,32 @@ def _internal_part(
     return out
 
 
+def _planned_tips(
+    nominal: ArrayLike, measured: ArrayLike, holding: ArrayLike, active: ArrayLike | None
+) -> tuple[FloatArray, FloatArray, BoolArray, BoolArray, BoolArray]:
+    """A planner's inputs checked: ``(f_nom, f_meas, holding, touching, other touching)``.
+
+    The holding tips are those asked for that touch (``active``, default all).
+    """
+    f_nom = as_vector("nominal", nominal)
+    size = f_nom.size
+    f_meas = as_vector("measured", measured, size)
+    on = np.ones(size, dtype=bool) if active is None else np.asarray(active, bool).reshape(size)
+    hold = np.asarray(holding, dtype=bool).reshape(size) & on
+    return f_nom, f_meas, hold, on, on & ~hold
+
+
+def _force_bounds(
+    target: FloatArray, min_force: float, max_change: float
+) -> tuple[FloatArray, FloatArray]:
+    """The planned forces' box: within ``max_change`` of ``target``, at least ``min_force``.
+
+    The upper bound is capped at 1e20: ProxQP needs finite bounds.
+    """
+    lower = np.maximum(min_force, target - max_change)
+    return lower, np.minimum(np.maximum(target + max_change, lower), 1e20)
+
+
 class GraspForcePlanner:
     """Desired normal forces of the holding tips for zero net planar wrench on the object.
 
@@ -708,13 +736,8 @@ class GraspForcePlanner:
         Raises:
             InvalidInput: for inconsistent shapes or non-finite values.
         """
-        f_nom = as_vector("nominal", nominal)
+        f_nom, f_meas, hold, on, others = _planned_tips(nominal, measured, holding, active)
         size = f_nom.size
-        f_meas = as_vector("measured", measured, size)
-        hold = np.asarray(holding, dtype=bool).reshape(size)
-        on = np.ones(size, dtype=bool) if active is None else np.asarray(active, bool).reshape(size)
-        hold = hold & on
-        others = on & ~hold
         out = f_nom.copy()
         k = int(hold.sum())
         if k == 0:
@@ -730,8 +753,7 @@ class GraspForcePlanner:
         lam = self.regularization
         H = 2.0 * (W_h.T @ W_h + lam * np.eye(k))
         target = f_nom[hold]
-        lower = np.maximum(self.min_force, target - self.max_change)
-        upper = np.minimum(np.maximum(target + self.max_change, lower), 1e20)  # ProxQP: finite
+        lower, upper = _force_bounds(target, self.min_force, self.max_change)
         iterations = 0
         for _ in range(1 + self.refinements):
             x = self._solve(H, 2.0 * (W_h.T @ w_o - lam * target), lower, upper)
@@ -932,13 +954,8 @@ class FrictionGraspForcePlanner:
             InvalidInput: for inconsistent shapes, non-finite values, or a normal that is
                 not a unit vector.
         """
-        f_nom = as_vector("nominal", nominal)
+        f_nom, f_meas, hold, on, others = _planned_tips(nominal, measured, holding, active)
         size = f_nom.size
-        f_meas = as_vector("measured", measured, size)
-        hold = np.asarray(holding, dtype=bool).reshape(size)
-        on = np.ones(size, dtype=bool) if active is None else np.asarray(active, bool).reshape(size)
-        hold &= on
-        others = on & ~hold
         out = f_nom.copy()
         k = int(hold.sum())
         self.iterations = 0
@@ -995,8 +1012,7 @@ class FrictionGraspForcePlanner:
             C[i * m : (i + 1) * m, i] = -self.friction * self._inscribed
             C[i * m : (i + 1) * m, k + 2 * i : k + 2 * i + 2] = self._directions
         c_lower, c_upper = np.full(m * k, -1e20), np.zeros(m * k)
-        f_lower = np.maximum(self.min_force, target - self.max_change)
-        f_upper = np.minimum(np.maximum(f_lower, target + self.max_change), 1e20)
+        f_lower, f_upper = _force_bounds(target, self.min_force, self.max_change)
         big = np.full(2 * k, 1e20)  # ProxQP: finite bounds; the friction is free
         lower = np.concatenate([f_lower, -big, np.zeros(12)])
         upper = np.concatenate([f_upper, big, np.full(12, 1e20)])
