@@ -320,19 +320,29 @@ def _columns(Ut, work, sides, count, N, gram):
             for j in range(r):
                 s += N[j, i] * N[j, m]
             gram[i, m] = s
-    for i in range(count):
-        d = gram[i, i]
-        for m in range(i):
-            d -= gram[i, m] * gram[i, m]
+    return _cholesky(gram, count, 0.0)
+
+
+@_jit_inner
+def _cholesky(G, m, shift):
+    """The lower Cholesky factor of ``G[:m, :m] - shift I``, in place (its lower triangle).
+
+    Returns -1, or the index of the first pivot that is not positive (as ``dpotrf``'s
+    ``info - 1``; the factor is complete only before it).
+    """
+    for j in range(m):
+        d = G[j, j] - shift
+        for p in range(j):
+            d -= G[j, p] * G[j, p]
         if not d > 0.0:
-            return i
+            return j
         d = math.sqrt(d)
-        gram[i, i] = d
-        for p in range(i + 1, count):
-            s = gram[p, i]
-            for m in range(i):
-                s -= gram[p, m] * gram[i, m]
-            gram[p, i] = s / d
+        G[j, j] = d
+        for i in range(j + 1, m):
+            v = G[i, j]
+            for p in range(j):
+                v -= G[i, p] * G[j, p]
+            G[i, j] = v / d
     return -1
 
 
@@ -1736,20 +1746,7 @@ def _full_row_rank(O, tol):
             G[i, j] = _dot(O[i], O[j])
         top = max(top, G[i, i])
     shift = tol * tol + CONE_SCREEN * (m + r + 2) * m * _EPS * top
-    for j in range(m):
-        d = G[j, j] - shift
-        for p in range(j):
-            d -= G[j, p] * G[j, p]
-        if not d > 0.0:
-            return False
-        d = math.sqrt(d)
-        G[j, j] = d
-        for i in range(j + 1, m):
-            v = G[i, j]
-            for p in range(j):
-                v -= G[i, p] * G[j, p]
-            G[i, j] = v / d
-    return True
+    return _cholesky(G, m, shift) < 0
 
 
 @_jit_inner
