@@ -19,6 +19,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
+from tests.model.conftest import alex as alex  # the model tests' fixture: Alex, loaded once
 from tests.model.test_contact import fingertip_from, pose_derivative, theta_columns_predicted
 from tests.model.test_grasp import geometric_state
 from tests.model.test_grasp import make_state as planar_state
@@ -29,7 +30,6 @@ from tests.model.test_grasp_3d import (
     extended_jacobian_error,
     setup,
 )
-from tests.model.test_grasp_3d import alex as alex  # the module's fixture: Alex, loaded once
 from wbqp.errors import InvalidInput
 from wbqp.model.case_study import CASE_TIPS, case_grasp, case_start_configuration
 from wbqp.model.contact import Contact, ContactType
