@@ -69,14 +69,15 @@ def measure_cold_start(scenario: str, runs: int) -> dict[str, Any]:
         ValueError: if ``runs < 1``.
         ColdStartFailed: if a process fails.
     """
-    from ..hierarchy.compiled import cache_is_warm
+    from ..hierarchy import compiled
+    from ..model import kernels
     from ..scenario import load_scenario
 
     if runs < 1:
         raise ValueError(f"runs must be at least 1, got {runs}")
     dt = load_scenario(scenario).dt
     commands = (*COMMANDS, ("run", run_command(scenario, dt)))
-    warm = cache_is_warm()
+    warm = compiled.cache_is_warm() and kernels.cache_is_warm()  # both kernel modules
     first = _timed(commands[-1][1])
     seconds: dict[str, list[float]] = {label: [] for label, _ in commands}
     for _ in range(runs):

@@ -408,6 +408,11 @@ class _TickLaw:
         self._references: list[list[float]] = controller.reference_positions(q_ref).tolist()
         self._dt = dt
         self._bound = g.integral_limit / g.integral if g.integral > 0.0 else math.inf
+        self._arm_bound = (
+            g.arm_integral_limit * g.arm_stiffness / g.arm_integral
+            if g.arm_integral > 0.0
+            else math.inf
+        )
         self._damping = g.damping * controller._finger_columns
         arm = controller.arm_joints  # (v index, q_d, qdot_d) of every arm joint
         self._arm_references = list(zip(arm.tolist(), q_ref[arm].tolist(), qdot_ref[arm].tolist()))
@@ -468,16 +473,18 @@ class _TickLaw:
         tau -= self._damping * (qdot - self._qdot_ref)
         mass, gravity = ctrl._arm_mass_and_gravity(q)  # the arm block, and g
         k_a, d_a, q_list, qdot_list = g.arm_stiffness, g.arm_damping, q.tolist(), qdot.tolist()
-        error_arm = [
-            k_a * (r - q_list[j]) + d_a * (r_dot - qdot_list[j])
-            for j, r, r_dot in self._arm_references
-        ]
+        arm_error = [r - q_list[j] for j, r, _ in self._arm_references]
+        error_arm = np.array([
+            k_a * e + d_a * (r_dot - qdot_list[j])
+            for e, (j, _, r_dot) in zip(arm_error, self._arm_references)
+        ])  # fmt: skip
         if g.arm_integral > 0.0:  # k_ia int e, clamped to a position offset (anti-windup)
-            arm_error = np.array([r - q_list[j] for j, r, _ in self._arm_references])
-            bound = g.arm_integral_limit * k_a / g.arm_integral
-            ctrl._arm_integral = np.clip(ctrl._arm_integral + dt * arm_error, -bound, bound)
-            error_arm = (np.array(error_arm) + g.arm_integral * ctrl._arm_integral).tolist()
-        arm_tau = mass @ np.array(error_arm)
+            bound = self._arm_bound
+            ctrl._arm_integral = np.clip(
+                ctrl._arm_integral + dt * np.array(arm_error), -bound, bound
+            )
+            error_arm += g.arm_integral * ctrl._arm_integral
+        arm_tau = mass @ error_arm
         if g.arm_force_feedforward:
             arm_tau += np.array(normal_force) @ J[:, arm]
         tau[arm] += arm_tau

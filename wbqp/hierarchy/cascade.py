@@ -62,10 +62,8 @@ solved raises :class:`~wbqp.errors.SolverFailure`. A returned ``x`` is always fi
 
 from __future__ import annotations
 
-import importlib.util
 import itertools
 import math
-import os
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -74,6 +72,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import lapack
 
+from .._numba_cache import compiled_by_default
 from ..errors import InfeasibleConstraints, InvalidInput, SolverFailure, UnknownBackend
 from . import fast
 from .active_set import (
@@ -475,8 +474,7 @@ def _search_function(compiled: bool | None) -> tuple[bool, _SearchFunction]:
     The compiled module (and numba) is imported only when the path is on.
     """
     if compiled is None:
-        wanted = os.environ.get("WBQP_COMPILED", "1").strip() != "0"
-        compiled = wanted and importlib.util.find_spec("numba") is not None
+        compiled = compiled_by_default()
     if not compiled:
         return False, find_active_set
     from . import compiled as kernels

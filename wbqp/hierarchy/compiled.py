@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from .. import _numba_cache
 from . import kernels
 from .active_set import ActiveSet
 from .fast import InForce
@@ -46,7 +47,7 @@ IntArray = NDArray[np.int64]
 AVAILABLE = kernels.numba is not None
 """Whether numba is installed (the compiled path can be switched on)."""
 
-CACHED = kernels.CACHED
+CACHED = _numba_cache.CACHED
 """Whether the kernels are cached on disk (False when no cache directory is writable: numba
 then compiles them in every process; ``NUMBA_CACHE_DIR`` chooses another directory)."""
 _warm = False
@@ -68,11 +69,7 @@ def cache_is_warm() -> bool:
     Reads numba's cache index (its private ``FunctionCache`` API: any failure reads as
     "not warm", which only prints :data:`COMPILE_NOTE` once too often).
     """
-    try:
-        dispatcher: Any = kernels.cascade_kernel
-        return bool(dispatcher._cache._cache_file._load_index())
-    except Exception:  # numba internals: a note must never fail a run
-        return False
+    return _numba_cache.cache_is_warm(kernels.cascade_kernel)
 
 
 def warm_up() -> float:

@@ -31,53 +31,18 @@ below..., above...]`` (each part sorted), the layout of :class:`.active_set.Acti
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import Any, TypeVar
 
 import numpy as np
 
-_F = TypeVar("_F", bound=Callable[..., Any])
+from .._numba_cache import jit, jit_inner
 
 try:
     import numba
 except ImportError:  # pragma: no cover - numba is a dependency; kept optional here
     numba = None  # type: ignore[assignment]
 
-CACHED = True
-"""Whether the kernels are cached on disk (False when no cache directory is writable)."""
-
-
-def _jit(function: _F) -> _F:
-    """``numba.njit(cache=True)``: compiled on first call, cached on disk (identity if no numba).
-
-    The cache sits in ``__pycache__`` beside this file, or numba's user-wide cache directory
-    when the package directory is read-only.
-    """
-    global CACHED
-    if numba is None:  # pragma: no cover
-        return function
-    try:
-        return numba.njit(cache=True, nogil=True)(function)  # type: ignore[return-value]
-    except RuntimeError:  # pragma: no cover - no writable cache location
-        CACHED = False
-        return numba.njit(nogil=True)(function)  # type: ignore[return-value]
-
-
-def _jit_inner(function: _F) -> _F:
-    """:func:`_jit` for a kernel called only by other kernels (never from Python).
-
-    Without the CPython and C wrappers numba would generate for it (the unboxing of every
-    argument from Python objects): they are never used and cost compile time.
-    """
-    global CACHED
-    if numba is None:  # pragma: no cover
-        return function
-    options: dict[str, Any] = {"nogil": True, "no_cpython_wrapper": True, "no_cfunc_wrapper": True}
-    try:
-        return numba.njit(cache=True, **options)(function)
-    except RuntimeError:  # pragma: no cover - no writable cache location
-        CACHED = False
-        return numba.njit(**options)(function)
+_jit = jit
+_jit_inner = jit_inner
 
 
 # Constants of the pure path (compile-time constants here; tests/hierarchy/test_compiled.py

@@ -24,11 +24,13 @@ Kernels:
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Callable
 from typing import Any, TypeVar
 
 import numpy as np
+
+from .._numba_cache import cache_is_warm as dispatcher_is_warm
+from .._numba_cache import compiled_by_default, jit
 
 __all__ = ["AVAILABLE", "COMPILE_NOTE", "ENABLED", "cache_is_warm", "compiled_here", "set_enabled"]
 """The switch and the cache; the kernels themselves are called by the model, the tasks and
@@ -44,7 +46,7 @@ except ImportError:  # pragma: no cover - numba is a dependency; kept optional h
 AVAILABLE = numba is not None
 """Whether numba is installed."""
 
-ENABLED = AVAILABLE and os.environ.get("WBQP_COMPILED", "1").strip() != "0"
+ENABLED = AVAILABLE and compiled_by_default()
 """Whether the row assembly uses the kernels (see :func:`set_enabled`)."""
 
 
@@ -56,7 +58,7 @@ def set_enabled(flag: bool | None) -> bool:
     global ENABLED
     previous = ENABLED
     if flag is None:
-        ENABLED = AVAILABLE and os.environ.get("WBQP_COMPILED", "1").strip() != "0"
+        ENABLED = AVAILABLE and compiled_by_default()
     else:
         ENABLED = bool(flag) and AVAILABLE
     return previous
@@ -71,8 +73,6 @@ COMPILE_NOTE = (
 
 def cache_is_warm() -> bool:
     """Whether the on-disk cache holds the contact kernel compiled from its current source."""
-    from .._numba_cache import cache_is_warm as dispatcher_is_warm
-
     return dispatcher_is_warm(contact_rows)
 
 
@@ -81,14 +81,7 @@ def compiled_here() -> bool:
     return bool(getattr(contact_rows, "signatures", ()))
 
 
-def _jit(function: _F) -> _F:
-    """``numba.njit(cache=True)`` (the identity without numba)."""
-    if numba is None:  # pragma: no cover
-        return function
-    try:
-        return numba.njit(cache=True, nogil=True)(function)  # type: ignore[return-value]
-    except RuntimeError:  # pragma: no cover - no writable cache location
-        return numba.njit(nogil=True)(function)  # type: ignore[return-value]
+_jit = jit
 
 
 # ====================================================================== manipulability
