@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -185,11 +185,31 @@ def pad_geometry_names(robot: Robot, geometries: list[LinkGeometry]) -> set[str]
     return pads
 
 
-def finger_link_geometries(robot: Robot, capsules: bool = False) -> list[LinkGeometry]:
-    """The geometries on fingers' own joints, pads (:func:`pad_geometry_names`) excluded."""
+def finger_link_geometries(
+    robot: Robot, capsules: bool = False, pad_tips: Sequence[str] | None = None
+) -> list[LinkGeometry]:
+    """The geometries on fingers' own joints, pads (:func:`pad_geometry_names`) excluded.
+
+    A pad is a fingertip frame's own geometry, or the distal link that carries a fingertip
+    frame without one (Alex's ``*_anchor`` frames lie on their distal link's pad side).
+
+    Args:
+        robot: A robot with a collision model.
+        capsules: Fitted capsules instead of the meshes.
+        pad_tips: Only these fingertips' pads are left out (the tips that touch the object:
+            a finger without a contact is a link like the others, distal link included);
+            None: every fingertip's.
+
+    Raises:
+        UnknownFrame: if a tip of ``pad_tips`` is not a fingertip of the robot.
+    """
+    tips = set(robot.fingertips if pad_tips is None else pad_tips)
+    unknown = sorted(tips - set(robot.fingertips))
+    if unknown:
+        raise UnknownFrame(unknown[0], list(robot.fingertips))
     every = robot_geometries(robot, capsules)
     pads = pad_geometry_names(robot, every)
-    return [g for g in every if g.finger is not None and g.name not in pads]
+    return [g for g in every if g.finger is not None and not (g.name in pads and g.finger in tips)]
 
 
 def select_geometries(robot: Robot, names: list[str] | tuple[str, ...]) -> list[LinkGeometry]:

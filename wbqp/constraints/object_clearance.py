@@ -12,7 +12,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._validate import FloatArray, as_scalar
-from ..errors import InvalidInput, UnknownFrame
+from ..errors import InvalidInput
 from ..model.grasp import PLANAR_TWIST_ROWS, Grasp
 from ..model.robot import Robot
 from ..model.state import SystemState
@@ -25,11 +25,10 @@ from ._common import (
     check_gain,
     directional_point_gradient,
     directional_point_gradients,
+    finger_link_geometries,
     instance_key,
     inverse_distance_cost,
     memo_key,
-    pad_geometry_names,
-    robot_geometries,
     select_geometries,
     witnesses,
 )
@@ -126,7 +125,8 @@ class ObjectClearance(Constraint):
         influence: Distance beyond ``d_min`` where rows and cost start (m), > 0.
         gain: Damper gain in (0, 1].
         links: Geometry-object or link names; default: every finger link of the robot's
-            collision model except the pads of ``pad_tips`` (:func:`contact_finger_links`).
+            collision model except the pads of ``pad_tips``
+            (:func:`~wbqp.constraints._common.finger_link_geometries`).
         weight: ``gamma_c`` in ``C_Sigma`` (eq. 15).
         k: Cost gain (m).
         name: Name in the stack.
@@ -210,7 +210,7 @@ class ObjectClearance(Constraint):
         cached = self._geometries
         if cached is None or cached[0] is not robot or cached[1] != tips:
             chosen = (
-                contact_finger_links(robot, tips)
+                finger_link_geometries(robot, pad_tips=tips)
                 if self.links is None
                 else select_geometries(robot, self.links)
             )
@@ -344,31 +344,6 @@ class ObjectClearance(Constraint):
             if s != 0.0:
                 gradient += float(s) * c.gradient
         return gradient
-
-
-def contact_finger_links(robot: Robot, pad_tips: Sequence[str] | None = None) -> list[LinkGeometry]:
-    """The finger geometries kept off the object: every one but the pads of ``pad_tips``.
-
-    A pad (:func:`~wbqp.constraints._common.pad_geometry_names`) is a fingertip frame's own
-    geometry, or the distal link that carries a fingertip frame without one (Alex's
-    ``*_anchor`` frames lie on their distal link's pad side). Only the pads of the tips that
-    touch the object are left out: a finger without a contact is a link like the others,
-    distal link included.
-
-    Args:
-        robot: A robot with a collision model.
-        pad_tips: The fingertips with a contact (None: every fingertip of the robot).
-
-    Raises:
-        UnknownFrame: if a tip is not a fingertip of the robot.
-    """
-    tips = set(robot.fingertips if pad_tips is None else pad_tips)
-    unknown = sorted(tips - set(robot.fingertips))
-    if unknown:
-        raise UnknownFrame(unknown[0], list(robot.fingertips))
-    every = robot_geometries(robot)
-    pads = pad_geometry_names(robot, every)
-    return [g for g in every if g.finger is not None and not (g.name in pads and g.finger in tips)]
 
 
 def _link_witness(result: Any) -> tuple[FloatArray, FloatArray]:

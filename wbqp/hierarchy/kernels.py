@@ -1568,17 +1568,15 @@ def _exact_correction(Zt, D, E, rows):
         return False, Zt
     # W = (L L^T)^{-1} E_P, X = D_P^T W
     W = np.empty((rank, r))
+    b = np.empty(rank)
+    half = np.empty(rank)
+    column = np.empty(rank)
     for j in range(r):
         for q in range(rank):
-            acc = E[piv[q], j]
-            for c in range(q):
-                acc -= A[q, c] * W[c, j]
-            W[q, j] = acc / A[q, q]
-        for q in range(rank - 1, -1, -1):
-            acc = W[q, j]
-            for c in range(q + 1, rank):
-                acc -= A[c, q] * W[c, j]
-            W[q, j] = acc / A[q, q]
+            b[q] = E[piv[q], j]
+        _solve_gram(A, rank, b, half, column)  # its pivots exceed stop: never singular
+        for q in range(rank):
+            W[q, j] = column[q]
     out = Zt.copy()
     for j in range(r):
         for q in range(rank):

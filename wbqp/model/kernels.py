@@ -251,7 +251,7 @@ def contact_rows(
     """
     K = active.size
     nv = JF.shape[1]
-    out = np.zeros((K, 75))
+    out = np.zeros((K, ROW_WIDTH))
     J = np.zeros((6 * K, n))
     G_T = np.zeros((6 * K, 6))
     eta = np.empty((K, 5))
