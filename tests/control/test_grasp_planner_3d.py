@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 from scipy.optimize import linprog
 
-from wbqp.control.force import FrictionGraspForcePlanner
+from wbqp.control import force
+from wbqp.control.force import FrictionGraspForcePlanner, _polish
 from wbqp.errors import InvalidInput, WbqpError
 
 # three tips pinching a sphere of radius 35 mm centred at the origin (a thumb opposing two
@@ -90,7 +91,7 @@ def test_the_result_is_the_nearest_balancing_forces():
     k, m = 3, planner.facets
     P = np.zeros((3 * k, 3 * k))
     P[:k, :k] = 2.0 * np.eye(k)
-    P += 1e-9 * np.eye(3 * k)  # quadprog needs a positive definite P
+    P[k:, k:] = 2.0 * planner.friction_weight * np.eye(2 * k)  # the friction's tie-break
     q = np.zeros(3 * k)
     q[:k] = -2.0 * nominal
     G = np.zeros((m * k + k, 3 * k))
@@ -102,7 +103,9 @@ def test_the_result_is_the_nearest_balancing_forces():
     x = qpsolvers.solve_qp(P, q, G, h, np.hstack([W_f, W_t]), -planner.weight_wrench(),
                            solver="quadprog")  # fmt: skip
     assert x is not None
-    assert np.abs(f - x[:k]).max() < 1e-5
+    assert np.abs(f - x[:k]).max() < 1e-7
+    assert np.abs(planner.tangential.ravel() - x[k:]).max() < 1e-5  # unique: the least friction
+    assert planner.polished
     # and a brute-force check: random feasible points (the reference's f plus moves in the
     # feasible set found by the LP) never come nearer the nominal forces
     rng = np.random.default_rng(0)
@@ -153,6 +156,47 @@ def test_warm_started_solves_follow_changing_nominal_forces():
     assert planner._qp is not None and planner._n == 3  # one QP object, reused
 
 
+def _captured_polish(monkeypatch):
+    """Every call of the planner's polish, with its arguments and its result."""
+    calls = []
+
+    def spy(*args):
+        result = _polish(*args)
+        calls.append((args, result))
+        return result
+
+    monkeypatch.setattr(force, "_polish", spy)
+    return calls
+
+
+@pytest.mark.parametrize(("nominal", "friction"), [((4.0, 2.0, 2.0), 1.0), ((0.4, 0.2, 0.2), 0.5)])
+def test_the_result_does_not_carry_proxqps_last_bits(monkeypatch, nominal, friction):
+    """The polish gives the same bits from any iterate near the optimum (ProxQP's last bits
+    depend on its buffers' addresses, so they differ from process to process)."""
+    calls = _captured_polish(monkeypatch)
+    planner = FrictionGraspForcePlanner(friction, MASS, min_force=0.2)
+    f = planner.plan(POINTS, NORMALS, np.zeros(3), np.array(nominal), [True] * 3)
+    assert planner.polished and len(calls) == 1
+    (*data, x, k), polished = calls[0]
+    assert np.array_equal(f, polished[:k])
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        jittered = x + rng.uniform(-1e-11, 1e-11, x.size)
+        again = _polish(*data, jittered, k)
+        assert again is not None and again.tobytes() == polished.tobytes()
+
+
+def test_the_polish_refuses_a_point_that_is_not_near_the_optimum(monkeypatch):
+    calls = _captured_polish(monkeypatch)
+    planner = FrictionGraspForcePlanner(0.5, MASS, min_force=0.2)
+    planner.plan(POINTS, NORMALS, np.zeros(3), np.array([0.4, 0.2, 0.2]), [True] * 3)
+    (*data, x, k), polished = calls[0]
+    moved = x.copy()
+    moved[0] += 1e-3  # the same active set, but the normal forces far from the optimum's
+    assert _polish(*data, moved, k) is None
+    assert polished is not None
+
+
 def test_no_holding_tip_returns_the_nominal_forces():
     planner = FrictionGraspForcePlanner(1.0, MASS)
     nominal = np.array([1.0, 2.0, 3.0])
@@ -171,6 +215,7 @@ def test_no_holding_tip_returns_the_nominal_forces():
         ({"min_force": -0.1}, "min_force"),
         ({"max_change": 0.0}, "max_change"),
         ({"penalty": 0.0}, "penalty"),
+        ({"friction_weight": 0.0}, "friction_weight"),
         ({"gravity": (0.0, -9.81)}, "gravity"),
     ],
 )

@@ -78,6 +78,13 @@ from ..errors import InvalidInput
 from ..model.robot import Robot
 from ..model.rotations import shift_to_point
 
+POLISH_ACTIVE = 1e-8
+"""A constraint the 3-D planner's QP solution meets within this is active in its polish."""
+POLISH_FEASIBLE = 1e-9
+"""How far a polished solution may miss a constraint of the QP (N; N for the cones)."""
+POLISH_CHANGE = 1e-6
+"""How far the polish may move the 3-D planner's normal forces from ProxQP's (N)."""
+
 BoolArray = NDArray[np.bool_]
 
 __all__ = [
@@ -796,6 +803,58 @@ class GraspForcePlanner:
         return x
 
 
+def _polish(
+    H: FloatArray,
+    g: FloatArray,
+    A: FloatArray,
+    b: FloatArray,
+    C: FloatArray,
+    c_upper: FloatArray,
+    lower: FloatArray,
+    upper: FloatArray,
+    x: FloatArray,
+    k: int,
+) -> FloatArray | None:
+    """A QP's solution ``x`` solved again in closed form on its active set (None: refused).
+
+    The QP is ``min 1/2 y^T H y + g^T y`` s.t. ``A y = b``, ``C y <= c_upper``,
+    ``lower <= y <= upper``, with a unique optimum. The constraints ``x`` meets within
+    ``POLISH_ACTIVE`` are taken as equalities, ``E y = e``, and the KKT system
+    ``[H E^T; E 0] [y; lambda] = [-g; e]`` is solved by least squares. On the optimum's
+    active set its solution is the optimum itself, a function of the QP's data and the
+    active set alone: it does not carry the solver's last bits. It is refused (None) unless
+    the KKT system is solved to round-off, every constraint holds within
+    ``POLISH_FEASIBLE``, and the first ``k`` entries (the planner's normal forces, the
+    well-conditioned part of ``y``) are within ``POLISH_CHANGE`` of ``x``'s.
+    """
+    n = x.size
+    at_lower = x <= lower + POLISH_ACTIVE
+    at_upper = x >= upper - POLISH_ACTIVE
+    cones = C @ x >= c_upper - POLISH_ACTIVE
+    eye = np.eye(n)
+    E = np.vstack([A, C[cones], eye[at_lower], eye[at_upper]])
+    e = np.concatenate([b, c_upper[cones], lower[at_lower], upper[at_upper]])
+    m = e.size
+    kkt = np.zeros((n + m, n + m))
+    kkt[:n, :n] = H
+    kkt[:n, n:] = E.T
+    kkt[n:, :n] = E
+    rhs = np.concatenate([-g, e])
+    solution = np.linalg.lstsq(kkt, rhs, rcond=None)[0]
+    y = solution[:n]
+    if not np.isfinite(solution).all():
+        return None
+    solved = np.abs(kkt @ solution - rhs).max() <= 1e-9 * (1.0 + float(np.abs(rhs).max()))
+    feasible = (
+        np.abs(A @ y - b).max() <= POLISH_FEASIBLE
+        and (C @ y - c_upper).max(initial=0.0) <= POLISH_FEASIBLE
+        and (lower - y).max() <= POLISH_FEASIBLE
+        and (y - upper).max() <= POLISH_FEASIBLE
+    )
+    near = np.abs(y[:k] - x[:k]).max(initial=0.0) <= POLISH_CHANGE
+    return y if solved and feasible and near else None
+
+
 class FrictionGraspForcePlanner:
     """Desired normal forces of the holding tips for a 3-D equilibrium inside friction cones.
 
@@ -809,7 +868,7 @@ class FrictionGraspForcePlanner:
     forces (frictionless: sliding contacts) and ``w_g = [m g; 0]`` the object's weight, each
     call solves the QP in ``x = (f, t, s^+, s^-)``:
 
-    ``min  |f - f_nominal|^2 + rho 1^T (s^+ + s^-)``
+    ``min  |f - f_nominal|^2 + epsilon |t|^2 + rho 1^T (s^+ + s^-)``
 
     ``s.t. W_f f + W_t t - s^+ + s^- = -(w_o + w_g)``        (object equilibrium)
 
@@ -820,7 +879,10 @@ class FrictionGraspForcePlanner:
     with ``d_j = (cos(2 pi j / m), sin(2 pi j / m))``: the ``m``-facet pyramid inscribed in
     the cone ``|t_i| <= mu f_i`` (conservative: a point inside it is inside the cone),
     ``l = max(f_min, f_nominal - delta)``, ``u = max(l, f_nominal + delta)`` (the trust
-    region ``delta``, as in :class:`GraspForcePlanner`). The slacks ``s^+ - s^-`` make the
+    region ``delta``, as in :class:`GraspForcePlanner`). The small ``epsilon`` makes the
+    optimum unique: without it the friction of three or more tips is not (an internal
+    tangential squeeze costs nothing). It trades normal force against friction at a rate
+    ``epsilon``: about 1e-8 N of normal force at the default. The slacks ``s^+ - s^-`` make the
     equilibrium an exact L1 penalty: whenever some forces within the bounds and the cones
     balance the object and the equality's multipliers are below ``rho``, the result does so
     (to the solver's tolerance) and is the one nearest the nominal normal forces; otherwise it
@@ -828,14 +890,16 @@ class FrictionGraspForcePlanner:
     normal's line, or the cones are too narrow). Only the normal forces are returned (stage
     2 controls normal forces: eq. 13's ``f_di``); the friction ``t`` is a variable of the
     QP, left to the contacts. Nominal forces that already balance with friction inside the
-    cones come back unchanged (the objective is zero there). Quasi-static: the object's
+    cones come back unchanged but for that trade. Quasi-static: the object's
     acceleration is left out.
 
     The QP is solved with ProxSuite's dense ProxQP (one QP object, rebuilt only when the
     number of holding tips changes, warm-started from the previous solution; box
     constraints on ``f`` and the slacks, inequality rows for the cones). A solve that does
     not reach ``SOLVED`` is retried cold; if that fails too, the nominal forces are returned
-    (and :attr:`status` says so).
+    (and :attr:`status` says so). A solved QP is then polished: solved again in closed form
+    on the constraints ProxQP's solution meets (:func:`_polish`), so that the result does not
+    carry ProxQP's last bits, which differ from process to process (:attr:`polished`).
 
     Args:
         friction: ``mu``, the cones' Coulomb coefficient (``> 0``): plan with a margin below
@@ -849,6 +913,7 @@ class FrictionGraspForcePlanner:
         moment_scale: ``s`` (m), scale of the moment rows.
         penalty: ``rho``, weight of the L1 equilibrium residual (``> 0``; in N per N of
             residual).
+        friction_weight: ``epsilon``, weight of the friction's tie-break (``> 0``).
 
     Raises:
         InvalidInput: for a parameter out of its range (named with the value).
@@ -865,6 +930,7 @@ class FrictionGraspForcePlanner:
         max_change: float = math.inf,
         moment_scale: float = 0.05,
         penalty: float = 1e3,
+        friction_weight: float = 1e-8,
     ):
         self.friction = as_scalar("friction", friction, positive=True)
         self.mass = as_scalar("mass", mass, nonnegative=True)
@@ -879,6 +945,7 @@ class FrictionGraspForcePlanner:
         self.max_change = float(max_change)
         self.moment_scale = as_scalar("moment_scale", moment_scale, positive=True)
         self.penalty = as_scalar("penalty", penalty, positive=True)
+        self.friction_weight = as_scalar("friction_weight", friction_weight, positive=True)
         angles = 2.0 * np.pi * np.arange(facets) / facets
         self._directions = np.column_stack([np.cos(angles), np.sin(angles)])  # (m, 2)
         self._inscribed = math.cos(math.pi / facets)
@@ -893,6 +960,9 @@ class FrictionGraspForcePlanner:
         """The equilibrium residual ``W x + w_o + w_g`` of the last solve (N; moments / s)."""
         self.tangential = np.zeros((0, 2))
         """The QP's friction ``t`` (k, 2) of the last solve, in each tip's :meth:`tangent_basis`."""
+        self.polished = False
+        """Whether the last solve's result is the closed-form polish on its active set
+        (:func:`_polish`) rather than ProxQP's own iterate."""
 
     @staticmethod
     def tangent_basis(normals: ArrayLike) -> tuple[FloatArray, FloatArray]:
@@ -1009,6 +1079,7 @@ class FrictionGraspForcePlanner:
         m = self.facets
         H = np.zeros((n_var, n_var))
         H[:k, :k] = 2.0 * np.eye(k)
+        H[k : 3 * k, k : 3 * k] = 2.0 * self.friction_weight * np.eye(2 * k)
         g = np.zeros(n_var)
         g[:k] = -2.0 * target
         g[3 * k :] = self.penalty
@@ -1043,7 +1114,10 @@ class FrictionGraspForcePlanner:
         ok = qp.results.info.status == solved and bool(np.isfinite(x).all())
         if not ok:
             self._qp = None  # start cold next time
-        return x, ok
+            return x, ok
+        polished = _polish(H, g, A, b, C, c_upper, lower, upper, x, k)
+        self.polished = polished is not None
+        return (x if polished is None else polished), ok
 
     def _new_qp(self, n_var: int, n_in: int, *data: Any) -> Any:
         """A ProxQP dense QP with box constraints, initialised and solved cold."""
