@@ -80,6 +80,27 @@ def test_batched_distances_are_the_single_coal_queries(grasp4, state0):
     assert min(c.distance for s in states for c in constraint.clearances(grasp4, s)) < 0.0
 
 
+def test_far_links_are_read_when_asked_for_with_their_own_states_values(grasp4, state0):
+    """A link beyond the safety distance is read from coal on first access, by a fresh
+    query at its own state: the values of a constraint that reads every link at once, after
+    another state's query has overwritten coal's results and moved the robot."""
+    lazy = ObjectClearance(influence=0.001)
+    eager = ObjectClearance(influence=1.0)  # every link within its safety distance
+    first, second = random_states(grasp4, state0, count=2, seed=4, scale=0.03)
+    clearances = lazy.clearances(grasp4, first.replace())
+    far = [c for c in clearances if c.distance >= lazy.safety_distance]
+    assert far and all(c._witness is None and c._normal is None for c in far)
+    lazy.clearances(grasp4, second.replace())
+    reference = eager.clearances(grasp4, first.replace())
+    assert all(r._witness is not None for r in reference)
+    grasp4.robot.update(second.q)
+    for c, r in zip(clearances, reference):
+        assert c.link == r.link and c.distance == r.distance
+        np.testing.assert_array_equal(c.gradient, r.gradient)  # a read moves the robot back
+        np.testing.assert_array_equal(c.witness, r.witness)
+        np.testing.assert_array_equal(c.normal, r.normal)
+
+
 def test_gradient_is_the_derivative_of_the_distance(grasp4, state0):
     constraint = ObjectClearance()
     for state in random_states(grasp4, state0, count=3, seed=6, scale=0.03):
@@ -159,8 +180,8 @@ def test_batched_clearance_rows_match_the_single_link_gradients(planar_robot):
         want = directional_point_gradient(planar_robot, g, c.witness, c.normal)
         np.testing.assert_allclose(row[: planar_robot.nv], want, rtol=0, atol=1e-14)
         np.testing.assert_array_equal(row[planar_robot.nv :], 0.0)
-        lazy = c._make_gradient(True)  # the lazy single-link path of the cost gradient
-        np.testing.assert_allclose(c.gradient, lazy, rtol=0, atol=1e-14)
+        c._gradient = None  # the lazy single-link path of the cost gradient
+        np.testing.assert_allclose(row, c.gradient, rtol=0, atol=1e-14)
     joints = [geometries[c.link].joint for c in clearances]
     batch = directional_point_gradients(
         planar_robot, joints, [c.witness for c in clearances], [c.normal for c in clearances]

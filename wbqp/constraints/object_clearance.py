@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from functools import partial
 from typing import Any
 
 import coal
@@ -19,13 +18,13 @@ from ..model.state import SystemState
 from ..model.surfaces import Cylinder, RoundedRectangle, Sphere, Spheroid, Surface
 from ..tasks.base import TaskRows
 from ._common import (
-    LazyDistance,
     LinkGeometry,
     check_dt,
     check_gain,
     directional_point_gradient,
     directional_point_gradients,
     finger_link_geometries,
+    geometry_transform,
     instance_key,
     inverse_distance_cost,
     memo_key,
@@ -72,34 +71,105 @@ def object_shape(surface: Surface, planar: bool = False) -> Any:
     raise InvalidInput(f"no coal shape for surface {type(surface).__name__}; pass object_shape=")
 
 
-class LinkClearance(LazyDistance):
+class LinkClearance:
     """Clearance of one link at one state; its gradient is computed on first access.
+
+    A link farther from the object than the constraint's safety distance enters no row and
+    no cost, so its witness point and normal are read from coal only when asked for: by a
+    fresh query of that one pair at the same state, which gives the values of the stack's
+    query (:class:`_Scene`).
 
     Attributes:
         link: Geometry object name.
         distance: Signed distance link-object (m), negative when penetrating.
-        witness: Witness point on the link (world, m).
-        normal: Unit normal from the object to the link (world).
     """
 
-    __slots__ = ("_joint", "link", "witness")
+    __slots__ = ("_geometry", "_gradient", "_normal", "_scene", "_witness", "distance", "link")
 
     def __init__(
         self,
-        link: str,
+        geometry: LinkGeometry,
         distance: float,
-        witness: FloatArray,
-        normal: FloatArray,
-        make_gradient: Callable[[bool], FloatArray],
-        joint: int | None = None,
+        scene: _Scene,
+        witness: FloatArray | None = None,
+        normal: FloatArray | None = None,
     ):
-        super().__init__(distance, normal, make_gradient)
-        self.link = link
-        self.witness = witness
-        self._joint = joint  # parent joint of the link, for the batched gradients
+        self.link = geometry.name
+        self.distance = distance
+        self._geometry = geometry
+        self._scene = scene
+        self._witness = witness  # None (and the normal too): not read yet
+        self._normal = normal
+        self._gradient: FloatArray | None = None
+
+    @property
+    def witness(self) -> FloatArray:
+        """The witness point on the link (world, m)."""
+        if self._witness is None:
+            self._read()
+        return self._witness  # type: ignore[return-value]
+
+    @property
+    def normal(self) -> FloatArray:
+        """The unit normal from the object to the link (world)."""
+        if self._normal is None:
+            self._read()
+        return self._normal  # type: ignore[return-value]
+
+    def _read(self) -> None:
+        self._witness, self._normal = self._scene.read(self._geometry)
+
+    @property
+    def gradient(self) -> FloatArray:
+        """``dd/dq~`` (n,) on the joint columns, 0 on ``eta``."""
+        return self.evaluate_gradient()
+
+    def evaluate_gradient(self, update: bool = True) -> FloatArray:
+        """The gradient, computed once (``update=False``: the robot is at this state)."""
+        if self._gradient is None:
+            read = self._witness is not None
+            witness, normal = self.witness, self.normal  # a read moves the robot to q
+            scene = self._scene
+            self._gradient = _clearance_gradient(
+                scene.robot, scene.q, scene.n_ext, self._geometry, witness, normal,
+                update or not read,
+            )  # fmt: skip
+        return self._gradient
 
     def __repr__(self) -> str:
         return f"LinkClearance({self.link!r}, distance={self.distance:.6g})"
+
+
+class _Scene:
+    """What one :meth:`ObjectClearance.clearances` call measured at, shared by its links."""
+
+    __slots__ = ("n_ext", "object_pose", "q", "request", "robot", "shape")
+
+    def __init__(
+        self,
+        robot: Robot,
+        q: FloatArray,
+        n_ext: int,
+        shape: Any,
+        object_pose: pin.SE3,
+        request: Callable[[], Any],
+    ):
+        self.robot, self.q, self.n_ext = robot, q, n_ext
+        self.shape, self.object_pose, self.request = shape, object_pose, request
+
+    def read(self, geometry: LinkGeometry) -> tuple[FloatArray, FloatArray]:
+        """Witness and normal of one link, by a fresh query of the pair (object, link).
+
+        The query of :meth:`ObjectClearance._distance_scene` (a fresh signed request, the
+        same tolerance, the object first) at the same placements: the same values.
+        """
+        self.robot.update(self.q)
+        link_placement = geometry_transform(self.robot, geometry)[0]
+        pose = self.object_pose
+        result = coal.DistanceResult()
+        coal.distance(self.shape, coal.Transform3s(pose.rotation, pose.translation),
+                      geometry.shape, link_placement, self.request(), result)  # fmt: skip
+        return _link_witness(result)
 
 
 class ObjectClearance(Constraint):
@@ -251,30 +321,36 @@ class ObjectClearance(Constraint):
         robot = grasp.robot
         robot.update(state.q)
         geometries = self.geometries(robot, grasp)
-        model, data = self._distance_scene(robot, geometries, self.shape(grasp))
+        shape = self.shape(grasp)
+        model, data = self._distance_scene(robot, geometries, shape)
         # the object is geometry 0, on the universe joint: its placement is the object pose
-        model.geometryObjects[0].placement = pin.SE3(state.object_rotation, state.object_position)
+        object_pose = pin.SE3(state.object_rotation, state.object_position)
+        model.geometryObjects[0].placement = object_pose
         pin.updateGeometryPlacements(robot.model, robot.data, model, data)
         pin.computeDistances(model, data)  # coal's signed distance of every (object, link)
-        out = []
         results = data.distanceResults
+        scene = _Scene(robot, state.q, grasp.n, shape, object_pose, self._request)
+        safety = self.safety_distance
+        out = []
         for k, g in enumerate(geometries):  # indexing: cheaper than iterating the vector
             result = results[k]
-            witness, normal = _link_witness(result)
-            out.append(
-                LinkClearance(
-                    g.name,
-                    float(result.min_distance),
-                    witness,
-                    normal,
-                    partial(_clearance_gradient, robot, state.q, grasp.n, g, witness, normal),
-                    g.joint,
-                )
-            )
+            distance = float(result.min_distance)
+            if distance < safety:  # in a row and the cost: its witness and normal now
+                out.append(LinkClearance(g, distance, scene, *_link_witness(result)))
+            else:  # read when asked for (the next computeDistances overwrites the results)
+                out.append(LinkClearance(g, distance, scene))
         # The gradients stay lazy: a state whose cost alone is asked for (the sequencer's
         # predicted and re-insertion states) never needs them; rows and cost gradients
         # compute them on first access (updating the robot to state.q if it has moved).
         return tuple(out)
+
+    def _request(self) -> Any:
+        """A signed distance request (coal's defaults; :attr:`gjk_tolerance` if set)."""
+        request = coal.DistanceRequest()
+        request.enable_signed_distance = True
+        if self.gjk_tolerance is not None:
+            request.gjk_tolerance = self.gjk_tolerance
+        return request
 
     def _distance_scene(
         self, robot: Robot, geometries: tuple[LinkGeometry, ...], shape: Any
@@ -299,11 +375,7 @@ class ObjectClearance(Constraint):
         for pair in range(len(data.distanceRequests)):
             # coal's default request (signed), as a fresh query: Pinocchio's own requests
             # start GJK from the previous result, which makes a distance depend on history
-            request = coal.DistanceRequest()
-            request.enable_signed_distance = True
-            if self.gjk_tolerance is not None:
-                request.gjk_tolerance = self.gjk_tolerance
-            data.distanceRequests[pair] = request
+            data.distanceRequests[pair] = self._request()
         self._scene = (geometries, shape, model, data)
         return model, data
 
@@ -311,14 +383,14 @@ class ObjectClearance(Constraint):
         """``n^T J_p(w) q~dot >= -gain (d - d_min)/dt`` for links closer than the influence."""
         dt = check_dt(dt)
         close = [c for c in self.clearances(grasp, state) if c.distance < self.safety_distance]
-        pending = [c for c in close if c._gradient is None and c._joint is not None]
+        pending = [c for c in close if c._gradient is None]
         if pending:  # the gradients of every close link in one product (same values)
             robot = grasp.robot
             robot.update(state.q)
             gradients = np.zeros((len(pending), grasp.n))
             gradients[:, : robot.nv] = directional_point_gradients(
                 robot,
-                [int(c._joint) for c in pending if c._joint is not None],
+                [c._geometry.joint for c in pending],
                 [c.witness for c in pending],
                 [c.normal for c in pending],
             )
