@@ -126,14 +126,24 @@ def test_alex_grasp_kinematics_match_the_reference(alex, name, path):
     assert_same_kinematics(rebased, moved)
 
 
-def test_manipulability_batch_matches_the_reference(planar_robot, path):
+@pytest.mark.parametrize(
+    ("robot_name", "cases"),
+    [("planar_robot", ((0, 1), (0, 1, 5), (5,))), ("alex", ((0, 1, 2), (0, 4)))],
+)
+def test_manipulability_batch_matches_the_reference(request, robot_name, cases, path):
+    """Every fingertip's ``w`` and gradient; Alex's through the coupled kernel (its finger
+    couplings and locked neck: one entry per row of ``S``)."""
+    robot = request.getfixturevalue(robot_name)
     rng = np.random.default_rng(4)
-    tips = planar_robot.fingertips
-    for rows in ((0, 1), (0, 1, 5), (5,)):
+    tips = robot.fingertips
+    lower, upper = robot.lower_limits, robot.upper_limits
+    for rows in cases:
+        if robot_name == "alex":
+            assert robot._batch_plan(tuple(tips), rows).driver is not None
         for _ in range(4):
-            planar_robot.update(rng.uniform(-1.5, 1.5, planar_robot.nq))
+            robot.update(rng.uniform(np.maximum(lower, -1.5), np.minimum(upper, 1.5)))
             (w0, g0, v0), (w1, g1, v1) = both(
-                lambda rows=rows: planar_robot._manipulability_batch(tips, rows)
+                lambda rows=rows: robot._manipulability_batch(tips, rows)
             )
             assert v1 == v0
             np.testing.assert_allclose(w1, w0, rtol=1e-13, atol=1e-15)
@@ -141,6 +151,7 @@ def test_manipulability_batch_matches_the_reference(planar_robot, path):
                 if v0[f]:
                     scale = max(float(np.abs(g0[f]).max()), 1.0)
                     np.testing.assert_allclose(g1[f], g0[f], rtol=0, atol=TOL * scale)
+            assert any(v0)
 
 
 def test_compiled_path_raises_the_reference_errors(planar_robot, path):

@@ -14,7 +14,9 @@ Kernels:
 
 * :func:`manipulability_batch`: ``w`` and ``dw/dq`` of every fingertip chain (eq. 24 and
   :meth:`~wbqp.model.robot.Robot.manipulability_gradient`'s O(n) contraction), the kernel of
-  ``Robot._manipulability_batch`` for robots without coupled joints and at most three rows.
+  ``Robot._manipulability_batch`` for robots without coupled joints and at most three rows;
+  :func:`manipulability_batch_coupled` the same over the model's joints for a robot with
+  coupled or locked joints (Alex).
 * :func:`contact_rows`: the closure map and its differential (eqs. 4-10) of every active
   contact at once from the surface geometry, the rows of ``J~`` and ``G^T`` they fill, and
   the object-frame sums of the frictionless-equilibrium residuals (eqs. 22-23): the kernel of
@@ -30,7 +32,7 @@ from typing import Any, TypeVar
 import numpy as np
 
 from .._numba_cache import cache_is_warm as dispatcher_is_warm
-from .._numba_cache import compiled_by_default, jit
+from .._numba_cache import compiled_by_default, jit, jit_inner
 
 __all__ = ["AVAILABLE", "COMPILE_NOTE", "ENABLED", "cache_is_warm", "compiled_here", "set_enabled"]
 """The switch and the cache; the kernels themselves are called by the model, the tasks and
@@ -82,9 +84,87 @@ def compiled_here() -> bool:
 
 
 _jit = jit
+_jit_inner = jit_inner
 
 
 # ====================================================================== manipulability
+@_jit_inner
+def _gram_inverse(A, m, inv):  # pragma: no cover - compiled
+    """``det A`` of the symmetric ``m x m`` (``m <= 3``) Gram ``A``; ``inv`` its inverse.
+
+    ``inv`` is written only where ``det != 0`` (cofactors over the determinant).
+    """
+    det = 0.0
+    if m == 1:
+        det = A[0, 0]
+        if det != 0.0:
+            inv[0, 0] = 1.0 / det
+    elif m == 2:
+        a, b, c_, d = A[0, 0], A[0, 1], A[1, 0], A[1, 1]
+        det = a * d - b * c_
+        if det != 0.0:
+            inv[0, 0], inv[0, 1], inv[1, 0], inv[1, 1] = d / det, -b / det, -c_ / det, a / det
+    else:
+        a, b, c_ = A[0, 0], A[0, 1], A[0, 2]
+        d, e, f_ = A[1, 0], A[1, 1], A[1, 2]
+        g, h, i = A[2, 0], A[2, 1], A[2, 2]
+        det = a * (e * i - f_ * h) + b * (f_ * g - d * i) + c_ * (d * h - e * g)
+        if det != 0.0:
+            inv[0, 0], inv[0, 1], inv[0, 2] = (
+                (e * i - f_ * h) / det,
+                (c_ * h - b * i) / det,
+                (b * f_ - c_ * e) / det,
+            )
+            inv[1, 0], inv[1, 1], inv[1, 2] = (
+                (f_ * g - d * i) / det,
+                (a * i - c_ * g) / det,
+                (c_ * d - a * f_) / det,
+            )
+            inv[2, 0], inv[2, 1], inv[2, 2] = (
+                (d * h - e * g) / det,
+                (b * g - a * h) / det,
+                (a * e - b * d) / det,
+            )
+    return det
+
+
+@_jit_inner
+def _chain_terms(cols, lifted, s0, n):  # pragma: no cover - compiled
+    """The O(n) contraction of :meth:`~wbqp.model.robot.Robot.manipulability_gradient`.
+
+    ``dw/dq_k = w [Jp_k . sum_{j<k} E_j x w_j + w_k . (sum_{j>=k} Jp_j x E_j
+    + sum_{j>k} w_j x F_j)]`` over the chain's columns ``cols[:, s0 : s0 + n]``
+    (``[Jp; omega]``, root to tip) and ``lifted`` (6, n) ``= [E; F]``; returns the bracket
+    (n,) (without the factor ``w``).
+    """
+    terms = np.zeros(n)
+    p0 = p1 = p2 = 0.0  # prefix sum_{j<k} E_j x omega_j
+    for k in range(n):
+        col = s0 + k
+        terms[k] = cols[0, col] * p0 + cols[1, col] * p1 + cols[2, col] * p2
+        e0, e1, e2 = lifted[0, k], lifted[1, k], lifted[2, k]
+        o0, o1, o2 = cols[3, col], cols[4, col], cols[5, col]
+        p0 += e1 * o2 - e2 * o1
+        p1 += e2 * o0 - e0 * o2
+        p2 += e0 * o1 - e1 * o0
+    q0 = q1 = q2 = 0.0  # suffix sum_{j>k} omega_j x F_j
+    t0 = t1 = t2 = 0.0  # suffix sum_{j>=k} Jp_j x E_j
+    for k in range(n - 1, -1, -1):
+        col = s0 + k
+        j0, j1, j2 = cols[0, col], cols[1, col], cols[2, col]
+        e0, e1, e2 = lifted[0, k], lifted[1, k], lifted[2, k]
+        t0 += j1 * e2 - j2 * e1
+        t1 += j2 * e0 - j0 * e2
+        t2 += j0 * e1 - j1 * e0
+        o0, o1, o2 = cols[3, col], cols[4, col], cols[5, col]
+        terms[k] += o0 * (t0 + q0) + o1 * (t1 + q1) + o2 * (t2 + q2)
+        g0, g1, g2 = lifted[3, k], lifted[4, k], lifted[5, k]
+        q0 += o1 * g2 - o2 * g1
+        q1 += o2 * g0 - o0 * g2
+        q2 += o0 * g1 - o1 * g0
+    return terms
+
+
 @_jit
 def manipulability_batch(frames, starts, chain, rows, nv, min_w):  # pragma: no cover - compiled
     """``(w, gradients, valid)`` of several chains (their frames' Jacobians stacked).
@@ -124,37 +204,7 @@ def manipulability_batch(frames, starts, chain, rows, nv, min_w):  # pragma: no 
                     acc += cols[rows[r], c] * cols[rows[s], c]
                 A[r, s] = acc
                 A[s, r] = acc
-        det = 0.0
-        if m == 1:
-            det = A[0, 0]
-            if det != 0.0:
-                inv[0, 0] = 1.0 / det
-        elif m == 2:
-            a, b, c_, d = A[0, 0], A[0, 1], A[1, 0], A[1, 1]
-            det = a * d - b * c_
-            if det != 0.0:
-                inv[0, 0], inv[0, 1], inv[1, 0], inv[1, 1] = d / det, -b / det, -c_ / det, a / det
-        else:
-            a, b, c_ = A[0, 0], A[0, 1], A[0, 2]
-            d, e, f_ = A[1, 0], A[1, 1], A[1, 2]
-            g, h, i = A[2, 0], A[2, 1], A[2, 2]
-            det = a * (e * i - f_ * h) + b * (f_ * g - d * i) + c_ * (d * h - e * g)
-            if det != 0.0:
-                inv[0, 0], inv[0, 1], inv[0, 2] = (
-                    (e * i - f_ * h) / det,
-                    (c_ * h - b * i) / det,
-                    (b * f_ - c_ * e) / det,
-                )
-                inv[1, 0], inv[1, 1], inv[1, 2] = (
-                    (f_ * g - d * i) / det,
-                    (a * i - c_ * g) / det,
-                    (c_ * d - a * f_) / det,
-                )
-                inv[2, 0], inv[2, 1], inv[2, 2] = (
-                    (d * h - e * g) / det,
-                    (b * g - a * h) / det,
-                    (a * e - b * d) / det,
-                )
+        det = _gram_inverse(A, m, inv)
         w = math.sqrt(max(det, 0.0))
         ws[f] = w
         if not (w >= min_w and det != 0.0):
@@ -169,36 +219,109 @@ def manipulability_batch(frames, starts, chain, rows, nv, min_w):  # pragma: no 
                 for s in range(m):
                     acc += inv[r, s] * cols[rows[s], s0 + c]
                 lifted[rows[r], c] = acc
-        # dw/dq_k = w [Jp_k . sum_{j<k} E_j x w_j + w_k . (sum_{j>=k} Jp_j x E_j
-        #                                                  + sum_{j>k} w_j x F_j)]
-        terms = np.zeros(n)
-        p0 = p1 = p2 = 0.0  # prefix sum_{j<k} E_j x omega_j
-        for k in range(n):
-            col = s0 + k
-            terms[k] = cols[0, col] * p0 + cols[1, col] * p1 + cols[2, col] * p2
-            e0, e1, e2 = lifted[0, k], lifted[1, k], lifted[2, k]
-            o0, o1, o2 = cols[3, col], cols[4, col], cols[5, col]
-            p0 += e1 * o2 - e2 * o1
-            p1 += e2 * o0 - e0 * o2
-            p2 += e0 * o1 - e1 * o0
-        q0 = q1 = q2 = 0.0  # suffix sum_{j>k} omega_j x F_j
-        t0 = t1 = t2 = 0.0  # suffix sum_{j>=k} Jp_j x E_j
-        for k in range(n - 1, -1, -1):
-            col = s0 + k
-            j0, j1, j2 = cols[0, col], cols[1, col], cols[2, col]
-            e0, e1, e2 = lifted[0, k], lifted[1, k], lifted[2, k]
-            t0 += j1 * e2 - j2 * e1
-            t1 += j2 * e0 - j0 * e2
-            t2 += j0 * e1 - j1 * e0
-            o0, o1, o2 = cols[3, col], cols[4, col], cols[5, col]
-            terms[k] += o0 * (t0 + q0) + o1 * (t1 + q1) + o2 * (t2 + q2)
-            g0, g1, g2 = lifted[3, k], lifted[4, k], lifted[5, k]
-            q0 += o1 * g2 - o2 * g1
-            q1 += o2 * g0 - o0 * g2
-            q2 += o0 * g1 - o1 * g0
+        terms = _chain_terms(cols, lifted, s0, n)
         for k in range(n):
             grads[f, chain[s0 + k]] = w * terms[k]
     return ws, grads, valid
+
+
+@_jit
+def manipulability_batch_coupled(
+    twists, origins, starts, model_chain, driver, ratio, rows, nv, min_w
+):  # pragma: no cover - compiled
+    """:func:`manipulability_batch` of a robot with coupled or locked joints.
+
+    The chains run over the model's joints; each model column ``c`` moves with one
+    controller coordinate, ``driver[c]``, at ``ratio[c]`` (1 for the driver itself; a
+    locked joint has ``driver[c] = -1``): the chain rule ``J_a = J S`` with at most one
+    entry per row of ``S``, as ``Robot._manipulability_batch`` maps them with the dense
+    ``S``. ``w`` comes from ``J_a``, the contraction runs over the model columns
+    (``P = A^-1 J_a S^T``) and the gradient is mapped back (``dw/dq_a = dw/dq_m S``).
+
+    Args:
+        twists: (6, model nv) Pinocchio's world joint twists ``data.J``.
+        origins: (F, 3) the frames' origins (world).
+        starts: (F + 1,) first entry of each frame's chain in ``model_chain``.
+        model_chain: (N_m,) the chains' model velocity indices, each from root to tip.
+        driver: (N_m,) the controller velocity index of each model column (-1: none).
+        ratio: (N_m,) the coupling ratio of each model column.
+        rows: (m,) kept twist rows, ``m <= 3``.
+        nv: Columns of the gradients (the controller's velocities).
+        min_w: Smallest ``w`` whose gradient is returned.
+
+    Returns:
+        As :func:`manipulability_batch`.
+    """
+    F = starts.size - 1
+    N = model_chain.size
+    cols = np.empty((6, N))  # [v + omega x p; omega] of every model column
+    for f in range(F):
+        x, y, z = origins[f, 0], origins[f, 1], origins[f, 2]
+        for c in range(starts[f], starts[f + 1]):
+            j = model_chain[c]
+            o0, o1, o2 = twists[3, j], twists[4, j], twists[5, j]
+            cols[0, c] = twists[0, j] + (o1 * z - o2 * y)
+            cols[1, c] = twists[1, j] + (o2 * x - o0 * z)
+            cols[2, c] = twists[2, j] + (o0 * y - o1 * x)
+            cols[3, c], cols[4, c], cols[5, c] = o0, o1, o2
+    m = rows.size
+    ws = np.zeros(F)
+    grads = np.zeros((F, nv))
+    valid = np.zeros(F, dtype=np.int64)
+    A = np.zeros((3, 3))
+    inv = np.zeros((3, 3))
+    J_a = np.zeros((3, nv))  # the chain's J S, on its drivers' columns
+    for f in range(F):
+        s0, s1 = starts[f], starts[f + 1]
+        for c in range(s0, s1):
+            if driver[c] >= 0:
+                for r in range(m):
+                    J_a[r, driver[c]] = 0.0
+        for c in range(s0, s1):
+            if driver[c] >= 0:
+                for r in range(m):
+                    J_a[r, driver[c]] += cols[rows[r], c] * ratio[c]
+        for r in range(m):
+            for s in range(r, m):
+                acc = 0.0
+                for c in range(s0, s1):  # each driver once: at its first model column
+                    a = driver[c]
+                    if a >= 0 and _first_of_driver(driver, s0, c):
+                        acc += J_a[r, a] * J_a[s, a]
+                A[r, s] = acc
+                A[s, r] = acc
+        det = _gram_inverse(A, m, inv)
+        w = math.sqrt(max(det, 0.0))
+        ws[f] = w
+        if not (w >= min_w and det != 0.0):
+            continue
+        valid[f] = 1
+        n = s1 - s0
+        lifted = np.zeros((6, n))  # P = A^-1 J_a S^T on the model columns
+        for c in range(n):
+            a = driver[s0 + c]
+            if a < 0:
+                continue
+            for r in range(m):
+                acc = 0.0
+                for s in range(m):
+                    acc += inv[r, s] * J_a[s, a]
+                lifted[rows[r], c] = acc * ratio[s0 + c]
+        terms = _chain_terms(cols, lifted, s0, n)
+        for k in range(n):
+            a = driver[s0 + k]
+            if a >= 0:
+                grads[f, a] += w * terms[k] * ratio[s0 + k]
+    return ws, grads, valid
+
+
+@_jit_inner
+def _first_of_driver(driver, s0, c):  # pragma: no cover - compiled
+    """Whether no model column of the chain before ``c`` has ``c``'s driver."""
+    for k in range(s0, c):
+        if driver[k] == driver[c]:
+            return False
+    return True
 
 
 # ====================================================================== contact kinematics

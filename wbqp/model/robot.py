@@ -96,6 +96,11 @@ class _BatchPlan:
     model_columns: IntArray | None = None  # (N_m,) model v index of each model column
     model_finger: IntArray | None = None  # (N_m,) frame index of each model column
     selection: FloatArray | None = None  # (N_m, N) block-diagonal S of the chains
+    # the coupled kernel's S, one entry per model column (None: a row of S has two)
+    model_starts: IntArray | None = None  # (F + 1,) int64: first model column of each frame
+    model_columns_int64: IntArray | None = None
+    driver: IntArray | None = None  # (N_m,) int64: controller v index of each model column
+    ratio: FloatArray | None = None  # (N_m,): its entry of S
 
 
 class Robot:
@@ -817,6 +822,15 @@ class Robot:
                 bp.starts, bp.chain_int64, bp.rows_int64, self.nv, min_manipulability,
             )  # fmt: skip
             return ws_array.tolist(), gradients, (valid_array != 0).tolist()
+        if bp.driver is not None and kernels.ENABLED and bp.rows.size <= 3:
+            assert bp.model_starts is not None and bp.model_columns_int64 is not None
+            assert bp.ratio is not None
+            ws_array, gradients, valid_array = kernels.manipulability_batch_coupled(
+                self.data.J, np.array([self._frame(fid)[1] for fid in bp.frame_ids]),
+                bp.model_starts, bp.model_columns_int64, bp.driver, bp.ratio, bp.rows_int64,
+                self.nv, min_manipulability,
+            )  # fmt: skip
+            return ws_array.tolist(), gradients, (valid_array != 0).tolist()
         if S is None:
             cols = np.concatenate(
                 [self._frame(fid)[2][:, c] for fid, c in zip(bp.frame_ids, bp.columns)], axis=1
@@ -908,6 +922,7 @@ class Robot:
         m = row_array.size
         r_idx, s_idx = np.triu_indices(m)
         model_columns = model_finger = selection = None
+        coupled: dict[str, Any] = {}
         if not self.actuation.identity:
             blocks = [
                 (self.actuation.model_columns(p.chain), np.eye(p.chain.size))
@@ -924,6 +939,15 @@ class Robot:
                 selection[row : row + c.size, col : col + n] = block
                 row, col = row + c.size, col + n
             sizes = model_sizes
+            entries = np.count_nonzero(selection, axis=1)
+            if (entries <= 1).all():  # the coupled kernel's form of S
+                picked = np.argmax(selection != 0.0, axis=1)
+                coupled = {
+                    "model_starts": np.array([0, *accumulate(model_sizes)], dtype=np.int64),
+                    "model_columns_int64": model_columns.astype(np.int64),
+                    "driver": np.where(entries == 1, chain[picked], -1).astype(np.int64),
+                    "ratio": selection[np.arange(selection.shape[0]), picked].copy(),
+                }
         partial = _block_partial_sums(sizes)
         bp = _BatchPlan(
             plans=plans,
@@ -943,6 +967,7 @@ class Robot:
             model_columns=model_columns,
             model_finger=model_finger,
             selection=selection,
+            **coupled,
         )
         self._batch_plans[key] = bp
         return bp
