@@ -342,8 +342,12 @@ class LazyDistance:
     __slots__ = ("_gradient", "_make_gradient", "distance", "normal")
 
     def __init__(
-        self, distance: float, normal: FloatArray, make_gradient: Callable[[bool], FloatArray]
+        self,
+        distance: float,
+        normal: FloatArray,
+        make_gradient: Callable[[bool], FloatArray] | None,
     ):
+        # make_gradient(update) computes the gradient (None: a subclass's evaluate_gradient)
         self.distance = distance
         self.normal = normal
         self._make_gradient = make_gradient
@@ -357,6 +361,7 @@ class LazyDistance:
     def evaluate_gradient(self, update: bool = True) -> FloatArray:
         """The gradient, computed once (``update=False``: the robot is at this state)."""
         if self._gradient is None:
+            assert self._make_gradient is not None  # else the subclass overrides this
             self._gradient = self._make_gradient(update)
         return self._gradient
 

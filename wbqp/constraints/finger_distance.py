@@ -7,7 +7,7 @@ import math
 import weakref
 from collections.abc import Callable, Sequence
 from functools import partial
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -60,7 +60,7 @@ class PairDistance(LazyDistance):
         distance: float,
         safety: float,
         normal: FloatArray,
-        make_gradient: Callable[[bool], FloatArray],
+        make_gradient: Callable[[bool], FloatArray] | None,
     ):
         super().__init__(distance, normal, make_gradient)
         self.label = label
@@ -175,6 +175,7 @@ class FingerDistance(Constraint):
         # per tip pair: the indices of its tips in _tip_frames, and its label
         self._pair_tips: tuple[tuple[int, ...], tuple[int, ...]] = ((), ())
         self._tip_labels: tuple[str, ...] = ()
+        self._pair_frames: tuple[tuple[int, int], ...] = ()  # frame ids of each pair's tips
         self._link_pairs: tuple[tuple[LinkGeometry, LinkGeometry], ...] = ()
 
     # -------------------------------------------------------------------------------- plan
@@ -210,6 +211,7 @@ class FingerDistance(Constraint):
             tuple(tips.index(b) for _, b in tip_pairs),
         )
         self._tip_labels = tuple(f"{a}/{b}" for a, b in tip_pairs)
+        self._pair_frames = tuple((robot.frame_id(a), robot.frame_id(b)) for a, b in tip_pairs)
         self._plan_for = robot
 
     def distances(self, grasp: Grasp, state: SystemState) -> tuple[PairDistance, ...]:
@@ -226,20 +228,21 @@ class FingerDistance(Constraint):
         self._plan(robot)
         robot.update(state.q)
         q, n_ext = state.q, grasp.n
-        out = []
-        if self._tip_pairs:  # every tip pair: p_a - p_b, |p_a - p_b| (numpy's float operations)
-            positions = [robot._frame(f)[1].tolist() for f in self._tip_frames]
+        out: list[PairDistance] = []
+        if self._tip_pairs:  # every tip pair: p_a - p_b, |p_a - p_b|, elementwise
+            positions = np.array([robot._frame(f)[1] for f in self._tip_frames])
+            first, second = self._pair_tips
+            gaps = positions[list(first)] - positions[list(second)]  # (P, 3)
+            x, y, z = gaps[:, 0], gaps[:, 1], gaps[:, 2]
+            lengths = np.sqrt(x * x + y * y + z * z)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                normals = gaps / lengths[:, None]
+            normals[lengths <= 1e-12] = (1.0, 0.0, 0.0)
             safety = self.safety_distance
-            for (a, b), label, i, j in zip(self._tip_pairs, self._tip_labels, *self._pair_tips):
-                (a0, a1, a2), (b0, b1, b2) = positions[i], positions[j]
-                g0, g1, g2 = a0 - b0, a1 - b1, a2 - b2
-                d = math.sqrt(g0 * g0 + g1 * g1 + g2 * g2)
-                n = np.array((g0 / d, g1 / d, g2 / d) if d > 1e-12 else (1.0, 0.0, 0.0))
-                out.append(
-                    PairDistance(
-                        label, d, safety, n, partial(_tip_gradient, robot, q, n_ext, a, b, n)
-                    )
-                )
+            measured = _TipPairState(robot, q, n_ext)
+            frames = self._pair_frames
+            for label, d, n, (a, b) in zip(self._tip_labels, lengths.tolist(), normals, frames):
+                out.append(_TipPair(label, d, safety, n, measured, a, b))
         if self._link_pairs:
             transforms = {}
             for pair in self._link_pairs:
@@ -299,15 +302,45 @@ class FingerDistance(Constraint):
         return pairs, value, slope
 
 
-def _tip_gradient(
-    robot: Robot, q: FloatArray, n_ext: int, a: str, b: str, n: FloatArray, update: bool
-) -> FloatArray:
-    if update:
-        robot.update(q)
-    gradient = np.zeros(n_ext)
-    J_a, J_b = robot._frame(robot.frame_id(a))[2], robot._frame(robot.frame_id(b))[2]
-    gradient[: robot.nv] = n @ (J_a[:3] - J_b[:3])
-    return gradient
+class _TipPairState(NamedTuple):
+    """The state the tip pairs of one :meth:`FingerDistance.distances` call were measured at."""
+
+    robot: Robot
+    q: FloatArray
+    n_ext: int
+
+
+class _TipPair(PairDistance):
+    """A fingertip pair: its gradient ``n^T (J_p(a) - J_p(b))`` from the tips' frames."""
+
+    __slots__ = ("_frames", "_state")
+
+    def __init__(
+        self,
+        label: str,
+        distance: float,
+        safety: float,
+        normal: FloatArray,
+        state: _TipPairState,
+        a: int,
+        b: int,
+    ):
+        super().__init__(label, distance, safety, normal, None)
+        self._state = state
+        self._frames = (a, b)
+
+    def evaluate_gradient(self, update: bool = True) -> FloatArray:
+        """The gradient, computed once (``update=False``: the robot is at this state)."""
+        if self._gradient is None:
+            robot, q, n_ext = self._state
+            if update:
+                robot.update(q)
+            gradient = np.zeros(n_ext)
+            a, b = self._frames
+            J_a, J_b = robot._frame(a)[2], robot._frame(b)[2]
+            gradient[: robot.nv] = self.normal @ (J_a[:3] - J_b[:3])
+            self._gradient = gradient
+        return self._gradient
 
 
 def tip_pairs_that_can_meet(

@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 from collections.abc import Callable, Sequence
 from functools import partial
+from typing import Any
 
 import numpy as np
 
@@ -124,6 +125,9 @@ class HandClearance(Constraint):
         self._geometries: tuple[LinkGeometry, ...] = ()
         self._bounds: FloatArray = np.zeros((0, 4))  # per geometry: local centre, radius
         self._pair_index: tuple[np.ndarray, np.ndarray] = (np.zeros(0, int), np.zeros(0, int))
+        self._joints: tuple[int, ...] = ()  # the geometries' parent joints, each once
+        self._joint_slot: np.ndarray = np.zeros(0, int)  # per geometry: its joint's index there
+        self._local_centres: FloatArray = np.zeros((0, 3))  # bounding centres, joint frames
 
     @property
     def safety_distance(self) -> float:
@@ -162,6 +166,16 @@ class HandClearance(Constraint):
         pairs = list(itertools.product(range(len(first)), range(len(first), len(geometries))))
         self._geometries = geometries
         self._bounds = bounds
+        # the bounding spheres' centres in their joints' frames, and each geometry's joint
+        joints = sorted({g.joint for g in geometries})
+        self._joints = tuple(joints)
+        self._joint_slot = np.array([joints.index(g.joint) for g in geometries], dtype=np.intp)
+        self._local_centres = np.array(
+            [
+                g.placement.rotation @ b[:3] + g.placement.translation
+                for g, b in zip(geometries, bounds)
+            ]
+        ).reshape(-1, 3)
         self._pairs = tuple((geometries[a], geometries[b]) for a, b in pairs)
         self._pair_index = (
             np.array([a for a, _ in pairs], dtype=np.intp),
@@ -188,10 +202,13 @@ class HandClearance(Constraint):
         robot = grasp.robot
         self._plan(robot)
         robot.update(state.q)
-        transforms = [geometry_transform(robot, g) for g in self._geometries]
-        centres = np.array(
-            [pl.rotation @ b[:3] + pl.translation for (_, pl), b in zip(transforms, self._bounds)]
-        ).reshape(-1, 3)
+        placements = np.array([robot.data.oMi[j].homogeneous for j in self._joints])
+        slot = self._joint_slot
+        centres = (
+            np.einsum("gij,gj->gi", placements[slot, :3, :3], self._local_centres)
+            + placements[slot, :3, 3]
+        )
+        transforms: dict[int, Any] = {}  # coal placements of the near pairs' geometries
         a_index, b_index = self._pair_index
         gaps = np.linalg.norm(centres[a_index] - centres[b_index], axis=1)
         near = gaps - self._bounds[a_index, 3] - self._bounds[b_index, 3] <= self.safety_distance
@@ -200,7 +217,10 @@ class HandClearance(Constraint):
         for pair in np.flatnonzero(near).tolist():
             a, b = int(a_index[pair]), int(b_index[pair])
             g1, g2 = self._geometries[a], self._geometries[b]
-            d, w1, w2, n = self._query(g1.shape, transforms[a][0], g2.shape, transforms[b][0])
+            for k, g in ((a, g1), (b, g2)):
+                if k not in transforms:
+                    transforms[k] = geometry_transform(robot, g)[0]
+            d, w1, w2, n = self._query(g1.shape, transforms[a], g2.shape, transforms[b])
             out.append(
                 _HandPair(
                     f"{g1.name}/{g2.name}",
