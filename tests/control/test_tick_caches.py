@@ -171,6 +171,8 @@ def test_with_object_reference_carries_what_a_fresh_state_recomputes(planar_robo
 
 def assert_same(a, b, where):
     """Equal values, recursively through containers, dataclasses and objects' attributes."""
+    if a is b:  # one object (e.g. the robot a cached value refers to)
+        return
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         np.testing.assert_array_equal(a, b, err_msg=where)
     elif isinstance(a, (list, tuple)):
