@@ -517,7 +517,8 @@ class Grasp:
                 if not np.isfinite(eta_all[i, :2]).all():
                     return None
                 surface = self.contacts[i].surface
-                chart[r] = np.concatenate(surface._chart_lists(surface.wrap(eta_all[i, :2])))
+                c, c_u, c_v, c_uu, c_uv, c_vv = surface._chart_lists(surface.wrap(eta_all[i, :2]))
+                chart[r] = c + c_u + c_v + c_uu + c_uv + c_vv
         out, J, G_T, status = kernels.contact_rows(
             np.array(rotations), np.array(positions), np.concatenate(jacobians), plan.base,
             plan.has_base, eta_all, compression, plan.active, plan.rest, plan.kind, chart,

@@ -529,15 +529,19 @@ class Sphere(Surface):
 
     def chart_derivatives(self, xi: FloatArray) -> ChartDerivatives:
         """Spheroidal chart ``(a cos v cos u, a cos v sin u, c sin v)``."""
+        return ChartDerivatives(*(np.array(w) for w in self._chart_lists(xi)))
+
+    def _chart_lists(self, xi: FloatArray) -> tuple[list[float], ...]:
+        """:meth:`chart_derivatives` as lists (without building the arrays)."""
         a, c = self._semi_axes()
         cu, su, cv, sv = math.cos(xi[0]), math.sin(xi[0]), math.cos(xi[1]), math.sin(xi[1])
-        return ChartDerivatives(
-            c=np.array([a * cv * cu, a * cv * su, c * sv]),
-            c_u=np.array([-a * cv * su, a * cv * cu, 0.0]),
-            c_v=np.array([-a * sv * cu, -a * sv * su, c * cv]),
-            c_uu=np.array([-a * cv * cu, -a * cv * su, 0.0]),
-            c_uv=np.array([a * sv * su, -a * sv * cu, 0.0]),
-            c_vv=np.array([-a * cv * cu, -a * cv * su, -c * sv]),
+        return (
+            [a * cv * cu, a * cv * su, c * sv],
+            [-a * cv * su, a * cv * cu, 0.0],
+            [-a * sv * cu, -a * sv * su, c * cv],
+            [-a * cv * cu, -a * cv * su, 0.0],
+            [a * sv * su, -a * sv * cu, 0.0],
+            [-a * cv * cu, -a * cv * su, -c * sv],
         )
 
     def project(self, point: ArrayLike) -> FloatArray:
@@ -582,15 +586,20 @@ class Cylinder(Surface):
 
     def chart_derivatives(self, xi: FloatArray) -> ChartDerivatives:
         """Cylindrical chart and its derivatives."""
+        return ChartDerivatives(*(np.array(w) for w in self._chart_lists(xi)))
+
+    def _chart_lists(self, xi: FloatArray) -> tuple[list[float], ...]:
+        """:meth:`chart_derivatives` as lists (without building the arrays)."""
         r = self.radius
         cu, su = math.cos(xi[0]), math.sin(xi[0])
-        return ChartDerivatives(
-            c=np.array([r * cu, r * su, xi[1]]),
-            c_u=np.array([-r * su, r * cu, 0.0]),
-            c_v=np.array([0.0, 0.0, 1.0]),
-            c_uu=np.array([-r * cu, -r * su, 0.0]),
-            c_uv=_zeros3(),
-            c_vv=_zeros3(),
+        zero = [0.0, 0.0, 0.0]
+        return (
+            [r * cu, r * su, float(xi[1])],
+            [-r * su, r * cu, 0.0],
+            [0.0, 0.0, 1.0],
+            [-r * cu, -r * su, 0.0],
+            zero,
+            list(zero),
         )
 
     def project(self, point: ArrayLike) -> FloatArray:
