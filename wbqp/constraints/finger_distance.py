@@ -229,19 +229,16 @@ class FingerDistance(Constraint):
         robot.update(state.q)
         q, n_ext = state.q, grasp.n
         out: list[PairDistance] = []
-        if self._tip_pairs:  # every tip pair: p_a - p_b, |p_a - p_b|, elementwise
-            positions = np.array([robot._frame(f)[1] for f in self._tip_frames])
-            first, second = self._pair_tips
-            gaps = positions[list(first)] - positions[list(second)]  # (P, 3)
-            x, y, z = gaps[:, 0], gaps[:, 1], gaps[:, 2]
-            lengths = np.sqrt(x * x + y * y + z * z)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                normals = gaps / lengths[:, None]
-            normals[lengths <= 1e-12] = (1.0, 0.0, 0.0)
+        if self._tip_pairs:  # every tip pair: p_a - p_b, |p_a - p_b| (numpy's float operations)
+            positions = [robot._frame(f)[1].tolist() for f in self._tip_frames]
             safety = self.safety_distance
             measured = _TipPairState(robot, q, n_ext)
-            frames = self._pair_frames
-            for label, d, n, (a, b) in zip(self._tip_labels, lengths.tolist(), normals, frames):
+            pairs = zip(self._tip_labels, self._pair_frames, *self._pair_tips)
+            for label, (a, b), i, j in pairs:
+                (a0, a1, a2), (b0, b1, b2) = positions[i], positions[j]
+                x, y, z = a0 - b0, a1 - b1, a2 - b2
+                d = math.sqrt(x * x + y * y + z * z)
+                n = np.array((x / d, y / d, z / d) if d > 1e-12 else (1.0, 0.0, 0.0))
                 out.append(_TipPair(label, d, safety, n, measured, a, b))
         if self._link_pairs:
             transforms = {}
