@@ -32,12 +32,14 @@ dependence on the configuration, and the force integral's step (``k_I h``, a six
 
 from __future__ import annotations
 
+import importlib.util
 import math
 from collections.abc import Sequence
-from typing import NamedTuple, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
+from .._numba_cache import compiled_by_default
 from .._validate import FloatArray, as_vector
 from ..errors import InvalidInput
 
@@ -136,9 +138,27 @@ class StiffForceJacobians:
         object_dofs: 3 for the planar object chain, 6 for a free body, 0 for a fixed object.
         joint_damping: The robot's joint damping (nv,) (N m s/rad) that the simulator
             applies itself (the URDF's ``<dynamics damping>``); default none.
+        compiled: Whether ``K`` and ``D`` come from the numba kernel
+            (:func:`~wbqp.plants.implicit_kernel.stiff_jacobians`, the same formulas to
+            round-off) or from numpy (the reference); None: numba unless
+            ``WBQP_COMPILED=0``.
     """
 
-    def __init__(self, nv: int, object_dofs: int, joint_damping: FloatArray | None = None):
+    def __init__(
+        self,
+        nv: int,
+        object_dofs: int,
+        joint_damping: FloatArray | None = None,
+        compiled: bool | None = None,
+    ):
+        self.compiled = compiled_by_default() if compiled is None else bool(compiled)
+        if self.compiled and importlib.util.find_spec("numba") is None:
+            raise InvalidInput("StiffForceJacobians(compiled=True) needs numba (pip install numba)")
+        self._kernel: Any = None
+        if self.compiled:
+            from . import implicit_kernel
+
+            self._kernel = implicit_kernel
         self.nv = int(nv)
         if int(object_dofs) not in (0, 3, 6):
             raise InvalidInput(f"object_dofs must be 0, 3 or 6, got {object_dofs!r}")
@@ -182,6 +202,11 @@ class StiffForceJacobians:
             elastic: The stick-slip state of an elastic friction (its Jacobians replace the
                 viscous friction's), or None.
         """
+        if self.compiled:
+            return self._compiled(
+                jacobians, pads, normals, normal_forces, relative_velocities, offsets, gaps,
+                dtau_dq, dtau_dv, dtau_dforce, elastic,
+            )  # fmt: skip
         nv, n = self.nv, self.size
         n_tips = len(normals)
         J = jacobians[:, :3, :]  # (N, 3, nv)
@@ -240,6 +265,68 @@ class StiffForceJacobians:
             D[:nv, :nv] += dtau_dv
         D[range(nv), range(nv)] -= self.joint_damping
         return K, D
+
+    def _compiled(
+        self,
+        jacobians: FloatArray,
+        pads: PadParameters,
+        normals: Sequence[Sequence[float]],
+        normal_forces: Sequence[float],
+        relative_velocities: Sequence[Sequence[float]],
+        offsets: Sequence[Sequence[float]],
+        gaps: Sequence[float],
+        dtau_dq: FloatArray | None,
+        dtau_dv: FloatArray | None,
+        dtau_dforce: FloatArray | None,
+        elastic: ElasticFriction | None,
+    ) -> tuple[FloatArray, FloatArray]:
+        """:meth:`__call__` through the kernel (its arguments as float64 arrays)."""
+        kernel = self._kernel
+
+        def floats(values: object, shape: tuple[int, ...]) -> FloatArray:
+            return np.ascontiguousarray(values, dtype=float).reshape(shape)
+
+        n_tips = len(normals)
+        none = np.zeros((0, 0))
+        flags = 0
+        if dtau_dq is not None:
+            flags |= kernel.HAS_DTAU_DQ
+        if dtau_dv is not None:
+            flags |= kernel.HAS_DTAU_DV
+        if dtau_dforce is not None:
+            flags |= kernel.HAS_DTAU_DFORCE
+        if elastic is not None:
+            flags |= kernel.ELASTIC
+            state = (
+                float(elastic.stiffness),
+                float(elastic.damping),
+                np.asarray(elastic.stick, dtype=bool),
+                np.asarray(elastic.slip, dtype=bool),
+                floats(elastic.slip_scale, (n_tips,)),
+                floats(elastic.slip_direction, (n_tips, 3)),
+            )
+        else:
+            no = np.zeros(n_tips, dtype=bool)
+            state = (0.0, 0.0, no, no, np.zeros(n_tips), np.zeros((n_tips, 3)))
+        return kernel.stiff_jacobians(
+            floats(jacobians, (n_tips, 6, self.nv)),
+            floats(normals, (n_tips, 3)),
+            floats(normal_forces, (n_tips,)),
+            floats(relative_velocities, (n_tips, 3)),
+            floats(offsets, (n_tips, 3)),
+            floats(gaps, (n_tips,)),
+            float(pads.stiffness),
+            float(pads.damping),
+            floats(pads.friction, (n_tips,)),
+            float(pads.friction_velocity),
+            none if dtau_dq is None else floats(dtau_dq, (self.nv, self.nv)),
+            none if dtau_dv is None else floats(dtau_dv, (self.nv, self.nv)),
+            none if dtau_dforce is None else floats(dtau_dforce, (self.nv, n_tips)),
+            *state,
+            self.joint_damping,
+            self.object_dofs,
+            flags,
+        )
 
     def _elastic_terms(
         self,
