@@ -200,8 +200,10 @@ def test_the_polish_refuses_a_point_that_is_not_near_the_optimum(monkeypatch):
 def test_no_holding_tip_returns_the_nominal_forces():
     planner = FrictionGraspForcePlanner(1.0, MASS)
     nominal = np.array([1.0, 2.0, 3.0])
+    planner.plan(POINTS, NORMALS, np.zeros(3), nominal, [True] * 3)
+    assert planner.polished
     f = planner.plan(POINTS, NORMALS, np.zeros(3), nominal, [False] * 3)
-    assert np.array_equal(f, nominal) and planner.status == "none"
+    assert np.array_equal(f, nominal) and planner.status == "none" and not planner.polished
 
 
 @pytest.mark.parametrize(

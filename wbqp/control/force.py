@@ -1036,6 +1036,7 @@ class FrictionGraspForcePlanner:
         out = f_nom.copy()
         k = int(hold.sum())
         self.iterations = 0
+        self.polished = False
         if k == 0:
             self.status = "none"
             return out
