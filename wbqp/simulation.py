@@ -514,9 +514,9 @@ class Observer:
         grasp = self.controller.grasp
         robot = grasp.robot
         robot.update(measured.q)
-        tips = np.array([robot.frame_position(t) for t in robot.fingertips])
+        tips = robot.frame_positions(robot.fingertips)
         rows = [r for r in grasp.twist_rows if r < 3]
-        manipulability = [robot.manipulability(t, rows) for t in robot.fingertips]
+        manipulability = robot.manipulabilities(robot.fingertips, rows)
         finger_distance = min(math.dist(a, b) for a, b in itertools.combinations(tips.tolist(), 2))
         values = {
             "tip_pos": tips,

@@ -357,3 +357,27 @@ def test_geometry_memo_returns_what_geometry_computes(surface):
     points = [surface.wrap(rng.uniform(lows, highs)) for _ in range(20)]
     for xi in points + points:  # the second round hits the memo (or a cleared one)
         assert surface._geometry_memo(xi) == surface._geometry(xi)
+
+
+@pytest.mark.parametrize("robot_name", ["planar_robot", "alex"])
+def test_frame_positions_and_manipulabilities_are_the_single_queries(request, robot_name):
+    """``frame_positions`` reads the placements alone (no Jacobian is computed) and equals
+    ``frame_position``; ``manipulabilities`` (the batch) equals ``manipulability`` to
+    round-off, and falls back to it for more than three rows."""
+    robot = request.getfixturevalue(robot_name)
+    rng = np.random.default_rng(8)
+    tips = robot.fingertips
+    for _ in range(3):
+        robot.update(rng.uniform(np.maximum(robot.lower_limits, -1.0),
+                                 np.minimum(robot.upper_limits, 1.0)))  # fmt: skip
+        positions = robot.frame_positions(tips)
+        assert not robot._frames  # no frame computed
+        for name, row in zip(tips, positions):
+            np.testing.assert_array_equal(row, robot.frame_position(name))
+        np.testing.assert_array_equal(robot.frame_positions(tips), positions)  # cached frames
+        for rows in ((0, 1, 2), (0, 1), (0, 1, 2, 5)):
+            batch = robot.manipulabilities(tips, rows)
+            single = [robot.manipulability(t, rows) for t in tips]
+            np.testing.assert_allclose(batch, single, rtol=1e-12, atol=1e-18)
+            if rows == (0, 1):  # every chain moves in x, y (the planar robot: not in z)
+                assert min(single) > 0.0

@@ -78,6 +78,7 @@ class _BatchPlan:
     """Index arrays of several (frame, rows) restrictions evaluated together (same rows)."""
 
     plans: tuple[_RowPlan, ...]
+    tips: tuple[str, ...]
     frame_ids: tuple[int, ...]
     rows: IntArray  # selected rows of the 6-row twist Jacobian (as every plan's)
     columns: tuple[IntArray, ...]  # chain columns of each frame
@@ -648,6 +649,25 @@ class Robot:
             self.update(q)
         return self._frame(self.frame_id(name))[1].copy()
 
+    def frame_positions(self, names: Sequence[str], q: ArrayLike | None = None) -> FloatArray:
+        """World positions (len(names), 3) of frame origins at the last update (or at ``q``) [m].
+
+        :meth:`frame_position` of each name, from the frame placements alone: the frames'
+        Jacobians are not computed (those already computed at this update are read).
+
+        Raises:
+            UnknownFrame: if a name is not a frame.
+        """
+        if q is not None:
+            self.update(q)
+        frames, oMf = self._frames, self.data.oMf
+        out = np.empty((len(names), 3))
+        for row, name in enumerate(names):
+            frame_id = self.frame_id(name)
+            known = frames.get(frame_id)
+            out[row] = known[1] if known is not None else oMf[frame_id].translation
+        return out
+
     def frame_jacobian(self, name: str, q: ArrayLike | None = None) -> FloatArray:
         """Frame Jacobian at the last update (or at ``q``), ``LOCAL_WORLD_ALIGNED``.
 
@@ -707,6 +727,22 @@ class Robot:
         """
         J = self.finger_position_jacobian(tip, rows, q)
         return float(np.sqrt(max(_det_and_inverse(J @ J.T, invert=False)[0], 0.0)))
+
+    def manipulabilities(
+        self, tips: Sequence[str], rows: Sequence[int] = (0, 1, 2), q: ArrayLike | None = None
+    ) -> list[float]:
+        """:meth:`manipulability` of several frames, in one batched pass where it can.
+
+        The batch of the manipulability tasks (``w`` of every chain at once, compiled where
+        numba is): the same ``w`` to round-off. Chains with a joint of more than one degree
+        of freedom, or more than three rows, take :meth:`manipulability` one by one.
+        """
+        if q is not None:
+            self.update(q)
+        names = tuple(tips)
+        if len(rows) <= 3 and all(self._plan(t, rows).multi_dof_joint is None for t in names):
+            return self._manipulability_batch(names, rows)[0]
+        return [self.manipulability(t, rows) for t in names]
 
     def manipulability_gradient(
         self,
@@ -826,7 +862,7 @@ class Robot:
             assert bp.model_starts is not None and bp.model_columns_int64 is not None
             assert bp.ratio is not None
             ws_array, gradients, valid_array = kernels.manipulability_batch_coupled(
-                self.data.J, np.array([self._frame(fid)[1] for fid in bp.frame_ids]),
+                self.data.J, self.frame_positions(bp.tips),
                 bp.model_starts, bp.model_columns_int64, bp.driver, bp.ratio, bp.rows_int64,
                 self.nv, min_manipulability,
             )  # fmt: skip
@@ -951,6 +987,7 @@ class Robot:
         partial = _block_partial_sums(sizes)
         bp = _BatchPlan(
             plans=plans,
+            tips=tips,
             frame_ids=tuple(self.frame_id(t) for t in tips),
             rows=row_array,
             columns=tuple(p.chain for p in plans),
