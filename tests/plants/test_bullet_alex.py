@@ -374,7 +374,7 @@ def test_the_hold_carries_the_sphere_on_bullet_with_hqp():
 
 
 def test_the_projection_law_presses_the_left_thumb_into_its_stop_and_the_record_shows_it():
-    """Issue 15: the projection law's hold on PyBullet fails (``ObjectLost`` at 1.70 s of the
+    """Issue 15: the projection law's hold on PyBullet fails (``ObjectLost`` at 1.72 s of the
     3 s carry, 20 mm from the desired pose); its first 0.55 s show why. Its joint limits are
     a cost, not the hierarchy's hard band ``joint_margin`` inside PyBullet's stops: the left
     thumb's reference drifts to 0.010 rad above ``Left_thumb_q2``'s lower limit (0 rad),
