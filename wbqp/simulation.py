@@ -575,11 +575,10 @@ class Observer:
         pose_error = np.full((n, 2), np.nan)
         active = list(grasp.active_indices)
         if active:
-            contacts = grasp.evaluate(state).contacts
+            points, normals = grasp.evaluate(state).object_frame_points()
             R_obj = matrix_from_quaternion(measured.object_quaternion)
-            points = np.array([ck.point_object_frame for ck in contacts])
             contact_pos[active] = measured.object_position + points @ R_obj.T
-            contact_normal[active] = np.array([ck.normal_object_frame for ck in contacts]) @ R_obj.T
+            contact_normal[active] = normals @ R_obj.T
             errors = grasp.object_pose_errors(state).reshape(-1, 2, 3)  # [position; orientation]
             pose_error[active] = np.sqrt(np.einsum("rij,rij->ri", errors, errors))
         # the closure residuals of no contact are not defined: NaN, not (0, 0)

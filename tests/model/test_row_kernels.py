@@ -56,6 +56,11 @@ def both(fun):
 def assert_same_kinematics(grasp, state):
     pure, compiled = both(lambda: grasp._evaluate(state.replace()))
     assert grasp._evaluate_compiled(state.replace()) is not None  # the kernel, no fallback
+    assert compiled._kernel_rows is not None and pure._kernel_rows is None
+    for gk in (pure, compiled):  # the stacked points and normals are each contact's, exactly
+        points, normals = gk.object_frame_points()
+        np.testing.assert_array_equal(points, [ck.point_object_frame for ck in gk.contacts])
+        np.testing.assert_array_equal(normals, [ck.normal_object_frame for ck in gk.contacts])
     np.testing.assert_allclose(compiled.jacobian, pure.jacobian, rtol=0, atol=TOL)
     np.testing.assert_allclose(compiled.grasp_transpose, pure.grasp_transpose, rtol=0, atol=TOL)
     assert len(compiled.contacts) == len(pure.contacts)

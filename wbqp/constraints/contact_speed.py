@@ -6,6 +6,7 @@ import numpy as np
 
 from .._validate import FloatArray, as_scalar
 from ..model.grasp import Grasp
+from ..model.kernels import ROW_FIELDS
 from ..model.state import SystemState
 from ..tasks.base import TaskRows
 from .base import Constraint
@@ -81,7 +82,7 @@ class ContactSpeed(Constraint):
             gk = hit[1] if hit is not None and hit[0] is grasp else None
             for i, r, offset, free_xi in sliding:
                 if gk is not None and gk._kernel_rows is not None:  # the kernel's Omega
-                    omega = gk._kernel_rows[r, 69:75].reshape(3, 2).tolist()
+                    omega = gk._kernel_rows[r, ROW_FIELDS["omega"]].reshape(3, 2).tolist()
                 elif gk is not None:
                     omega = gk.contacts[r]._omega
                 else:

@@ -41,6 +41,7 @@ from numpy.typing import ArrayLike
 
 from .._validate import FloatArray, as_matrix, as_scalar, as_vector
 from ..errors import InvalidInput
+from .kernels import ROW_FIELDS
 from .rotations import euler_xyz, euler_xyz_from_matrix, rot_x
 from .surfaces import Surface
 
@@ -193,16 +194,20 @@ class ContactKinematics:
         row = object.__getattribute__(self, "_row")  # AttributeError before __init__
         if row is None or name not in _UNPACKED:
             raise AttributeError(name)
-        r = row.tolist()
-        self._rotation = (tuple(r[0:3]), tuple(r[3:6]), tuple(r[6:9]))
-        self._position = tuple(r[9:12])
-        self._point = tuple(r[12:15])
-        self._normal = tuple(r[15:18])
-        self._c, self._n, self._c_u, self._c_v = r[18:21], r[21:24], r[24:27], r[27:30]
-        self._dn_u, self._dn_v = r[30:33], r[33:36]
-        self._lever = tuple(r[36:39])
-        self._eta_rows = [tuple(r[j : j + 5]) for j in range(39, 69, 5)]
-        self._omega = (r[69:71], r[71:73], r[73:75])
+        r, f = row.tolist(), ROW_FIELDS
+        R = r[f["rotation_object"]]
+        self._rotation = (tuple(R[0:3]), tuple(R[3:6]), tuple(R[6:9]))
+        self._position = tuple(r[f["position_object"]])
+        self._point = tuple(r[f["contact_point"]])
+        self._normal = tuple(r[f["contact_normal"]])
+        self._c, self._n = r[f["point_object_frame"]], r[f["normal_object_frame"]]
+        self._c_u, self._c_v = r[f["c_u"]], r[f["c_v"]]
+        self._dn_u, self._dn_v = r[f["dn_u"]], r[f["dn_v"]]
+        self._lever = tuple(r[f["lever"]])
+        eta = r[f["eta_jacobian"]]
+        self._eta_rows = [tuple(eta[j : j + 5]) for j in range(0, 30, 5)]
+        omega = r[f["omega"]]
+        self._omega = (omega[0:2], omega[2:4], omega[4:6])
         return object.__getattribute__(self, name)
 
     def _array(self, name: str) -> FloatArray:
@@ -665,31 +670,25 @@ _UNPACKED = frozenset(
 
 def _from_kernel_row(row: FloatArray, name: str) -> FloatArray:
     """The array ``name`` of :class:`ContactKinematics` from a kernel row (its layout)."""
+    fields = ROW_FIELDS
+    if name in ("position_object", "contact_point", "contact_normal", "point_object_frame",
+                "normal_object_frame"):  # fmt: skip
+        return row[fields[name]].copy()
     if name == "rotation_object":
-        return row[0:9].reshape(3, 3).copy()
-    if name == "position_object":
-        return row[9:12].copy()
-    if name == "contact_point":
-        return row[12:15].copy()
-    if name == "contact_normal":
-        return row[15:18].copy()
-    if name == "point_object_frame":
-        return row[18:21].copy()
-    if name == "normal_object_frame":
-        return row[21:24].copy()
+        return row[fields[name]].reshape(3, 3).copy()
     if name == "c_xi":
-        return np.stack((row[24:27], row[27:30]), axis=1)
+        return np.stack((row[fields["c_u"]], row[fields["c_v"]]), axis=1)
     if name == "dn_xi":
-        return np.stack((row[30:33], row[33:36]), axis=1)
+        return np.stack((row[fields["dn_u"]], row[fields["dn_v"]]), axis=1)
     if name == "grasp_transpose":
-        r0, r1, r2 = row[36:39].tolist()
+        r0, r1, r2 = row[fields["lever"]].tolist()
         G_T = np.eye(6)
         G_T[:3, 3:] = ((0.0, r2, -r1), (-r2, 0.0, r0), (r1, -r0, 0.0))  # -S(o_F - o_o)
         return G_T
     if name == "eta_jacobian":
-        return row[39:69].reshape(6, 5).copy()
+        return row[fields[name]].reshape(6, 5).copy()
     J_dl = np.zeros(6)  # compression_jacobian
-    J_dl[:3] = row[15:18]
+    J_dl[:3] = row[fields["contact_normal"]]
     return J_dl
 
 

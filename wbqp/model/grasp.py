@@ -79,6 +79,22 @@ class GraspKinematics:
     _kernel_rows: FloatArray | None = field(default=None, repr=False, compare=False)
     """The rows of :func:`~wbqp.model.kernels.contact_rows` (compiled path), else None."""
 
+    def object_frame_points(self) -> tuple[FloatArray, FloatArray]:
+        """The contact points ``c(xi)`` and outward normals ``n(xi)`` (n_active, 3) each.
+
+        Object frame; the same floats as the contacts' ``point_object_frame`` and
+        ``normal_object_frame`` (read from the kernel's rows where there are some).
+        """
+        rows = self._kernel_rows
+        if rows is not None:
+            return (
+                np.ascontiguousarray(rows[:, kernels.ROW_FIELDS["point_object_frame"]]),
+                np.ascontiguousarray(rows[:, kernels.ROW_FIELDS["normal_object_frame"]]),
+            )
+        points = np.array([ck.point_object_frame for ck in self.contacts]).reshape(-1, 3)
+        normals = np.array([ck.normal_object_frame for ck in self.contacts]).reshape(-1, 3)
+        return points, normals
+
 
 @dataclass(frozen=True)
 class GraspClass:

@@ -331,6 +331,22 @@ ROUNDED_RECTANGLE = 1
 """Surface kind of :func:`contact_rows`: a :class:`~wbqp.model.surfaces.RoundedRectangle`."""
 ROW_WIDTH = 75
 """Floats per contact in the output of :func:`contact_rows` (see there)."""
+ROW_FIELDS = {
+    "rotation_object": slice(0, 9),  # R_o, row-major
+    "position_object": slice(9, 12),  # o_o
+    "contact_point": slice(12, 15),  # o_c
+    "contact_normal": slice(15, 18),  # R_o n
+    "point_object_frame": slice(18, 21),  # c
+    "normal_object_frame": slice(21, 24),  # n
+    "c_u": slice(24, 27),
+    "c_v": slice(27, 30),
+    "dn_u": slice(30, 33),
+    "dn_v": slice(33, 36),
+    "lever": slice(36, 39),  # o_F - o_o
+    "eta_jacobian": slice(39, 69),  # J_eta, row-major (6, 5)
+    "omega": slice(69, 75),  # the surface's Omega, row-major (3, 2), object frame
+}
+"""Where each quantity sits in a row of :func:`contact_rows` (its ``Returns``)."""
 
 
 @_jit
