@@ -381,3 +381,4 @@ def test_frame_positions_and_manipulabilities_are_the_single_queries(request, ro
             np.testing.assert_allclose(batch, single, rtol=1e-12, atol=1e-18)
             if rows == (0, 1):  # every chain moves in x, y (the planar robot: not in z)
                 assert min(single) > 0.0
+    assert robot.manipulabilities([]) == [] and robot.frame_positions([]).shape == (0, 3)

@@ -122,3 +122,12 @@ def test_projection_law_refuses_a_free_flyer(humanoid: Robot) -> None:
         Controller(
             Grasp(humanoid, []), TaskStack([PostureTask(humanoid.neutral())]), solver="projection"
         )
+
+
+def test_manipulabilities_fall_back_to_one_query_per_frame_on_a_free_flyer(humanoid: Robot) -> None:
+    """The batch needs 1-DOF joints: the free flyer's chains take ``manipulability``."""
+    humanoid.update(_random_q(humanoid, 5))
+    assert humanoid._plan(HANDS[0], (0, 1, 2)).multi_dof_joint is not None
+    values = humanoid.manipulabilities(HANDS, (0, 1, 2))
+    assert values == [humanoid.manipulability(h, (0, 1, 2)) for h in HANDS]
+    assert min(values) > 0.0

@@ -740,6 +740,8 @@ class Robot:
         if q is not None:
             self.update(q)
         names = tuple(tips)
+        if not names:
+            return []
         if len(rows) <= 3 and all(self._plan(t, rows).multi_dof_joint is None for t in names):
             return self._manipulability_batch(names, rows)[0]
         return [self.manipulability(t, rows) for t in names]
