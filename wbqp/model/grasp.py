@@ -190,6 +190,11 @@ class Grasp:
             start += len(self.contacts[i].free)
         self.eta_offsets: dict[int, int] = offsets
         self.eta_layout: tuple[tuple[int, int], ...] = tuple(layout)
+        # the layout as index arrays of eta (each free variable once)
+        self._free_eta = (
+            np.array([i for i, _ in layout], dtype=np.intp),
+            np.array([k for _, k in layout], dtype=np.intp),
+        )
         self.n_eta = len(layout)
         self.n = robot.nv + self.n_eta
         self._active_rows = list(self.active_indices)
@@ -322,15 +327,13 @@ class Grasp:
 
     def pack(self, state: SystemState) -> FloatArray:
         """``q~ = [q; eta_free]`` of a state."""
-        free = [state.eta[i, k] for i, k in self.eta_layout]
-        return np.concatenate([state.q, np.asarray(free, dtype=float)])
+        return np.concatenate([state.q, state.eta[self._free_eta]])
 
     def unpack(self, state: SystemState, q_ext: FloatArray) -> SystemState:
         """A state with ``q`` and the free contact variables taken from ``q~``."""
         eta = state.eta.copy()
         nv = self.robot.nv
-        for j, (i, k) in enumerate(self.eta_layout):
-            eta[i, k] = q_ext[nv + j]
+        eta[self._free_eta] = q_ext[nv : nv + self.n_eta]
         for i in self.active_indices:
             eta[i, :2] = self.contacts[i].surface.wrap(eta[i, :2])
         return state.replace(q=np.array(q_ext[:nv]), eta=eta)
@@ -344,8 +347,7 @@ class Grasp:
         """
         nv = self.robot.nv
         eta = state.eta.copy()
-        for j, (i, k) in enumerate(self.eta_layout):
-            eta[i, k] += delta[nv + j]
+        eta[self._free_eta] += delta[nv : nv + self.n_eta]  # each entry once: elementwise
         for i in self.active_indices:
             eta[i, :2] = self.contacts[i].surface.wrap(eta[i, :2])
         return state.replace(q=self.robot.integrate(state.q, delta[:nv]), eta=eta)
