@@ -820,7 +820,8 @@ def _polish(
     The QP is ``min 1/2 y^T H y + g^T y`` s.t. ``A y = b``, ``C y <= c_upper``,
     ``lower <= y <= upper``, with a unique optimum. The constraints ``x`` meets within
     ``POLISH_ACTIVE`` are taken as equalities, ``E y = e``, and the KKT system
-    ``[H E^T; E 0] [y; lambda] = [-g; e]`` is solved by least squares. On the optimum's
+    ``[H E^T; E 0] [y; lambda] = [-g; e]`` is solved (LU; by least squares where it is
+    singular or LU does not solve it to round-off). On the optimum's
     active set its solution is the optimum itself, a function of the QP's data and the
     active set alone: it does not carry the solver's last bits. It is refused (None) unless
     the KKT system is solved to round-off, every constraint holds within
@@ -840,11 +841,19 @@ def _polish(
     kkt[:n, n:] = E.T
     kkt[n:, :n] = E
     rhs = np.concatenate([-g, e])
-    solution = np.linalg.lstsq(kkt, rhs, rcond=None)[0]
+    tolerance = 1e-9 * (1.0 + float(np.abs(rhs).max()))
+
+    def solves(z: FloatArray) -> bool:
+        return bool(np.isfinite(z).all()) and float(np.abs(kkt @ z - rhs).max()) <= tolerance
+
+    try:
+        solution = np.linalg.solve(kkt, rhs)
+    except np.linalg.LinAlgError:  # singular (a redundant active row): least squares
+        solution = np.full(n + m, math.nan)
+    if not solves(solution):
+        solution = np.linalg.lstsq(kkt, rhs, rcond=None)[0]
+    solved = solves(solution)
     y = solution[:n]
-    if not np.isfinite(solution).all():
-        return None
-    solved = np.abs(kkt @ solution - rhs).max() <= 1e-9 * (1.0 + float(np.abs(rhs).max()))
     feasible = (
         np.abs(A @ y - b).max() <= POLISH_FEASIBLE
         and (C @ y - c_upper).max(initial=0.0) <= POLISH_FEASIBLE
