@@ -362,6 +362,16 @@ def test_hand_clearance_needs_two_palms_or_groups(planar_robot):
     assert len(HandClearance(groups=groups).pair_geometries(one_palm)) == 2
 
 
+def test_hand_clearance_of_empty_groups_has_no_pair(planar_robot):
+    from tests.helpers import exchange_start
+
+    grasp, state = exchange_start(planar_robot)
+    constraint = HandClearance(groups=([], []))
+    assert constraint.distances(grasp, state) == ()
+    assert constraint.compute_rows(grasp, state, 0.01).A.shape == (0, grasp.n)
+    assert constraint.cost(grasp, state) == 0.0
+
+
 # ------------------------------------------------------------------------ in a stack
 
 

@@ -197,6 +197,21 @@ def test_the_polish_refuses_a_point_that_is_not_near_the_optimum(monkeypatch):
     assert polished is not None
 
 
+def test_a_qp_proxqp_calls_infeasible_with_the_tie_break_is_solved_without_it():
+    """ProxQP 0.8 stops at PRIMAL_INFEASIBLE on this always-feasible QP (narrow cones, weak
+    nominal forces) with the tie-break's curvature; the planner solves it again without."""
+    planner = FrictionGraspForcePlanner(0.05, MASS)
+    f = planner.plan(POINTS, NORMALS, np.zeros(3), np.array([0.01, 0.01, 0.01]), [True] * 3)
+    assert planner.status == "retried" and planner.polished
+    assert (f > 1.0).all()  # the squeeze narrow cones need, not the nominal 0.01 N
+    residual = _equilibrium_residual(planner, POINTS, NORMALS, f, planner.tangential)
+    np.testing.assert_allclose(residual, planner.residual, rtol=0, atol=1e-9)
+    # nearly balanced (the L1 penalty leaves 4.9e-3 on a moment row, moments over s; the
+    # weight is 0.98 N)
+    assert np.abs(residual).max() < 0.01
+    assert (np.linalg.norm(planner.tangential, axis=1) <= 0.05 * f + 1e-7).all()
+
+
 def test_no_holding_tip_returns_the_nominal_forces():
     planner = FrictionGraspForcePlanner(1.0, MASS)
     nominal = np.array([1.0, 2.0, 3.0])

@@ -155,3 +155,18 @@ def test_bad_grasp_input(planar_robot):
         grasp.evaluate(bad)
     with pytest.raises(InvalidInput, match="q must have shape"):
         grasp.evaluate(SystemState.create(np.zeros(3), np.zeros((1, 5)), [0.0]))
+
+
+def test_pack_unpack_and_integrate_move_the_free_contact_variables(four_contacts):
+    grasp, state = four_contacts
+    x = grasp.pack(state)
+    assert x.shape == (grasp.n,) and grasp.n > grasp.robot.nv  # free contact variables
+    delta = np.random.default_rng(2).normal(scale=1e-3, size=grasp.n)
+    moved = grasp.integrate(state, delta)
+    np.testing.assert_array_equal(grasp.pack(moved), grasp.pack(grasp.unpack(state, x + delta)))
+    np.testing.assert_array_equal(grasp.pack(grasp.unpack(state, x)), x)
+    for bad in (x[:-1], np.append(x, 0.0), x[None, :]):
+        with pytest.raises(InvalidInput, match="shape"):
+            grasp.unpack(state, bad)
+        with pytest.raises(InvalidInput, match="shape"):
+            grasp.integrate(state, bad)

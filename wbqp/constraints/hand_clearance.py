@@ -202,6 +202,8 @@ class HandClearance(Constraint):
         robot = grasp.robot
         self._plan(robot)
         robot.update(state.q)
+        if not self._pairs:
+            return ()
         placements = np.array([robot.data.oMi[j].homogeneous for j in self._joints])
         slot = self._joint_slot
         centres = (

@@ -824,9 +824,12 @@ def _polish(
     singular or LU does not solve it to round-off). On the optimum's
     active set its solution is the optimum itself, a function of the QP's data and the
     active set alone: it does not carry the solver's last bits. It is refused (None) unless
-    the KKT system is solved to round-off, every constraint holds within
-    ``POLISH_FEASIBLE``, and the first ``k`` entries (the planner's normal forces, the
-    well-conditioned part of ``y``) are within ``POLISH_CHANGE`` of ``x``'s.
+    the KKT system is solved to 1e-9 of its right-hand side's largest entry (plus 1e-9),
+    every constraint holds within ``POLISH_FEASIBLE`` (the check that refuses a wrong
+    active set), and the first ``k`` entries (the planner's normal forces, the
+    well-conditioned part of ``y``) are within ``POLISH_CHANGE`` of ``x``'s. The active set
+    is read from distances alone (no multiplier signs): a constraint weakly active at ``x``
+    can make the polish infeasible, and then ``x`` itself is returned.
     """
     n = x.size
     at_lower = x <= lower + POLISH_ACTIVE
@@ -905,7 +908,10 @@ class FrictionGraspForcePlanner:
     The QP is solved with ProxSuite's dense ProxQP (one QP object, rebuilt only when the
     number of holding tips changes, warm-started from the previous solution; box
     constraints on ``f`` and the slacks, inequality rows for the cones). A solve that does
-    not reach ``SOLVED`` is retried cold; if that fails too, the nominal forces are returned
+    not reach ``SOLVED`` is retried cold, then cold without the tie-break (ProxQP 0.8 calls
+    some of these always-feasible QPs infeasible with the tie-break's weak curvature: the
+    friction may then not be unique, the polish may be refused and ProxQP's own answer is
+    returned, :attr:`polished` false); if that fails too, the nominal forces are returned
     (and :attr:`status` says so). A solved QP is then polished: solved again in closed form
     on the constraints ProxQP's solution meets (:func:`_polish`), so that the result does not
     carry ProxQP's last bits, which differ from process to process (:attr:`polished`).
@@ -964,7 +970,8 @@ class FrictionGraspForcePlanner:
         """ProxQP iterations of the last :meth:`plan` (0: no QP was solved)."""
         self.status = "none"
         """The last :meth:`plan`: ``"none"`` (no holding tip), ``"solved"``, ``"retried"``
-        (solved cold after a failed warm start) or ``"failed"`` (nominal forces returned)."""
+        (solved cold after a failed warm start, or without the friction's tie-break after
+        that failed too) or ``"failed"`` (nominal forces returned)."""
         self.residual = np.zeros(6)
         """The equilibrium residual ``W x + w_o + w_g`` of the last solve (N; moments / s)."""
         self.tangential = np.zeros((0, 2))
@@ -1122,9 +1129,16 @@ class FrictionGraspForcePlanner:
         self.iterations += int(qp.results.info.iter)
         x = np.asarray(qp.results.x, dtype=float).copy()
         ok = qp.results.info.status == solved and bool(np.isfinite(x).all())
-        if not ok:
+        if not ok:  # ProxQP 0.8 can call the tie-break's weak curvature infeasible: without it
             self._qp = None  # start cold next time
-            return x, ok
+            H[k : 3 * k, k : 3 * k] = 0.0
+            fallback = self._new_qp(n_var, m * k, H, g, A, b, C, c_lower, c_upper, lower, upper)
+            self.iterations += int(fallback.results.info.iter)
+            x = np.asarray(fallback.results.x, dtype=float).copy()
+            ok = fallback.results.info.status == solved and bool(np.isfinite(x).all())
+            self.status = "retried"
+            if not ok:
+                return x, ok
         polished = _polish(H, g, A, b, C, c_upper, lower, upper, x, k)
         self.polished = polished is not None
         return (x if polished is None else polished), ok

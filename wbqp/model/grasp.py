@@ -330,10 +330,17 @@ class Grasp:
         return np.concatenate([state.q, state.eta[self._free_eta]])
 
     def unpack(self, state: SystemState, q_ext: FloatArray) -> SystemState:
-        """A state with ``q`` and the free contact variables taken from ``q~``."""
+        """A state with ``q`` and the free contact variables taken from ``q~``.
+
+        Raises:
+            InvalidInput: for a ``q~`` that is not of shape (n,).
+        """
+        q_ext = np.asarray(q_ext, dtype=float)
+        if q_ext.shape != (self.n,):
+            raise InvalidInput(f"q~ must have shape ({self.n},), got {q_ext.shape}")
         eta = state.eta.copy()
         nv = self.robot.nv
-        eta[self._free_eta] = q_ext[nv : nv + self.n_eta]
+        eta[self._free_eta] = q_ext[nv:]
         for i in self.active_indices:
             eta[i, :2] = self.contacts[i].surface.wrap(eta[i, :2])
         return state.replace(q=np.array(q_ext[:nv]), eta=eta)
@@ -344,10 +351,15 @@ class Grasp:
         The joints move with :meth:`Robot.integrate` (``pinocchio.integrate`` where the robot
         has a free flyer; ``q + delta`` otherwise, the same float operations as
         ``unpack(state, pack(state) + delta)``), the free contact variables add.
+
+        Raises:
+            InvalidInput: for a ``delta`` that is not of shape (n,).
         """
+        if delta.shape != (self.n,):
+            raise InvalidInput(f"delta must have shape ({self.n},), got {delta.shape}")
         nv = self.robot.nv
         eta = state.eta.copy()
-        eta[self._free_eta] += delta[nv : nv + self.n_eta]  # each entry once: elementwise
+        eta[self._free_eta] += delta[nv:]  # each entry once: elementwise
         for i in self.active_indices:
             eta[i, :2] = self.contacts[i].surface.wrap(eta[i, :2])
         return state.replace(q=self.robot.integrate(state.q, delta[:nv]), eta=eta)
