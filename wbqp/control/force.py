@@ -1074,21 +1074,26 @@ class FrictionGraspForcePlanner:
         tangential = np.repeat(held, 2)
         target = f_nom[hold]
         bias = W_f[:, rest] @ f_meas[others] + self.weight_wrench()  # w_o + w_g
-        x, ok = self._solve(W_f[:, held], W_t[:, tangential], bias, target)
+        bounds = _force_bounds(target, self.min_force, self.max_change)
+        x, ok = self._solve(W_f[:, held], W_t[:, tangential], bias, target, bounds)
         if not ok:
             self.status = "failed"
             return out
-        lower = np.maximum(self.min_force, target - self.max_change)
-        f = np.clip(x[:k], lower, np.maximum(lower, target + self.max_change))
+        f = np.clip(x[:k], *bounds)
         self.tangential = x[k : 3 * k].reshape(k, 2)
         self.residual = W_f[:, held] @ x[:k] + W_t[:, tangential] @ x[k : 3 * k] + bias
         out[hold] = f
         return out
 
     def _solve(
-        self, W_f: FloatArray, W_t: FloatArray, bias: FloatArray, target: FloatArray
+        self,
+        W_f: FloatArray,
+        W_t: FloatArray,
+        bias: FloatArray,
+        target: FloatArray,
+        bounds: tuple[FloatArray, FloatArray],
     ) -> tuple[FloatArray, bool]:
-        """The QP of the class, warm-started; ``(x, solved)``."""
+        """The QP of the class, warm-started (``bounds``: the normal forces'); ``(x, solved)``."""
         from proxsuite import proxqp
 
         k = target.size
@@ -1107,7 +1112,7 @@ class FrictionGraspForcePlanner:
             C[i * m : (i + 1) * m, i] = -self.friction * self._inscribed
             C[i * m : (i + 1) * m, k + 2 * i : k + 2 * i + 2] = self._directions
         c_lower, c_upper = np.full(m * k, -1e20), np.zeros(m * k)
-        f_lower, f_upper = _force_bounds(target, self.min_force, self.max_change)
+        f_lower, f_upper = bounds
         big = np.full(2 * k, 1e20)  # ProxQP: finite bounds; the friction is free
         lower = np.concatenate([f_lower, -big, np.zeros(12)])
         upper = np.concatenate([f_upper, big, np.full(12, 1e20)])

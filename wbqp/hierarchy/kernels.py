@@ -1286,20 +1286,9 @@ def _least_distance(C, cx0, has_M, M, rhs, Zt):
     shift = SEARCH_REGULARIZATION * top if top > 0.0 else 1.0
     for a in range(r):
         H[a, a] += shift
-    L = np.zeros((r, r))  # lower Cholesky factor
-    for j in range(r):
-        d = H[j, j]
-        for m in range(j):
-            d -= L[j, m] * L[j, m]
-        if not d > 0.0:
-            return False, CZ, rhs
-        d = math.sqrt(d)
-        L[j, j] = d
-        for i in range(j + 1, r):
-            s = H[i, j]
-            for m in range(j):
-                s -= L[i, m] * L[j, m]
-            L[i, j] = s / d
+    if _cholesky(H, r, 0.0) >= 0:
+        return False, CZ, rhs
+    L = H  # its lower triangle is the Cholesky factor (the upper one is never read)
     Ut = np.empty_like(CZ)
     for q in range(CZ.shape[0]):  # row q of U^T: L^{-1} (C Z)[q]
         for i in range(r):

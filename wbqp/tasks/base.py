@@ -81,6 +81,15 @@ class Task(ABC):
         """
         return None
 
+    @classmethod
+    def _keeps(cls, base: type[Task], *names: str) -> bool:
+        """Whether the class uses ``base``'s own ``names`` (methods a fast path relies on).
+
+        A built-in task's fast path computes its rows from its own formulas; a subclass
+        that overrides one of them gets the general path instead.
+        """
+        return all(getattr(cls, name) is getattr(base, name) for name in names)
+
     def is_active(self, grasp: Grasp, state: SystemState) -> bool:
         """Whether the task has anything to do at this state (inequality tasks: violated)."""
         return True

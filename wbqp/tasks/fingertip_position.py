@@ -67,11 +67,7 @@ class FingertipPositionTask(Task):
     @classmethod
     def _has_base_formulas(cls) -> bool:
         """Whether the class computes this class's rows (a subclass may change a formula)."""
-        return (
-            cls.compute_error is FingertipPositionTask.compute_error
-            and cls.compute_jacobian is FingertipPositionTask.compute_jacobian
-            and cls.feedforward is Task.feedforward
-        )
+        return cls._keeps(FingertipPositionTask, "compute_error", "compute_jacobian", "feedforward")
 
     @classmethod
     def batch_rows(cls, tasks: Sequence[Task], grasp: Grasp, state: SystemState) -> TaskRows | None:
@@ -80,11 +76,8 @@ class FingertipPositionTask(Task):
         Each task's rows are the same floats as its own call gives (``gain * (target - p)``
         and the Jacobian's kept rows). None where the class changed a formula or its rows.
         """
-        if (
-            not tasks
-            or cls.compute_rows is not FingertipPositionTask.compute_rows
-            or not (cls._has_base_formulas())
-        ):
+        kept = cls._keeps(FingertipPositionTask, "compute_rows") and cls._has_base_formulas()
+        if not tasks or not kept:
             return None
         robot = grasp.robot
         robot.update(state.q)

@@ -137,9 +137,7 @@ class PalmDistanceTask(Task):
         if (
             self.surface_frame == "object"
             and self._centred
-            and type(self).compute_error is PalmDistanceTask.compute_error
-            and type(self).compute_jacobian is PalmDistanceTask.compute_jacobian
-            and type(self).value is PalmDistanceTask.value
+            and type(self)._keeps(PalmDistanceTask, "compute_error", "compute_jacobian", "value")
         ):
             return self._centred_rows(grasp, state)
         lower = self.gain * self.compute_error(grasp, state)

@@ -68,10 +68,8 @@ class _ResidualTask(Task):
 
     def compute_rows(self, grasp: Grasp, state: SystemState) -> TaskRows:
         """``J_f q~dot = -K f`` (vector form, kept rows) or the scalar form's row."""
-        if self.form != "vector" or (
-            type(self).compute_error is not _ResidualTask.compute_error
-            or type(self).compute_jacobian is not _ResidualTask.compute_jacobian
-            or type(self).feedforward is not Task.feedforward
+        if self.form != "vector" or not type(self)._keeps(
+            _ResidualTask, "compute_error", "compute_jacobian", "feedforward"
         ):
             return super().compute_rows(grasp, state)
         v, J = self._vector(grasp, state)  # the base rows from one look-up
