@@ -341,13 +341,42 @@ def _dot(a, b):
 
 @_jit_inner
 def _rows_times_basis(A, Zt):
-    """``A Z`` (``m x r``) with ``Zt = Z^T`` (``r x n``)."""
+    """``A Z`` (``m x r``) with ``Zt = Z^T`` (``r x n``).
+
+    Each entry is :func:`_dot` of its row and basis vector (the same floats: one sum in
+    column order), four of them side by side: four independent sums that the processor
+    runs in parallel, where one sum waits for its previous addition.
+    """
     m = A.shape[0]
     r = Zt.shape[0]
+    n = A.shape[1]
     out = np.empty((m, r))
     for i in range(m):
-        for j in range(r):
-            out[i, j] = _dot(A[i], Zt[j])
+        a = A[i]
+        j = 0
+        while j + 4 <= r:
+            z0 = Zt[j]
+            z1 = Zt[j + 1]
+            z2 = Zt[j + 2]
+            z3 = Zt[j + 3]
+            s0 = 0.0
+            s1 = 0.0
+            s2 = 0.0
+            s3 = 0.0
+            for t in range(n):
+                v = a[t]
+                s0 += v * z0[t]
+                s1 += v * z1[t]
+                s2 += v * z2[t]
+                s3 += v * z3[t]
+            out[i, j] = s0
+            out[i, j + 1] = s1
+            out[i, j + 2] = s2
+            out[i, j + 3] = s3
+            j += 4
+        while j < r:
+            out[i, j] = _dot(a, Zt[j])
+            j += 1
     return out
 
 
@@ -365,9 +394,34 @@ def _combine(x0, Zt, y):
 
 @_jit_inner
 def _matvec(A, x):
-    out = np.empty(A.shape[0])
-    for i in range(A.shape[0]):
+    """``A x``: :func:`_dot` of every row (the same floats), four rows side by side."""
+    m = A.shape[0]
+    n = A.shape[1]
+    out = np.empty(m)
+    i = 0
+    while i + 4 <= m:
+        a0 = A[i]
+        a1 = A[i + 1]
+        a2 = A[i + 2]
+        a3 = A[i + 3]
+        s0 = 0.0
+        s1 = 0.0
+        s2 = 0.0
+        s3 = 0.0
+        for t in range(n):
+            v = x[t]
+            s0 += a0[t] * v
+            s1 += a1[t] * v
+            s2 += a2[t] * v
+            s3 += a3[t] * v
+        out[i] = s0
+        out[i + 1] = s1
+        out[i + 2] = s2
+        out[i + 3] = s3
+        i += 4
+    while i < m:
         out[i] = _dot(A[i], x)
+        i += 1
     return out
 
 
@@ -1289,13 +1343,7 @@ def _least_distance(C, cx0, has_M, M, rhs, Zt):
     if _cholesky(H, r, 0.0) >= 0:
         return False, CZ, rhs
     L = H  # its lower triangle is the Cholesky factor (the upper one is never read)
-    Ut = np.empty_like(CZ)
-    for q in range(CZ.shape[0]):  # row q of U^T: L^{-1} (C Z)[q]
-        for i in range(r):
-            s = CZ[q, i]
-            for m in range(i):
-                s -= L[i, m] * Ut[q, m]
-            Ut[q, i] = s / L[i, i]
+    Ut = _forward_rows(L, CZ)
     mt = np.zeros(r)  # M^T rhs
     for i in range(M.shape[0]):
         for a in range(r):
@@ -1307,6 +1355,44 @@ def _least_distance(C, cx0, has_M, M, rhs, Zt):
             s -= L[i, m] * c[m]
         c[i] = s / L[i, i]
     return True, Ut, c
+
+
+@_jit_inner
+def _forward_rows(L, B):
+    """``X`` with row ``q`` = ``L^{-1} B[q]`` (``L``: the lower triangle, ``r x r``).
+
+    Forward substitution of each row (one sum per entry, in column order), four rows side
+    by side: independent sums the processor overlaps (the same floats as one at a time).
+    """
+    k, r = B.shape
+    X = np.empty_like(B)
+    q = 0
+    while q + 4 <= k:
+        for i in range(r):
+            s0 = B[q, i]
+            s1 = B[q + 1, i]
+            s2 = B[q + 2, i]
+            s3 = B[q + 3, i]
+            for m in range(i):
+                v = L[i, m]
+                s0 -= v * X[q, m]
+                s1 -= v * X[q + 1, m]
+                s2 -= v * X[q + 2, m]
+                s3 -= v * X[q + 3, m]
+            d = L[i, i]
+            X[q, i] = s0 / d
+            X[q + 1, i] = s1 / d
+            X[q + 2, i] = s2 / d
+            X[q + 3, i] = s3 / d
+        q += 4
+    while q < k:
+        for i in range(r):
+            s = B[q, i]
+            for m in range(i):
+                s -= L[i, m] * X[q, m]
+            X[q, i] = s / L[i, i]
+        q += 1
+    return X
 
 
 @_jit_inner
