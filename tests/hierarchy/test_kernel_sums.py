@@ -2,9 +2,10 @@
 
 ``_rows_times_basis``, ``_matvec`` and ``_forward_rows`` compute four independent sums
 together (so the processor overlaps them); each entry must still be its own sum in column
-order, bit for bit: the closed loops' records and hashes depend on it. The inner kernels
-have no Python wrapper, so small jitted callers run them here, next to the plain loops
-they replace.
+order, bit for bit (a row of ``A Z`` with at most one nonzero entry takes a shortcut with
+the same floats): the closed loops' records and hashes depend on it. The inner kernels have
+no Python wrapper, so small jitted callers run them here, next to the plain loops they
+replace.
 """
 
 from __future__ import annotations
@@ -64,12 +65,21 @@ def test_side_by_side_sums_are_the_plain_sums(m: int, r: int, n: int, k: int) ->
     A = rng.standard_normal((m, n))
     Zt = rng.standard_normal((r, n))
     x = rng.standard_normal(n)
+    if m >= 3:  # rows of one entry or none (box, posture), whose products may be -0.0
+        A[0] = 0.0
+        A[0, n - 1] = -1.0
+        A[1] = 0.0
+        A[2] = 0.0
+        A[2, 0] = 2.5
+        Zt[0, n - 1] = 0.0  # -1.0 * 0.0 = -0.0, summed: +0.0
+        Zt[-1, 0] = -0.0
+        x[0] = -0.0
     L = np.tril(rng.standard_normal((r, r))) + 3.0 * np.eye(r)
     B = rng.standard_normal((k, r))
     got = _side_by_side(A, Zt, x, L, B)
     want = _one_at_a_time(A, Zt, x, L, B)
     for g, w in zip(got, want):
-        assert g.tobytes() == w.tobytes()
+        assert g.tobytes() == w.tobytes()  # signed zeros included
     # and they are the products they stand for
     np.testing.assert_allclose(got[0], A @ Zt.T, rtol=0, atol=1e-12)
     np.testing.assert_allclose(got[1], A @ x, rtol=0, atol=1e-12)

@@ -340,12 +340,31 @@ def _dot(a, b):
 
 
 @_jit_inner
+def _single_entry(a):
+    """The index of the one nonzero entry of ``a``, -1 if it has none, -2 if it has more.
+
+    A row with at most one nonzero entry ``a_k`` (a box row, a posture row) has
+    ``_dot(a, b) == a_k b_k + 0.0`` bit for bit for a finite ``b``: the sum starts at +0.0,
+    every other product is a signed zero, and adding one to a nonzero float leaves it as
+    it is (the ``+ 0.0`` turns a product -0.0 into the sum's +0.0).
+    """
+    found = -1
+    for t in range(a.shape[0]):
+        if a[t] != 0.0:
+            if found >= 0:
+                return -2
+            found = t
+    return found
+
+
+@_jit_inner
 def _rows_times_basis(A, Zt):
     """``A Z`` (``m x r``) with ``Zt = Z^T`` (``r x n``).
 
     Each entry is :func:`_dot` of its row and basis vector (the same floats: one sum in
     column order), four of them side by side: four independent sums that the processor
-    runs in parallel, where one sum waits for its previous addition.
+    runs in parallel, where one sum waits for its previous addition. A row with at most one
+    nonzero entry (a box or posture row) is that entry's products (:func:`_single_entry`).
     """
     m = A.shape[0]
     r = Zt.shape[0]
@@ -353,6 +372,11 @@ def _rows_times_basis(A, Zt):
     out = np.empty((m, r))
     for i in range(m):
         a = A[i]
+        only = _single_entry(a)
+        if only >= -1:  # at most one nonzero entry: each sum is that product (plus 0.0)
+            for j in range(r):
+                out[i, j] = (a[only] * Zt[j, only] if only >= 0 else 0.0) + 0.0
+            continue
         j = 0
         while j + 4 <= r:
             z0 = Zt[j]
@@ -1563,15 +1587,14 @@ def _exact_null(Zt, D):
     """``cascade._exact_null``: ``Zt`` without its residual components along the rows ``D``."""
     d = D.shape[0]
     r = Zt.shape[0]
-    E = np.empty((d, r))
     floors = np.empty(d)
     big = np.zeros(d, dtype=np.bool_)
     count = 0
+    E = _rows_times_basis(D, Zt)
     for i in range(d):
         floors[i] = EXACT_FLOOR * math.sqrt(_dot(D[i], D[i]))
         for j in range(r):
-            e = _dot(D[i], Zt[j])
-            E[i, j] = e
+            e = E[i, j]
             if abs(e) > floors[i]:
                 big[i] = True
         if big[i]:
@@ -1750,11 +1773,12 @@ def _fix_rows(C, LU, chk, k, Zt, G, force, nf, sv_tol):
     if k and Zt.shape[0]:
         drop = np.zeros(k, dtype=np.bool_)
         any_constant = False
+        CZ = _rows_times_basis(C[:k], Zt)
         for i in range(k):
             row = C[i]
             cz = 0.0
             for j in range(Zt.shape[0]):
-                d = _dot(row, Zt[j])
+                d = CZ[i, j]
                 cz += d * d
             if cz <= _CONSTANT_ROW_2 * _dot(row, row):
                 drop[i] = True
@@ -1802,8 +1826,9 @@ def _close_slabs(C, LU, chk, k, x0, Zt, sv_tol):
     at_up = np.zeros(k, dtype=np.bool_)
     n_lo = 0
     n_up = 0
+    cx0 = _matvec(C[:k], x0)
     for i in range(k):
-        v = _dot(C[i], x0)
+        v = cx0[i]
         lo = LU[i, 0]
         up = LU[i, 1]
         if math.isfinite(lo) and abs(v - lo) <= lo - chk[0, i]:  # not a violated row
@@ -1816,20 +1841,19 @@ def _close_slabs(C, LU, chk, k, x0, Zt, sv_tol):
         return Zt, k, False
     m = n_lo + n_up
     rows = np.empty(m, dtype=np.int64)
-    O = np.empty((m, r))
     q = 0
     for i in range(k):
         if at_lo[i]:
             rows[q] = i
-            for j in range(r):
-                O[q, j] = -_dot(C[i], Zt[j])
             q += 1
     for i in range(k):
         if at_up[i]:
             rows[q] = i
-            for j in range(r):
-                O[q, j] = _dot(C[i], Zt[j])
             q += 1
+    O = _rows_times_basis(C[rows], Zt)  # the rows at their lower bound: negated
+    for q in range(n_lo):
+        for j in range(r):
+            O[q, j] = -O[q, j]
     closed = np.zeros(k, dtype=np.bool_)
     any_closed = False
     for i in range(k):
@@ -2129,15 +2153,17 @@ def cascade_kernel(
     if status != DONE:
         return
     # violations of every level and the largest violation of a hard row
+    ax = _matvec(A, x0)
     for j in range(p):
         acc = 0.0
         for i in range(starts[j], starts[j + 1]):
-            v = _dot(A[i], x0)
+            v = ax[i]
             e = max(max(lo[i] - v, v - up[i]), 0.0)
             acc += e * e
         violations[j] = math.sqrt(acc)
     worst = 0.0
+    hx = _matvec(HA, x0)
     for i in range(HA.shape[0]):
-        v = _dot(HA[i], x0)
+        v = hx[i]
         worst = max(worst, max(hlo[i] - v, v - hup[i]))
     hard_out[0] = worst
