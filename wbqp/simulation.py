@@ -622,8 +622,7 @@ class Observer:
     def _clearance(self, grasp: Any, state: Any) -> float:
         if self.clearance is None:
             return float("nan")
-        found = self.clearance.clearances(grasp, state)
-        return min((c.distance for c in found), default=float("nan"))
+        return float(self.clearance.least_distance(grasp, state))
 
     def _band_margin(self, q: np.ndarray) -> float:
         if self.joint_limits is None:

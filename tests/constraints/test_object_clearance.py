@@ -80,6 +80,25 @@ def test_batched_distances_are_the_single_coal_queries(grasp4, state0):
     assert min(c.distance for s in states for c in constraint.clearances(grasp4, s)) < 0.0
 
 
+def test_least_distance_is_the_least_clearance(grasp4, state0):
+    """From a state without cached clearances (the query alone, caching nothing) and from
+    one that holds them, after other states' queries: the least of their distances, bit for
+    bit."""
+    constraint = ObjectClearance()
+    key = f"constraint:{id(constraint)}:{constraint._serial}"
+    for state in random_states(grasp4, state0, count=4, seed=6, scale=0.05):
+        cold = state.replace()
+        least = constraint.least_distance(grasp4, cold)
+        assert key not in cold.cache  # nothing built for the rows
+        warm = state.replace()
+        clearances = constraint.clearances(grasp4, warm)
+        constraint.least_distance(grasp4, state0.replace())  # coal's results overwritten
+        assert least == min(c.distance for c in clearances)
+        assert constraint.least_distance(grasp4, warm) == least
+    nothing = ObjectClearance(links=[])
+    assert np.isnan(nothing.least_distance(grasp4, state0.replace()))
+
+
 def test_far_links_are_read_when_asked_for_with_their_own_states_values(grasp4, state0):
     """A link beyond the safety distance is read from coal on first access, by a fresh
     query at its own state: the values of a constraint that reads every link at once, after

@@ -317,7 +317,26 @@ class ObjectClearance(Constraint):
             memo_key(self, self._serial), grasp, lambda: self._clearances(grasp, state)
         )
 
-    def _clearances(self, grasp: Grasp, state: SystemState) -> tuple[LinkClearance, ...]:
+    def least_distance(self, grasp: Grasp, state: SystemState) -> float:
+        """The smallest signed distance of a link to the object (m); NaN without links.
+
+        The least of :meth:`clearances`' distances: from them when the state holds them,
+        else from the same coal query alone (no witness points, gradients or clearance
+        objects: what a record row asks for at a state no row was built at).
+        """
+        cached = state.cache.get(memo_key(self, self._serial))
+        if cached is not None and cached[0] is grasp:
+            return min((c.distance for c in cached[1]), default=math.nan)
+        geometries, results = self._query(grasp, state)[:2]
+        return min((float(results[k].min_distance) for k in range(len(geometries))),
+                   default=math.nan)  # fmt: skip
+
+    def _query(self, grasp: Grasp, state: SystemState) -> tuple[Any, Any, Any, Any]:
+        """Coal's distance of every (object, link) pair at ``state``.
+
+        Returns the geometries, coal's results (in their order; overwritten by the next
+        query), the object's shape and its placement.
+        """
         robot = grasp.robot
         robot.update(state.q)
         geometries = self.geometries(robot, grasp)
@@ -328,7 +347,11 @@ class ObjectClearance(Constraint):
         model.geometryObjects[0].placement = object_pose
         pin.updateGeometryPlacements(robot.model, robot.data, model, data)
         pin.computeDistances(model, data)  # coal's signed distance of every (object, link)
-        results = data.distanceResults
+        return geometries, data.distanceResults, shape, object_pose
+
+    def _clearances(self, grasp: Grasp, state: SystemState) -> tuple[LinkClearance, ...]:
+        robot = grasp.robot
+        geometries, results, shape, object_pose = self._query(grasp, state)
         scene = _Scene(robot, state.q, grasp.n, shape, object_pose, self._request)
         safety = self.safety_distance
         out = []
