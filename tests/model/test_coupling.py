@@ -232,3 +232,36 @@ def test_batched_manipulability_of_coupled_chains_equals_the_single_path(coupled
         w1, g1 = coupled._manipulability_and_gradient(tip, (0, 1, 2))
         assert w == pytest.approx(w1, rel=1e-13)
         np.testing.assert_allclose(gradient, g1, rtol=0, atol=1e-13 * np.abs(g1).max())
+
+
+@pytest.mark.parametrize("shared_driver", [False, True])
+def test_compiled_chain_rule_is_the_numpy_one_bit_for_bit(
+    alex_model: pin.Model, shared_driver: bool
+) -> None:
+    """``actuated_columns`` through the kernel gives the numpy path's floats, every layout;
+    with one driver per coupled joint (Alex) and with a driver of two joints (the loop)."""
+    from wbqp.model import kernels
+
+    couplings = COUPLINGS
+    if shared_driver:
+        couplings = (*COUPLINGS[:1], JointCoupling("Left_middle_q2", "Left_index_q1", -0.5, 0.1))
+    actuation = Robot(alex_model, (), couplings=couplings).actuation
+    assert actuation._distinct_drivers is not shared_driver
+    rng = np.random.default_rng(11)
+    J = rng.standard_normal((6, actuation.model_nv))
+    J[:, actuation._coupled_v[0]] = -0.0  # signed zeros through the products and sums
+    J[2] = 0.0
+    previous = kernels.set_enabled(False)
+    try:
+        want = [actuation.actuated_columns(x) for x in (J, np.asfortranarray(J), J[3:4])]
+        kernels.set_enabled(True)
+        if not kernels.ENABLED:
+            pytest.skip("numba is not installed")
+        got = [actuation.actuated_columns(x) for x in (J, np.asfortranarray(J), J[3:4])]
+    finally:
+        kernels.set_enabled(previous)
+    for g, w in zip(got, want):
+        assert g.shape == w.shape
+        assert g.flags["F_CONTIGUOUS"] == w.flags["F_CONTIGUOUS"]  # later products: same order
+        assert g.tobytes(order="A") == w.tobytes(order="A")
+    np.testing.assert_allclose(got[0], J @ actuation.selection, rtol=0, atol=1e-14)

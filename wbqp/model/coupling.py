@@ -20,6 +20,7 @@ import pinocchio as pin
 
 from .._validate import FloatArray
 from ..errors import InvalidInput, UnknownJoint
+from . import kernels
 
 __all__ = ["ActuationMap", "JointCoupling"]
 
@@ -179,6 +180,11 @@ class ActuationMap:
         """
         if self.identity:
             return J
+        if kernels.ENABLED and J.ndim == 2 and J.dtype == np.float64:
+            transposed: FloatArray = kernels.coupled_columns(
+                J, self._kept_v, self._coupled_v, self._driver_v, self._ratios
+            )
+            return transposed.T  # Fortran order, as numpy's J[:, kept]
         out = J[:, self._kept_v]
         if self._distinct_drivers:  # one coupled joint per driver: one vectorised update
             out[:, self._driver_v] += J[:, self._coupled_v] * self._ratios

@@ -17,6 +17,8 @@ Kernels:
   ``Robot._manipulability_batch`` for robots without coupled joints and at most three rows;
   :func:`manipulability_batch_coupled` the same over the model's joints for a robot with
   coupled or locked joints (Alex).
+* :func:`coupled_columns`: the chain rule ``J S`` of a robot with coupled or locked joints
+  (``ActuationMap.actuated_columns``, every frame Jacobian of Alex), the same floats.
 * :func:`contact_rows`: the closure map and its differential (eqs. 4-10) of every active
   contact at once from the surface geometry, the rows of ``J~`` and ``G^T`` they fill, and
   the object-frame sums of the frictionless-equilibrium residuals (eqs. 22-23): the kernel of
@@ -680,3 +682,23 @@ def rows_are_valid(A, lower, upper):  # pragma: no cover - compiled
             if not math.isfinite(A[i, j]):
                 return False
     return True
+
+
+# ====================================================================== coupled joints
+@_jit
+def coupled_columns(J, kept, coupled, driver, ratios):  # pragma: no cover - compiled
+    """``(J S)^T`` of :meth:`~wbqp.model.coupling.ActuationMap.actuated_columns` (the same floats).
+
+    Row ``a`` of the result is model column ``kept[a]``, then for each coupling ``c`` in
+    order ``out[driver[c]] += J[:, coupled[c]] * ratios[c]``: the products and sums the numpy
+    path makes, entry by entry. Its transpose is laid out as the numpy path's ``J[:, kept]``
+    (Fortran order), so that later products see the same memory order too.
+    """
+    rows = J.shape[0]
+    out = np.empty((kept.shape[0], rows))
+    for r in range(rows):
+        for a in range(kept.shape[0]):
+            out[a, r] = J[r, kept[a]]
+        for c in range(coupled.shape[0]):
+            out[driver[c], r] += J[r, coupled[c]] * ratios[c]
+    return out
