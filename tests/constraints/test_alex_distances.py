@@ -282,8 +282,16 @@ def test_hand_clearance_at_the_hand_over(alex, spheroid):
     np.testing.assert_allclose(rows.lower, expected, rtol=0, atol=1e-15)
 
 
-def test_hand_clearance_screening_misses_no_close_pair(alex, spheroid):
+@pytest.mark.parametrize("seed", [None, 1, 2, 3])
+def test_hand_clearance_screening_misses_no_close_pair(alex, spheroid, seed):
+    """Every pair within d_s (coal on all 169) is queried, at the hand-over and around it."""
     grasp, state = spheroid
+    if seed is not None:  # the hands moved by up to ~0.1 rad per joint
+        rng = np.random.default_rng(seed)
+        q = np.clip(
+            state.q + rng.uniform(-0.1, 0.1, state.q.shape), alex.lower_limits, alex.upper_limits
+        )
+        state = state.replace(q=q)
     constraint = HandClearance(min_distance=0.003, influence=0.03)
     screened = {p.label: p.distance for p in constraint.distances(grasp, state)}
     alex.update(state.q)
@@ -303,7 +311,83 @@ def test_hand_clearance_screening_misses_no_close_pair(alex, spheroid):
         if d <= constraint.safety_distance:
             within += 1
             assert screened[f"{g1.name}/{g2.name}"] == pytest.approx(d, abs=1e-12)
-    assert within >= 5 and len(screened) < 169  # the screen skipped the far pairs
+    assert within >= 2 and len(screened) < 169  # the screen skipped the far pairs
+
+
+def test_compiled_screen_keeps_the_pairs_of_the_numpy_screen(alex, spheroid):
+    """``kernels.box_screen`` keeps the pairs the numpy reference keeps, around the
+    hand-over (and fewer than the spheres alone: the boxes screen more)."""
+    from wbqp.constraints.hand_clearance import SCREEN_MARGIN
+    from wbqp.model import kernels
+
+    if not kernels.ENABLED:
+        pytest.skip("numba is not installed")
+    _, state = spheroid
+    constraint = HandClearance(min_distance=0.003, influence=0.03)
+    constraint.pair_geometries(alex)
+    reach = constraint.safety_distance + SCREEN_MARGIN
+    rng = np.random.default_rng(12)
+    kept = spheres = 0
+    for _ in range(20):
+        q = np.clip(
+            state.q + rng.uniform(-0.15, 0.15, state.q.shape), alex.lower_limits, alex.upper_limits
+        )
+        alex.update(q)
+        placements = np.array([alex.data.oMi[j].homogeneous for j in constraint._joints])
+        a, b = constraint._pair_index
+        got = kernels.box_screen(
+            placements, constraint._joint_slot, constraint._local_centres,
+            constraint._local_axes, constraint._half_extents, constraint._radii, a, b, reach,
+        )  # fmt: skip
+        want = constraint._screen(placements, reach)
+        assert got.tolist() == want.tolist()
+        kept += len(want)
+        sphere_only = HandClearance(min_distance=0.003, influence=0.03)
+        sphere_only._plan(alex)
+        sphere_only._half_extents = np.full_like(sphere_only._half_extents, 1e3)  # no box test
+        spheres += len(sphere_only._screen(placements, reach))
+    assert 0 < kept < spheres
+
+
+def test_box_gaps_are_lower_bounds_of_the_boxes_distance():
+    """The face-normal bound of two placed boxes never exceeds coal's distance of them,
+    and it is tight for boxes side by side (0.1 m apart along a shared face normal)."""
+    from wbqp.constraints.hand_clearance import _box_gaps
+    from wbqp.model.rotations import exp3
+
+    rng = np.random.default_rng(8)
+    request, result = coal.DistanceRequest(), coal.DistanceResult()
+    request.enable_signed_distance = True
+    axes, centres, half, pairs = [], [], [], 0
+    for _ in range(200):
+        axes.append(exp3(rng.uniform(-3.0, 3.0, 3)))
+        centres.append(rng.uniform(-0.1, 0.1, 3))
+        half.append(rng.uniform(0.002, 0.04, 3))
+    axes_a, centres_a, half_a = np.array(axes), np.array(centres), np.array(half)
+    a, b = np.arange(0, 200, 2), np.arange(1, 200, 2)
+    bounds = _box_gaps(axes_a, centres_a, half_a, a, b)
+    for p, (i, j) in enumerate(zip(a, b)):
+        result.clear()
+        d = coal.distance(
+            coal.Box(*(2.0 * half_a[i])),
+            coal.Transform3s(axes_a[i], centres_a[i]),
+            coal.Box(*(2.0 * half_a[j])),
+            coal.Transform3s(axes_a[j], centres_a[j]),
+            request,
+            result,
+        )
+        if d > 0.0:  # (coal's GJK leaves a few 1e-12 m on boxes face to face)
+            pairs += 1
+            assert bounds[p] <= d + 1e-10
+    assert pairs >= 30
+    side = _box_gaps(
+        np.array([np.eye(3), np.eye(3)]),
+        np.array([[0.0, 0.0, 0.0], [0.3, 0.0, 0.0]]),
+        np.array([[0.1, 0.1, 0.1], [0.1, 0.2, 0.3]]),
+        np.array([0]),
+        np.array([1]),
+    )
+    assert side[0] == pytest.approx(0.1, abs=1e-15)
 
 
 def test_hand_clearance_gradients_match_central_differences(spheroid):

@@ -11,6 +11,7 @@ import numpy as np
 
 from .._validate import FloatArray, as_scalar
 from ..errors import InvalidInput, UnknownFrame
+from ..model import kernels
 from ..model.grasp import Grasp
 from ..model.robot import Robot
 from ..model.state import SystemState
@@ -54,6 +55,11 @@ def hand_geometries(robot: Robot, palm: str) -> tuple[LinkGeometry, ...]:
     )
 
 
+SCREEN_MARGIN = 1e-6
+"""Slack (m) of both screens: a pair within ``d_s`` plus this by a bound is queried (coal's
+GJK may put a distance up to its tolerance below the exact one)."""
+
+
 class HandClearance(Constraint):
     """Keep two groups of geometries (by default the two hands) at least ``d_min`` apart.
 
@@ -72,8 +78,10 @@ class HandClearance(Constraint):
     tangent (finite, C1).
 
     Pairs whose bounding spheres (of each shape's local AABB) are farther apart than
-    ``d_s`` are not queried: their distance exceeds ``d_s``, so they have neither a row nor
-    a cost (the screening changes no result).
+    ``d_s`` are not queried, nor are those whose boxes (each shape's local AABB, placed with
+    its link) are farther apart than ``d_s`` along one of their six face normals (a lower
+    bound of the distance of two boxes, and so of the shapes inside them): their distance
+    exceeds ``d_s``, so they have neither a row nor a cost (the screening changes no row).
 
     Args:
         min_distance: ``d_min`` (m), >= 0.
@@ -128,6 +136,9 @@ class HandClearance(Constraint):
         self._joints: tuple[int, ...] = ()  # the geometries' parent joints, each once
         self._joint_slot: np.ndarray = np.zeros(0, int)  # per geometry: its joint's index there
         self._local_centres: FloatArray = np.zeros((0, 3))  # bounding centres, joint frames
+        self._local_axes: FloatArray = np.zeros((0, 3, 3))  # box axes (columns), joint frames
+        self._half_extents: FloatArray = np.zeros((0, 3))  # the boxes' half extents
+        self._radii: FloatArray = np.zeros(0)  # the bounding spheres' radii
 
     @property
     def safety_distance(self) -> float:
@@ -176,6 +187,14 @@ class HandClearance(Constraint):
                 for g, b in zip(geometries, bounds)
             ]
         ).reshape(-1, 3)
+        self._local_axes = np.array([g.placement.rotation for g in geometries]).reshape(-1, 3, 3)
+        self._half_extents = np.array(
+            [
+                (np.asarray(g.shape.aabb_local.max_) - np.asarray(g.shape.aabb_local.min_)) / 2.0
+                for g in geometries
+            ]
+        ).reshape(-1, 3)
+        self._radii = bounds[:, 3].copy()
         self._pairs = tuple((geometries[a], geometries[b]) for a, b in pairs)
         self._pair_index = (
             np.array([a for a, _ in pairs], dtype=np.intp),
@@ -205,18 +224,19 @@ class HandClearance(Constraint):
         if not self._pairs:
             return ()
         placements = np.array([robot.data.oMi[j].homogeneous for j in self._joints])
-        slot = self._joint_slot
-        centres = (
-            np.einsum("gij,gj->gi", placements[slot, :3, :3], self._local_centres)
-            + placements[slot, :3, 3]
-        )
-        transforms: dict[int, Any] = {}  # coal placements of the near pairs' geometries
+        reach = self.safety_distance + SCREEN_MARGIN
         a_index, b_index = self._pair_index
-        gaps = np.linalg.norm(centres[a_index] - centres[b_index], axis=1)
-        near = gaps - self._bounds[a_index, 3] - self._bounds[b_index, 3] <= self.safety_distance
+        if kernels.ENABLED:
+            candidates = kernels.box_screen(
+                placements, self._joint_slot, self._local_centres, self._local_axes,
+                self._half_extents, self._radii, a_index, b_index, reach,
+            )  # fmt: skip
+        else:
+            candidates = self._screen(placements, reach)
+        transforms: dict[int, Any] = {}  # coal placements of the near pairs' geometries
         out = []
         q, n_ext = state.q, grasp.n
-        for pair in np.flatnonzero(near).tolist():
+        for pair in candidates.tolist():
             a, b = int(a_index[pair]), int(b_index[pair])
             g1, g2 = self._geometries[a], self._geometries[b]
             for k, g in ((a, g1), (b, g2)):
@@ -235,6 +255,28 @@ class HandClearance(Constraint):
             )
         # gradients stay lazy (a cost-only state never needs them)
         return tuple(out)
+
+    def _screen(self, placements: FloatArray, reach: float) -> np.ndarray:
+        """The pairs (indices, ascending) the spheres and then the boxes keep within ``reach``.
+
+        The reference of :func:`~wbqp.model.kernels.box_screen` (numpy).
+        """
+        slot = self._joint_slot
+        a_index, b_index = self._pair_index
+        centres = (
+            np.einsum("gij,gj->gi", placements[slot, :3, :3], self._local_centres)
+            + placements[slot, :3, 3]
+        )
+        gaps = np.linalg.norm(centres[a_index] - centres[b_index], axis=1)
+        near = gaps - self._bounds[a_index, 3] - self._bounds[b_index, 3] <= reach
+        candidates = np.flatnonzero(near)
+        if candidates.size:  # then the boxes' face normals
+            axes = np.einsum("gij,gjk->gik", placements[slot, :3, :3], self._local_axes)
+            gaps = _box_gaps(
+                axes, centres, self._half_extents, a_index[candidates], b_index[candidates]
+            )
+            candidates = candidates[gaps <= reach]
+        return candidates
 
     # ----------------------------------------------------------------------------- contract
 
@@ -300,3 +342,23 @@ class _HandPair(PairDistance):
     ):
         super().__init__(label, distance, safety, normal, make_gradient)
         self.witnesses = witnesses  # (joint 1, joint 2, w1, w2)
+
+
+def _box_gaps(
+    axes: FloatArray, centres: FloatArray, half: FloatArray, a: np.ndarray, b: np.ndarray
+) -> FloatArray:
+    """A lower bound of the distance of boxes ``a[p]`` and ``b[p]`` for every pair ``p``.
+
+    Box ``g`` has centre ``centres[g]``, axes the columns of ``axes[g]`` and half extents
+    ``half[g]`` (world). Along a unit axis ``L`` two boxes are at least ``|L.t| - r_1 - r_2``
+    apart (``t`` between the centres, ``r = sum_i h_i |L.a_i|`` a box's half width along
+    ``L``); the bound is the largest over the six face normals (0 or less: they may touch).
+    """
+    A1, A2 = axes[a], axes[b]
+    h1, h2 = half[a], half[b]
+    t = centres[b] - centres[a]
+    C = np.abs(np.einsum("pji,pjk->pik", A1, A2))  # |a_i . b_k|
+    along_1 = np.abs(np.einsum("pji,pj->pi", A1, t)) - h1 - np.einsum("pik,pk->pi", C, h2)
+    along_2 = np.abs(np.einsum("pjk,pj->pk", A2, t)) - h2 - np.einsum("pik,pi->pk", C, h1)
+    gaps: FloatArray = np.maximum(along_1.max(axis=1), along_2.max(axis=1))
+    return gaps

@@ -702,3 +702,66 @@ def coupled_columns(J, kept, coupled, driver, ratios):  # pragma: no cover - com
         for c in range(coupled.shape[0]):
             out[driver[c], r] += J[r, coupled[c]] * ratios[c]
     return out
+
+
+# ====================================================================== distance screens
+@_jit
+def box_screen(
+    placements, slot, local_centres, local_axes, half, radius, a_index, b_index, reach
+):  # pragma: no cover - compiled
+    """The pairs ``p`` whose bounding spheres and boxes come within ``reach`` (ascending).
+
+    ``HandClearance``'s two screens in one pass (its numpy path is the reference): geometry
+    ``g`` sits on joint placement ``placements[slot[g]]`` (4 x 4, world), its box centre
+    ``local_centres[g]``, axes ``local_axes[g]`` (columns) in that joint's frame, half
+    extents ``half[g]`` and bounding radius ``radius[g]``; pair ``p`` is geometries
+    ``a_index[p]``, ``b_index[p]``. A pair is kept unless its spheres' gap or its boxes'
+    largest gap along one of their six face normals exceeds ``reach``.
+    """
+    G = slot.shape[0]
+    centres = np.empty((G, 3))
+    axes = np.empty((G, 3, 3))
+    for g in range(G):
+        P = placements[slot[g]]
+        for i in range(3):
+            s = P[i, 3]
+            for j in range(3):
+                s += P[i, j] * local_centres[g, j]
+            centres[g, i] = s
+            for k in range(3):
+                v = 0.0
+                for j in range(3):
+                    v += P[i, j] * local_axes[g, j, k]
+                axes[g, i, k] = v
+    kept = np.empty(a_index.shape[0], dtype=np.int64)
+    count = 0
+    t = np.empty(3)
+    C = np.empty((3, 3))
+    for p in range(a_index.shape[0]):
+        a = a_index[p]
+        b = b_index[p]
+        for i in range(3):
+            t[i] = centres[b, i] - centres[a, i]
+        if math.sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2]) - radius[a] - radius[b] > reach:
+            continue
+        for i in range(3):
+            for k in range(3):
+                C[i, k] = abs(
+                    axes[a, 0, i] * axes[b, 0, k]
+                    + axes[a, 1, i] * axes[b, 1, k]
+                    + axes[a, 2, i] * axes[b, 2, k]
+                )
+        far = False
+        for i in range(3):  # the face normals of a, then of b
+            along = abs(axes[a, 0, i] * t[0] + axes[a, 1, i] * t[1] + axes[a, 2, i] * t[2])
+            width = half[a, i] + C[i, 0] * half[b, 0] + C[i, 1] * half[b, 1] + C[i, 2] * half[b, 2]
+            if along - width > reach:
+                far = True
+            along = abs(axes[b, 0, i] * t[0] + axes[b, 1, i] * t[1] + axes[b, 2, i] * t[2])
+            width = half[b, i] + C[0, i] * half[a, 0] + C[1, i] * half[a, 1] + C[2, i] * half[a, 2]
+            if along - width > reach:
+                far = True
+        if not far:
+            kept[count] = p
+            count += 1
+    return kept[:count]
