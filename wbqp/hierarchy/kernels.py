@@ -340,6 +340,26 @@ def _dot(a, b):
 
 
 @_jit_inner
+def _dot4(v, b0, b1, b2, b3):
+    """:func:`_dot` of ``v`` with four vectors at once: four independent sums in column order.
+
+    Each is the floats of ``_dot(v, b_k)`` (products commute in IEEE arithmetic); the
+    processor overlaps the four, where one sum waits for its previous addition.
+    """
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    s3 = 0.0
+    for t in range(v.shape[0]):
+        w = v[t]
+        s0 += w * b0[t]
+        s1 += w * b1[t]
+        s2 += w * b2[t]
+        s3 += w * b3[t]
+    return s0, s1, s2, s3
+
+
+@_jit_inner
 def _single_entry(a):
     """The index of the one nonzero entry of ``a``, -1 if it has none, -2 if it has more.
 
@@ -368,7 +388,6 @@ def _rows_times_basis(A, Zt):
     """
     m = A.shape[0]
     r = Zt.shape[0]
-    n = A.shape[1]
     out = np.empty((m, r))
     for i in range(m):
         a = A[i]
@@ -379,20 +398,7 @@ def _rows_times_basis(A, Zt):
             continue
         j = 0
         while j + 4 <= r:
-            z0 = Zt[j]
-            z1 = Zt[j + 1]
-            z2 = Zt[j + 2]
-            z3 = Zt[j + 3]
-            s0 = 0.0
-            s1 = 0.0
-            s2 = 0.0
-            s3 = 0.0
-            for t in range(n):
-                v = a[t]
-                s0 += v * z0[t]
-                s1 += v * z1[t]
-                s2 += v * z2[t]
-                s3 += v * z3[t]
+            s0, s1, s2, s3 = _dot4(a, Zt[j], Zt[j + 1], Zt[j + 2], Zt[j + 3])
             out[i, j] = s0
             out[i, j + 1] = s1
             out[i, j + 2] = s2
@@ -420,24 +426,10 @@ def _combine(x0, Zt, y):
 def _matvec(A, x):
     """``A x``: :func:`_dot` of every row (the same floats), four rows side by side."""
     m = A.shape[0]
-    n = A.shape[1]
     out = np.empty(m)
     i = 0
     while i + 4 <= m:
-        a0 = A[i]
-        a1 = A[i + 1]
-        a2 = A[i + 2]
-        a3 = A[i + 3]
-        s0 = 0.0
-        s1 = 0.0
-        s2 = 0.0
-        s3 = 0.0
-        for t in range(n):
-            v = x[t]
-            s0 += a0[t] * v
-            s1 += a1[t] * v
-            s2 += a2[t] * v
-            s3 += a3[t] * v
+        s0, s1, s2, s3 = _dot4(x, A[i], A[i + 1], A[i + 2], A[i + 3])
         out[i] = s0
         out[i + 1] = s1
         out[i + 2] = s2
