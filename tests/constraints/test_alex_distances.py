@@ -320,7 +320,7 @@ def test_compiled_screen_keeps_the_pairs_of_the_numpy_screen(alex, spheroid):
     from wbqp.constraints.hand_clearance import SCREEN_MARGIN
     from wbqp.model import kernels
 
-    if not kernels.ENABLED:
+    if not kernels.AVAILABLE:
         pytest.skip("numba is not installed")
     _, state = spheroid
     constraint = HandClearance(min_distance=0.003, influence=0.03)
