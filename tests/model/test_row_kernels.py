@@ -200,3 +200,54 @@ def test_stacked_row_check_matches_the_reference(change):
         and bool((lo <= up).all())
     )
     assert kernels.rows_are_valid(A, lo, up) == reference
+
+
+def test_given_charts_are_the_surfaces_charts_bit_for_bit():
+    """``kernels.given_charts`` against ``_chart_lists(wrap(eta))`` of spheres, spheroids and
+    cylinders, ``u`` wrapped from several periods away; a coordinate that is not finite
+    (1) or outside its interval (2) is left to the Python path."""
+    from wbqp.model.surfaces import Cylinder, Sphere, Spheroid
+
+    surfaces = [Sphere(0.04), Spheroid(0.05, 0.03), Cylinder(0.03, 0.12)]
+    rng = np.random.default_rng(21)
+    eta = np.zeros((len(surfaces) * 40, 5))
+    rows = []
+    for k in range(eta.shape[0]):
+        surface = surfaces[k % len(surfaces)]
+        v_axis = surface.axes[1]
+        eta[k, 0] = rng.uniform(-4.0 * math.pi, 4.0 * math.pi)
+        eta[k, 1] = rng.uniform(v_axis.lower, v_axis.upper)
+        rows.append(surface)
+    kind = [kernels.CYLINDER_CHART if type(s) is Cylinder else kernels.SPHEROID_CHART for s in rows]
+    params = [(s.radius, 0.0) if type(s) is Cylinder else s._semi_axes() for s in rows]
+    axes = [
+        [v for a in s.axes for v in (a.lower, a.upper, a.period, float(a.periodic))] for s in rows
+    ]
+    inputs = (
+        np.arange(len(rows), dtype=np.int64),
+        np.arange(len(rows), dtype=np.int64),
+        np.array(kind, dtype=np.int64),
+        np.array(params, dtype=float),
+        np.array(axes, dtype=float),
+    )
+    chart = np.zeros((len(rows), 18))
+    assert kernels.given_charts(eta, *inputs, chart) == 0
+    for k, surface in enumerate(rows):
+        want = [x for part in surface._chart_lists(surface.wrap(eta[k, :2])) for x in part]
+        assert chart[k].tobytes() == np.array(want).tobytes()
+    bad = eta.copy()
+    bad[5, 1] = math.nan
+    assert kernels.given_charts(bad, *inputs, np.zeros((len(rows), 18))) == 1
+    bad = eta.copy()
+    bad[4, 1] = 2.0  # v of a spheroid beyond its pole
+    assert kernels.given_charts(bad, *inputs, np.zeros((len(rows), 18))) == 2
+
+
+def test_sphere_contact_outside_its_chart_raises_the_reference_error(alex, path):
+    kernels.set_enabled(True)
+    grasp, state = alex_grasp(alex, "sphere")
+    assert grasp._kernel_plan().given_kernel is not None  # the sphere's charts compiled
+    eta = state.eta.copy()
+    eta[grasp.active_indices[0], 1] = 2.0  # v beyond the pole
+    with pytest.raises(ChartDomainError, match="outside the chart domain"):
+        grasp._evaluate(state.replace(eta=eta))

@@ -47,7 +47,7 @@ from .contact import (
 from .profile import PadFrame
 from .rotations import _log3_list, shift_to_point
 from .state import SystemState
-from .surfaces import RoundedRectangle, Surface
+from .surfaces import Cylinder, RoundedRectangle, Sphere, Spheroid, Surface
 
 if TYPE_CHECKING:
     from .robot import Robot
@@ -493,12 +493,13 @@ class Grasp:
                     )
                 rr[r] = (surface.perimeter, v_axis.lower, v_axis.upper, first, len(segments))
         free = [k for c in contacts for k in c.free]
+        given = tuple(r for r in range(K) if kind[r] == kernels.CHART_GIVEN)
         plan = _KernelPlan(
             base=base,
             has_base=has_base,
             rest=np.array([c.rest_length for c in contacts], dtype=float),
             kind=kind,
-            given=tuple(r for r in range(K) if kind[r] == kernels.CHART_GIVEN),
+            given=given,
             rr=rr,
             segments=np.array(segments, dtype=float).reshape(len(segments), 6),
             free=np.array(free, dtype=np.int64),
@@ -506,9 +507,44 @@ class Grasp:
             active=np.array(self.active_indices, dtype=np.int64),
             chart=np.zeros((K, 18)),
             free_start=np.array([0, *accumulate(len(c.free) for c in contacts)], dtype=np.int64),
+            given_kernel=self._given_chart_plan(given),
         )
         self.__dict__["_wbqp_kernel_plan"] = plan
         return plan
+
+    def _given_chart_plan(
+        self, given: tuple[int, ...]
+    ) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], FloatArray,
+               FloatArray] | None:  # fmt: skip
+        """The inputs of :func:`~wbqp.model.kernels.given_charts` for the given contacts.
+
+        None when a given surface is not a sphere, spheroid or cylinder (Python gives them).
+        """
+        if not given:
+            return None
+        index, kind, params, axes = [], [], [], []
+        for r in given:
+            i = self.active_indices[r]
+            surface = self.contacts[i].surface
+            if isinstance(surface, Sphere) and type(surface) in (Sphere, Spheroid):
+                kind.append(kernels.SPHEROID_CHART)
+                params.append(surface._semi_axes())
+            elif type(surface) is Cylinder:
+                kind.append(kernels.CYLINDER_CHART)
+                params.append((surface.radius, 0.0))
+            else:
+                return None
+            index.append(i)
+            axes.append(
+                [v for a in surface.axes for v in (a.lower, a.upper, a.period, float(a.periodic))]
+            )
+        return (
+            np.array(index, dtype=np.int64),
+            np.array(given, dtype=np.int64),
+            np.array(kind, dtype=np.int64),
+            np.array(params, dtype=float),
+            np.array(axes, dtype=float),
+        )
 
     def _evaluate_compiled(self, state: SystemState) -> GraspKinematics | None:
         """:meth:`_evaluate` through the kernel (None: take the reference path, which raises).
@@ -542,13 +578,18 @@ class Grasp:
         chart = plan.chart
         if plan.given:
             chart = np.zeros(chart.shape)
-            for r in plan.given:
-                i = self.active_indices[r]
-                if not np.isfinite(eta_all[i, :2]).all():
-                    return None
-                surface = self.contacts[i].surface
-                c, c_u, c_v, c_uu, c_uv, c_vv = surface._chart_lists(surface.wrap(eta_all[i, :2]))
-                chart[r] = c + c_u + c_v + c_uu + c_uv + c_vv
+            inputs = plan.given_kernel
+            if inputs is None or kernels.given_charts(eta_all, *inputs, chart) != 0:
+                # a surface the kernel does not know, or a coordinate not finite or out of
+                # its interval: the charts in Python (None or the domain's error, as before)
+                for r in plan.given:
+                    i = self.active_indices[r]
+                    if not np.isfinite(eta_all[i, :2]).all():
+                        return None
+                    surface = self.contacts[i].surface
+                    xi = surface.wrap(eta_all[i, :2])
+                    c, c_u, c_v, c_uu, c_uv, c_vv = surface._chart_lists(xi)
+                    chart[r] = c + c_u + c_v + c_uu + c_uv + c_vv
         out, J, G_T, status = kernels.contact_rows(
             np.array(rotations), np.array(positions), np.concatenate(jacobians), plan.base,
             plan.has_base, eta_all, compression, plan.active, plan.rest, plan.kind, chart,
@@ -787,6 +828,9 @@ class _KernelPlan:
     columns: NDArray[np.int64]  # (K,) first q~ column of each contact's free variables
     active: NDArray[np.int64]  # (K,) the active contacts
     chart: FloatArray  # (K, 18) zeros, never written: the charts when Python gives none
+    # the given charts through kernels.given_charts (None: a surface it does not know)
+    given_kernel: tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.int64], FloatArray,
+                        FloatArray] | None  # fmt: skip
 
 
 _NEVER_RECHART = Surface.needs_rechart  # a surface of one chart keeps it

@@ -765,3 +765,69 @@ def box_screen(
             kept[count] = p
             count += 1
     return kept[:count]
+
+
+# ====================================================================== given charts
+SPHEROID_CHART = 1
+"""``given_charts``: a sphere or spheroid, ``(a cos v cos u, a cos v sin u, c sin v)``."""
+CYLINDER_CHART = 2
+"""``given_charts``: a cylinder, ``(r cos u, r sin u, v)``."""
+
+
+@_jit
+def given_charts(eta, index, row, kind, params, axes, chart):  # pragma: no cover - compiled
+    """The charts ``Grasp`` gives the contact kernel for spheroids and cylinders (in place).
+
+    Row ``row[r]`` of ``chart`` (18 floats: ``c, c_u, c_v, c_uu, c_uv, c_vv``) is the chart
+    of contact ``index[r]`` at its ``eta[index[r], :2]``, wrapped as ``Surface.wrap`` wraps
+    it: ``axes[r]`` is ``(lower, upper, period, periodic)`` of ``u`` then ``v``. The formulas are
+    the surfaces' ``_chart_lists``, the same floats. Returns 0, 1 if a coordinate is not
+    finite, or 2 if one is outside its interval (the caller's Python path then decides).
+    """
+    for r in range(index.shape[0]):
+        i = index[r]
+        values = np.empty(2)
+        for k in range(2):
+            x = eta[i, k]
+            if not math.isfinite(x):
+                return 1
+            lower = axes[r, 4 * k]
+            upper = axes[r, 4 * k + 1]
+            if axes[r, 4 * k + 3] != 0.0:
+                period = axes[r, 4 * k + 2]
+                x = lower + np.fmod(x - lower, period)  # C fmod, as math.fmod
+                if x < lower:
+                    x += period
+            elif not lower - 1e-12 <= x <= upper + 1e-12:
+                return 2
+            values[k] = x
+        cu = math.cos(values[0])
+        su = math.sin(values[0])
+        out = chart[row[r]]
+        if kind[r] == SPHEROID_CHART:
+            a = params[r, 0]
+            c = params[r, 1]
+            cv = math.cos(values[1])
+            sv = math.sin(values[1])
+            rows = (
+                (a * cv * cu, a * cv * su, c * sv),
+                (-a * cv * su, a * cv * cu, 0.0),
+                (-a * sv * cu, -a * sv * su, c * cv),
+                (-a * cv * cu, -a * cv * su, 0.0),
+                (a * sv * su, -a * sv * cu, 0.0),
+                (-a * cv * cu, -a * cv * su, -c * sv),
+            )
+        else:
+            radius = params[r, 0]
+            rows = (
+                (radius * cu, radius * su, values[1]),
+                (-radius * su, radius * cu, 0.0),
+                (0.0, 0.0, 1.0),
+                (-radius * cu, -radius * su, 0.0),
+                (0.0, 0.0, 0.0),
+                (0.0, 0.0, 0.0),
+            )
+        for q in range(6):
+            for j in range(3):
+                out[3 * q + j] = rows[q][j]
+    return 0
