@@ -19,6 +19,9 @@ Kernels:
   coupled or locked joints (Alex).
 * :func:`coupled_columns`: the chain rule ``J S`` of a robot with coupled or locked joints
   (``ActuationMap.actuated_columns``, every frame Jacobian of Alex), the same floats.
+* :func:`given_charts`: the charts of the spheres, spheroids and cylinders that the contact
+  kernel is given (``Surface.wrap`` and ``_chart_lists``), the same floats.
+* :func:`box_screen`: ``HandClearance``'s sphere and box screens of its pairs.
 * :func:`contact_rows`: the closure map and its differential (eqs. 4-10) of every active
   contact at once from the surface geometry, the rows of ``J~`` and ``G^T`` they fill, and
   the object-frame sums of the frictionless-equilibrium residuals (eqs. 22-23): the kernel of
