@@ -78,8 +78,7 @@ class ContactSpeed(Constraint):
         m = n_speed
         if self.max_turn_rate is not None:
             # the grasp's kinematics of this state, when already evaluated, hold every Omega
-            hit = state.cache.get("grasp")
-            gk = hit[1] if hit is not None and hit[0] is grasp else None
+            gk = state.cached("grasp", grasp)
             for i, r, offset, free_xi in sliding:
                 if gk is not None and gk._kernel_rows is not None:  # the kernel's Omega
                     omega = gk._kernel_rows[r, ROW_FIELDS["omega"]].reshape(3, 2).tolist()

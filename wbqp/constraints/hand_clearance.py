@@ -131,7 +131,6 @@ class HandClearance(Constraint):
         self._plan_for: Robot | None = None
         self._pairs: tuple[tuple[LinkGeometry, LinkGeometry], ...] = ()
         self._geometries: tuple[LinkGeometry, ...] = ()
-        self._bounds: FloatArray = np.zeros((0, 4))  # per geometry: local centre, radius
         self._pair_index: tuple[np.ndarray, np.ndarray] = (np.zeros(0, int), np.zeros(0, int))
         self._joints: tuple[int, ...] = ()  # the geometries' parent joints, each once
         self._joint_slot: np.ndarray = np.zeros(0, int)  # per geometry: its joint's index there
@@ -176,7 +175,6 @@ class HandClearance(Constraint):
             bounds[row, 3] = float(g.shape.aabb_radius)
         pairs = list(itertools.product(range(len(first)), range(len(first), len(geometries))))
         self._geometries = geometries
-        self._bounds = bounds
         # the bounding spheres' centres in their joints' frames, and each geometry's joint
         joints = sorted({g.joint for g in geometries})
         self._joints = tuple(joints)
@@ -268,7 +266,7 @@ class HandClearance(Constraint):
             + placements[slot, :3, 3]
         )
         gaps = np.linalg.norm(centres[a_index] - centres[b_index], axis=1)
-        near = gaps - self._bounds[a_index, 3] - self._bounds[b_index, 3] <= reach
+        near = gaps - self._radii[a_index] - self._radii[b_index] <= reach
         candidates = np.flatnonzero(near)
         if candidates.size:  # then the boxes' face normals
             axes = np.einsum("gij,gjk->gik", placements[slot, :3, :3], self._local_axes)

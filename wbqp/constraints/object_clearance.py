@@ -324,9 +324,9 @@ class ObjectClearance(Constraint):
         else from the same coal query alone (no witness points, gradients or clearance
         objects: what a record row asks for at a state no row was built at).
         """
-        cached = state.cache.get(memo_key(self, self._serial))
-        if cached is not None and cached[0] is grasp:
-            return min((c.distance for c in cached[1]), default=math.nan)
+        cached = state.cached(memo_key(self, self._serial), grasp)
+        if cached is not None:
+            return min((c.distance for c in cached), default=math.nan)
         geometries, results = self._query(grasp, state)[:2]
         return min((float(results[k].min_distance) for k in range(len(geometries))),
                    default=math.nan)  # fmt: skip

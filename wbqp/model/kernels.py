@@ -134,6 +134,17 @@ def _gram_inverse(A, m, inv):  # pragma: no cover - compiled
 
 
 @_jit_inner
+def _manipulability_of_gram(A, m, inv, min_w):  # pragma: no cover - compiled
+    """``w = sqrt(max(det A, 0))`` and whether its gradient exists (``inv`` then A^-1).
+
+    The gradient exists where ``w >= min_w`` and ``A`` is invertible (``_gram_inverse``).
+    """
+    det = _gram_inverse(A, m, inv)
+    w = math.sqrt(max(det, 0.0))
+    return w, w >= min_w and det != 0.0
+
+
+@_jit_inner
 def _chain_terms(cols, lifted, s0, n):  # pragma: no cover - compiled
     """The O(n) contraction of :meth:`~wbqp.model.robot.Robot.manipulability_gradient`.
 
@@ -209,10 +220,9 @@ def manipulability_batch(frames, starts, chain, rows, nv, min_w):  # pragma: no 
                     acc += cols[rows[r], c] * cols[rows[s], c]
                 A[r, s] = acc
                 A[s, r] = acc
-        det = _gram_inverse(A, m, inv)
-        w = math.sqrt(max(det, 0.0))
+        w, has_gradient = _manipulability_of_gram(A, m, inv, min_w)
         ws[f] = w
-        if not (w >= min_w and det != 0.0):
+        if not has_gradient:
             continue
         valid[f] = 1
         n = s1 - s0
@@ -295,10 +305,9 @@ def manipulability_batch_coupled(
                         acc += J_a[r, a] * J_a[s, a]
                 A[r, s] = acc
                 A[s, r] = acc
-        det = _gram_inverse(A, m, inv)
-        w = math.sqrt(max(det, 0.0))
+        w, has_gradient = _manipulability_of_gram(A, m, inv, min_w)
         ws[f] = w
-        if not (w >= min_w and det != 0.0):
+        if not has_gradient:
             continue
         valid[f] = 1
         n = s1 - s0

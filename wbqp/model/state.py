@@ -104,6 +104,11 @@ class SystemState:
             cache=kept,
         )
 
+    def cached(self, key: str, owner: object) -> Any:
+        """The value :meth:`memo` holds for ``key`` and ``owner``, or None (computes nothing)."""
+        hit = self.cache.get(key)
+        return hit[1] if hit is not None and hit[0] is owner else None
+
     def memo(
         self, key: str, owner: object, compute: Callable[[], T], *, object_free: bool = False
     ) -> T:
