@@ -18,6 +18,7 @@ import coal
 import numpy as np
 import pytest
 
+from tests.constraints.test_finger_distance import scalar_pair
 from tests.model.test_grasp_3d import setup
 from wbqp.constraints import (
     FingerDistance,
@@ -125,6 +126,21 @@ def test_fingertip_pairs_all_or_those_that_can_meet(alex):
         FingerDistance(pairs="close")
     with pytest.raises(UnknownFrame, match="tip_1"):
         tip_pairs_that_can_meet(alex, 0.01, tips=["tip_1"])
+
+
+def test_fingertip_pairs_in_3d_are_the_scalar_formula_bit_for_bit(case):
+    """In 3-D every component counts: ``sqrt((x x + y y) + z z)`` and ``x / d``, per pair."""
+    grasp, state = case
+    robot = grasp.robot
+    for sample in (state, grasp.integrate(state, np.full(grasp.n, 0.05))):
+        robot.update(sample.q)
+        tips = {t: robot.frame_position(t) for t in robot.fingertips}
+        pairs = FingerDistance().distances(grasp, sample)
+        assert len(pairs) == 45
+        for pair in pairs:
+            a, b = pair.label.split("/")
+            d, n = scalar_pair(tips[a], tips[b])
+            assert pair.distance == d and pair.normal.tolist() == list(n)
 
 
 def test_neighbouring_finger_pads_stay_apart(alex):

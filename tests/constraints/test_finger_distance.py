@@ -1,4 +1,5 @@
 import itertools
+import math
 
 import numpy as np
 import pytest
@@ -25,6 +26,50 @@ def test_distances_are_pad_centre_distances(grasp4, state0):
     gap = robot.frame_position("tip_3") - robot.frame_position("tip_4")
     assert pair.distance == pytest.approx(np.linalg.norm(gap), abs=1e-15)
     assert pair.distance == pytest.approx(0.0703, abs=5e-4)  # CASE_STUDY: 0.070 m at start
+
+
+def scalar_pair(pa, pb):
+    """One pair's ``d`` and ``n`` in scalar floats: the formula of the class docstring."""
+    x, y, z = (float(pa[k]) - float(pb[k]) for k in range(3))
+    d = math.sqrt(x * x + y * y + z * z)
+    return d, ((x / d, y / d, z / d) if d > 1e-12 else (1.0, 0.0, 0.0))
+
+
+def test_pair_distances_and_normals_are_the_scalar_formula_bit_for_bit(grasp4, state0):
+    """The pairs are measured in one array pass; each has the floats of the scalar formula."""
+    robot = grasp4.robot
+    constraint = FingerDistance()
+    for state in random_states(grasp4, state0, count=4, seed=7):
+        robot.update(state.q)
+        tips = {t: robot.frame_position(t) for t in robot.fingertips}
+        for pair in constraint.distances(grasp4, state):
+            a, b = pair.label.split("/")
+            d, n = scalar_pair(tips[a], tips[b])
+            assert pair.distance == d and type(pair.distance) is float
+            assert pair.normal.tolist() == list(n)
+            assert not pair.normal.flags.writeable
+
+
+def test_coincident_tips_get_the_fixed_normal(grasp4, state0, monkeypatch):
+    """``d <= 1e-12``: ``n = (1, 0, 0)``, the other pairs unchanged."""
+    robot = grasp4.robot
+    robot.update(state0.q)
+    real = robot.frame_positions_by_id
+
+    def tip_2_on_tip_1(frame_ids):
+        positions = real(frame_ids)
+        positions[1] = positions[0]  # the sorted tips: tip_1, tip_2, ...
+        return positions
+
+    monkeypatch.setattr(robot, "frame_positions_by_id", tip_2_on_tip_1)
+    pairs = FingerDistance().distances(grasp4, state0.replace())
+    assert pairs[0].label == "tip_1/tip_2"
+    assert pairs[0].distance == 0.0 and pairs[0].normal.tolist() == [1.0, 0.0, 0.0]
+    tips = real([robot.frame_id(t) for t in robot.fingertips])
+    tips[1] = tips[0]
+    for pair, (i, j) in zip(pairs[1:], list(itertools.combinations(range(4), 2))[1:]):
+        d, n = scalar_pair(tips[i], tips[j])
+        assert pair.distance == d and pair.normal.tolist() == list(n)
 
 
 def test_gradient_is_the_derivative_of_the_distance(grasp4, state0):
