@@ -10,7 +10,8 @@ from wbqp.control import TaskStack
 from wbqp.control.build import build_stack
 from wbqp.control.stack import _row_classes, _stack_rows
 from wbqp.errors import InvalidLevel
-from wbqp.hierarchy import Level
+from wbqp.hierarchy import HierarchySolver, Level
+from wbqp.hierarchy.cascade import stacked_rows
 from wbqp.scenario import load_scenario
 from wbqp.tasks import ObjectPoseTask
 from wbqp.tasks.base import TaskRows
@@ -72,9 +73,10 @@ def test_stacked_rows_are_read_only_copies():
     A, lower = np.ones((2, 3)), np.zeros(2)
     stacked = _stack_rows([TaskRows(A, lower, lower), TaskRows(A[:1], lower[:1], lower[:1])], 3)
     assert stacked is not None
-    A_all, lo_all, up_all, sizes = stacked
+    A_all, lo_all, up_all, sizes, owners = stacked
     assert sizes == [2, 1] and A_all.shape == (3, 3)
     assert not (A_all.flags.writeable or lo_all.flags.writeable or up_all.flags.writeable)
+    assert all(view.base is owner for view, owner in zip((A_all, lo_all, up_all), owners))
     assert A.flags.writeable  # the task's own arrays are left alone
 
 
@@ -145,3 +147,47 @@ def test_shared_row_classes_cannot_be_made_writeable(planar_robot):
         for rows in (level.is_equality, level.equality_rows, level.inequality_rows):
             with pytest.raises(ValueError):
                 rows.setflags(write=True)
+
+
+def _unstacked(level):
+    """``level`` as a level that does not know the stack its rows are in."""
+    return Level._trusted(
+        level.A, level.lower, level.upper, level.name,
+        level.is_equality, level.equality_rows, level.inequality_rows,
+    )  # fmt: skip
+
+
+def test_the_solver_reads_the_stack_rows_where_they_are(planar_robot):
+    """``stacked_rows``: views of the stack, equal to the concatenation; else None."""
+    grasp, state = exchange_start(planar_robot)
+    stack = build_stack(load_scenario("object_exchange"), planar_robot)
+    levels, hard = stack.solver_levels(grasp, state.replace())
+    rows = stacked_rows(levels, hard)
+    assert rows is not None
+    owner = vars(levels[0])["_stack"][0][0]
+    for got, blocks, part in zip(rows, [levels] * 3 + [hard] * 3, ["A", "lower", "upper"] * 2):
+        expected = np.concatenate([getattr(b, part) for b in blocks])
+        assert got.tobytes() == expected.tobytes() and got.shape == expected.shape
+        assert got.flags.c_contiguous and got.dtype == np.float64
+    assert rows[0].base is owner and rows[3].base is owner
+    assert stacked_rows(levels, []) is not None  # the levels alone are a run of the stack
+    # not one run of one stack: a level of its own, out of order, another tick's, a gap
+    assert stacked_rows([_unstacked(levels[0]), *levels[1:]], hard) is None
+    assert stacked_rows([levels[1], levels[0], *levels[2:]], hard) is None
+    again, again_hard = stack.solver_levels(grasp, state.replace())
+    assert stacked_rows([*levels[:-1], again[-1]], hard) is None
+    assert stacked_rows(levels, again_hard) is None
+    assert stacked_rows(levels[:1] + levels[2:], hard) is None
+    assert stacked_rows([], hard) is None
+
+
+def test_a_solve_from_the_stack_is_the_solve_of_copied_rows(planar_robot):
+    """The compiled solve gives the same bits whether it reads the stack or stacks again."""
+    grasp, state = exchange_start(planar_robot)
+    stack = build_stack(load_scenario("object_exchange"), planar_robot)
+    levels, hard = stack.solver_levels(grasp, state.replace())
+    first, second = HierarchySolver(), HierarchySolver()
+    a = first.solve(levels, hard)
+    b = second.solve([_unstacked(lv) for lv in levels], [_unstacked(h) for h in hard])
+    assert a.x.tobytes() == b.x.tobytes()
+    assert a.violations.tobytes() == b.violations.tobytes()

@@ -247,11 +247,13 @@ class TaskStack:
         (``cuts[-1] == len(blocks)``). The checks are those of :func:`_stack_rows`. The rows
         are classified (equality or not) for every level at once, and the classes of the
         previous call are reused when the levels have the same sizes and equality rows.
+        Each level knows its rows in the stack (:meth:`Level._trusted`'s ``stack``): the
+        solver then reads them there instead of stacking them again.
         """
         stacked = _stack_rows(blocks, n)
         if stacked is None:
             return None
-        A_all, lo_all, up_all, sizes = stacked
+        A_all, lo_all, up_all, sizes, stack = stacked
         block_ends = [0, *accumulate(sizes)]
         ends = [block_ends[cut] for cut in cuts]
         eq = lo_all == up_all
@@ -264,7 +266,12 @@ class TaskStack:
         for name, end, classes in zip(names, ends, memo[1]):
             levels.append(
                 Level._trusted(
-                    A_all[start:end], lo_all[start:end], up_all[start:end], name, *classes
+                    A_all[start:end],
+                    lo_all[start:end],
+                    up_all[start:end],
+                    name,
+                    *classes,
+                    stack=(stack, start, end),
                 )
             )
             start = end
@@ -358,8 +365,13 @@ def _level(rows: Sequence[TaskRows], name: str, n: int) -> Level:
 
 def _stack_rows(
     blocks: Sequence[TaskRows], n: int
-) -> tuple[FloatArray, FloatArray, FloatArray, list[int]] | None:
+) -> (
+    tuple[FloatArray, FloatArray, FloatArray, list[int], tuple[FloatArray, FloatArray, FloatArray]]
+    | None
+):
     """``blocks`` stacked into read-only ``A``, ``lower``, ``upper`` (and rows per block).
+
+    Each is a read-only view of a new array of its own, returned last (the stack).
 
     None unless every row passes the checks of :class:`~wbqp.hierarchy.Level`: float64
     rows of ``n`` columns, bounds of one entry per row, a finite ``A``, no NaN bound,
@@ -396,9 +408,10 @@ def _stack_rows(
                 and bool((lo_all <= up_all).all())
             ):
                 return None
-    for array in (A_all, lo_all, up_all):
-        array.setflags(write=False)
-    return A_all, lo_all, up_all, sizes
+    views = [array.view() for array in (A_all, lo_all, up_all)]
+    for view in views:  # the arrays stay writable for the solver's kernel, which only reads
+        view.setflags(write=False)
+    return views[0], views[1], views[2], sizes, (A_all, lo_all, up_all)
 
 
 def _row_classes(eq: NDArray[np.bool_], ends: Sequence[int]) -> list[_RowClasses]:

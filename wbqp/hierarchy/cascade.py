@@ -353,13 +353,17 @@ class HierarchySolver:
         starts = np.array([0, *itertools.accumulate(sizes)], dtype=np.int64)
         # The hard rows, then the levels', stacked (writable, C-contiguous float64 copies:
         # one signature, one compilation).
-        blocks = hard + level_list
-        A_all = np.concatenate([b.A for b in blocks])
-        lower_all = np.concatenate([b.lower for b in blocks])
-        upper_all = np.concatenate([b.upper for b in blocks])
-        m_hard = A_all.shape[0] - int(starts[-1])
-        HA, hl, hu = A_all[:m_hard], lower_all[:m_hard], upper_all[:m_hard]
-        A, lower, upper = A_all[m_hard:], lower_all[m_hard:], upper_all[m_hard:]
+        rows = stacked_rows(level_list, hard)
+        if rows is None:
+            blocks = hard + level_list
+            A_all = np.concatenate([b.A for b in blocks])
+            lower_all = np.concatenate([b.lower for b in blocks])
+            upper_all = np.concatenate([b.upper for b in blocks])
+            m_hard = A_all.shape[0] - int(starts[-1])
+            HA, hl, hu = A_all[:m_hard], lower_all[:m_hard], upper_all[:m_hard]
+            A, lower, upper = A_all[m_hard:], lower_all[m_hard:], upper_all[m_hard:]
+        else:
+            A, lower, upper, HA, hl, hu = rows
         memory.ensure(p + 1, 4 + 2 * (capacity + max(sizes, default=0)))
         buffers = self._run_buffers
         if buffers is None or buffers.C.shape != (capacity, n):
@@ -750,6 +754,45 @@ def _as_level_list(constraints: ConstraintsArg) -> list[Level]:
         if not isinstance(item, Level):
             raise InvalidInput(f"constraints must be Level objects, got {type(item).__name__}")
     return result
+
+
+def stacked_rows(
+    levels: Sequence[Level], hard: Sequence[Level]
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray, FloatArray] | None:
+    """The levels' rows and the hard rows, each stacked, read where they already are.
+
+    When every level and then every hard block are consecutive rows of one stack
+    (``Level._trusted``'s ``stack``, as :meth:`wbqp.control.TaskStack.solver_levels`
+    builds them), returns ``(A, lower, upper)`` of the levels and of the hard rows as
+    views of that stack: the values :func:`numpy.concatenate` of the blocks gives, not
+    copied. Otherwise None.
+    """
+    if not levels:
+        return None
+    first = vars(levels[0]).get("_stack")
+    if first is None:
+        return None
+    stack, start, _ = first
+    split = _end_of_run(levels, stack, start)
+    end = None if split is None else _end_of_run(hard, stack, split)
+    if end is None:
+        return None
+    A, lower, upper = stack
+    return (
+        A[start:split], lower[start:split], upper[start:split],
+        A[split:end], lower[split:end], upper[split:end],
+    )  # fmt: skip
+
+
+def _end_of_run(blocks: Sequence[Level], stack: object, start: int) -> int | None:
+    """The row after ``blocks`` when they are consecutive rows of ``stack`` from ``start``."""
+    end = start
+    for block in blocks:
+        rows = vars(block).get("_stack")
+        if rows is None or rows[0] is not stack or rows[1] != end:
+            return None
+        end = rows[2]
+    return end
 
 
 def _checked(

@@ -97,6 +97,7 @@ class Level:
         is_equality: NDArray[np.bool_],
         equality_rows: NDArray[np.intp],
         inequality_rows: NDArray[np.intp],
+        stack: tuple[tuple[FloatArray, FloatArray, FloatArray], int, int] | None = None,
     ) -> Level:
         """Internal: a level from arrays the caller has already validated and classified.
 
@@ -108,6 +109,11 @@ class Level:
         and false entries). Nothing is copied or checked: ``A`` (m, n), ``lower`` and
         ``upper`` (m,) must be float64, and every array read-only (views of read-only
         arrays are). Not public API: every other caller should use ``Level(...)``.
+
+        ``stack``: ``((A_s, lower_s, upper_s), start, end)`` when the level's arrays equal
+        rows ``start:end`` of those arrays (C-contiguous, float64, which nothing may write
+        to), where the solver may read them (:func:`~wbqp.hierarchy.cascade.stacked_rows`)
+        instead of stacking the levels' rows again.
         """
         self = object.__new__(cls)
         # Frozen dataclass: the fields go straight into the instance dictionary.
@@ -119,6 +125,7 @@ class Level:
             is_equality=is_equality,
             equality_rows=equality_rows,
             inequality_rows=inequality_rows,
+            _stack=stack,
         )
         return self
 
