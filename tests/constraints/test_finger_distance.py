@@ -36,7 +36,7 @@ def scalar_pair(pa, pb):
 
 
 def test_pair_distances_and_normals_are_the_scalar_formula_bit_for_bit(grasp4, state0):
-    """The pairs are measured in one array pass; each has the floats of the scalar formula."""
+    """Each pair has the floats of the scalar formula of the class docstring."""
     robot = grasp4.robot
     constraint = FingerDistance()
     for state in random_states(grasp4, state0, count=4, seed=7):
@@ -47,28 +47,25 @@ def test_pair_distances_and_normals_are_the_scalar_formula_bit_for_bit(grasp4, s
             d, n = scalar_pair(tips[a], tips[b])
             assert pair.distance == d and type(pair.distance) is float
             assert pair.normal.tolist() == list(n)
-            assert not pair.normal.flags.writeable
 
 
 def test_coincident_tips_get_the_fixed_normal(grasp4, state0, monkeypatch):
     """``d <= 1e-12``: ``n = (1, 0, 0)``, the other pairs unchanged."""
     robot = grasp4.robot
     robot.update(state0.q)
-    real = robot.frame_positions_by_id
+    real = robot._frame
+    tip_1, tip_2 = robot.frame_id("tip_1"), robot.frame_id("tip_2")
 
-    def tip_2_on_tip_1(frame_ids):
-        positions = real(frame_ids)
-        positions[1] = positions[0]  # the sorted tips: tip_1, tip_2, ...
-        return positions
+    def tip_2_on_tip_1(frame_id):
+        return real(tip_1 if frame_id == tip_2 else frame_id)
 
-    monkeypatch.setattr(robot, "frame_positions_by_id", tip_2_on_tip_1)
+    monkeypatch.setattr(robot, "_frame", tip_2_on_tip_1)
     pairs = FingerDistance().distances(grasp4, state0.replace())
     assert pairs[0].label == "tip_1/tip_2"
     assert pairs[0].distance == 0.0 and pairs[0].normal.tolist() == [1.0, 0.0, 0.0]
-    tips = real([robot.frame_id(t) for t in robot.fingertips])
-    tips[1] = tips[0]
-    for pair, (i, j) in zip(pairs[1:], list(itertools.combinations(range(4), 2))[1:]):
-        d, n = scalar_pair(tips[i], tips[j])
+    for pair in pairs[1:]:
+        a, b = (robot.frame_id(t) for t in pair.label.split("/"))
+        d, n = scalar_pair(tip_2_on_tip_1(a)[1], tip_2_on_tip_1(b)[1])
         assert pair.distance == d and pair.normal.tolist() == list(n)
 
 

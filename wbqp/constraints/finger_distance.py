@@ -173,10 +173,7 @@ class FingerDistance(Constraint):
         self._tip_pairs: tuple[tuple[str, str], ...] = ()
         self._tip_frames: tuple[int, ...] = ()  # frame ids of the tips of the pairs
         # per tip pair: the indices of its tips in _tip_frames, and its label
-        self._pair_index: tuple[np.ndarray, np.ndarray] = (
-            np.zeros(0, dtype=np.intp),
-            np.zeros(0, dtype=np.intp),
-        )
+        self._pair_tips: tuple[tuple[int, ...], tuple[int, ...]] = ((), ())
         self._tip_labels: tuple[str, ...] = ()
         self._pair_frames: tuple[tuple[int, int], ...] = ()  # frame ids of each pair's tips
         self._link_pairs: tuple[tuple[LinkGeometry, LinkGeometry], ...] = ()
@@ -209,9 +206,9 @@ class FingerDistance(Constraint):
         self._tip_pairs, self._link_pairs = tip_pairs, tuple(link_pairs)
         tips = sorted({tip for pair in tip_pairs for tip in pair})
         self._tip_frames = tuple(robot.frame_id(tip) for tip in tips)
-        self._pair_index = (
-            np.array([tips.index(a) for a, _ in tip_pairs], dtype=np.intp),
-            np.array([tips.index(b) for _, b in tip_pairs], dtype=np.intp),
+        self._pair_tips = (
+            tuple(tips.index(a) for a, _ in tip_pairs),
+            tuple(tips.index(b) for _, b in tip_pairs),
         )
         self._tip_labels = tuple(f"{a}/{b}" for a, b in tip_pairs)
         self._pair_frames = tuple((robot.frame_id(a), robot.frame_id(b)) for a, b in tip_pairs)
@@ -232,8 +229,18 @@ class FingerDistance(Constraint):
         robot.update(state.q)
         q, n_ext = state.q, grasp.n
         out: list[PairDistance] = []
-        if self._tip_pairs:
-            out.extend(self._tip_pair_distances(robot, q, n_ext))
+        if self._tip_pairs:  # every tip pair: p_a - p_b, |p_a - p_b| (Python floats: faster
+            # than array operations for the planar robot's 6 pairs, as fast for Alex's 33-45)
+            positions = [robot._frame(f)[1].tolist() for f in self._tip_frames]
+            safety = self.safety_distance
+            measured = _TipPairState(robot, q, n_ext)
+            pairs = zip(self._tip_labels, self._pair_frames, *self._pair_tips)
+            for label, frames, i, j in pairs:
+                (a0, a1, a2), (b0, b1, b2) = positions[i], positions[j]
+                x, y, z = a0 - b0, a1 - b1, a2 - b2
+                d = math.sqrt(x * x + y * y + z * z)
+                n = np.array((x / d, y / d, z / d) if d > 1e-12 else (1.0, 0.0, 0.0))
+                out.append(_TipPair(label, d, safety, n, measured, frames))
         if self._link_pairs:
             transforms = {}
             for pair in self._link_pairs:
@@ -257,32 +264,6 @@ class FingerDistance(Constraint):
         # predicted and re-insertion states) never needs them; rows and cost gradients
         # compute them on first access (updating the robot to state.q if it has moved).
         return tuple(out)
-
-    def _tip_pair_distances(self, robot: Robot, q: FloatArray, n_ext: int) -> list[_TipPair]:
-        """Every tip pair's ``d = |p_a - p_b|`` and ``n = (p_a - p_b) / d``, in one pass.
-
-        Elementwise array operations in the order of the scalar formula
-        (``sqrt((x * x + y * y) + z * z)``, then ``x / d``), so each pair has the floats
-        one pair at a time gives; ``n = (1, 0, 0)`` where ``d <= 1e-12``. The normals are
-        rows of one read-only array.
-        """
-        positions = robot.frame_positions_by_id(self._tip_frames)
-        ia, ib = self._pair_index
-        difference = positions[ia] - positions[ib]
-        x, y, z = difference.T
-        d = np.sqrt(x * x + y * y + z * z)
-        apart = (d > 1e-12)[:, None]
-        normals = np.where(apart, difference / np.where(apart, d[:, None], 1.0), (1.0, 0.0, 0.0))
-        normals.setflags(write=False)
-        measured = _TipPairState(robot, q, n_ext)
-        safety = self.safety_distance
-        make = _TipPair.at
-        return [
-            make(label, distance, safety, normal, measured, frames)
-            for label, distance, normal, frames in zip(
-                self._tip_labels, d.tolist(), normals, self._pair_frames
-            )
-        ]
 
     # ----------------------------------------------------------------------------- contract
 
@@ -339,38 +320,18 @@ class _TipPair(PairDistance):
         safety: float,
         normal: FloatArray,
         state: _TipPairState,
-        a: int,
-        b: int,
-    ):
-        super().__init__(label, distance, safety, normal, None)
-        self._state = state
-        self._frames = (a, b)
-
-    @classmethod
-    def at(
-        cls,
-        label: str,
-        distance: float,
-        safety: float,
-        normal: FloatArray,
-        state: _TipPairState,
         frames: tuple[int, int],
-    ) -> _TipPair:
-        """``_TipPair(label, distance, safety, normal, state, *frames)``, its slots set directly.
-
-        The constructor's chain of ``__init__`` calls is most of a pair's cost when a tick
-        measures dozens of them.
-        """
-        pair = cls.__new__(cls)
-        pair.distance = distance
-        pair.normal = normal
-        pair._make_gradient = None
-        pair._gradient = None
-        pair.label = label
-        pair.safety = safety
-        pair._state = state
-        pair._frames = frames
-        return pair
+    ):
+        # every slot set here, not through the base classes' __init__: a tick builds 6
+        # (planar) to 45 (Alex) of these, and the chain of calls was most of their cost
+        self.distance = distance
+        self.normal = normal
+        self._make_gradient = None
+        self._gradient = None
+        self.label = label
+        self.safety = safety
+        self._state = state
+        self._frames = frames
 
     def evaluate_gradient(self, update: bool = True) -> FloatArray:
         """The gradient, computed once (``update=False``: the robot is at this state)."""

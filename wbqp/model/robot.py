@@ -660,13 +660,10 @@ class Robot:
         """
         if q is not None:
             self.update(q)
-        return self.frame_positions_by_id([self.frame_id(name) for name in names])
-
-    def frame_positions_by_id(self, frame_ids: Sequence[int]) -> FloatArray:
-        """:meth:`frame_positions` at the last update, of Pinocchio frame ids (no check)."""
         frames, oMf = self._frames, self.data.oMf
-        out = np.empty((len(frame_ids), 3))
-        for row, frame_id in enumerate(frame_ids):
+        out = np.empty((len(names), 3))
+        for row, name in enumerate(names):
+            frame_id = self.frame_id(name)
             known = frames.get(frame_id)
             out[row] = known[1] if known is not None else oMf[frame_id].translation
         return out
