@@ -84,12 +84,14 @@ class FingertipPositionTask(Task):
         tips = cast("list[FingertipPositionTask]", list(tasks))
         frames = [robot._frame(robot.frame_id(t.tip)) for t in tips]
         gains = np.array([[t.gain] for t in tips])
-        errors = np.array([t.target for t in tips]) - np.array([f[1] for f in frames])
-        if all(t.rows == _XYZ for t in tips):
-            values = (gains * errors).reshape(-1)
-            J_rows = np.concatenate([f[2][:3] for f in frames])
+        scaled = gains * (np.array([t.target for t in tips]) - np.array([f[1] for f in frames]))
+        rows = tips[0].rows
+        if all(t.rows == rows for t in tips):  # one selection for every tip (the usual case)
+            values = (scaled if rows == _XYZ else scaled[:, rows]).reshape(-1)
+            selection = _as_slice(rows)
+            J_rows = np.concatenate([f[2][selection] for f in frames])
         else:
-            values = np.concatenate([(gains * errors)[i, t.rows] for i, t in enumerate(tips)])
+            values = np.concatenate([scaled[i, t.rows] for i, t in enumerate(tips)])
             J_rows = np.concatenate([f[2][t.rows] for f, t in zip(frames, tips)])
         nv = robot.nv
         if grasp.n == nv:
@@ -115,13 +117,17 @@ class FingertipPositionTask(Task):
             gain = self.gain
             # the float operations of gain * (target - position)[rows]
             values = np.array([gain * (target[r] - position[r]) for r in rows], dtype=float)
-            first = rows[0] if rows else 0
-            if rows == list(range(first, first + len(rows))):  # consecutive: a view
-                J_rows = J_tip[first : first + len(rows)]
-            else:
-                J_rows = J_tip[rows]
+            J_rows = J_tip[_as_slice(rows)]
         n, nv = grasp.n, robot.nv
         J = J_rows.copy() if n == nv else np.zeros((len(rows), n))
         if n != nv:
             J[:, :nv] = J_rows
         return TaskRows(J, values, values)
+
+
+def _as_slice(rows: list[int]) -> slice | list[int]:
+    """``rows`` as a slice when they are consecutive (indexing then gives a view)."""
+    first = rows[0] if rows else 0
+    if rows == list(range(first, first + len(rows))):
+        return slice(first, first + len(rows))
+    return rows
