@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from wbqp._validate import Field, Relation, as_rotation, check_options
+from wbqp._validate import Field, Relation, as_matrix, as_rotation, as_vector, check_options
 from wbqp.control import Controller
 from wbqp.errors import InvalidInput, UnknownFrame
 from wbqp.hierarchy import HierarchySolver, Level, available_backends, solve
@@ -65,6 +65,21 @@ def test_relation_names_its_keys_and_values():
 def test_check_options_lists_the_known_ones():
     with pytest.raises(InvalidInput, match=r"f\(\): unknown option 'fo' \(known: bar, foo\)"):
         check_options("f()", ["foo", "fo"], ["foo", "bar"])
+
+
+def test_finite_checks_name_the_first_bad_entry_and_pass_sums_that_overflow():
+    """Large finite entries whose sum overflows pass; NaN and infinities are refused."""
+    huge = np.array([1e308, 1e308, -1e308, 1e308])
+    assert np.all(as_vector("v", huge) == huge)
+    assert as_matrix("M", huge.reshape(2, 2), (2, 2)).shape == (2, 2)
+    assert as_vector("v", []).size == 0
+    for bad in (math.nan, math.inf, -math.inf):
+        with pytest.raises(InvalidInput, match=r"v has a non-finite entry at index 2"):
+            as_vector("v", [1.0, 2.0, bad, 4.0])
+        with pytest.raises(InvalidInput, match=r"M has a non-finite entry at index \(1, 0\)"):
+            as_matrix("M", [[1.0, 2.0], [bad, 4.0]], (2, 2))
+    with pytest.raises(InvalidInput, match="index 1"):  # inf - inf: the sum is NaN
+        as_vector("v", [1.0, math.inf, -math.inf])
 
 
 def test_as_rotation_refuses_a_matrix_that_is_not_a_rotation():

@@ -77,7 +77,9 @@ def _as_float(name: str, value: ArrayLike) -> FloatArray:
 
 
 def _check_finite(name: str, array: FloatArray) -> None:
-    if not np.all(np.isfinite(array)):
+    if math.isfinite(float(array.sum())):
+        return  # every entry finite: a NaN or infinite entry makes the sum so
+    if not np.isfinite(array).all():  # (a sum of finite entries may overflow: the test itself)
         bad = np.argwhere(~np.isfinite(array))[0]
         index = int(bad[0]) if bad.size == 1 else tuple(int(i) for i in bad)
         raise InvalidInput(f"{name} has a non-finite entry at index {index}: {array[tuple(bad)]}")
