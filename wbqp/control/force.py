@@ -73,6 +73,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
+from .._lapack import singular_values_and_rows
 from .._validate import FloatArray, as_scalar, as_vector
 from ..errors import InvalidInput
 from ..model.robot import Robot
@@ -588,7 +589,7 @@ def _internal_part(
         (p0, p1, p2), (n0, n1, n2) = positions[k], normals[k]
         rows += (n0, n1, n2, (p1 * n2 - p2 * n1) / s, (p2 * n0 - p0 * n2) / s,
                  (p0 * n1 - p1 * n0) / s)  # fmt: skip
-    _, sigma, Vt = np.linalg.svd(np.array(rows).reshape(-1, 6).T, full_matrices=False)
+    sigma, Vt = singular_values_and_rows(np.array(rows).reshape(-1, 6).T)
     values = sigma.tolist()
     threshold = rank_tolerance * values[0]
     rank = len([v for v in values if v > threshold]) if values[0] > 0 else 0

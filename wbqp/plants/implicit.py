@@ -39,6 +39,7 @@ from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
+from .._lapack import solve
 from .._numba_cache import compiled_by_default
 from .._validate import FloatArray, as_vector
 from ..errors import InvalidInput
@@ -120,7 +121,7 @@ def implicit_torques(
     """
     hK = h * stiffness
     system = mass - h * (damping + hK)
-    dv = np.linalg.solve(system, h * (forces - bias + hK @ velocity))
+    dv = solve(system, h * (forces - bias + hK @ velocity))
     return forces + hK @ (velocity + dv) + damping @ dv
 
 
