@@ -13,7 +13,16 @@ from wbqp.errors import ChartDomainError, InvalidInput
 from wbqp.model.case_study import case_grasp, case_start_configuration
 from wbqp.model.contact import Contact, ContactType
 from wbqp.model.robot import Robot
-from wbqp.model.rotations import euler_xyz, euler_xyz_rate_matrix, rot_x, rot_y, rot_z, skew
+from wbqp.model.rotations import (
+    euler_xyz,
+    euler_xyz_rate_matrix,
+    matrix_from_quaternion,
+    quaternion_from_matrix,
+    rot_x,
+    rot_y,
+    rot_z,
+    skew,
+)
 from wbqp.model.surfaces import Cylinder, RoundedBox, RoundedRectangle, Sphere, Spheroid
 
 SURFACES = [
@@ -190,6 +199,31 @@ def test_rotations_match_their_products():
         np.testing.assert_allclose(euler_xyz_rate_matrix(theta), H, atol=TOL)
         a, b = rng.normal(size=3), rng.normal(size=3)
         np.testing.assert_allclose(skew(a) @ b, np.cross(a, b), atol=TOL)
+
+
+def test_quaternion_matrix_is_pinocchios_and_its_float_formula_bit_for_bit():
+    """``matrix_from_quaternion``: normalised first; Python floats give the bits that
+    numpy's float64 scalars give on the same formula (signed zeros included)."""
+    rng = np.random.default_rng(11)
+    for trial in range(400):
+        q = rng.normal(size=4) * rng.uniform(0.1, 10.0)
+        if trial % 4 == 0:
+            q[:2] = (-0.0, 0.0)  # a yaw, as the planar object's
+        R = matrix_from_quaternion(q)
+        x, y, z, w = q / np.linalg.norm(q)  # numpy scalars
+        scalars = np.array(
+            [
+                [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+            ]
+        )
+        assert R.tobytes() == scalars.tobytes()
+        unit = q / np.linalg.norm(q)
+        expected = pin.Quaternion(unit[3], unit[0], unit[1], unit[2]).toRotationMatrix()
+        np.testing.assert_allclose(R, expected, atol=TOL)
+        np.testing.assert_allclose(quaternion_from_matrix(R), unit if unit[3] >= 0 else -unit,
+                                   atol=TOL)  # fmt: skip
 
 
 def test_grasp_evaluate_and_residuals_match_the_references(planar_robot):

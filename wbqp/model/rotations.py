@@ -150,7 +150,7 @@ def quaternion_from_matrix(R: FloatArray) -> FloatArray:
 
 def matrix_from_quaternion(q: FloatArray) -> FloatArray:
     """Rotation matrix of a quaternion ``(x, y, z, w)`` (normalised first)."""
-    x, y, z, w = np.asarray(q, dtype=float) / np.linalg.norm(q)
+    x, y, z, w = (np.asarray(q, dtype=float) / np.linalg.norm(q)).tolist()  # floats: faster
     return np.array(
         [
             [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
