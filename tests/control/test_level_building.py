@@ -186,8 +186,12 @@ def test_a_solve_from_the_stack_is_the_solve_of_copied_rows(planar_robot):
     grasp, state = exchange_start(planar_robot)
     stack = build_stack(load_scenario("object_exchange"), planar_robot)
     levels, hard = stack.solver_levels(grasp, state.replace())
+    owner = vars(levels[0])["_stack"][0]
+    before = [array.copy() for array in owner]
     first, second = HierarchySolver(), HierarchySolver()
     a = first.solve(levels, hard)
+    # the kernel reads the stack (writable, for its one signature) and writes nothing to it
+    assert all(x.tobytes() == y.tobytes() for x, y in zip(owner, before))
     b = second.solve([_unstacked(lv) for lv in levels], [_unstacked(h) for h in hard])
     assert a.x.tobytes() == b.x.tobytes()
     assert a.violations.tobytes() == b.violations.tobytes()

@@ -351,8 +351,8 @@ class HierarchySolver:
         p = len(level_list)
         sizes = [lv.A.shape[0] for lv in level_list]
         starts = np.array([0, *itertools.accumulate(sizes)], dtype=np.int64)
-        # The hard rows, then the levels', stacked (writable, C-contiguous float64 copies:
-        # one signature, one compilation).
+        # The levels' rows and the hard rows, each stacked (writable, C-contiguous float64:
+        # one signature, one compilation): read in the stack TaskStack built, or copied.
         rows = stacked_rows(level_list, hard)
         if rows is None:
             blocks = hard + level_list
