@@ -78,7 +78,7 @@ def _as_float(name: str, value: ArrayLike) -> FloatArray:
 
 def _check_finite(name: str, array: FloatArray) -> None:
     if math.isfinite(float(array.sum())):
-        return  # every entry finite: a NaN or infinite entry makes the sum so
+        return  # every entry is finite (a NaN or infinite entry makes the sum non-finite)
     if not np.isfinite(array).all():  # (a sum of finite entries may overflow: the test itself)
         bad = np.argwhere(~np.isfinite(array))[0]
         index = int(bad[0]) if bad.size == 1 else tuple(int(i) for i in bad)
